@@ -1,0 +1,1 @@
+"""Meshes as (V, F) numpy arrays and the conformal core. Imports nothing of rig, fabricate or sim."""

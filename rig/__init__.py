@@ -1,0 +1,1 @@
+"""The station: devices, capture, coordination and the operator console."""

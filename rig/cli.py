@@ -1,0 +1,62 @@
+"""The operator console: ``rig COMMAND ...``.
+
+Each command lives in its own module under ``rig/commands/`` and exposes ``register(subparsers)``,
+which adds its sub-parser and sets ``func`` (called with the parsed arguments, returning an exit
+code). Commands are found by listing that package, so adding a command touches no other file.
+
+Errors meant for a person (:class:`geometry.errors.LeafweaveError`) become one message on stderr
+and the error's exit code; see the README for the table of exit codes.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import pkgutil
+import sys
+
+from geometry.errors import LeafweaveError
+
+from . import commands as _commands_pkg
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the top-level parser with every command of ``rig/commands/`` registered."""
+    parser = argparse.ArgumentParser(
+        prog="rig",
+        description="Leafweave station console: scan, mesh, foliate, lay out and cut woven strips.",
+    )
+    parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv for debug)")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for info in sorted(pkgutil.iter_modules(_commands_pkg.__path__), key=lambda m: m.name):
+        if info.name.startswith("_"):
+            continue
+        module = importlib.import_module(f"{_commands_pkg.__name__}.{info.name}")
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the console; return (and, as a script, exit with) the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    logging.basicConfig(
+        level=[logging.WARNING, logging.INFO, logging.DEBUG][min(args.verbose, 2)],
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+    if not getattr(args, "func", None):
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        code = args.func(args)
+    except LeafweaveError as exc:
+        print(f"rig {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"rig {args.command}: interrupted", file=sys.stderr)
+        return 130
+    return 0 if code is None else int(code)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

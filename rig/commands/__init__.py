@@ -1,0 +1,1 @@
+"""One module per console command; each defines ``register(subparsers)``. See ``rig.cli``."""

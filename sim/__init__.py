@@ -1,0 +1,1 @@
+"""Simulated hardware behind the rig Protocols. Loaded only when a simulator is chosen."""
