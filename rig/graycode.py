@@ -1,0 +1,250 @@
+"""Complementary Gray-code patterns in OpenCV's ``GrayCodePattern`` layout, and a vectorised decoder.
+
+The sequence is the one ``cv2.structured_light.GrayCodePattern`` generates, followed by the white and
+black frames that ``getImagesForShadowMasks`` gives, which is also how real datasets recorded with
+OpenCV's tools are laid out:
+
+=========================  =====================================================================
+index                      image
+=========================  =====================================================================
+``2 i``, ``2 i + 1``       column bit ``i`` (most significant first) and its inverse,
+                           ``i = 0 .. n_col_bits - 1``
+``2 n_col_bits + 2 j``,    row bit ``j`` (most significant first) and its inverse
+``... + 1``
+``n_patterns``             white (everything lit)
+``n_patterns + 1``         black (nothing lit)
+=========================  =====================================================================
+
+with ``n_col_bits = ceil(log2(width))``, ``n_row_bits = ceil(log2(height))`` and
+``n_patterns = 2 (n_col_bits + n_row_bits)``. A 1024 x 768 projector has 40 patterns, 42 images.
+
+Decoding follows ``GrayCodePattern::getProjPixel`` exactly (a bit is 1 where the pattern is brighter
+than its inverse; a pixel fails where any pair differs by less than ``white_threshold`` or the code
+falls outside the projector), plus OpenCV's shadow mask (white minus black above ``black_threshold``),
+but for all pixels at once in numpy instead of one ``getProjPixel`` call per pixel.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from geometry.errors import InputError
+
+#: OpenCV's defaults (the "3D Underworld" values): minimum pattern/inverse difference, and minimum
+#: white/black difference, in 8-bit grey levels.
+DEFAULT_WHITE_THRESHOLD = 5
+DEFAULT_BLACK_THRESHOLD = 40
+
+
+def _bits(n: int) -> int:
+    # The same floating-point expression as OpenCV's computeNumberOfPatternImages, so that the bit
+    # counts agree for every size, including exact powers of two.
+    return int(math.ceil(math.log(float(n)) / math.log(2.0)))
+
+
+@dataclass(frozen=True)
+class GrayCodeLayout:
+    """The image layout of a Gray-code sequence for one projector size.
+
+    Parameters
+    ----------
+    width, height : int
+        Projector size in pixels.
+    """
+
+    width: int
+    height: int
+
+    def __post_init__(self):
+        if int(self.width) < 2 or int(self.height) < 2:
+            raise InputError(f"projector size {self.width}x{self.height} is too small for Gray codes",
+                             hint="give the projector's resolution, e.g. --projector-size 1024x768")
+
+    @property
+    def n_col_bits(self) -> int:
+        return _bits(self.width)
+
+    @property
+    def n_row_bits(self) -> int:
+        return _bits(self.height)
+
+    @property
+    def n_patterns(self) -> int:
+        """Pattern images without white and black (what ``getNumberOfPatternImages`` returns)."""
+        return 2 * (self.n_col_bits + self.n_row_bits)
+
+    @property
+    def n_images(self) -> int:
+        """Images of a whole capture: the patterns, then white, then black."""
+        return self.n_patterns + 2
+
+    @property
+    def white_index(self) -> int:
+        return self.n_patterns
+
+    @property
+    def black_index(self) -> int:
+        return self.n_patterns + 1
+
+
+def gray_code(values):
+    """Reflected binary Gray code of non-negative integers: ``g = v ^ (v >> 1)``."""
+    values = np.asarray(values, dtype=np.int64)
+    return values ^ (values >> 1)
+
+
+def graycode_patterns(projector_size, *, white_black: bool = True, low: int = 0, high: int = 255):
+    """Generate the Gray-code sequence exactly as OpenCV's ``GrayCodePattern.generate`` does.
+
+    Parameters
+    ----------
+    projector_size : (int, int)
+        ``(width, height)`` of the projector.
+    white_black : bool
+        Append the white and black frames (``getImagesForShadowMasks``), as a capture holds them.
+    low, high : int
+        Grey levels of dark and lit stripes (OpenCV uses 0 and 255).
+
+    Returns
+    -------
+    patterns : (n, height, width) uint8
+        ``n = layout.n_images`` with white/black, else ``layout.n_patterns``.
+    """
+    width, height = (int(v) for v in projector_size)
+    layout = GrayCodeLayout(width, height)
+    n = layout.n_images if white_black else layout.n_patterns
+    out = np.empty((n, height, width), dtype=np.uint8)
+    col_code = gray_code(np.arange(width))
+    row_code = gray_code(np.arange(height))
+    low, high = np.uint8(low), np.uint8(high)
+    for i in range(layout.n_col_bits):
+        bit = (col_code >> (layout.n_col_bits - 1 - i)) & 1
+        stripe = np.where(bit == 1, high, low)
+        out[2 * i] = stripe[None, :]
+        out[2 * i + 1] = np.where(bit == 1, low, high)[None, :]
+    base = 2 * layout.n_col_bits
+    for j in range(layout.n_row_bits):
+        bit = (row_code >> (layout.n_row_bits - 1 - j)) & 1
+        out[base + 2 * j] = np.where(bit == 1, high, low)[:, None]
+        out[base + 2 * j + 1] = np.where(bit == 1, low, high)[:, None]
+    if white_black:
+        out[layout.white_index] = high
+        out[layout.black_index] = low
+    return out
+
+
+@dataclass(frozen=True)
+class GrayCodeMaps:
+    """Per-camera-pixel result of Gray-code decoding.
+
+    Attributes
+    ----------
+    column, row : (h, w) int32
+        Projector column and row of each camera pixel (meaningful where ``valid``).
+    valid : (h, w) bool
+        ``code_ok & lit``: decoded and not in shadow.
+    code_ok : (h, w) bool
+        Where ``getProjPixel`` would succeed (every pattern/inverse pair differs by at least the
+        white threshold, and the code lies inside the projector).
+    lit : (h, w) bool
+        OpenCV's shadow mask: white minus black above the black threshold.
+    contrast : (h, w) float32
+        The smallest pattern/inverse difference over all bits, in image units: a per-pixel quality.
+    """
+
+    column: np.ndarray
+    row: np.ndarray
+    valid: np.ndarray
+    code_ok: np.ndarray
+    lit: np.ndarray
+    contrast: np.ndarray
+
+
+def _as_gray_stack(images, n_expected: int):
+    if isinstance(images, np.ndarray):
+        stack = images
+    else:
+        images = list(images)
+        if not images:
+            raise InputError("no images to decode")
+        shapes = {np.shape(im) for im in images}
+        if len(shapes) != 1:
+            raise InputError(f"the images have different sizes: {sorted(shapes)}",
+                             hint="every image of one capture must come from the same camera mode")
+        stack = np.stack([np.asarray(im) for im in images])
+    if stack.ndim == 4 and stack.shape[-1] in (3, 4):
+        # BGR as OpenCV reads it; the same weights as cv2.cvtColor(..., COLOR_BGR2GRAY).
+        stack = (stack[..., 0] * 0.114 + stack[..., 1] * 0.587 + stack[..., 2] * 0.299)
+    if stack.ndim != 3:
+        raise InputError(f"expected grey images (n, h, w), got an array of shape {stack.shape}")
+    if stack.shape[0] != n_expected:
+        raise InputError(f"the Gray-code sequence needs {n_expected} images, got {stack.shape[0]}",
+                         hint="pattern and inverse per bit, columns then rows, then white, then black")
+    return stack
+
+
+def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_WHITE_THRESHOLD,
+                    black_threshold: float = DEFAULT_BLACK_THRESHOLD,
+                    white_black: bool = True) -> GrayCodeMaps:
+    """Decode a captured Gray-code sequence to projector (column, row) per camera pixel.
+
+    Parameters
+    ----------
+    images : (n, h, w) array or sequence of (h, w) arrays
+        The capture in sequence order (see the module docstring). Any integer or float grey levels;
+        colour images (h, w, 3) in BGR are converted to grey. Thresholds are in the same units.
+    projector_size : (int, int)
+        ``(width, height)`` of the projector the sequence was made for.
+    white_threshold : float
+        Smallest accepted difference between a pattern and its inverse (OpenCV: 5).
+    black_threshold : float
+        Smallest accepted difference between white and black (OpenCV: 40). Only used when the
+        sequence holds white and black frames.
+    white_black : bool
+        Whether ``images`` ends with white and black frames.
+
+    Returns
+    -------
+    GrayCodeMaps
+    """
+    width, height = (int(v) for v in projector_size)
+    layout = GrayCodeLayout(width, height)
+    n_expected = layout.n_images if white_black else layout.n_patterns
+    stack = _as_gray_stack(images, n_expected)
+    # Signed differences in a type that cannot overflow: int16 for 8-bit, int32 for 16-bit.
+    if stack.dtype == np.uint8:
+        work = np.int16
+    elif np.issubdtype(stack.dtype, np.integer):
+        work = np.int32
+    else:
+        work = np.float32
+    shape = stack.shape[1:]
+    code_ok = np.ones(shape, dtype=bool)
+    contrast = np.full(shape, np.inf, dtype=np.float32)
+
+    def decode_axis(first: int, n_bits: int):
+        value = np.zeros(shape, dtype=np.int32)
+        binary = np.zeros(shape, dtype=bool)
+        for i in range(n_bits):
+            diff = stack[first + 2 * i].astype(work) - stack[first + 2 * i + 1].astype(work)
+            mag = np.abs(diff)
+            np.minimum(contrast, mag, out=contrast, casting="unsafe")
+            code_ok[mag < white_threshold] = False
+            # Gray to binary: b_i = b_(i-1) xor g_i, most significant bit first.
+            np.logical_xor(binary, diff > 0, out=binary)
+            value |= binary.astype(np.int32) << (n_bits - 1 - i)
+        return value
+
+    column = decode_axis(0, layout.n_col_bits)
+    row = decode_axis(2 * layout.n_col_bits, layout.n_row_bits)
+    code_ok &= (column < width) & (row < height)
+    if white_black:
+        white = stack[layout.white_index].astype(work)
+        black = stack[layout.black_index].astype(work)
+        lit = np.abs(white - black) > black_threshold
+    else:
+        lit = np.ones(shape, dtype=bool)
+    return GrayCodeMaps(column=column, row=row, valid=code_ok & lit, code_ok=code_ok, lit=lit,
+                        contrast=contrast)
