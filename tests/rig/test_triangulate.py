@@ -1,0 +1,89 @@
+"""Camera model, ray casting and triangulation against independent truths (OpenCV, analytic hits)."""
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+from geometry.errors import InputError
+from geometry.raycast import RayScene, cast_rays
+from rig.camera_model import PinholeModel, RigGeometry, default_rig
+
+
+def _points_in_view(model, rng, n=500):
+    px = rng.uniform([0, 0], [model.width - 1, model.height - 1], size=(n, 2))
+    depth = rng.uniform(300, 500, size=n)
+    return model.rays(px) * (depth / model.rays(px)[:, 2])[:, None], px
+
+
+def test_project_matches_opencv_projectpoints():
+    rng = np.random.default_rng(1)
+    for model in (default_rig().camera, default_rig().projector):
+        P, _ = _points_in_view(model, rng)
+        ours = model.project(P)
+        ref, _ = cv2.projectPoints(P.reshape(-1, 1, 3), np.zeros(3), np.zeros(3), model.K, model.dist)
+        assert np.max(np.abs(ours - ref.reshape(-1, 2))) < 1e-6
+
+
+def test_rays_invert_projection_at_pixel_centres():
+    rng = np.random.default_rng(2)
+    model = default_rig().camera
+    P, px = _points_in_view(model, rng)
+    assert np.max(np.abs(model.project(P) - px)) < 1e-7
+    d = model.rays(px)
+    assert np.allclose(np.linalg.norm(d, axis=1), 1.0)
+    # pixel_rays: row i, column j is the ray of (u, v) = (j, i)
+    assert np.allclose(model.pixel_rays[7, 11], model.rays(np.array([[11.0, 7.0]]))[0])
+
+
+def test_rig_json_roundtrip_and_bad_input():
+    rig = default_rig()
+    back = RigGeometry.from_json(json.dumps(rig.to_json()))
+    assert np.allclose(back.camera.K, rig.camera.K) and np.allclose(back.R_proj_from_cam, rig.R_proj_from_cam)
+    assert np.allclose(back.turntable_axis_point_cam, rig.turntable_axis_point_cam)
+    bad = rig.to_json()
+    del bad["projector"]
+    with pytest.raises(InputError, match="projector"):
+        RigGeometry.from_json(bad)
+    with pytest.raises(InputError):
+        PinholeModel(np.eye(3), np.zeros(3), (10, 10))
+
+
+def test_turntable_frame_is_right_handed_about_the_axis():
+    rig = default_rig()
+    R0, t0 = rig.cam_from_turntable(0.0)
+    R1, _ = rig.cam_from_turntable(np.pi / 2)
+    assert np.allclose(R0 @ R0.T, np.eye(3)) and np.linalg.det(R0) > 0
+    assert np.allclose(R0[:, 2], rig.turntable_axis_dir_cam)
+    assert R0[2, 0] < 0  # x axis points back towards the camera at angle 0
+    # a quarter turn maps the old x axis onto the old y axis
+    assert np.allclose(R1[:, 0], R0[:, 1])
+    assert np.allclose(t0, rig.turntable_axis_point_cam)
+
+
+def test_raycast_hits_are_exact_in_double_precision():
+    # two triangles of the plane z = 400.123456789, far from the origin
+    z = 400.123456789
+    V = np.array([[-100, -100, z], [100, -100, z], [100, 100, z], [-100, 100, z]], float)
+    F = np.array([[0, 1, 2], [0, 2, 3]])
+    rng = np.random.default_rng(3)
+    d = np.column_stack([rng.uniform(-0.2, 0.2, (1000, 2)), np.ones(1000)])
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    t, fid, bary = cast_rays(V, F, np.zeros((1, 3)), d)
+    assert np.all(fid >= 0)
+    assert np.max(np.abs(t * d[:, 2] - z)) < 1e-9
+    P = t[:, None] * d
+    A, B, C = V[F[fid, 0]], V[F[fid, 1]], V[F[fid, 2]]
+    Q = (1 - bary.sum(1))[:, None] * A + bary[:, :1] * B + bary[:, 1:] * C
+    assert np.max(np.abs(P - Q)) < 1e-9
+    # misses
+    t, fid, bary = RayScene(V, F).cast(np.zeros((2, 3)), np.array([[0, 0, -1.0], [1.0, 0, 0]]))
+    assert np.all(np.isinf(t)) and np.all(fid == -1) and np.all(np.isnan(bary))
+
+
+def test_shadow_rays():
+    V = np.array([[-1, -1, 5], [1, -1, 5], [0, 1, 5]], float)
+    scene = RayScene(V, np.array([[0, 1, 2]]))
+    o = np.zeros((2, 3))
+    d = np.array([[0, 0, 1.0], [0, 0, 1.0]])
+    assert scene.occluded(o, d, np.array([10.0, 4.0])).tolist() == [True, False]
