@@ -56,7 +56,7 @@ _FORWARD = {
     S.MERGING: {S.FOLIATING: "meshed"},
     S.FOLIATING: {S.LAYING_OUT: "strips made"},
     S.LAYING_OUT: {S.READY_TO_CUT: "sheets made"},
-    S.READY_TO_CUT: {S.CUTTING: "cut", S.DONE: "no cutting asked", S.IDLE: "re-run"},
+    S.READY_TO_CUT: {S.CUTTING: "cut", S.DONE: "nothing to cut", S.IDLE: "re-run"},
     S.CUTTING: {S.PAUSED: "feed hold", S.DONE: "all sheets cut"},
     S.PAUSED: {S.CUTTING: "resume"},
     S.DONE: {S.IDLE: "re-run"},

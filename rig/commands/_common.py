@@ -1,0 +1,50 @@
+"""What the station's commands share: options, opening the store, printing summaries."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from rig.config import StationConfig, load_config
+from rig.jobstore import JobStore, open_job
+from rig.progress import ProgressReporter
+
+
+def add_station_options(parser, *, sim: bool = True) -> None:
+    """``--config``, ``--jobs``, ``--json`` (and ``--sim``) for a station command."""
+    parser.add_argument("--config", metavar="FILE",
+                        help="station configuration (default: $LEAFWEAVE_CONFIG, ./station.toml, "
+                             "or the packaged default)")
+    parser.add_argument("--jobs", metavar="DIR", help="jobs root (default: [station] jobs of the configuration)")
+    parser.add_argument("--json", action="store_true", help="print the result as JSON on standard output")
+    if sim:
+        parser.add_argument("--sim", action="store_true", help="use the simulators for every device")
+
+
+def station_config(args) -> StationConfig:
+    return load_config(getattr(args, "config", None), sim=bool(getattr(args, "sim", False)))
+
+
+def jobs_root(args, config: StationConfig) -> Path:
+    return Path(args.jobs) if getattr(args, "jobs", None) else config.jobs_root
+
+
+def open_store(args) -> tuple[StationConfig, JobStore]:
+    config = station_config(args)
+    return config, JobStore(jobs_root(args, config))
+
+
+def open_job_arg(args, spec: str):
+    config = station_config(args)
+    store, job = open_job(spec, jobs_root(args, config))
+    return config, store, job
+
+
+def reporter(args) -> ProgressReporter:
+    return ProgressReporter(None, quiet=bool(getattr(args, "json", False)))
+
+
+def print_json(obj) -> None:
+    from geometry.files import _json_default
+
+    sys.stdout.write(json.dumps(obj, indent=2, default=_json_default) + "\n")

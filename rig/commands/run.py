@@ -1,0 +1,71 @@
+"""``rig run --object MESH --sim``: capture to cut, end to end, as one job."""
+from __future__ import annotations
+
+from ._common import add_station_options, open_store, print_json, reporter
+
+
+def add_job_options(parser) -> None:
+    """The options of a job that `rig run` and `rig demo` share (None: the station default)."""
+    g = parser.add_argument_group("job")
+    g.add_argument("--name", metavar="JOB", help="job id (a folder name; default: a time stamp)")
+    g.add_argument("--views", type=int, metavar="K", help="turntable positions to scan")
+    g.add_argument("--strips", type=int, metavar="N", help="horizontal strips")
+    g.add_argument("--strips-v", type=int, metavar="M", help="vertical strips")
+    g.add_argument("--width", type=float, metavar="MM", help="target strip width (instead of counts)")
+    g.add_argument("--size", type=float, metavar="MM", help="longest side of the woven object")
+    g.add_argument("--target-vertices", type=int, metavar="N", help="vertices of the merged mesh")
+    g.add_argument("--sheet", metavar="PRESET", help="sheet preset of the station configuration")
+    g.add_argument("--material", metavar="NAME", help="material preset of the station configuration")
+    g.add_argument("--paper", choices=("a4", "letter"), help="print the sheets on paper: no laser cut")
+    g.add_argument("--no-cut", action="store_true", help="stop at ready_to_cut (cut later with rig resume)")
+    g.add_argument("--port", metavar="URL", help="GRBL controller (pyserial URL); with --sim and no "
+                   "--port an emulator is started")
+    g.add_argument("--check", action="store_true", help="run the G-code in GRBL's check mode ($C) first")
+    g.add_argument("--seed", type=int, help="random seed of the simulators")
+
+
+def job_overrides(args) -> dict:
+    return {
+        "views": args.views, "strips": args.strips, "strips_v": args.strips_v, "width_mm": args.width,
+        "size_mm": args.size, "target_vertices": args.target_vertices, "sheet_preset": args.sheet,
+        "material_preset": args.material, "paper": args.paper, "cut": False if args.no_cut else None,
+        "port": args.port, "check": True if args.check else None, "seed": args.seed,
+    }
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser("run", help="capture to cut: scan, mesh, foliate, lay out and cut one object",
+                              description="Run one job from capture to cut. Exit codes: docs/STATION.md.")
+    p.add_argument("--object", required=True, metavar="MESH",
+                   help="the object (PLY/OBJ/OFF/STL); with --sim the simulated rig scans it")
+    add_station_options(p)
+    add_job_options(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from rig.station import Station, job_params
+
+    config, store = open_store(args)
+    params = job_params(config, object_path=args.object, sim=args.sim, **job_overrides(args))
+    return run_new_job(args, config, store, params)
+
+
+def run_new_job(args, config, store, params) -> int:
+    """Create the job, run it, collect the pictures, print the summary; shared with `rig demo`."""
+    from rig.pictures import ensure_pictures
+    from rig.report import job_summary, print_summary
+    from rig.station import Station
+
+    rep = reporter(args)
+    station = Station(config, store, rep)
+    job = station.new_job(params, args.name)
+    rep.message(f"job {job.id}: {job.dir}")
+    results = station.run(job)
+    pictures = ensure_pictures(job, say=rep.message)
+    summary = job_summary(job, results, pictures)
+    if args.json:
+        print_json(summary)
+    else:
+        print_summary(summary)
+    return 0

@@ -1,0 +1,149 @@
+"""The coordinator's bookkeeping, with stand-in stages that count their calls.
+
+The real stages run in test_demo.py and test_station_crash.py; here the stand-ins let every path
+of the coordinator (skip, re-run on changed parameters or changed artifacts, fault, reset, abort)
+be checked in milliseconds.
+"""
+from __future__ import annotations
+
+import pytest
+
+from geometry.errors import InputError, JobStateError
+from rig.config import load_config
+from rig.jobstore import JobStore
+from rig.state_machine import State
+from rig.station import Station, job_params
+
+
+class CountingStation(Station):
+    """Stages that write one small artifact each (through the real staging) and count calls."""
+
+    def __init__(self, *a, fail=None, **k):
+        super().__init__(*a, **k)
+        self.calls = []
+        self.fail = fail
+
+    def _fake(self, job, stage, name, params):
+        self.calls.append(stage)
+        if self.fail == stage:
+            raise InputError(f"{stage} broke on purpose")
+        with self._staging(job, stage) as (tmp, promoted):
+            if stage == "scan":
+                assert (tmp / "calibration.json").read_text().startswith("calibrate")  # inputs linked in
+            (tmp / name).write_text(f"{stage} {params.get('strips')} {len(self.calls)}")
+        return {"timings_s": {"total": 0.0}}, promoted
+
+    def _stage_calibrate(self, job, params, progress):
+        return self._fake(job, "calibrate", "calibration.json", params)
+
+    def _stage_scan(self, job, params, progress):
+        return self._fake(job, "scan", "scan.json", params)
+
+    def _stage_mesh(self, job, params, progress):
+        return self._fake(job, "mesh", "mesh.ply", params)
+
+    def _stage_foliate(self, job, params, progress):
+        self.calls.append("foliate")
+        with self._staging(job, "foliate") as (tmp, promoted):
+            (tmp / "foliate").mkdir()
+            (tmp / "foliate" / "strips.json").write_text(str(params["strips"]))
+        return {}, promoted
+
+    def _stage_layout(self, job, params, progress):
+        return self._fake(job, "layout", "sheets", params)
+
+
+@pytest.fixture
+def station(tmp_path):
+    obj = tmp_path / "object.ply"
+    obj.write_text("ply\n")
+    config = load_config(sim=True)
+    store = JobStore(tmp_path / "jobs")
+    params = job_params(config, object_path=obj, sim=True, cut=False)
+    return CountingStation(config, store), params
+
+
+def test_full_run_then_nothing_redone(station):
+    st, params = station
+    job = st.new_job(params, "j")
+    results = st.run(job)
+    assert st.calls == ["calibrate", "scan", "mesh", "foliate", "layout"]
+    assert [r.status for r in results] == ["ran"] * 5
+    assert job.state is State.READY_TO_CUT
+    assert [h["to"] for h in job.history()] == ["calibrating", "scanning", "merging", "foliating",
+                                                "laying_out", "ready_to_cut"]
+    assert (job.dir / "foliate" / "strips.json").read_text() == "12"
+    assert not list(job.dir.glob(".stage-*"))
+    st.calls.clear()
+    results = st.run(job)
+    assert st.calls == [] and {r.status for r in results} == {"skipped"}
+
+
+def test_changed_parameters_rerun_from_the_affected_stage(station):
+    st, params = station
+    job = st.new_job(params, "k")
+    st.run(job)
+    st.calls.clear()
+    st.run(job, changes={"strips": 20})
+    assert st.calls == ["foliate", "layout"]
+    assert (job.dir / "foliate" / "strips.json").read_text() == "20"
+    st.calls.clear()
+    st.run(job, from_stage="mesh")
+    assert st.calls == ["mesh", "foliate", "layout"]
+
+
+def test_a_changed_artifact_is_redone_with_everything_after_it(station):
+    st, params = station
+    job = st.new_job(params, "m")
+    st.run(job)
+    st.calls.clear()
+    (job.dir / "mesh.ply").write_text("edited by hand")
+    st.run(job)
+    assert st.calls == ["mesh", "foliate", "layout"]
+    reasons = [h["reason"] for h in job.history()]
+    assert any("mesh.ply has changed" in r for r in reasons)
+
+
+def test_failure_faults_the_job_and_only_resume_resets_it(station):
+    st, params = station
+    job = st.new_job(params, "n")
+    st.fail = "mesh"
+    with pytest.raises(InputError, match="mesh broke"):
+        st.run(job)
+    assert job.state is State.FAULT
+    assert job.status()["fault"] == "mesh failed: mesh broke on purpose"
+    assert job.stage("mesh")["status"] == "failed"
+    st.fail = None
+    with pytest.raises(JobStateError, match="in fault"):
+        st.run(job)
+    st.calls.clear()
+    st.run(job, resume=True)
+    assert st.calls == ["mesh", "foliate", "layout"]
+    assert job.state is State.READY_TO_CUT
+    assert ("fault", "idle", "reset by rig resume") in [(h["from"], h["to"], h["reason"]) for h in job.history()]
+
+
+def test_a_job_left_working_by_a_dead_process(station):
+    st, params = station
+    job = st.new_job(params, "p")
+    job.move(State.CALIBRATING, "started")  # as if a process had died here (no owner recorded)
+    with pytest.raises(JobStateError, match="left calibrating"):
+        st.run(job)
+    st.run(job, resume=True)
+    assert st.calls[0] == "calibrate" and job.state is State.READY_TO_CUT
+    hist = [(h["from"], h["to"]) for h in job.history()]
+    assert hist[1:3] == [("calibrating", "fault"), ("fault", "idle")]
+
+
+def test_interrupt_aborts_to_idle(station):
+    st, params = station
+    job = st.new_job(params, "q")
+
+    def interrupted(*a):
+        raise KeyboardInterrupt
+
+    st._stage_scan = interrupted
+    with pytest.raises(KeyboardInterrupt):
+        st.run(job)
+    assert job.state is State.IDLE
+    assert job.history()[-1]["reason"] == "abort: operator interrupted scan"
