@@ -1,0 +1,134 @@
+"""Nesting: every strip placed once, inside the margin, never closer than the spacing.
+
+The truths come from geometry the nesting code does not compute: shapely distances and areas of
+the placed polygons recomputed here, analytic strip areas, and a rectangle packing whose optimum
+is known.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from shapely.geometry import Point, Polygon
+
+from fabricate.nesting import check_nesting, fits_sheet, nest_outlines, split_strips
+from geometry.errors import InputError
+from tests.fabricate.strip_fixtures import arc_strip, wavy_strip, woven_set
+
+
+def _placed(outlines, nesting):
+    return [(p.sheet, Polygon(p.apply(outlines[p.index]))) for p in nesting.placements]
+
+
+def _assert_valid(outlines, nesting):
+    W, H = nesting.sheet
+    m, s = nesting.margin, nesting.spacing
+    placed = _placed(outlines, nesting)
+    assert len(placed) == len(outlines)
+    assert sorted(p.index for p in nesting.placements) == list(range(len(outlines)))
+    for (_, poly), outline in zip(placed, outlines):
+        # rigid motion: the area is kept
+        assert poly.area == pytest.approx(Polygon(outline).area, rel=1e-9)
+        x0, y0, x1, y1 = poly.bounds
+        assert x0 >= m - 1e-6 and y0 >= m - 1e-6 and x1 <= W - m + 1e-6 and y1 <= H - m + 1e-6
+    for i in range(len(placed)):
+        for j in range(i + 1, len(placed)):
+            if placed[i][0] == placed[j][0]:
+                assert placed[i][1].distance(placed[j][1]) >= s - 1e-6, (i, j)
+    assert check_nesting(outlines, nesting) == []
+
+
+def test_woven_strips_are_nested_without_overlap_inside_the_margin():
+    rng = np.random.default_rng(7)
+    strips = woven_set(24, rng=rng, max_len=560)
+    outlines = [s["outline2d"] for s in strips]
+    nesting = nest_outlines(outlines, sheet=(600.0, 400.0), margin=5.0, spacing=3.0)
+    _assert_valid(outlines, nesting)
+    area = sum(Polygon(o).area for o in outlines)
+    util = nesting.utilisation()
+    assert sum(nesting.part_area) == pytest.approx(area, rel=1e-9)
+    assert util["full_sheets"] == pytest.approx(area / (nesting.sheet_count * 600 * 400), rel=1e-9)
+    # no more sheets than twice the area lower bound (random curved mix is hard to pack)
+    assert nesting.sheet_count <= 2 * math.ceil(area / (590 * 390))
+
+
+def test_known_optimum_rectangles_fill_one_sheet_exactly():
+    # 6 x 3 rectangles of 98 x 18 with 2 mm gaps need 598 x 58 inside the margin: one sheet.
+    rect = [[0, 0], [98, 0], [98, 18], [0, 18]]
+    outlines = [rect] * 18
+    nesting = nest_outlines(outlines, sheet=(612.0, 72.0), margin=5.0, spacing=2.0)
+    _assert_valid(outlines, nesting)
+    assert nesting.sheet_count == 1
+    # one more rectangle cannot fit on that sheet
+    nesting = nest_outlines(outlines + [rect], sheet=(612.0, 72.0), margin=5.0, spacing=2.0)
+    assert nesting.sheet_count == 2
+    _assert_valid(outlines + [rect], nesting)
+
+
+def test_rotation_steps_are_respected():
+    strips = [arc_strip(300.0, 15.0, 40.0, sid=f"h{i}") for i in range(6)]
+    outlines = [s["outline2d"] for s in strips]
+    nesting = nest_outlines(outlines, sheet=(400.0, 300.0), rotation_step_deg=90.0)
+    _assert_valid(outlines, nesting)
+    for p in nesting.placements:
+        assert p.angle_deg % 90.0 == pytest.approx(0.0, abs=1e-9)
+
+
+def test_part_larger_than_the_sheet_is_a_clear_error():
+    big = [[0, 0], [700, 0], [700, 500], [0, 500]]
+    with pytest.raises(InputError, match="does not fit"):
+        nest_outlines([big], sheet=(600.0, 400.0))
+    assert not fits_sheet(big, sheet=(600.0, 400.0))
+    # a diagonal fit: 620 x 10 fits a 600 x 400 sheet only turned
+    thin = [[0, 0], [620, 0], [620, 10], [0, 10]]
+    assert fits_sheet(thin, sheet=(600.0, 400.0), margin=5.0)
+    nesting = nest_outlines([thin], sheet=(600.0, 400.0), margin=5.0, spacing=3.0)
+    _assert_valid([thin], nesting)
+
+
+def test_long_strip_is_split_at_a_crossing_with_matching_join_labels():
+    strip = wavy_strip(1000.0, 20.0, 8.0, 400.0, sid="h1", pitch=25.0)
+    pieces = split_strips([strip], sheet=(600.0, 400.0), margin=5.0)
+    assert len(pieces) == 2
+    assert {p["piece_of"] for p in pieces} == {"h1"}
+    assert len({p["label"] for p in pieces}) == 2
+    total = sum(Polygon(p["outline2d"]).area for p in pieces)
+    assert total == pytest.approx(Polygon(strip["outline2d"]).area, rel=1e-6)
+    for p in pieces:
+        assert fits_sheet(p["outline2d"], sheet=(600.0, 400.0), margin=5.0)
+        assert Polygon(p["outline2d"]).exterior.is_ccw
+    joins = [[j for j in p["joins"] if isinstance(j, dict)] for p in pieces]
+    assert len(joins[0]) == len(joins[1]) == 1
+    assert joins[0][0]["label"] == joins[1][0]["label"]
+    # the cut goes through a crossing of the strip
+    at = np.array(joins[0][0]["at2d"])
+    dist = min(np.hypot(*(at - c["at2d"])) for c in strip["crossings"])
+    assert dist < 0.01 * 20.0
+    # every crossing is on the piece that holds it (the one at the cut on both)
+    for c in strip["crossings"]:
+        holders = [p for p in pieces if any(d["with"] == c["with"] for d in p["crossings"])]
+        assert 1 <= len(holders) <= 2
+        for p in holders:
+            assert Polygon(p["outline2d"]).buffer(1e-6).contains(Point(c["at2d"]))
+
+
+def test_very_long_strip_is_split_into_as_many_pieces_as_needed():
+    strip = wavy_strip(1900.0, 15.0, 5.0, 500.0, sid="v2", pitch=30.0)
+    pieces = split_strips([strip], sheet=(600.0, 400.0), margin=5.0)
+    # 590 x 390 inside the margin: its diagonal (707 mm) bounds a piece, so 3 pieces at least, and
+    # a greedy cut at crossings every 30 mm must not need more
+    assert len(pieces) == math.ceil(1900.0 / math.hypot(590.0, 390.0))
+    for p in pieces:
+        assert fits_sheet(p["outline2d"], sheet=(600.0, 400.0), margin=5.0)
+    labels = [j["label"] for p in pieces for j in p["joins"] if isinstance(j, dict)]
+    # every join label appears on exactly two pieces
+    assert all(labels.count(lab) == 2 for lab in labels)
+    assert len(set(labels)) == len(pieces) - 1
+
+
+def test_too_long_strip_without_crossings_is_a_clear_error():
+    strip = wavy_strip(900.0, 15.0, 5.0, 500.0, sid="h9", pitch=25.0)
+    strip["crossings"] = []
+    with pytest.raises(InputError, match="h9"):
+        split_strips([strip], sheet=(600.0, 400.0), margin=5.0)
