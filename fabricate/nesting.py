@@ -665,8 +665,11 @@ def _split_one(strip, poly, sheet, margin, rotation_step_deg):
         n_join += 1
         join = {"label": f"{label}.J{n_join}", "at2d": [float(mid[0]), float(mid[1])],
                 "across": [list(map(float, seg.coords[0])), list(map(float, seg.coords[-1]))]}
-        done.append((keep, joins + [join]))
-        pending.append((rest, joins + [join]))
+        # an earlier cut stays with the side whose outline still runs along it
+        def own(part):
+            return [j for j in joins if part.distance(Point(j["at2d"])) < 1e-6]
+        done.append((keep, own(keep) + [join]))
+        pending.append((rest, own(rest) + [join]))
     pieces = []
     letters = "abcdefghijklmnopqrstuvwxyz"
     # order the pieces along the strip: by the position of the first crossing they hold in the list
