@@ -1,0 +1,152 @@
+"""Multi-frequency N-step sinusoidal phase-shifting patterns.
+
+One sequence holds, for each axis (columns, then rows if asked), each frequency level from coarse
+to fine, ``N`` phase-shifted sinusoids:
+
+    L_k(u) = 1/2 + 1/2 cos(Phi(u) - delta_k),   Phi(u) = 2 pi (u + 1/2) / P,   delta_k = 2 pi k / N
+
+with ``u`` the projector column (pixel centres at integers, see :mod:`rig.camera_model`), ``P`` the
+period of the level in projector pixels and ``L`` the *linear* light wanted. The 8-bit value sent to
+the projector is ``round(255 * L^(1 / gamma))``, pre-correcting a projector whose light goes as
+``(value / 255)^gamma``. The coarsest period is at least the projector's width (height), so its phase
+is unique over the whole projector; each finer period is about 8 times shorter, the ratio at which
+temporal unwrapping stays essentially error-free.
+
+Image ``index(axis, level, step)`` is ``(axis * n_levels + level) * N + step``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from geometry.errors import InputError
+
+#: Periods in projector pixels, coarse to fine, for a 1280-pixel-wide projector: ratios 8.5 and 8.
+DEFAULT_COLUMN_PERIODS = (1360.0, 160.0, 20.0)
+DEFAULT_ROW_PERIODS = (1024.0, 128.0, 16.0)
+
+
+def default_periods(length: int, finest: float = 20.0, ratio: float = 8.0) -> tuple:
+    """Periods (coarse to fine) from ``finest`` up by ``ratio`` until one covers ``length`` pixels
+    (with a 5% margin, so the coarse phase never wraps at the projector's edge)."""
+    periods = [float(finest)]
+    while periods[-1] < 1.05 * length:
+        nxt = periods[-1] * ratio
+        if nxt >= 0.9 * length:  # the last level: stretch it to cover the projector with a margin
+            nxt = max(nxt, 1.0625 * length)
+        periods.append(nxt)
+    return tuple(reversed(periods))
+
+
+@dataclass(frozen=True)
+class PhaseShiftSequence:
+    """The layout of a phase-shifting capture.
+
+    Parameters
+    ----------
+    projector_size : (int, int)
+        ``(width, height)`` of the projector.
+    steps : int
+        Phase steps per level, ``N >= 3``.
+    column_periods : tuple of float
+        Periods (projector pixels), coarse to fine, of the column patterns (vertical stripes). The
+        first must be at least the projector width.
+    row_periods : tuple of float, optional
+        The same for rows (horizontal stripes); ``()`` captures columns only.
+    gamma : float
+        Projector gamma the patterns are pre-corrected for (1 = none).
+    """
+
+    projector_size: tuple = (1280, 800)
+    steps: int = 4
+    column_periods: tuple = DEFAULT_COLUMN_PERIODS
+    row_periods: tuple = ()
+    gamma: float = 1.0
+
+    def __post_init__(self):
+        w, h = (int(v) for v in self.projector_size)
+        object.__setattr__(self, "projector_size", (w, h))
+        object.__setattr__(self, "column_periods", tuple(float(p) for p in self.column_periods))
+        object.__setattr__(self, "row_periods", tuple(float(p) for p in self.row_periods))
+        if int(self.steps) != self.steps or self.steps < 3:
+            raise InputError(f"phase shifting needs at least 3 steps, got {self.steps}")
+        if not self.column_periods:
+            raise InputError("the sequence needs at least one column period")
+        for name, periods, length in (("column", self.column_periods, w), ("row", self.row_periods, h)):
+            if not periods:
+                continue
+            if periods[0] < length:
+                raise InputError(f"the coarsest {name} period {periods[0]:g} px is shorter than the projector "
+                                 f"({length} px): the phase would not be unique", hint="add a coarser level")
+            if any(b >= a for a, b in zip(periods, periods[1:])) or periods[-1] < 2:
+                raise InputError(f"{name} periods must decrease from coarse to fine and stay >= 2 px: {periods}")
+        if not self.gamma > 0:
+            raise InputError(f"projector gamma must be positive, got {self.gamma}")
+
+    @property
+    def axes(self) -> tuple:
+        return ("columns", "rows") if self.row_periods else ("columns",)
+
+    def periods(self, axis: str) -> tuple:
+        return self.column_periods if axis == "columns" else self.row_periods
+
+    @property
+    def count(self) -> int:
+        """Number of images in the sequence."""
+        return self.steps * (len(self.column_periods) + len(self.row_periods))
+
+    def index(self, axis: str, level: int, step: int) -> int:
+        base = 0 if axis == "columns" else self.steps * len(self.column_periods)
+        return base + level * self.steps + step
+
+    @property
+    def shifts(self) -> np.ndarray:
+        """Phase shifts ``delta_k = 2 pi k / N``, ``(N,)``."""
+        return 2 * np.pi * np.arange(self.steps) / self.steps
+
+    def describe(self) -> str:
+        parts = [f"{len(self.periods(a))} levels x {self.steps} steps ({a})" for a in self.axes]
+        return " + ".join(parts)
+
+    def to_json(self) -> dict:
+        return {"projector_size": list(self.projector_size), "steps": self.steps,
+                "column_periods": list(self.column_periods), "row_periods": list(self.row_periods),
+                "gamma": self.gamma}
+
+    @classmethod
+    def from_json(cls, data: dict) -> "PhaseShiftSequence":
+        return cls(tuple(data["projector_size"]), int(data["steps"]), tuple(data["column_periods"]),
+                   tuple(data.get("row_periods", ())), float(data.get("gamma", 1.0)))
+
+
+def phase_of(coords: np.ndarray, period: float) -> np.ndarray:
+    """Absolute phase ``2 pi (u + 1/2) / P`` of projector coordinates ``u`` (any shape)."""
+    return 2 * np.pi * (np.asarray(coords, dtype=float) + 0.5) / period
+
+
+def coords_of(phase: np.ndarray, period: float) -> np.ndarray:
+    """Inverse of :func:`phase_of`."""
+    return np.asarray(phase) * (period / (2 * np.pi)) - 0.5
+
+
+def phase_patterns(sequence: PhaseShiftSequence) -> np.ndarray:
+    """Render the sequence for the projector.
+
+    Returns
+    -------
+    patterns : (sequence.count, height, width) uint8
+    """
+    w, h = sequence.projector_size
+    out = np.empty((sequence.count, h, w), dtype=np.uint8)
+    inv_gamma = 1.0 / sequence.gamma
+    for axis in sequence.axes:
+        length = w if axis == "columns" else h
+        coords = np.arange(length, dtype=float)
+        for level, period in enumerate(sequence.periods(axis)):
+            phi = phase_of(coords, period)
+            for step, delta in enumerate(sequence.shifts):
+                linear = 0.5 + 0.5 * np.cos(phi - delta)
+                line = np.round(255.0 * np.clip(linear, 0, 1) ** inv_gamma).astype(np.uint8)
+                out[sequence.index(axis, level, step)] = line[None, :] if axis == "columns" else line[:, None]
+    return out

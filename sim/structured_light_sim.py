@@ -1,0 +1,290 @@
+"""A ray-traced projector and camera looking at a mesh on a turntable.
+
+Physics, per camera pixel (pixel centres, OpenCV convention, lens distortion on both devices):
+
+1. the camera ray of the pixel hits the object (Open3D ray casting, refined in float64,
+   :mod:`geometry.raycast`); the hit is the ground truth;
+2. a shadow ray from the hit towards the projector's centre decides whether it is lit;
+3. the hit is projected into the projector (with its distortion) and the pattern is sampled there,
+   bilinearly, from the pattern after the projector's gamma ``(value / 255)^gamma`` and its defocus
+   (a Gaussian blur in projector pixels);
+4. Lambertian shading: irradiance ``pattern * cos(theta_p) * (r_ref / r_p)^2`` plus uniform ambient,
+   times the albedo (a texture evaluated on the object's surface);
+5. the sensor: ``signal_electrons`` at albedo 1, full white, head-on at the reference distance, times
+   the relative exposure; shot noise (Gaussian with variance equal to the signal), read noise,
+   conversion to 8- or 12-bit values, rounding and saturation.
+
+The geometry of a turntable angle (steps 1 and 2) is computed once and cached, so capturing a
+sequence costs one texture lookup and one noise draw per image. Not modelled: camera defocus and pixel
+area integration (each pixel sees the point at its centre), depth-dependent projector defocus,
+interreflections, specular reflection.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from geometry.errors import InputError
+from geometry.raycast import RayScene
+from rig.camera_model import RigGeometry
+
+
+@dataclass(frozen=True)
+class SimOptics:
+    """Radiometry and sensor of the simulated rig.
+
+    Attributes
+    ----------
+    projector_gamma : float
+        The projector's true gamma.
+    projector_blur_px : float
+        Gaussian defocus of the projector, standard deviation in projector pixels (0 = sharp).
+    ambient : float
+        Uniform ambient irradiance, as a fraction of the projector's full white head-on.
+    signal_electrons : float
+        Electrons for albedo 1 under full white, head-on, at ``reference_distance``, exposure 1.
+    full_well : float
+        Electrons at the top of the output range (saturation).
+    read_noise_e : float
+        Read noise, electrons RMS.
+    bits : int
+        Output bit depth: 8 gives uint8 images, 10 to 16 give uint16.
+    reference_distance : float
+        Distance (mm) from the projector at which ``signal_electrons`` holds.
+    """
+
+    projector_gamma: float = 2.2
+    projector_blur_px: float = 0.8
+    ambient: float = 0.04
+    signal_electrons: float = 9000.0
+    full_well: float = 10000.0
+    read_noise_e: float = 12.0
+    bits: int = 8
+    reference_distance: float = 440.0
+
+    @property
+    def max_value(self) -> int:
+        return (1 << self.bits) - 1
+
+    @property
+    def gain(self) -> float:
+        """Output units per electron."""
+        return self.max_value / self.full_well
+
+    def noise_sigma(self, mean_value):
+        """Theoretical noise (output units, without quantisation) at a mean output value."""
+        e = np.asarray(mean_value, float) / self.gain
+        return self.gain * np.sqrt(np.maximum(e, 0) + self.read_noise_e ** 2)
+
+
+def default_albedo(points_obj: np.ndarray) -> np.ndarray:
+    """A smooth matte texture between about 0.45 and 0.85 on the object's surface."""
+    x, y, z = points_obj[:, 0], points_obj[:, 1], points_obj[:, 2]
+    return 0.65 + 0.12 * np.sin(x / 11.0) * np.sin(y / 13.0) + 0.08 * np.sin(z / 9.0 + 0.3 * x / 11.0)
+
+
+@dataclass(frozen=True, eq=False)
+class ViewTruth:
+    """Ground truth of one turntable angle (maps ``(h, w)`` over the camera image).
+
+    Attributes
+    ----------
+    hit : bool
+        The pixel's ray hits the object.
+    lit : bool
+        The hit is lit by the projector (not shadowed, facing it, inside its image).
+    points_cam : (h, w, 3) float64
+        Hit points in the camera frame (NaN where no hit).
+    points_obj : (h, w, 3) float64
+        The same in the object's frame (the mesh's coordinates).
+    depth : float64
+        Z of the hit in the camera frame, mm (inf where no hit).
+    normals_cam : (h, w, 3) float64
+        Shading normals (interpolated vertex normals) facing the camera.
+    proj_uv : (h, w, 2) float64
+        Where the hit projects in the projector, pixels.
+    albedo, shading : float64
+        Albedo and the projector's geometric factor ``cos(theta_p) (r_ref / r_p)^2`` (0 where unlit).
+    """
+
+    angle: float
+    hit: np.ndarray
+    lit: np.ndarray
+    points_cam: np.ndarray
+    points_obj: np.ndarray
+    depth: np.ndarray
+    normals_cam: np.ndarray
+    proj_uv: np.ndarray
+    albedo: np.ndarray
+    shading: np.ndarray
+
+
+def _vertex_normals(V, F):
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])  # area-weighted
+    vn = np.zeros_like(V)
+    for k in range(3):
+        np.add.at(vn, F[:, k], fn)
+    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+
+
+class StructuredLightSim:
+    """Renders what the camera sees of a mesh on the turntable under any projected image.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+        The object in its own frame, millimetres.
+    F : (m, 3) int
+    rig : RigGeometry
+    optics : SimOptics
+    albedo : float or callable
+        Constant albedo, or a function of object-frame points ``(k, 3) -> (k,)``.
+    turntable_from_object : (4, 4) float, optional
+        Placement of the object on the turntable (identity: the mesh's coordinates are the turntable
+        frame).
+    """
+
+    def __init__(self, V, F, rig: RigGeometry, optics: SimOptics = SimOptics(), albedo=default_albedo,
+                 turntable_from_object=None):
+        self.V = np.asarray(V, float)
+        self.F = np.asarray(F, np.int64)
+        self.rig = rig
+        self.optics = optics
+        self.albedo = albedo
+        self.T_tt_obj = np.eye(4) if turntable_from_object is None else np.asarray(turntable_from_object, float)
+        self._scene = RayScene(self.V, self.F)  # object frame: rays are moved, not the mesh
+        self._vn = _vertex_normals(self.V, self.F)
+        self._cache: dict = {}
+
+    # -- geometry ---------------------------------------------------------------------------------
+    def cam_from_object(self, angle: float):
+        """``(R, t)`` with ``X_cam = R @ X_obj + t`` at turntable ``angle`` (radians)."""
+        R_ct, t_ct = self.rig.cam_from_turntable(angle)
+        R = R_ct @ self.T_tt_obj[:3, :3]
+        t = R_ct @ self.T_tt_obj[:3, 3] + t_ct
+        return R, t
+
+    def truth(self, angle: float) -> ViewTruth:
+        """Ground truth at a turntable angle (cached: the last few angles are kept)."""
+        key = round(float(angle), 12)
+        if key in self._cache:
+            return self._cache[key]
+        cam, proj = self.rig.camera, self.rig.projector
+        w, h = cam.size
+        R, t = self.cam_from_object(angle)
+        # Rays in the object frame: origin = camera centre, directions rotated.
+        o_obj = -R.T @ t
+        d_cam = cam.pixel_rays.reshape(-1, 3)
+        d_obj = d_cam @ R  # R^T d for each row
+        s, fid, bary = self._scene.cast(o_obj[None, :], d_obj)
+        hit = fid >= 0
+        n_pix = w * h
+        P_obj = np.full((n_pix, 3), np.nan)
+        P_obj[hit] = o_obj + s[hit, None] * d_obj[hit]
+        P_cam = np.full((n_pix, 3), np.nan)
+        P_cam[hit] = P_obj[hit] @ R.T + t
+        # Shading normals in the object frame, turned to face the camera.
+        Fh = self.F[fid[hit]]
+        b1, b2 = bary[hit, 0:1], bary[hit, 1:2]
+        n_obj = (1 - b1 - b2) * self._vn[Fh[:, 0]] + b1 * self._vn[Fh[:, 1]] + b2 * self._vn[Fh[:, 2]]
+        n_obj /= np.linalg.norm(n_obj, axis=1, keepdims=True)
+        flip = np.einsum("ij,ij->i", n_obj, d_obj[hit]) > 0
+        n_obj[flip] *= -1
+        N_cam = np.full((n_pix, 3), np.nan)
+        N_cam[hit] = n_obj @ R.T
+        # Projector: where each hit lands, whether it faces the projector, shadow rays.
+        C_p_obj = R.T @ (self.rig.projector_center_cam - t)
+        to_p = C_p_obj - P_obj[hit]
+        r_p = np.linalg.norm(to_p, axis=1)
+        l_dir = to_p / r_p[:, None]
+        cos_p = np.einsum("ij,ij->i", n_obj, l_dir)
+        uv = np.full((n_pix, 2), np.nan)
+        uv[hit] = proj.project(self.rig.cam_to_proj(P_cam[hit]))
+        pw, ph = proj.size
+        inside = (uv[hit, 0] >= -0.5) & (uv[hit, 0] <= pw - 0.5) & (uv[hit, 1] >= -0.5) & (uv[hit, 1] <= ph - 0.5)
+        lit_h = (cos_p > 1e-3) & inside
+        cand = np.flatnonzero(lit_h)
+        if cand.size:
+            eps = 1e-3
+            origins = P_obj[hit][cand] + eps * l_dir[cand]
+            blocked = self._scene.occluded(origins, l_dir[cand], r_p[cand] - 2 * eps)
+            lit_h[cand[blocked]] = False
+        lit = np.zeros(n_pix, bool)
+        lit[hit] = lit_h
+        shading = np.zeros(n_pix)
+        shading[hit] = np.where(lit_h, cos_p * (self.optics.reference_distance / r_p) ** 2, 0.0)
+        alb = np.zeros(n_pix)
+        if callable(self.albedo):
+            alb[hit] = np.clip(self.albedo(P_obj[hit]), 0, 1)
+        else:
+            alb[hit] = float(self.albedo)
+        depth = np.where(hit, P_cam[:, 2], np.inf)
+        view = ViewTruth(angle=float(angle), hit=hit.reshape(h, w), lit=lit.reshape(h, w),
+                         points_cam=P_cam.reshape(h, w, 3), points_obj=P_obj.reshape(h, w, 3),
+                         depth=depth.reshape(h, w), normals_cam=N_cam.reshape(h, w, 3),
+                         proj_uv=uv.reshape(h, w, 2), albedo=alb.reshape(h, w), shading=shading.reshape(h, w))
+        if len(self._cache) >= 4:
+            self._cache.pop(next(iter(self._cache)))
+        self._cache[key] = view
+        return view
+
+    # -- radiometry -------------------------------------------------------------------------------
+    def projector_light(self, pattern: np.ndarray) -> np.ndarray:
+        """Linear light of a projector image after gamma and defocus, ``(ph, pw)`` float32 in [0, 1]."""
+        pw, ph = self.rig.projector.size
+        pattern = np.asarray(pattern)
+        if pattern.ndim == 3:
+            pattern = pattern.mean(axis=2)
+        if pattern.shape != (ph, pw):
+            raise InputError(f"projector image is {pattern.shape[::-1]} (w, h), the projector is {pw}x{ph}")
+        scale = 255.0 if pattern.dtype == np.uint8 else 1.0
+        light = (np.clip(pattern.astype(np.float32) / np.float32(scale), 0, 1)) ** np.float32(self.optics.projector_gamma)
+        if self.optics.projector_blur_px > 0:
+            import cv2
+            light = cv2.GaussianBlur(light, (0, 0), self.optics.projector_blur_px, borderType=cv2.BORDER_REPLICATE)
+        return light
+
+    def _sample(self, light: np.ndarray, uv: np.ndarray) -> np.ndarray:
+        """Bilinear samples of ``light`` at ``uv`` (n, 2), clamped at the border."""
+        ph, pw = light.shape
+        u = np.clip(uv[:, 0], 0, pw - 1)
+        v = np.clip(uv[:, 1], 0, ph - 1)
+        u0 = np.minimum(np.floor(u).astype(np.int64), pw - 2)
+        v0 = np.minimum(np.floor(v).astype(np.int64), ph - 2)
+        fu = (u - u0).astype(np.float32)
+        fv = (v - v0).astype(np.float32)
+        flat = light.ravel()
+        i00 = v0 * pw + u0
+        top = flat[i00] * (1 - fu) + flat[i00 + 1] * fu
+        bot = flat[i00 + pw] * (1 - fu) + flat[i00 + pw + 1] * fu
+        return top * (1 - fv) + bot * fv
+
+    def expected(self, pattern: np.ndarray, angle: float, *, exposure: float = 1.0) -> np.ndarray:
+        """Noise-free camera image (output units, float32, not clipped) for a projector image."""
+        view = self.truth(angle)
+        h, w = view.hit.shape
+        idx = np.flatnonzero(view.lit.ravel())
+        irr = np.zeros(h * w, np.float32)
+        if idx.size:
+            irr[idx] = self._sample(self.projector_light(pattern), view.proj_uv.reshape(-1, 2)[idx]) * \
+                view.shading.ravel()[idx].astype(np.float32)
+        hitf = view.hit.ravel()
+        irr[hitf] += np.float32(self.optics.ambient)
+        e = irr * view.albedo.ravel().astype(np.float32) * np.float32(self.optics.signal_electrons * exposure)
+        return (e * np.float32(self.optics.gain)).reshape(h, w)
+
+    def render(self, pattern: np.ndarray, angle: float, *, exposure: float = 1.0, rng=None) -> np.ndarray:
+        """What the camera captures: ``(h, w)`` uint8 (8 bits) or uint16, with noise and saturation."""
+        rng = np.random.default_rng() if rng is None else rng
+        o = self.optics
+        mean_e = self.expected(pattern, angle, exposure=exposure) / np.float32(o.gain)
+        sigma = np.sqrt(np.maximum(mean_e, 0) + np.float32(o.read_noise_e ** 2))
+        e = mean_e + sigma * rng.standard_normal(mean_e.shape, dtype=np.float32)
+        value = np.clip(np.rint(e * np.float32(o.gain)), 0, o.max_value)
+        return value.astype(np.uint8 if o.bits <= 8 else np.uint16)
+
+    def render_sequence(self, patterns, angle: float, *, exposure: float = 1.0, rng=None) -> np.ndarray:
+        """Render every projector image of ``patterns`` (k, ph, pw): ``(k, h, w)``."""
+        rng = np.random.default_rng() if rng is None else rng
+        return np.stack([self.render(p, angle, exposure=exposure, rng=rng) for p in patterns])

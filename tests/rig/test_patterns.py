@@ -1,0 +1,56 @@
+"""Pattern layout and values against the formulas in rig.patterns."""
+import numpy as np
+import pytest
+
+from geometry.errors import InputError
+from rig.patterns import (DEFAULT_COLUMN_PERIODS, PhaseShiftSequence, coords_of, default_periods, phase_of,
+                          phase_patterns)
+
+
+def test_layout_and_values():
+    seq = PhaseShiftSequence((64, 40), steps=4, column_periods=(70, 9, 3), row_periods=(48, 6))
+    pats = phase_patterns(seq)
+    assert pats.shape == (seq.count, 40, 64) == (20, 40, 64) and pats.dtype == np.uint8
+    assert seq.index("rows", 1, 3) == 19 and seq.index("columns", 2, 0) == 8
+    u = np.arange(64)
+    for level, period in enumerate(seq.column_periods):
+        for k in range(4):
+            img = pats[seq.index("columns", level, k)]
+            assert np.all(img == img[0])  # vertical stripes
+            want = np.round(255 * (0.5 + 0.5 * np.cos(2 * np.pi * (u + 0.5) / period - k * np.pi / 2)))
+            assert np.array_equal(img[0], want)
+    img = pats[seq.index("rows", 0, 1)]
+    assert np.all(img == img[:, :1])  # horizontal stripes
+
+
+def test_gamma_precorrection_gives_linear_light():
+    seq = PhaseShiftSequence((200, 10), steps=3, column_periods=(210, 25), gamma=2.2)
+    pats = phase_patterns(seq)
+    light = (pats[3, 0] / 255.0) ** 2.2
+    want = 0.5 + 0.5 * np.cos(phase_of(np.arange(200), 25))
+    assert np.max(np.abs(light - want)) < 0.02  # 8-bit steps are coarse where the light is dim
+
+
+def test_phase_coordinate_roundtrip_and_default_periods():
+    u = np.linspace(-0.5, 1279.5, 101)
+    assert np.allclose(coords_of(phase_of(u, 20.0), 20.0), u)
+    assert default_periods(1280) == (1360.0, 160.0, 20.0) == DEFAULT_COLUMN_PERIODS
+    p = default_periods(800, finest=16)
+    assert p[0] >= 800 and p[-1] == 16 and all(a / b <= 8.0 + 1e-9 for a, b in zip(p, p[1:]))
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"steps": 2}, "at least 3 steps"),
+    ({"column_periods": (1000, 100)}, "shorter than the projector"),
+    ({"column_periods": (1400, 160, 160)}, "decrease"),
+    ({"row_periods": (500, 60)}, "shorter than the projector"),
+    ({"gamma": 0}, "gamma"),
+])
+def test_bad_sequences(kwargs, match):
+    with pytest.raises(InputError, match=match):
+        PhaseShiftSequence((1280, 800), **kwargs)
+
+
+def test_json_roundtrip():
+    seq = PhaseShiftSequence((1280, 800), steps=5, row_periods=(1024, 128, 16), gamma=2.0)
+    assert PhaseShiftSequence.from_json(seq.to_json()) == seq

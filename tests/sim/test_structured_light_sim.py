@@ -1,0 +1,153 @@
+"""The simulator against independent truths, and the scanner's accuracy against the simulator's truth."""
+import numpy as np
+import pytest
+
+from rig.camera_model import default_rig
+from rig.graycode import decode_graycode, graycode_patterns
+from rig.patterns import PhaseShiftSequence, phase_patterns
+from rig.phase_decode import decode_phase
+from rig.triangulate import triangulate
+from sim.samples import SAMPLE_NAMES, sample_object
+from sim.structured_light_sim import SimOptics, StructuredLightSim
+
+SMALL = 0.5  # camera at 640 x 512: the per-pixel physics is the same, four times fewer pixels
+
+
+@pytest.fixture(scope="module")
+def ring_sim():
+    rig = default_rig().scaled(SMALL)
+    V, F = sample_object("ring")
+    return StructuredLightSim(V, F, rig, SimOptics())
+
+
+@pytest.mark.parametrize("name", SAMPLE_NAMES)
+def test_sample_objects_are_closed_outward_and_about_150mm(name):
+    V, F = sample_object(name)
+    edges = np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    assert np.all(counts == 2)  # closed 2-manifold (every edge has two faces)
+    A, B, C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    signed_volume = np.einsum("ij,ij->i", A, np.cross(B, C)).sum() / 6
+    assert signed_volume > 0  # counter-clockwise seen from outside
+    extent = V.max(0) - V.min(0)
+    assert 100 <= extent.max() <= 160
+    chi = len(V) - len(counts) + len(F)
+    assert chi == (0 if name == "ring" else 2)
+
+
+def test_truth_points_lie_on_the_mesh_and_project_to_their_pixel_centres(ring_sim):
+    view = ring_sim.truth(0.4)
+    cam = ring_sim.rig.camera
+    rows, cols = np.nonzero(view.hit)
+    P = view.points_cam[rows, cols]
+    px = cam.project(P)
+    assert np.max(np.abs(px - np.stack([cols, rows], 1))) < 1e-6  # OpenCV pixel-centre convention
+    # on the mesh: distance to the surface (Open3D, independent of the float64 refinement)
+    import open3d as o3d
+    R, t = ring_sim.cam_from_object(0.4)
+    P_obj = (P - t) @ R
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(ring_sim.V.astype(np.float32)), o3d.core.Tensor(ring_sim.F.astype(np.uint32)))
+    d = scene.compute_distance(o3d.core.Tensor(P_obj.astype(np.float32))).numpy()
+    assert np.max(d) < 1e-3
+    assert np.allclose(P_obj, view.points_obj[rows, cols])
+    # projector coordinates agree with projecting the truth into the projector
+    uv = ring_sim.rig.projector.project(ring_sim.rig.cam_to_proj(P))
+    assert np.allclose(uv, view.proj_uv[rows, cols])
+    assert 0.05 < view.hit.mean() < 0.6 and view.lit.sum() < view.hit.sum()  # some self-shadow
+
+
+def test_radiometry_white_black_and_shadow(ring_sim):
+    o = ring_sim.optics
+    pw, ph = ring_sim.rig.projector.size
+    view = ring_sim.truth(0.0)
+    white = ring_sim.expected(np.full((ph, pw), 255, np.uint8), 0.0)
+    black = ring_sim.expected(np.zeros((ph, pw), np.uint8), 0.0)
+    k = o.signal_electrons * o.gain
+    lit, shadow = view.lit, view.hit & ~view.lit
+    assert np.allclose(white[lit], k * view.albedo[lit] * (view.shading[lit] + o.ambient), rtol=1e-4)
+    assert np.allclose(black[view.hit], k * view.albedo[view.hit] * o.ambient, rtol=1e-4)
+    assert np.allclose(white[shadow], black[shadow])  # shadowed pixels see only the ambient light
+    assert np.all(white[~view.hit] == 0)
+    # gamma: half the 8-bit level gives (128/255)^gamma of the light
+    half = ring_sim.expected(np.full((ph, pw), 128, np.uint8), 0.0)
+    ratio = (half[lit] - black[lit]) / (white[lit] - black[lit])
+    assert np.allclose(ratio, (128 / 255) ** o.projector_gamma, rtol=1e-3)
+
+
+def test_sensor_noise_quantisation_and_saturation():
+    rig = default_rig().scaled(0.15)
+    V, F = sample_object("dome")
+    for bits in (8, 12):
+        o = SimOptics(bits=bits)
+        sim = StructuredLightSim(V, F, rig, o, albedo=0.7)
+        pw, ph = rig.projector.size
+        grey = np.full((ph, pw), 200, np.uint8)
+        rng = np.random.default_rng(4)
+        shots = np.stack([sim.render(grey, 0.0, rng=rng) for _ in range(60)]).astype(float)
+        assert shots.dtype == float and sim.render(grey, 0.0, rng=rng).dtype == (np.uint8 if bits == 8 else np.uint16)
+        mean = sim.expected(grey, 0.0)
+        px = sim.truth(0.0).lit & (mean > 20)
+        var = shots[:, px].var(axis=0, ddof=1)
+        theory = o.noise_sigma(mean[px]) ** 2 + 1 / 12
+        assert abs(var.mean() / theory.mean() - 1) < 0.1
+        hot = sim.render(grey, 0.0, exposure=5.0, rng=rng)
+        assert hot.max() == o.max_value and hot[px].mean() > 0.9 * o.max_value
+
+
+def _theoretical_phase_noise(sim, seq, angle, valid):
+    """sqrt(2/N) sigma / B per pixel from the simulator's noise model and noise-free images."""
+    pats = phase_patterns(seq)
+    N = seq.steps
+    fine = [seq.index("columns", len(seq.column_periods) - 1, k) for k in range(N)]
+    clean = np.stack([sim.expected(pats[i], angle) for i in fine])
+    S = sum(clean[k] * np.sin(d) for k, d in enumerate(seq.shifts))
+    C = sum(clean[k] * np.cos(d) for k, d in enumerate(seq.shifts))
+    B = 2 / N * np.hypot(S, C)
+    sigma2 = sim.optics.noise_sigma(clean.mean(0)) ** 2 + 1 / 12  # shot + read + quantisation
+    return np.sqrt(np.mean((2 / N) * sigma2[valid] / B[valid] ** 2))
+
+
+def test_scan_accuracy_against_ground_truth(ring_sim):
+    """Matte object, default rig and noise: RMS point error <= 0.05 mm, unwrap failures <= 1e-5 of
+    valid pixels, estimated phase noise within 20% of sqrt(2/N) sigma / B (and so is the real one)."""
+    sim = ring_sim
+    seq = PhaseShiftSequence(sim.rig.projector.size, gamma=sim.optics.projector_gamma)
+    rng = np.random.default_rng(7)
+    angle = 1.1
+    images = sim.render_sequence(phase_patterns(seq), angle, rng=rng)
+    maps = decode_phase(images, seq)
+    view = sim.truth(angle)
+    v = maps.valid
+    assert v.sum() > 0.85 * view.lit.sum()
+    col_err = maps.column[v] - view.proj_uv[..., 0][v]
+    failures = int(np.sum(np.abs(col_err) > seq.column_periods[-1] / 2))
+    assert failures <= 1e-5 * v.sum()
+    theory = _theoretical_phase_noise(sim, seq, angle, v)
+    assert abs(maps.phase_noise / theory - 1) < 0.2
+    measured = np.sqrt(np.mean(col_err ** 2)) * 2 * np.pi / seq.column_periods[-1]
+    assert abs(measured / theory - 1) < 0.2
+    cloud, P = triangulate(maps, sim.rig, return_map=True)
+    good = np.isfinite(P[..., 2])
+    assert good.sum() > 0.95 * v.sum()
+    err = np.linalg.norm(P[good] - view.points_cam[good], axis=1)
+    assert np.sqrt(np.mean(err ** 2)) <= 0.05
+    # normals face the camera and agree with the truth's shading normals
+    n_true = view.normals_cam[cloud.pixels[:, 0], cloud.pixels[:, 1]]
+    assert np.median(np.einsum("ij,ij->i", cloud.normals, n_true)) > 0.99
+
+
+def test_graycode_and_phase_decoders_agree_on_the_projector_column(ring_sim):
+    sim = ring_sim
+    rng = np.random.default_rng(11)
+    seq = PhaseShiftSequence(sim.rig.projector.size, gamma=sim.optics.projector_gamma)
+    maps = decode_phase(sim.render_sequence(phase_patterns(seq), 0.0, rng=rng), seq)
+    gray = decode_graycode(sim.render_sequence(graycode_patterns(sim.rig.projector.size), 0.0, rng=rng),
+                           sim.rig.projector.size)
+    both = maps.valid & gray.valid
+    assert both.sum() > 0.6 * maps.valid.sum()
+    diff = maps.column[both] - gray.column[both]
+    # Gray code names the whole projector column (pixel centre at an integer); the phase decoder
+    # gives the sub-pixel position inside it: within one column everywhere, within half mostly.
+    assert np.max(np.abs(diff)) <= 1.0
+    assert np.mean(np.abs(diff) <= 0.5) > 0.95
