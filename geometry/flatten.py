@@ -1,0 +1,198 @@
+"""Isometric unfolding of a quad chain into the plane.
+
+A strip is a chain of quads ``Q[0], Q[1], ...`` whose corners are ordered ``p0, p1, p2, p3``:
+``p0 -> p1`` along one long side of the strip, ``p3 -> p2`` along the other, ``p0 p3`` the rung the
+quad shares with the previous quad (its ``p1 p2``). Each quad is folded along its shorter diagonal
+into two triangles, and the triangles are laid in the plane with their exact 3D edge lengths, quad
+after quad, each attached to the previous one at the shared rung. So the four sides and the fold
+diagonal of every quad keep their lengths exactly; the other diagonal changes by as much as the
+quad is not planar (that is the flatten error reported).
+
+2D points are complex numbers inside this module. The strip comes out counter-clockwise
+(``p0, p1, p2, p3`` turn left) with its first rung on the y axis and the strip running toward +x.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .quad_chains import fold_diagonal
+
+__all__ = ["flatten_chain", "flatten_quads_local", "flatten_error", "strip_outline", "split_overlapping"]
+
+
+def _place_right(A, B, a, b):
+    """The point ``C`` right of the directed line ``A -> B`` with ``|AC| = a`` and ``|BC| = b``."""
+    d = np.abs(B - A)
+    dd = np.maximum(d, 1e-300)
+    x = (a * a - b * b + d * d) / (2 * dd)
+    h = np.sqrt(np.maximum(a * a - x * x, 0.0))
+    u = (B - A) / dd
+    return A + u * x - 1j * u * h
+
+
+def flatten_quads_local(Q, diag02=None):
+    """Lay each quad in the plane on its own, first rung on the y axis.
+
+    Parameters
+    ----------
+    Q : (n, 4, 3) float
+    diag02 : (n,) bool, optional
+        The fold diagonal (default: the shorter one, :func:`geometry.quad_chains.fold_diagonal`).
+
+    Returns
+    -------
+    Z : (n, 4) complex
+        ``Z[:, 0] = 0`` and ``Z[:, 3] = i |p3 - p0|``; the other two corners to the right (+x).
+    """
+    Q = np.asarray(Q, float)
+    if diag02 is None:
+        diag02 = fold_diagonal(Q)
+
+    def L(i, j):
+        return np.linalg.norm(Q[:, i] - Q[:, j], axis=1)
+
+    n = len(Q)
+    Z = np.zeros((n, 4), complex)
+    Z[:, 3] = 1j * L(0, 3)
+    # Fold 0-2: triangles (p0, p2, p3) then (p0, p1, p2).
+    z2 = _place_right(Z[:, 0], Z[:, 3], L(0, 2), L(3, 2))
+    z1 = _place_right(Z[:, 0], z2, L(0, 1), L(2, 1))
+    # Fold 1-3: triangles (p0, p1, p3) then (p1, p2, p3).
+    w1 = _place_right(Z[:, 0], Z[:, 3], L(0, 1), L(3, 1))
+    w2 = _place_right(w1, Z[:, 3], L(1, 2), L(3, 2))
+    Z[:, 1] = np.where(diag02, z1, w1)
+    Z[:, 2] = np.where(diag02, z2, w2)
+    return Z
+
+
+def flatten_chain(Q, diag02=None):
+    """Unfold a quad chain (one strip) into the plane.
+
+    Parameters
+    ----------
+    Q : (n, 4, 3) float
+        The strip's quads in order along it (see the module docstring for the corner order).
+    diag02 : (n,) bool, optional
+
+    Returns
+    -------
+    Q2 : (n, 4, 2) float
+        The flattened quads, corners in the same order; consecutive quads share their rung exactly.
+    """
+    Z = flatten_quads_local(Q, diag02)
+    # Quad q+1's first rung (0, i w) goes onto quad q's last rung (Z1, Z2): z -> a z + b.
+    end = Z[:, 2] - Z[:, 1]
+    r = end / np.maximum(np.abs(end), 1e-300) / 1j
+    r = np.where(np.abs(end) > 0, r, 1.0)
+    a = np.concatenate([[1.0 + 0j], np.cumprod(r[:-1])])
+    a = a / np.abs(a)
+    b = np.concatenate([[0j], np.cumsum(a[:-1] * Z[:-1, 1])])
+    W = a[:, None] * Z + b[:, None]
+    return np.stack([W.real, W.imag], axis=-1)
+
+
+def flatten_error(Q3, Q2):
+    """Relative length errors of the flattening.
+
+    Returns
+    -------
+    sides : (n,) float
+        Largest relative error of the four sides of each quad.
+    all6 : (n,) float
+        Largest relative error over the four sides and both diagonals (the unfolded diagonal
+        carries the quad's nonplanarity).
+    """
+    pairs = [(0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)]
+    errs = []
+    for i, j in pairs:
+        l3 = np.linalg.norm(Q3[:, i] - Q3[:, j], axis=1)
+        l2 = np.linalg.norm(Q2[:, i] - Q2[:, j], axis=1)
+        errs.append(np.abs(l2 - l3) / np.maximum(l3, 1e-300))
+    errs = np.stack(errs, axis=1)
+    return errs[:, :4].max(axis=1), errs.max(axis=1)
+
+
+def strip_outline(Q2):
+    """The outline of a flattened strip: one counter-clockwise polygon, no repeated first point.
+
+    Parameters
+    ----------
+    Q2 : (n, 4, 2) float
+
+    Returns
+    -------
+    outline : (k, 2) float
+        Side ``p0 -> p1`` of every quad, then side ``p2 -> p3`` back (consecutive duplicate points,
+        e.g. where a strip narrows to a point at a corner, removed).
+    """
+    a = np.concatenate([Q2[:1, 0], Q2[:, 1]])
+    b = np.concatenate([Q2[:1, 3], Q2[:, 2]])[::-1]
+    pts = np.concatenate([a, b])
+    scale = max(float(np.ptp(pts, axis=0).max()), 1e-300)
+    keep = np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1) > 1e-12 * scale
+    pts = pts[keep] if keep.any() else pts[:1]
+    x, y = pts[:, 0], pts[:, 1]
+    if np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) < 0:  # only for pathological folds
+        pts = pts[::-1]
+    return pts
+
+
+def _is_simple(Q2, clearance=0.0):
+    from shapely.geometry import Polygon
+    out = strip_outline(Q2)
+    if len(out) < 3:
+        return False
+    poly = Polygon(out)
+    if not poly.is_valid:
+        return False
+    if clearance > 0:
+        # Parts of the outline closer than the clearance would merge under the cut (kerf): a strip
+        # whose ends nearly meet encloses a hole once grown by half the clearance.
+        grown = poly.buffer(0.5 * clearance, join_style="mitre")
+        if getattr(grown, "geom_type", "") != "Polygon" or len(grown.interiors) > 0:
+            return False
+    return True
+
+
+def split_overlapping(Q2, clearance: float = 0.0, allowed=None):
+    """Where a flattened strip would lie on (or within ``clearance`` of) itself, split it into pieces.
+
+    Parameters
+    ----------
+    Q2 : (n, 4, 2) float
+    clearance : float
+        Parts of the outline closer than this count as touching (e.g. a flat ring cut open, whose
+        two ends meet again in the plane).
+    allowed : (k,) int, optional
+        Quad indices where a piece may start (e.g. the first quads of crossing cells, so no
+        crossing is cut through); default: any.
+
+    Returns
+    -------
+    cuts : list of int
+        Quad indices where a new piece starts (empty: the strip is one simple polygon). Each piece
+        is the longest prefix of the rest whose outline is a simple polygon (binary search: once two
+        quads overlap, every longer piece holding both overlaps too).
+    """
+    n = len(Q2)
+    ends = np.unique(np.append(np.arange(1, n + 1) if allowed is None else np.asarray(allowed, np.int64), n))
+    ends = ends[(ends > 0) & (ends <= n)]
+    cuts = []
+    start = 0
+    while start < n:
+        if _is_simple(Q2[start:], clearance):
+            break
+        cand = ends[ends > start]
+        # cand[lo] ends a piece taken as simple (the shortest allowed), cand[hi] one that is not.
+        lo, hi = 0, len(cand) - 1
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            if _is_simple(Q2[start:cand[mid]], clearance):
+                lo = mid
+            else:
+                hi = mid
+        if cand[lo] >= n:
+            break
+        cuts.append(int(cand[lo]))
+        start = int(cand[lo])
+    return cuts

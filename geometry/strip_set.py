@@ -1,0 +1,403 @@
+"""From a conformal map to two woven families of flattened strips: the whole strips pipeline.
+
+``build_strips`` chains the steps: strip frame and cut-line levels (:mod:`geometry.strips`), the
+crossings and the shared quads (:mod:`geometry.quad_chains`), unfolding (:mod:`geometry.flatten`),
+over/under and crossing marks (:mod:`geometry.weave`), and the measurements the report gives.
+Lengths are in the units of ``cmap.V`` (millimetres once the stage has scaled the model).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import flatten as fl
+from . import quad_chains as qc
+from . import strips as sp
+from .conformal_result import ConformalMap
+from .errors import InputError
+from .weave import crossing_marks, plain_weave
+
+__all__ = ["Strip", "StripSet", "build_strips", "strip_counts"]
+
+
+@dataclass
+class Strip:
+    """One strip (or one piece of a strip split where its flattening would overlap itself).
+
+    Attributes
+    ----------
+    id : str
+        ``"h3"``, or ``"h3a"``, ``"h3b"`` for the pieces of a split strip.
+    family : str
+        ``"h"`` or ``"v"``.
+    index : int
+        The strip's index in its family (shared by its pieces).
+    cells : (c,) int
+        Crossing cells in order along the strip (cell ``j * n_h + k``: v strip ``j``, h strip ``k``).
+    quads3d : (n, 4, 3) float
+        ``n >= c``: a crossing cell much longer than wide is cut into several quads along the strip.
+    quads2d : (n, 4, 2) float
+    closed : bool
+        A closed-loop leaf, cut open at one rung to be flattened.
+    joins : list of dict
+        ``{"label", "end", "at2d", "across"}`` for each end that meets another end: ``end`` is
+        ``"start"`` (the first rung) or ``"end"`` (the last), ``across`` the rung's two corners in the
+        flattened strip, ``at2d`` its midpoint. The two ends that meet carry the same label:
+        ``h3.J0`` for the seam of a closed loop, ``h3.J1``, ... where a strip was split.
+    crossings : list of dict
+    """
+
+    id: str
+    family: str
+    index: int
+    cells: np.ndarray
+    quads3d: np.ndarray
+    quads2d: np.ndarray
+    closed: bool
+    joins: list
+    crossings: list = field(default_factory=list)
+    quad_cell: np.ndarray = None  # (n,) the crossing cell of each quad
+    diag02: np.ndarray = None  # (n,) bool: the quad folds along its diagonal 0-2 (else 1-3)
+
+    @property
+    def label(self) -> str:
+        return self.id
+
+    @property
+    def outline2d(self) -> np.ndarray:
+        return fl.strip_outline(self.quads2d)
+
+
+@dataclass
+class StripSet:
+    """Both strip families of a conformal map, with what was measured on them."""
+
+    frame: sp.StripFrame
+    levels_s: np.ndarray
+    levels_t: np.ndarray
+    crossings: qc.Crossings
+    cells: np.ndarray  # (n_v, n_h, 4) point ids
+    strips: list
+    over_h: np.ndarray  # (n_v, n_h) bool: the h strip lies over the v strip
+    report: dict
+    V: np.ndarray
+    F: np.ndarray
+    st: np.ndarray
+    centres: np.ndarray  # (n_v, n_h, 3): the surface point at the conformal centre of each cell
+
+    @property
+    def n_h(self) -> int:
+        return self.cells.shape[1]
+
+    @property
+    def n_v(self) -> int:
+        return self.cells.shape[0]
+
+
+def _extent(edges, w):
+    return float(np.sum(w * np.diff(edges)))
+
+
+def strip_counts(frame, dens_t, dens_s, strips=None, strips_v=None, width=None):
+    """The number of h and v strips from the user's counts or from a target width.
+
+    Without ``strips_v`` the v count gives the v strips the same mean width as the h strips. Counts
+    chosen from a width are made even where the other family's strips close up (a closed strip
+    crossing an odd number of strips cannot alternate over and under).
+
+    Returns
+    -------
+    n_h, n_v : int
+    """
+    ext_t, ext_s = _extent(*dens_t), _extent(*dens_s)
+    for name, value in (("--strips", strips), ("--strips-v", strips_v)):
+        if value is not None and int(value) < 1:
+            raise InputError(f"{name} must be at least 1, got {value}")
+    if width is not None and not width > 0:
+        raise InputError(f"--width must be positive, got {width}")
+
+    def from_width(extent, even):
+        n = max(1, int(round(extent / width)))
+        if even and n % 2:
+            n = n + 1 if extent / width >= n else max(2, n - 1)
+        return n
+
+    if strips is None and width is None:
+        raise InputError("give the number of strips or a strip width", hint="use --strips N or --width MM")
+    n_h = int(strips) if strips is not None else from_width(ext_t, frame.periodic_t)
+    if strips_v is not None:
+        n_v = int(strips_v)
+    elif width is not None:
+        n_v = from_width(ext_s, frame.periodic_s)
+    else:
+        n_v = max(1, int(round(ext_s / (ext_t / n_h))))
+        if frame.periodic_s and n_v % 2:
+            n_v += 1
+    return n_h, n_v
+
+
+def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize: bool = True,
+                 max_sub: int = 8, progress=None) -> StripSet:
+    """Cut a conformally mapped mesh into two woven families of flattened strips.
+
+    Parameters
+    ----------
+    cmap : ConformalMap
+        Its ``V`` in the units the results should have (millimetres).
+    strips, strips_v : int, optional
+        Number of h (v) strips. See :func:`strip_counts`.
+    width : float, optional
+        Target strip width, used for the counts not given.
+    equalize : bool
+        Space the cut lines for even physical widths (default) instead of even conformal steps.
+    max_sub : int
+        At most this many quads per crossing cell along a strip (1: one quad per crossing, the
+        corners all at crossings).
+    progress : callable, optional
+        ``progress(fraction, message)``.
+
+    Returns
+    -------
+    strip_set : StripSet
+    """
+    say = progress or (lambda f, m: None)
+    t0 = time.perf_counter()
+    timings = {}
+    V = np.asarray(cmap.V, float)
+    F = np.asarray(cmap.F, np.int64)
+    frame = sp.strip_frame(cmap)
+    st = sp.st_coordinates(cmap, frame)
+    bins = int(np.clip(np.sqrt(len(F)) / 2, 32, 512))
+    dens_t = sp.width_density(V, F, st, frame, axis=1, bins=bins)
+    dens_s = sp.width_density(V, F, st, frame, axis=0, bins=bins)
+    n_h, n_v = strip_counts(frame, dens_t, dens_s, strips, strips_v, width)
+    levels = {}
+    width_spread = {}
+    for fam, axis, n, (lo, hi), per, dens in (("h", 1, n_h, frame.t_range, frame.periodic_t, dens_t),
+                                             ("v", 0, n_v, frame.s_range, frame.periodic_s, dens_s)):
+        uniform = sp.place_levels(lo, hi, n, per)
+        chosen = sp.place_levels(lo, hi, n, per, *dens) if equalize else uniform
+        wu = sp.estimated_widths(uniform, per, hi - lo, *dens)
+        wc = sp.estimated_widths(chosen, per, hi - lo, *dens)
+        levels[fam] = chosen
+        width_spread[fam] = {"conformal_steps": float(wu.max() / max(wu.min(), 1e-300)),
+                             "placed": float(wc.max() / max(wc.min(), 1e-300))}
+    timings["levels"] = time.perf_counter() - t0
+    say(0.2, "locating the crossings of the cut lines")
+    t1 = time.perf_counter()
+    ps, pt = frame.periodic_s, frame.periodic_t
+    cr = qc.locate_crossings(V, F, st, frame, levels["v"], levels["h"])
+    C = qc.cell_corners(cr.pid, ps, pt)
+    nv, nh = C.shape[:2]
+    m_h, m_v = _subdivision(cr.points[C], max_sub)
+    sub_s, off_s = _refine(levels["v"], m_h, ps)
+    sub_t, off_t = _refine(levels["h"], m_v, pt)
+    # The h strips' quads end on the h cut lines at refined s; the v strips' on the v cut lines at
+    # refined t. The refined levels hold the crossing levels bit for bit, so both grids locate the
+    # very same crossing points: the corners the two families share.
+    grid_h = qc.locate_crossings(V, F, st, frame, sub_s, levels["h"])
+    grid_v = qc.locate_crossings(V, F, st, frame, levels["v"], sub_t)
+    centres = qc.locate_crossings(V, F, st, frame, _midpoints(levels["v"], ps), _midpoints(levels["h"], pt))
+    timings["crossings"] = time.perf_counter() - t1
+    say(0.4, "unfolding the strips")
+    t1 = time.perf_counter()
+    Ch = qc.cell_corners(grid_h.pid, ps, pt)  # (sum m_h, nh, 4)
+    Cv = qc.cell_corners(grid_v.pid, ps, pt)  # (nv, sum m_v, 4)
+    parent_s = np.repeat(np.arange(nv), m_h)
+    parent_t = np.repeat(np.arange(nh), m_v)
+    mid_s = off_s[:nv] + m_h // 2  # the quad holding (or starting at) each cell's centre
+    mid_t = off_t[:nh] + m_v // 2
+    raw = []  # (family, index, quads3d, quad -> cell, cells, centre quads, cut points, closed)
+    for k in range(nh):
+        raw.append(("h", k, grid_h.points[Ch[:, k]], parent_s * nh + k, np.arange(nv) * nh + k, mid_s,
+                    off_s[:nv], ps))
+    for j in range(nv):
+        raw.append(("v", j, grid_v.points[Cv[j][:, [1, 2, 3, 0]]], j * nh + parent_t, j * nh + np.arange(nh),
+                    mid_t, off_t[:nh], pt))
+    centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
+    pieces = []
+    side_errors, all_errors = [], []
+    for fam, idx, Q3, quad_cell, cells, mid, starts, closed in raw:
+        d02 = qc.fold_diagonal(Q3)
+        Q2 = fl.flatten_chain(Q3, d02)
+        e_side, e_all = fl.flatten_error(Q3, Q2)
+        side_errors.append(e_side)
+        all_errors.append(e_all)
+        rung = np.linalg.norm(Q2[:, 3] - Q2[:, 0], axis=1)
+        cuts = fl.split_overlapping(Q2, clearance=0.02 * float(np.median(rung)), allowed=starts[1:])
+        bounds = [0] + cuts + [len(Q3)]
+        base = f"{fam}{idx}"
+        n_pieces = len(bounds) - 1
+        names = [base] if n_pieces == 1 else [f"{base}{_letters(p)}" for p in range(n_pieces)]
+        for p in range(n_pieces):
+            a, b = bounds[p], bounds[p + 1]
+            shift = Q2[a:b].reshape(-1, 2).min(axis=0) if p > 0 else np.zeros(2)
+            q2 = Q2[a:b] - shift
+            joins = []
+            # A join is a rung where two ends meet: the seam of a closed loop (J0) or a cut made
+            # where the flattening would overlap (J1, J2, ...). Both ends carry the same label.
+            if p > 0 or closed:
+                joins.append(_join(f"{base}.J{p}" if p > 0 else f"{base}.J0", "start", q2[0, 0], q2[0, 3]))
+            if p + 1 < n_pieces or closed:
+                joins.append(_join(f"{base}.J{p + 1}" if p + 1 < n_pieces else f"{base}.J0", "end",
+                                   q2[-1, 1], q2[-1, 2]))
+            inside = (starts >= a) & (starts < b)
+            piece = Strip(names[p], fam, idx, cells[inside], Q3[a:b], q2, bool(closed), joins,
+                          quad_cell=quad_cell[a:b], diag02=d02[a:b])
+            piece._mid = mid[inside] - a
+            pieces.append(piece)
+    timings["flatten"] = time.perf_counter() - t1
+    say(0.6, "weaving: over and under")
+    t1 = time.perf_counter()
+    chains = [r[4] for r in raw]
+    colour, conflicts, odd = plain_weave(nv * nh, chains, [r[7] for r in raw])
+    owner = {"h": np.empty(nv * nh, object), "v": np.empty(nv * nh, object)}
+    for s in pieces:
+        owner[s.family][s.cells] = s.id
+    for s in pieces:
+        other = "v" if s.family == "h" else "h"
+        over = colour[s.cells] if s.family == "h" else ~colour[s.cells]
+        at3, at2 = _project_marks(centre_pts[s.cells], s.quads3d[s._mid], s.quads2d[s._mid], s.diag02[s._mid])
+        s.crossings = crossing_marks(s.cells, at3, at2, owner[other][s.cells], over)
+        del s._mid
+    timings["weave"] = time.perf_counter() - t1
+    say(0.8, "measuring the strips")
+    t1 = time.perf_counter()
+    report = _measure(V, F, pieces, side_errors, all_errors)
+    timings["measure"] = time.perf_counter() - t1
+    report["subdivision"] = {"h": [int(x) for x in m_h], "v": [int(x) for x in m_v],
+                             "note": "quads per crossing cell along the h (v) strips, per cell column (row)"}
+    report.update({
+        "h": int(nh), "v": int(nv),
+        "pieces": {"h": sum(s.family == "h" for s in pieces), "v": sum(s.family == "v" for s in pieces)},
+        "closed": {"h": bool(frame.periodic_s), "v": bool(frame.periodic_t)},
+        "crossing_angle_deg": frame.crossing_angle_deg,
+        "width_spread": {**width_spread, "equalized": bool(equalize),
+                         "note": "max/min of the strips' mean widths, estimated from the conformal factor, "
+                                 "for evenly spaced conformal levels and for the levels used"},
+        "weave": {"conflicts": len(conflicts), "odd_cycles": [raw[i][0] + str(raw[i][1]) for i in odd],
+                  "resolution": ("none needed" if not conflicts else
+                                 "each odd loop passes over (or under) two crossings in a row at its seam, "
+                                 "where it is cut open; both crossings are marked")},
+        "snapped_crossings": int(cr.snapped.sum()),
+    })
+    timings["total"] = time.perf_counter() - t0
+    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    say(1.0, "strips ready")
+    return StripSet(frame, levels["v"], levels["h"], cr, C, pieces, colour.reshape(nv, nh), report, V, F, st,
+                    centre_pts.reshape(nv, nh, 3))
+
+
+def _subdivision(Qc, max_sub):
+    """Quads per crossing cell along the h strips (per column) and the v strips (per row).
+
+    A cell much longer than wide is cut so its quads are at most about 1.5 times as long as wide:
+    short quads follow the surface and the leaf's length closely.
+    """
+    along_s = 0.5 * (np.linalg.norm(Qc[..., 1, :] - Qc[..., 0, :], axis=-1)
+                     + np.linalg.norm(Qc[..., 2, :] - Qc[..., 3, :], axis=-1))
+    along_t = 0.5 * (np.linalg.norm(Qc[..., 3, :] - Qc[..., 0, :], axis=-1)
+                     + np.linalg.norm(Qc[..., 2, :] - Qc[..., 1, :], axis=-1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(along_t > 0, along_s / np.maximum(along_t, 1e-300), 1.0)
+    ratio = np.nan_to_num(ratio, nan=1.0, posinf=float(max_sub) * 1.5)
+    m_h = np.clip(np.ceil(ratio.max(axis=1) / 1.5), 1, max_sub).astype(np.int64)
+    m_v = np.clip(np.ceil((1.0 / np.maximum(ratio, 1e-12)).max(axis=0) / 1.5), 1, max_sub).astype(np.int64)
+    return m_h, m_v
+
+
+def _refine(levels, m, periodic):
+    """Levels with ``m[c]`` equal steps in cell ``c``; ``off[c]``: the refined index of level ``c``."""
+    levels = np.asarray(levels, float)
+    nxt = np.append(levels[1:], levels[0] + 1.0) if periodic else levels[1:]
+    parts = [levels[c] + (nxt[c] - levels[c]) * np.arange(m[c]) / m[c] for c in range(len(nxt))]
+    off = np.concatenate([[0], np.cumsum(m)])
+    sub = np.concatenate(parts + ([] if periodic else [levels[-1:]]))
+    for c in range(len(nxt)):  # the crossing levels themselves, bit for bit
+        sub[off[c]] = levels[c]
+    return sub, off
+
+
+def _midpoints(levels, periodic):
+    levels = np.asarray(levels, float)
+    nxt = np.append(levels[1:], levels[0] + 1.0) if periodic else levels[1:]
+    return 0.5 * (levels[:len(nxt)] + nxt)
+
+
+def _project_marks(points, Q3, Q2, diag02):
+    """Closest point of each quad (its two fold triangles) to each point, in 3D and flattened."""
+    T3 = qc.quad_triangles(Q3, diag02)
+    T2 = qc.quad_triangles(Q2, diag02)
+    best3 = np.zeros((len(points), 3))
+    best2 = np.zeros((len(points), 2))
+    best_d = np.full(len(points), np.inf)
+    for i in range(2):
+        X, lam = qc.closest_point_triangle(points, T3[:, i, 0], T3[:, i, 1], T3[:, i, 2])
+        d = np.linalg.norm(X - points, axis=1)
+        better = d < best_d
+        best_d = np.where(better, d, best_d)
+        best3[better] = X[better]
+        best2[better] = np.einsum("pc,pcd->pd", lam, T2[:, i])[better]
+    return best3, best2
+
+
+def _join(label, end, a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return {"label": label, "end": end, "at2d": (0.5 * (a + b)).tolist(), "across": [a.tolist(), b.tolist()]}
+
+
+def _letters(p: int) -> str:
+    s = ""
+    p += 1
+    while p:
+        p, r = divmod(p - 1, 26)
+        s = chr(ord("a") + r) + s
+    return s
+
+
+def _measure(V, F, pieces, side_errors, all_errors):
+    area_mesh = float(sp._face_areas(V, F).sum())
+    area = {"h": 0.0, "v": 0.0}
+    samples, nonplanar, widths, lengths = [], [], [], 0.0
+    strip_widths = {"h": [], "v": []}
+    for s in pieces:
+        area[s.family] += float(qc.quad_areas(s.quads3d, s.diag02).sum())
+        T = qc.quad_triangles(s.quads3d, s.diag02)  # (n, 2, 3, 3)
+        # Samples on the folded paper: triangle centroids and edge midpoints (corners lie on the mesh).
+        mids = 0.5 * (T + T[:, :, [1, 2, 0]])
+        samples.append(np.concatenate([T.mean(axis=2), mids.reshape(len(T), -1, 3)], axis=1).reshape(-1, 3))
+        nonplanar.append(qc.nonplanarity(s.quads3d))
+        q = s.quads2d
+        r0 = np.linalg.norm(q[:, 3] - q[:, 0], axis=1)
+        r1 = np.linalg.norm(q[:, 2] - q[:, 1], axis=1)
+        widths.append(0.5 * (r0 + r1))
+        lengths += float(np.linalg.norm(0.5 * (q[:, 1] + q[:, 2]) - 0.5 * (q[:, 0] + q[:, 3]), axis=1).sum())
+        strip_widths[s.family].append(float(np.concatenate([r0, r1[-1:]]).mean()))
+    dist = qc.distance_to_mesh(V, F, np.concatenate(samples))
+    widths = np.concatenate(widths)
+    nonplanar = np.concatenate(nonplanar)
+    e_side = np.concatenate(side_errors)
+    e_all = np.concatenate(all_errors)
+
+    def spread(x):
+        x = np.asarray(x)
+        return float(x.max() / x.min()) if len(x) and x.min() > 0 else float("inf")
+
+    return {
+        "length_mm": lengths,
+        "width_mm": {"min": float(widths.min()), "mean": float(widths.mean()), "max": float(widths.max())},
+        # max/min over the strips of a family of their mean rung length (measured, flattened).
+        "strip_width_spread": {"h": spread(strip_widths["h"]), "v": spread(strip_widths["v"])},
+        "flatten_error_max": float(e_all.max()),
+        "flatten_side_error_max": float(e_side.max()),
+        "nonplanarity_max": float(nonplanar.max()),
+        "nonplanarity_mean": float(nonplanar.mean()),
+        "distance_to_mesh_mm": {"mean": float(dist.mean()), "max": float(dist.max())},
+        "coverage": {"h": area["h"] / area_mesh, "v": area["v"] / area_mesh},
+        "crossings": int(sum(len(s.cells) for s in pieces if s.family == "h")),
+        "quads": {"h": int(sum(len(s.quads3d) for s in pieces if s.family == "h")),
+                  "v": int(sum(len(s.quads3d) for s in pieces if s.family == "v"))},
+        "surface_area_mm2": area_mesh,
+    }

@@ -1,0 +1,104 @@
+"""Over and under: a plain weave of the two strip families.
+
+In a plain weave every strip goes alternately over and under the strips it crosses. Each crossing
+cell is shared by one h strip and one v strip, so one bit per cell says which is on top; along every
+strip consecutive cells must differ. That is a 2-colouring of the graph whose nodes are the cells and
+whose edges join consecutive cells of a strip. It exists exactly when the graph has no odd cycle.
+Closed strips are where odd cycles come from (a loop crossing an odd number of strips), so the
+colouring is made on the graph without the seam edges of closed strips (where they are cut open
+for flattening), and any conflict lands on a seam: there the strip passes over (or under) two
+crossings in a row, a "float" of two, which holds the weave as well as any other crossing and is
+marked on both ends of the opened strip.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import breadth_first_order, connected_components
+
+__all__ = ["plain_weave", "crossing_marks"]
+
+
+def plain_weave(n_cells: int, chains, closed):
+    """Assign over/under to every crossing cell.
+
+    Parameters
+    ----------
+    n_cells : int
+    chains : list of (n,) int
+        The cells of each strip (both families), in order along the strip.
+    closed : list of bool
+        Whether each strip is a closed loop (its last cell touches its first across the seam).
+
+    Returns
+    -------
+    colour : (n_cells,) bool
+        True where the h strip lies over the v strip.
+    conflicts : list of (strip_index, cell_a, cell_b)
+        Consecutive cells of a strip that got the same colour (a float of two).
+    odd_cycles : list of int
+        Strips whose closed loop crosses an odd number of cells (no alternation can close there).
+    """
+    a, b = [], []
+    for cells in chains:
+        cells = np.asarray(cells, np.int64)
+        a.append(cells[:-1])
+        b.append(cells[1:])
+    a = np.concatenate(a) if a else np.zeros(0, np.int64)
+    b = np.concatenate(b) if b else np.zeros(0, np.int64)
+    G = coo_matrix((np.ones(len(a)), (a, b)), shape=(n_cells, n_cells)).tocsr()
+    G = G + G.T
+    ncomp, comp = connected_components(G, directed=False)
+    depth = np.full(n_cells, -1, np.int64)
+    for c in range(ncomp):
+        root = int(np.argmax(comp == c))
+        order, pred = breadth_first_order(G, root, directed=False, return_predecessors=True)
+        depth[root] = 0
+        for node in order[1:]:  # BFS order: a node's predecessor is already done
+            depth[node] = depth[pred[node]] + 1
+    colour = depth % 2 == 0
+    conflicts = []
+    odd = []
+    for i, cells in enumerate(chains):
+        cells = np.asarray(cells, np.int64)
+        pairs = list(zip(cells[:-1], cells[1:]))
+        if closed[i] and len(cells) > 1:
+            pairs.append((cells[-1], cells[0]))
+            if len(cells) % 2 == 1:
+                odd.append(i)
+        for x, y in pairs:
+            if colour[x] == colour[y]:
+                conflicts.append((i, int(x), int(y)))
+    return colour, conflicts, odd
+
+
+def crossing_marks(cells, at3d, at2d, partner_ids, over):
+    """The crossing marks of one strip: where each partner strip crosses it.
+
+    The mark of a crossing cell is the point of the strip nearest the surface point at the cell's
+    conformal centre, which is the same point for the h strip and the v strip that cross there (both
+    strips' quads lie on the surface at their corners, so the two marks agree to the quads' distance
+    from the surface).
+
+    Parameters
+    ----------
+    cells : (n,) int
+        The strip's crossing cells.
+    at3d : (n, 3) float
+        The marks on the strip in 3D.
+    at2d : (n, 2) float
+        The same points on the flattened strip.
+    partner_ids : (n,) str
+        Id of the other family's strip (piece) through each cell.
+    over : (n,) bool
+        Whether this strip lies over its partner there.
+
+    Returns
+    -------
+    marks : list of dict
+        ``{"with", "cell", "at3d", "at2d", "over"}`` per cell, in order along the strip.
+    """
+    at3d = np.asarray(at3d, float)
+    at2d = np.asarray(at2d, float)
+    return [{"with": str(partner_ids[i]), "cell": int(cells[i]), "at3d": at3d[i].tolist(),
+             "at2d": at2d[i].tolist(), "over": bool(over[i])} for i in range(len(cells))]

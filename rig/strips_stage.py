@@ -1,0 +1,97 @@
+"""The strips stage of ``rig foliate``: from a conformal map to cut-ready strips in a job folder.
+
+Writes ``strips.json``, ``strips.svg``, ``strips.png`` and ``assembly.md`` into ``out_dir`` (each
+atomically) and returns the summary that ``report.json`` keeps under ``"strips"``.
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+
+from geometry.conformal_result import ConformalMap
+from geometry.errors import InputError
+from geometry.files import atomic_path, atomic_write_json, atomic_write_text
+from geometry.strip_set import build_strips
+from geometry.strips_export import assembly_guide, strips_json, strips_svg
+
+__all__ = ["write_strips", "scaled_to_size"]
+
+
+def scaled_to_size(cmap: ConformalMap, size):
+    """The map with its mesh scaled so the longest bounding-box side is ``size`` mm.
+
+    Returns
+    -------
+    cmap : ConformalMap
+    factor : float
+        1.0 when ``size`` is None (the mesh is taken to be in millimetres already).
+    """
+    if size is None:
+        return cmap, 1.0
+    if not size > 0:
+        raise InputError(f"--size must be positive (millimetres), got {size}")
+    V = np.asarray(cmap.V, float)
+    side = float(np.ptp(V, axis=0).max())
+    if side <= 0:
+        raise InputError("the mesh has no extent; it cannot be scaled to a size")
+    factor = float(size) / side
+    return dataclasses.replace(cmap, V=V * factor), factor
+
+
+def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, width=None, size=None,
+                 progress=None) -> dict:
+    """Cut the surface into two woven strip families and write them to ``out_dir``.
+
+    Parameters
+    ----------
+    cmap : ConformalMap
+    out_dir : str or os.PathLike
+    strips, strips_v : int, optional
+        Number of h (v) strips; without ``strips_v`` the v strips get the h strips' mean width.
+    width : float, optional
+        Target strip width in mm, for the counts not given.
+    size : float, optional
+        Scale the model so its longest bounding-box side is this many mm first.
+    progress : callable, optional
+        ``progress(fraction, message)``.
+
+    Returns
+    -------
+    summary : dict
+        ``h, v, length_mm, width_mm{min,mean,max}, flatten_error_max, nonplanarity_max,
+        distance_to_mesh_mm{mean,max}, coverage{h,v}, crossings`` and more (see the README of the
+        strips in the issue), ``scale``, ``files`` and ``timings_s``.
+    """
+    say = progress or (lambda f, m: None)
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cmap, factor = scaled_to_size(cmap, size)
+    ss = build_strips(cmap, strips, strips_v, width=width,
+                      progress=lambda f, m: say(0.7 * f, m))
+    timings = dict(ss.report["timings_s"])
+    t1 = time.perf_counter()
+    say(0.72, "writing strips.json and strips.svg")
+    atomic_write_json(out_dir / "strips.json", strips_json(ss), indent=None)
+    atomic_write_text(out_dir / "strips.svg", strips_svg(ss))
+    timings["write"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    say(0.8, "rendering strips.png")
+    from geometry.strips_render import render_weave
+    img = render_weave(ss)
+    import cv2
+    with atomic_path(out_dir / "strips.png") as tmp:
+        if not cv2.imwrite(str(tmp), img[:, :, ::-1]):
+            raise InputError("could not write the strips picture", path=out_dir / "strips.png")
+    timings["render"] = time.perf_counter() - t1
+    atomic_write_text(out_dir / "assembly.md", assembly_guide(ss))
+    timings["stage_total"] = time.perf_counter() - t0
+    summary = {k: v for k, v in ss.report.items() if k != "timings_s"}
+    summary["scale"] = factor
+    summary["files"] = ["strips.json", "strips.svg", "strips.png", "assembly.md"]
+    summary["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    say(1.0, "strips written")
+    return summary
