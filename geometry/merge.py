@@ -1,0 +1,214 @@
+"""From the views' point clouds to one clean triangle mesh: filter, register, reconstruct, remesh.
+
+Each stage is its own module (``cloud_filter``, ``registration``, ``reconstruct``, ``meshlab``);
+this one chains them, chooses the scales they share (one voxel for filtering, registration and the
+Poisson octree; one edge length for remeshing), checks the result is a surface the conformal core
+can map, and reports what every stage did.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import meshlab
+from . import open3d_cloud as o3c
+from .cloud_filter import default_voxel, filter_view
+from .errors import InputError
+from .mesh_quality import triangle_quality
+from .reconstruct import poisson_depth, reconstruct_surface
+from .registration import register_views
+from .topology import boundary_loops, check_mesh, mesh_topology, orient_faces
+
+__all__ = ["merge_views", "DEFAULT_TARGET_VERTICES"]
+
+DEFAULT_TARGET_VERTICES = 30000
+NORMALS = "fit"
+
+
+def _view_name(cloud, i):
+    return cloud.get("name") or f"view {i:02d}"
+
+
+def _transform_points(T, P):
+    return P @ T[:3, :3].T + T[:3, 3]
+
+
+def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=None, progress=None,
+                voxel=None, depth=None, max_angle_deg=6.0, min_overlap=0.1, colored=False):
+    """Merge point clouds of several views into one remeshed triangle mesh.
+
+    Parameters
+    ----------
+    clouds : list of dict
+        One per view: ``"points"`` (n, 3) float in mm, optional ``"normals"`` (n, 3), ``"colors"``
+        (n, 3) in [0, 1] and ``"name"`` (how errors name the view).
+    poses : list of dict or None, optional
+        One per view: ``"transform"`` (4, 4) mapping the cloud's frame to the common (turntable)
+        frame, the registration's starting point (default identity: the clouds are already in one
+        frame, as the scanner writes them); ``"camera"`` (3,) the camera position in the cloud's
+        frame, toward which the normals are turned (default: the cloud's own normals decide).
+    target_vertices : int, optional
+        Vertex count of the result (default 30,000 when ``edge`` is not given either).
+    edge : float, optional
+        Target edge length (mm) instead.
+    closed : bool or None
+        True: a closed surface (Poisson's own, untrimmed; every hole closed). False: open where the
+        views saw nothing (density trimmed), only small holes closed. None: trimmed, and closed
+        only if all that remains open are small holes.
+    progress : callable, optional
+        ``progress(fraction, message)``.
+    voxel : float, optional
+        Voxel edge (mm) for filtering, registration and merging; default from the point density
+        (about 80,000 points per view), at most half the target edge.
+    depth : int, optional
+        Poisson octree depth; default from the voxel (finest cells about 1.25 voxels), at most 9.
+    max_angle_deg, min_overlap, colored :
+        Passed to :func:`geometry.registration.register_views`.
+
+    Returns
+    -------
+    V : (n, 3) float64
+        Vertices in the common frame (mm).
+    F : (m, 3) int64
+        Triangles, counter-clockwise seen from outside.
+    report : dict
+        ``views`` (per view point counts), ``registration``, ``reconstruction``, ``remesh``,
+        ``topology`` (vertices, faces, components, boundaries, euler, genus), ``quality`` (see
+        :func:`geometry.mesh_quality.triangle_quality`), ``self_intersecting_faces``, ``closed``,
+        ``voxel_mm``, ``edge_mm``, ``timings_s``.
+
+    Raises
+    ------
+    InputError
+        No clouds, an empty cloud, views that do not overlap enough to register (naming the
+        pair), or a reconstruction that fails.
+    """
+    say = progress or (lambda fraction, message: None)
+    timings = {}
+    clock = time.perf_counter()
+    if edge is not None and target_vertices is not None:
+        raise InputError("give either a target vertex count or an edge length, not both")
+    if edge is not None and not edge > 0:
+        raise InputError(f"the edge length must be positive, not {edge}")
+    if target_vertices is not None and int(target_vertices) < 100:
+        raise InputError(f"a target of {target_vertices} vertices is too few for a scan mesh",
+                         hint="ask for at least 100 vertices")
+    if edge is None and target_vertices is None:
+        target_vertices = DEFAULT_TARGET_VERTICES
+    clouds = list(clouds)
+    if not clouds:
+        raise InputError("no point clouds to merge", hint="scan the object first (rig scan)")
+    poses = [{} for _ in clouds] if poses is None else list(poses)
+    if len(poses) != len(clouds):
+        raise InputError(f"{len(clouds)} clouds but {len(poses)} poses", hint="give one pose per cloud")
+    for i, cloud in enumerate(clouds):
+        P = np.asarray(cloud.get("points", np.zeros((0, 3))), dtype=np.float64).reshape(-1, 3)
+        if not np.isfinite(P).all(1).any():
+            raise InputError(f"{_view_name(cloud, i)} holds no points",
+                             hint="re-scan this view or leave it out")
+    priors = np.stack([np.asarray(p.get("transform", np.eye(4)), dtype=np.float64) for p in poses])
+
+    # 1. filter each view
+    if voxel is None:
+        voxel = max(default_voxel(_finite(c["points"]), target_points=80000) for c in clouds)
+        if edge is not None:
+            voxel = min(voxel, edge / 2.0)
+    voxel = float(voxel)
+    views, view_report = [], []
+    for i, (cloud, pose) in enumerate(zip(clouds, poses)):
+        say(0.05 + 0.15 * i / len(clouds), f"filtering {_view_name(cloud, i)}")
+        view = filter_view(cloud, voxel=voxel, camera=pose.get("camera"), name=_view_name(cloud, i), normals=NORMALS)
+        views.append(view)
+        view_report.append({"view": i, "name": _view_name(cloud, i), **view["stats"]})
+    timings["filter"] = time.perf_counter() - clock
+
+    # 2. register
+    clock = time.perf_counter()
+    say(0.2, "registering the views")
+    final, registration = register_views(views, priors, voxel=voxel, max_angle_deg=max_angle_deg,
+                                         min_overlap=min_overlap, colored=colored)
+    timings["register"] = time.perf_counter() - clock
+
+    # 3. merge and reconstruct
+    clock = time.perf_counter()
+    say(0.45, "reconstructing the surface")
+    P = np.concatenate([_transform_points(T, v["points"]) for T, v in zip(final, views)])
+    N = np.concatenate([v["normals"] @ T[:3, :3].T for T, v in zip(final, views)])
+    P, N, _ = o3c.voxel_downsample(P, N, voxel=voxel)
+    keep = np.linalg.norm(N, axis=1) > 0.5  # opposite normals in one voxel cancel: no orientation there
+    P, N = P[keep], N[keep]
+    if depth is None:
+        depth = poisson_depth(P, 1.25 * voxel, highest=9)
+    V, F, reconstruction = reconstruct_surface(P, N, depth=depth, trim=closed is not True,
+                                               max_distance=3.0 * voxel)
+    timings["reconstruct"] = time.perf_counter() - clock
+
+    # 4. remesh and repair
+    clock = time.perf_counter()
+    say(0.7, "remeshing")
+    diagonal = float(np.linalg.norm(np.ptp(P, axis=0)))
+    if edge is None:
+        edge_guess = meshlab.edge_for_vertices(meshlab.surface_area(V, F), target_vertices)
+    else:
+        edge_guess = float(edge)
+    if closed is True:
+        max_hole_edges = 10 ** 9
+    else:
+        max_hole_edges = max(12, int(0.05 * diagonal / edge_guess))
+    V, F, remesh_report = meshlab.remesh(V, F, edge=edge, target_vertices=target_vertices,
+                                         max_hole_edges=max_hole_edges)
+    remesh_report["max_hole_edges"] = None if closed is True else int(max_hole_edges)
+    timings["remesh"] = time.perf_counter() - clock
+
+    # 5. check and report
+    clock = time.perf_counter()
+    say(0.9, "checking the mesh")
+    if len(F) == 0:
+        raise InputError("surface reconstruction failed: nothing is left after remeshing",
+                         hint="the views are too sparse or too noisy; re-scan")
+    F = _orient_outward(V, F, P, N)
+    try:
+        check_mesh(V, F)
+    except InputError as exc:
+        raise InputError(f"surface reconstruction failed: the remeshed surface is not a clean "
+                         f"manifold ({exc.message})", hint="re-scan, or try a larger edge length") from None
+    topology = mesh_topology(V, F)
+    report = {
+        "views": view_report,
+        "registration": registration,
+        "reconstruction": reconstruction,
+        "remesh": remesh_report,
+        "topology": {k: topology[k] for k in ("vertices", "faces", "components", "boundaries", "euler",
+                                              "genus")},
+        "quality": triangle_quality(V, F),
+        "self_intersecting_faces": meshlab.self_intersections(V, F),
+        "closed": topology["boundaries"] == 0,
+        "boundary_lengths": [int(len(loop)) for loop in boundary_loops(F)],
+        "voxel_mm": voxel,
+        "edge_mm": float(remesh_report["edge_mm"]),
+        "points_merged": int(len(P)),
+    }
+    timings["check"] = time.perf_counter() - clock
+    report["timings_s"] = {k: round(v, 3) for k, v in timings.items()}
+    report["timings_s"]["total"] = round(sum(timings.values()), 3)
+    say(1.0, "mesh done")
+    return V, F, report
+
+
+def _finite(P):
+    P = np.asarray(P, dtype=np.float64).reshape(-1, 3)
+    return P[np.isfinite(P).all(1)]
+
+
+def _orient_outward(V, F, P, N):
+    """Orient the faces consistently, then flip all if they disagree with the cloud's normals."""
+    F, _ = orient_faces(F)
+    C = V[F].mean(1)
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    _, nearest = cKDTree(P).query(C, k=1)
+    agree = np.einsum("ij,ij->i", n, N[nearest])
+    if np.sum(np.sign(agree)) < 0:
+        return F[:, [0, 2, 1]].copy()
+    return F

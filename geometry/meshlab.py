@@ -1,0 +1,196 @@
+"""The one module that imports pymeshlab: repair, isotropic remeshing, hole closing, checks.
+
+pymeshlab renamed its filters in 2022.2 and is pinned at 2025.7; every call goes through here.
+The recipe follows what was measured on scans (shared notes): raw Poisson output is unfit for
+cotangent maps, so remove small pieces, repair non-manifold edges by removing faces ('Split
+Vertices' blew a torus up fivefold), decimate to about twice the target, remesh isotropically with
+the crease angle at 180 degrees (the default 30 freezes scan noise as creases), repair again,
+flip edges toward Delaunay, and close small holes last (cheap once the mesh is small; the hole
+filler is slow on a million faces even when there is nothing to close).
+
+Meshes are ``V : (n, 3) float64`` and ``F : (m, 3) int64`` in and out.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pymeshlab
+
+from .topology import boundary_loops, connected_components, remove_unreferenced
+
+__all__ = ["edge_for_vertices", "remesh", "topological_measures", "self_intersections", "surface_area"]
+
+
+def _meshset(V, F):
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=np.ascontiguousarray(V, np.float64),
+                               face_matrix=np.ascontiguousarray(F, np.int32)))
+    return ms
+
+
+def _arrays(ms):
+    m = ms.current_mesh()
+    return (np.asarray(m.vertex_matrix(), dtype=np.float64).copy(),
+            np.asarray(m.face_matrix(), dtype=np.int64).copy())
+
+
+def surface_area(V, F):
+    """Total triangle area (mm^2)."""
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    return float(0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1).sum())
+
+
+def edge_for_vertices(area, vertices):
+    """The edge length of an equilateral mesh of ``vertices`` vertices covering ``area``.
+
+    A closed mesh has about twice as many faces as vertices, each of area sqrt(3)/4 L^2, so
+    L = sqrt(2 A / (sqrt(3) V)).
+    """
+    return float(np.sqrt(2.0 * area / (np.sqrt(3.0) * max(int(vertices), 4))))
+
+
+def topological_measures(V, F):
+    """pymeshlab's topological measures (non-manifold edges and vertices, holes, genus, ...)."""
+    ms = _meshset(V, F)
+    return {k: (int(v) if isinstance(v, (int, np.integer)) and not isinstance(v, bool) else v)
+            for k, v in ms.get_topological_measures().items()}
+
+
+def self_intersections(V, F):
+    """Number of faces that intersect another face of the mesh (pymeshlab's selection filter)."""
+    ms = _meshset(V, F)
+    ms.compute_selection_by_self_intersections_per_face()
+    return int(ms.current_mesh().selected_face_number())
+
+
+def _clean(ms):
+    ms.meshing_remove_duplicate_vertices()
+    ms.meshing_remove_duplicate_faces()
+    ms.meshing_remove_null_faces()
+    ms.meshing_repair_non_manifold_edges(method="Remove Faces")
+    ms.meshing_repair_non_manifold_vertices(vertdispratio=0.0)
+    ms.meshing_remove_unreferenced_vertices()
+
+
+def _keep_largest(ms):
+    V, F = _arrays(ms)
+    count, labels = connected_components(F)
+    if count > 1:
+        V, F, _ = remove_unreferenced(V, F[labels == 0])
+        ms.clear()
+        ms.add_mesh(pymeshlab.Mesh(vertex_matrix=V, face_matrix=F.astype(np.int32)))
+    return count - 1
+
+
+def _isotropic(ms, edge, iterations, max_surface_distance, selected=False):
+    ms.meshing_isotropic_explicit_remeshing(
+        iterations=int(iterations), adaptive=False, selectedonly=selected,
+        targetlen=pymeshlab.PureValue(float(edge)), featuredeg=180.0, checksurfdist=True,
+        maxsurfdist=pymeshlab.PureValue(float(max_surface_distance)), splitflag=True,
+        collapseflag=True, swapflag=True, smoothflag=True, reprojectflag=True)
+
+
+def remesh(V, F, *, edge=None, target_vertices=None, iterations=12, max_hole_edges=None,
+           max_surface_distance=None, decimate=True):
+    """Repair and isotropically remesh a reconstructed surface.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    edge : float, optional
+        Target edge length (mm).
+    target_vertices : int, optional
+        Target vertex count instead: the edge is derived from the area, and corrected once after a
+        first pass. Exactly one of ``edge`` and ``target_vertices`` is given.
+    iterations : int
+        Isotropic remeshing iterations.
+    max_hole_edges : int, optional
+        Holes bounded by at most this many edges are closed (then remeshed); larger boundaries
+        stay open. None or 0 closes nothing.
+    max_surface_distance : float, optional
+        How far (mm) a remeshing step may move the surface; default a quarter of the edge.
+    decimate : bool
+        Decimate (quadric edge collapse, topology kept) to about twice the target face count first.
+
+    Returns
+    -------
+    V : (k, 3) float64
+    F : (f, 3) int64
+    report : dict
+        ``edge_mm`` (the edge used), ``closed_holes``, ``removed_components``, timings-free
+        counts of what was repaired.
+    """
+    if (edge is None) == (target_vertices is None):
+        raise ValueError("give exactly one of edge and target_vertices")
+    ms = _meshset(V, F)
+    _clean(ms)
+    report = {"removed_components": _keep_largest(ms)}
+    area = float(ms.get_geometric_measures()["surface_area"])
+    if edge is None:
+        edge = edge_for_vertices(area, target_vertices)
+    edge = float(edge)
+    target_faces = int(area / (np.sqrt(3.0) / 4.0 * edge ** 2))
+    if decimate and ms.current_mesh().face_number() > 3 * target_faces:
+        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=2 * target_faces, qualitythr=0.5,
+                                                    preserveboundary=True, boundaryweight=2.0,
+                                                    preservenormal=True, preservetopology=True,
+                                                    optimalplacement=True, planarquadric=True,
+                                                    autoclean=True)
+    surface = edge / 4.0 if max_surface_distance is None else float(max_surface_distance)
+    _isotropic(ms, edge, iterations, surface)
+    if target_vertices is not None:
+        got = ms.current_mesh().vertex_number()
+        corrected = edge * np.sqrt(got / target_vertices)
+        if abs(corrected / edge - 1) > 0.02:  # correct once, as the shared notes advise
+            edge = float(corrected)
+            _isotropic(ms, edge, max(iterations // 2, 4), surface)
+    report["edge_mm"] = edge
+    _clean(ms)
+    report["smoothed_border"] = _smooth_border(ms, edge, surface, iterations)
+    report["removed_components"] += _keep_largest(ms)
+    report["closed_holes"] = _close_small_holes(ms, edge, max_hole_edges, surface)
+    _clean(ms)
+    report["removed_components"] += _keep_largest(ms)
+    # Delaunay flips leave the surface where it is and remove most negative cotangent weights
+    ms.meshing_edge_flip_by_planar_optimization(planartype="delaunay", iterations=0)
+    ms.meshing_remove_unreferenced_vertices()
+    V, F = _arrays(ms)
+    return V, F, report
+
+
+def _smooth_border(ms, edge, surface, iterations):
+    """Straighten a ragged open border, then remesh next to it.
+
+    Where density trimming cut the surface its border zigzags through Poisson's fine triangles;
+    the remesher keeps border vertices on that zigzag and leaves slivers along it. Smoothing the
+    border polyline by itself (MeshLab's Laplacian with ``boundary``: border vertices move only
+    along the border) and remeshing again removes them.
+    """
+    if ms.get_topological_measures()["boundary_edges"] == 0:
+        return False
+    ms.set_selection_none()
+    ms.compute_selection_from_mesh_border()
+    ms.apply_coord_laplacian_smoothing(stepsmoothnum=3, boundary=True, cotangentweight=False, selected=True)
+    ms.set_selection_none()
+    _isotropic(ms, edge, max(iterations // 2, 4), surface)
+    _clean(ms)
+    return True
+
+
+def _close_small_holes(ms, edge, max_hole_edges, surface):
+    if not max_hole_edges:
+        return 0
+    V, F = _arrays(ms)
+    loops = boundary_loops(F)
+    small = [loop for loop in loops if len(loop) <= max_hole_edges]
+    if not small:
+        return 0
+    ms.set_selection_none()
+    ms.meshing_close_holes(maxholesize=int(max_hole_edges) + 1, selected=False, newfaceselected=True,
+                           selfintersection=True, refinehole=False)
+    # the filler makes fans; remesh just the patches (and their rim) to the same edge length
+    ms.apply_selection_dilatation()
+    _isotropic(ms, edge, 6, surface, selected=True)
+    ms.set_selection_none()
+    return len(small)

@@ -1,0 +1,90 @@
+"""Surface from the merged cloud: screened Poisson, trimmed where no view looked, one component.
+
+Screened Poisson always returns a closed surface; where the views saw nothing (the underside of an
+object on a turntable) it invents one. Its per-vertex density says where samples supported the
+surface. Densities are log-like (the octree depth the samples reached), so the trim threshold is
+the median minus an offset, not a blind quantile that would cut valid surface on a well-covered
+object (shared notes). A second trim drops what lies farther from any sample than a few voxels:
+the smooth skirt Poisson extrapolates past the edge of the seen region. Leftover outliers come
+out as tiny closed "bubbles"; keeping the largest component removes them.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import open3d_cloud as o3c
+from .errors import InputError
+from .topology import connected_components, remove_unreferenced
+
+__all__ = ["poisson_depth", "reconstruct_surface"]
+
+
+def poisson_depth(points, cell, *, scale=1.1, lowest=5, highest=10):
+    """The octree depth whose finest cells are at most ``cell`` mm wide for these points."""
+    extent = float(np.ptp(np.asarray(points), axis=0).max()) * scale
+    depth = int(np.ceil(np.log2(max(extent / cell, 2.0))))
+    return int(np.clip(depth, lowest, highest))
+
+
+def reconstruct_surface(points, normals, *, depth, trim=True, density_offset=1.5, max_distance=None,
+                        threads=-1):
+    """Screened Poisson reconstruction with density trimming and small-component removal.
+
+    Parameters
+    ----------
+    points : (n, 3) float
+        The merged, registered cloud (mm).
+    normals : (n, 3) float
+        Outward unit normals.
+    depth : int
+        Poisson octree depth (see :func:`poisson_depth`).
+    trim : bool
+        Cut away the surface that no sample supports (open scans). False keeps Poisson's closed
+        surface (``--closed``).
+    density_offset : float
+        Vertices with density below ``median - density_offset`` are cut.
+    max_distance : float, optional
+        Vertices farther than this (mm) from every sample are cut too (only with ``trim``).
+
+    Returns
+    -------
+    V : (v, 3) float64
+    F : (f, 3) int64
+    report : dict
+        ``depth``, ``poisson_vertices``, ``trimmed_vertices``, ``removed_components``,
+        ``removed_component_faces``.
+
+    Raises
+    ------
+    InputError
+        If Poisson returns nothing, or nothing is left after trimming.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
+    if len(points) < 100:
+        raise InputError(f"only {len(points)} points to reconstruct a surface from",
+                         hint="the scan is nearly empty: check the views")
+    V, F, density = o3c.poisson(points, normals, depth=depth, threads=threads)
+    report = {"depth": int(depth), "poisson_vertices": int(len(V)), "poisson_faces": int(len(F))}
+    if len(F) == 0:
+        raise InputError("surface reconstruction failed: screened Poisson returned no surface",
+                         hint="the cloud may be too sparse or its normals inconsistent; re-scan, "
+                              "or try --closed")
+    drop = np.zeros(len(V), dtype=bool)
+    if trim:
+        threshold = float(np.median(density) - density_offset)
+        drop |= density < threshold
+        report["density_threshold"] = threshold
+        if max_distance is not None:
+            drop |= o3c.nearest_distances(V, points) > max_distance
+    report["trimmed_vertices"] = int(drop.sum())
+    F = F[~drop[F].any(1)]
+    if len(F) == 0:
+        raise InputError("surface reconstruction failed: nothing is left after trimming the "
+                         "unsupported surface", hint="the views are too sparse; re-scan with more points")
+    count, labels = connected_components(F)
+    keep = labels == 0
+    report["removed_components"] = int(count - 1)
+    report["removed_component_faces"] = int((~keep).sum())
+    V, F, _ = remove_unreferenced(V, F[keep])
+    return V, F, report
