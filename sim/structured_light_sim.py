@@ -166,7 +166,7 @@ class StructuredLightSim:
         return R, t
 
     def truth(self, angle: float) -> ViewTruth:
-        """Ground truth at a turntable angle (cached: the last few angles are kept)."""
+        """Ground truth at a turntable angle (cached: the last two angles are kept)."""
         key = round(float(angle), 12)
         if key in self._cache:
             return self._cache[key]
@@ -224,7 +224,7 @@ class StructuredLightSim:
                          points_cam=P_cam.reshape(h, w, 3), points_obj=P_obj.reshape(h, w, 3),
                          depth=depth.reshape(h, w), normals_cam=N_cam.reshape(h, w, 3),
                          proj_uv=uv.reshape(h, w, 2), albedo=alb.reshape(h, w), shading=shading.reshape(h, w))
-        if len(self._cache) >= 4:
+        if len(self._cache) >= 2:
             self._cache.pop(next(iter(self._cache)))
         self._cache[key] = view
         return view
@@ -288,3 +288,80 @@ class StructuredLightSim:
         """Render every projector image of ``patterns`` (k, ph, pw): ``(k, h, w)``."""
         rng = np.random.default_rng() if rng is None else rng
         return np.stack([self.render(p, angle, exposure=exposure, rng=rng) for p in patterns])
+
+
+class SimProjector:
+    """The simulated projector (``rig.devices.Projector``): remembers the image it shows."""
+
+    def __init__(self, size=(1280, 800)):
+        self._size = (int(size[0]), int(size[1]))
+        w, h = self._size
+        self.image = np.zeros((h, w), np.uint8)
+        self.shown = 0
+        self._closed = False
+
+    @property
+    def size(self) -> tuple:
+        return self._size
+
+    def show(self, image) -> None:
+        from geometry.errors import DeviceError
+        from rig.devices import check_projector_image
+
+        if self._closed:
+            raise DeviceError("the simulated projector is closed")
+        image = check_projector_image(image, self._size)
+        self.image = image.mean(axis=2).astype(np.uint8) if image.ndim == 3 else image.copy()
+        self.shown += 1
+
+    def close(self) -> None:
+        self._closed = True
+
+
+class SimCamera:
+    """The simulated camera (``rig.devices.Camera``): renders what the projector shows onto the
+    object at the turntable's angle.
+
+    Parameters
+    ----------
+    sim : StructuredLightSim
+    projector : SimProjector
+    turntable : sim.turntable_sim.SimTurntable or None
+        None: the object stands still at angle 0.
+    rng : numpy.random.Generator, optional
+    nominal_exposure_ms : float
+        Exposure at which the optics' ``signal_electrons`` hold.
+    """
+
+    def __init__(self, sim: StructuredLightSim, projector: SimProjector, turntable=None, *, rng=None,
+                 nominal_exposure_ms: float = 20.0):
+        self.sim = sim
+        self.projector = projector
+        self.turntable = turntable
+        self.rng = np.random.default_rng() if rng is None else rng
+        self.nominal_exposure_ms = float(nominal_exposure_ms)
+        self.exposure_ms = self.nominal_exposure_ms
+        self._closed = False
+
+    @property
+    def size(self) -> tuple:
+        return tuple(self.sim.rig.camera.size)
+
+    def set_exposure(self, exposure_ms: float) -> None:
+        from geometry.errors import InputError
+
+        if not exposure_ms > 0:
+            raise InputError(f"exposure must be positive, got {exposure_ms} ms")
+        self.exposure_ms = float(exposure_ms)
+
+    def capture(self) -> np.ndarray:
+        from geometry.errors import DeviceError
+
+        if self._closed:
+            raise DeviceError("the simulated camera is closed")
+        angle = 0.0 if self.turntable is None else self.turntable.true_angle
+        return self.sim.render(self.projector.image, angle, exposure=self.exposure_ms / self.nominal_exposure_ms,
+                               rng=self.rng)
+
+    def close(self) -> None:
+        self._closed = True

@@ -1,0 +1,110 @@
+"""The device roles of the scanner, as small Protocols.
+
+Real backends live in :mod:`rig.backends` (a camera through OpenCV's VideoCapture, a projector as a
+fullscreen pygame window); simulators in :mod:`sim` (``sim.structured_light_sim.SimCamera``,
+``SimProjector``; ``sim.turntable_sim.SimTurntable``). One contract test suite
+(``tests/rig/test_device_contract.py``) runs against every backend.
+
+Errors: a device that fails or is gone raises :class:`geometry.errors.DeviceError`; a wrong argument
+(an image of the wrong size) raises :class:`geometry.errors.InputError`.
+"""
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from geometry.errors import DeviceError, InputError
+
+
+@runtime_checkable
+class Camera(Protocol):
+    """A grey-level camera."""
+
+    @property
+    def size(self) -> tuple:
+        """``(width, height)`` of the frames it captures."""
+
+    def capture(self) -> np.ndarray:
+        """One fresh frame taken after the call began: ``(height, width)`` uint8 or uint16."""
+
+    def set_exposure(self, exposure_ms: float) -> None:
+        """Exposure time in milliseconds (the simulator scales its signal by it)."""
+
+    def close(self) -> None:
+        """Release the device; further captures raise DeviceError. Closing twice is harmless."""
+
+
+@runtime_checkable
+class Projector(Protocol):
+    """A projector showing one image at a time."""
+
+    @property
+    def size(self) -> tuple:
+        """``(width, height)`` of its images."""
+
+    def show(self, image: np.ndarray) -> None:
+        """Show ``image`` (``(height, width)`` uint8 grey, or ``(height, width, 3)`` uint8 RGB) and
+        return once it is fully on screen and settled."""
+
+    def close(self) -> None:
+        """Release the display. Closing twice is harmless."""
+
+
+@runtime_checkable
+class Turntable(Protocol):
+    """A rotary stage under the object."""
+
+    @property
+    def angle(self) -> float:
+        """The current commanded angle, radians."""
+
+    def move_to(self, angle: float) -> None:
+        """Turn to ``angle`` radians (right-handed about the axis, up) and return once it stands."""
+
+    def close(self) -> None:
+        """Release the device. Closing twice is harmless."""
+
+
+def check_projector_image(image, size) -> np.ndarray:
+    """Validate an image for a projector of ``size = (width, height)``; returns it as uint8."""
+    image = np.asarray(image)
+    w, h = size
+    if image.shape[:2] != (h, w) or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+        raise InputError(f"projector image has shape {image.shape}, the projector needs ({h}, {w}) or ({h}, {w}, 3)")
+    if image.dtype != np.uint8:
+        raise InputError(f"projector images must be uint8, got {image.dtype}")
+    return image
+
+
+def capture_sequence(camera: Camera, projector: Projector, patterns, *, progress=None) -> np.ndarray:
+    """Show each pattern and capture one frame of it.
+
+    Parameters
+    ----------
+    camera : Camera
+    projector : Projector
+    patterns : (n, ph, pw) uint8
+    progress : callable, optional
+        ``progress(fraction, message)`` after each frame.
+
+    Returns
+    -------
+    images : (n, h, w) array, the camera's pixel type
+    """
+    patterns = np.asarray(patterns)
+    if patterns.ndim != 3 or len(patterns) == 0:
+        raise InputError(f"patterns must be a (n, h, w) stack, got shape {patterns.shape}")
+    frames = []
+    for i, pattern in enumerate(patterns):
+        projector.show(pattern)
+        frame = camera.capture()
+        if frame is None:
+            raise DeviceError(f"the camera returned no frame for pattern {i}")
+        frames.append(frame)
+        if progress is not None:
+            progress((i + 1) / len(patterns), f"pattern {i + 1}/{len(patterns)}")
+    shapes = {f.shape for f in frames}
+    if len(shapes) != 1:
+        raise DeviceError(f"the camera changed its frame size during the sequence: {sorted(shapes)}")
+    return np.stack(frames)

@@ -1,0 +1,387 @@
+"""The scan stage: turntable views captured with phase shifting, decoded, triangulated, on disk.
+
+For each of ``views`` turntable angles ``2 pi k / views``, the job folder gets::
+
+    views/NN/cloud.ply   points (mm) with normals and grey colour, in the object's frame
+    views/NN/maps.npz    decoded maps: column (and row), valid, mean, modulation, quality
+    views/NN/pose.json   the turntable pose used to bring the points into the object's frame
+    scan.json            per-view figures (valid fraction, phase noise, unwrap failures, timings)
+
+The object's frame is the turntable frame (:mod:`rig.camera_model`). With the simulator it is the
+object mesh's own coordinates (times ``object_scale`` when the mesh is fitted to a size), so a
+cloud can be compared with the mesh directly.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from geometry.errors import DeviceError, InputError
+from geometry.files import atomic_path, atomic_write_json
+
+from .camera_model import RigGeometry, default_rig
+from .devices import capture_sequence
+from .patterns import PhaseShiftSequence, default_periods, phase_patterns
+from .phase_decode import decode_phase
+from .triangulate import triangulate
+
+#: Where the default rig aims: the object's bounding-box centre sits this high above the table.
+AIM_HEIGHT_MM = 60.0
+#: The default rig's field of view at the object is about 233 x 186 mm.
+MAX_OBJECT_MM = 200.0
+
+
+def load_rig(calibration) -> RigGeometry:
+    """A RigGeometry from a calibration: a path to calibration.json, its dict, or a RigGeometry."""
+    if isinstance(calibration, RigGeometry):
+        return calibration
+    if isinstance(calibration, dict):
+        return RigGeometry.from_json(calibration)
+    if isinstance(calibration, (str, Path)):
+        from .calibration import load_calibration
+
+        return load_calibration(calibration)
+    raise InputError(f"calibration must be a calibration.json path, its contents or a RigGeometry, "
+                     f"not {type(calibration).__name__}")
+
+
+def load_object(mesh_path):
+    """The object to simulate: a mesh file, or ``sample:NAME`` (see :mod:`sim.samples`)."""
+    from sim.samples import SAMPLE_NAMES, sample_object
+
+    if mesh_path is None:
+        raise InputError("the simulated scan needs an object mesh",
+                         hint=f"give --object MESH (a .ply/.obj/.off/.stl file) or sample:{SAMPLE_NAMES[0]}")
+    text = str(mesh_path)
+    if text.startswith("sample:"):
+        return sample_object(text.split(":", 1)[1])
+    path = Path(text)
+    if not path.exists() and text in SAMPLE_NAMES:
+        return sample_object(text)
+    from geometry.mesh_io import read_mesh
+
+    return read_mesh(path)
+
+
+def placement(V, *, fit_mm: float | None = None, mesh_path=None):
+    """The similarity putting a mesh on the turntable: scaled to ``fit_mm`` (longest side) if given,
+    its bounding-box centre on the axis at :data:`AIM_HEIGHT_MM` above the table.
+
+    Returns
+    -------
+    T_turntable_from_mesh : (4, 4) float
+    scale : float
+    """
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    extent = float((hi - lo).max())
+    if not extent > 0:
+        raise InputError("the object mesh is degenerate (zero size)", path=mesh_path)
+    scale = 1.0 if fit_mm is None else float(fit_mm) / extent
+    size = extent * scale
+    if size > MAX_OBJECT_MM or size < 5.0:
+        raise InputError(f"the object is {size:.4g} mm across; the simulated rig sees objects of 5 to "
+                         f"{MAX_OBJECT_MM:g} mm at 400 mm", path=mesh_path,
+                         hint="give the mesh in millimetres, or fit it with --fit MM (e.g. --fit 150)")
+    centre = (lo + hi) / 2 * scale
+    T = np.eye(4)
+    T[:3, :3] *= scale
+    T[:3, 3] = -centre + np.array([0.0, 0.0, AIM_HEIGHT_MM])
+    return T, scale
+
+
+def _true_sim_rig(cal_rig: RigGeometry | None, camera_scale: float | None) -> RigGeometry:
+    truth = default_rig()
+    if cal_rig is None:
+        return truth.scaled(camera_scale) if camera_scale else truth
+    w, h = cal_rig.camera.size
+    factor = w / truth.camera.width
+    if cal_rig.projector.size != truth.projector.size or round(truth.camera.height * factor) != h:
+        raise InputError(f"the calibration is for a {w}x{h} camera and a {cal_rig.projector.width}x"
+                         f"{cal_rig.projector.height} projector, not the simulated rig "
+                         f"({truth.camera.width}x{truth.camera.height} or scaled, {truth.projector.width}x"
+                         f"{truth.projector.height})", hint="calibrate the simulated rig (rig calibrate --sim)")
+    return truth.scaled(factor) if factor != 1 else truth
+
+
+def _unpack_devices(devices):
+    if isinstance(devices, dict):
+        return devices.get("camera"), devices.get("projector"), devices.get("turntable")
+    try:
+        camera, projector, turntable = devices
+    except (TypeError, ValueError):
+        raise InputError("devices must be a dict with camera, projector and turntable, or a 3-tuple") from None
+    return camera, projector, turntable
+
+
+def _open_real_devices(config_path=None):
+    from .backends import open_camera, open_projector
+    from .config import load_config
+
+    config = load_config(config_path)
+    camera = open_camera(config.devices.camera)
+    try:
+        projector = open_projector(config.devices.projector_display)
+    except BaseException:
+        camera.close()
+        raise
+    return camera, projector
+
+
+def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: bool = True, rng=None,
+             progress=None, devices=None, steps: int = 4, rows: bool = False, gamma: float = 2.2,
+             exposures=None, camera_scale: float | None = None, fit_mm: float | None = None,
+             optics=None, turntable_error_deg: float = 0.0, save_maps: bool = True, config_path=None) -> dict:
+    """Scan an object on the turntable into per-view point clouds.
+
+    Parameters
+    ----------
+    job_dir : str or os.PathLike
+        Job folder; ``views/`` and ``scan.json`` are written into it.
+    mesh_path : str or os.PathLike, optional
+        With ``sim``: the object to simulate (a mesh file, or ``sample:ring`` / ``sample:vase`` /
+        ``sample:dome``). Ignored for real scans.
+    views : int
+        Turntable positions, evenly spaced over a full turn.
+    calibration : str, os.PathLike, dict or RigGeometry, optional
+        The rig's calibration. Required for real scans; with ``sim`` None means "the simulator's
+        true geometry" (a perfect calibration).
+    sim : bool
+        Use the simulated camera, projector and turntable.
+    rng : numpy.random.Generator, optional
+        Randomness of the simulator (noise, turntable error).
+    progress : callable, optional
+        ``progress(fraction, message)``.
+    devices : dict or tuple, optional
+        Real devices ``{"camera", "projector", "turntable"}`` handed in by the station; without them
+        the camera and projector are opened from the station configuration.
+    steps : int
+        Phase steps per level (N >= 3).
+    rows : bool
+        Also capture and decode rows (for a consistency check of every point).
+    gamma : float
+        The projector gamma the patterns are pre-corrected for (measured; the residual is
+        compensated by the decoder).
+    exposures : sequence of float, optional
+        Exposure times (ms) to capture each view at and fuse per pixel; default one exposure.
+    camera_scale : float, optional
+        With ``sim`` and no calibration: shrink the simulated camera image (fast tests).
+    fit_mm : float, optional
+        With ``sim``: scale the object so that its longest side is this many mm.
+    optics : sim.structured_light_sim.SimOptics, optional
+        With ``sim``: the simulated radiometry and sensor.
+    turntable_error_deg : float
+        With ``sim``: standard deviation of the turntable's positioning error.
+    save_maps : bool
+        Write ``maps.npz`` for each view.
+
+    Returns
+    -------
+    dict
+        The summary written to ``scan.json``.
+    """
+    t_start = time.perf_counter()
+    if isinstance(views, bool) or not isinstance(views, (int, np.integer)) or not 1 <= int(views) <= 360:
+        raise InputError(f"views must be a whole number from 1 to 360, got {views!r}")
+    views = int(views)
+    job_dir = Path(job_dir)
+    rng = np.random.default_rng() if rng is None else rng
+    progress = progress or (lambda fraction, message="": None)
+    exposures = [None] if not exposures else [float(e) for e in exposures]
+    if any(e is not None and not e > 0 for e in exposures):
+        raise InputError(f"exposures must be positive milliseconds, got {exposures}")
+
+    owned = []  # devices this call opened and must close
+    sim_world = None
+    T_tt_obj = np.eye(4)
+    scale = 1.0
+    if sim:
+        from sim.structured_light_sim import SimCamera, SimOptics, SimProjector, StructuredLightSim
+        from sim.turntable_sim import SimTurntable
+
+        V, F = load_object(mesh_path)
+        T_tt_obj, scale = placement(V, fit_mm=fit_mm, mesh_path=mesh_path)
+        cal_rig = None if calibration is None else load_rig(calibration)
+        true_rig = _true_sim_rig(cal_rig, camera_scale)
+        rig = true_rig if cal_rig is None else cal_rig
+        optics = optics or SimOptics()
+        # The simulator holds the object in its own (scaled) frame and places it by translation only.
+        T_place = np.eye(4)
+        T_place[:3, 3] = T_tt_obj[:3, 3]
+        sim_world = StructuredLightSim(V * scale, F, true_rig, optics, turntable_from_object=T_place)
+        projector = SimProjector(true_rig.projector.size)
+        turntable = SimTurntable(angle_error_rad=math.radians(turntable_error_deg), rng=rng)
+        camera = SimCamera(sim_world, projector, turntable, rng=rng)
+        T_tt_obj = T_place
+        calibration_name = "simulator truth" if calibration is None else str(calibration) \
+            if isinstance(calibration, (str, Path)) else "given"
+    else:
+        if calibration is None:
+            raise InputError("no calibration: a real scan needs the rig's calibration.json",
+                             hint="run `rig calibrate` and name the file in [calibration] of the station configuration")
+        rig = load_rig(calibration)
+        calibration_name = str(calibration) if isinstance(calibration, (str, Path)) else "given"
+        if devices is not None:
+            camera, projector, turntable = _unpack_devices(devices)
+        else:
+            camera, projector = _open_real_devices(config_path)
+            owned = [camera, projector]
+            turntable = None
+        if camera is None or projector is None:
+            raise DeviceError("a real scan needs a camera and a projector")
+        if turntable is None and views > 1:
+            for d in owned:
+                d.close()
+            raise DeviceError(f"{views} views need a turntable, and none was given",
+                              hint="let the station hand in its turntable (devices=...), or scan one view")
+    try:
+        if tuple(camera.size) != tuple(rig.camera.size):
+            raise InputError(f"the camera gives {camera.size[0]}x{camera.size[1]} images but the calibration is for "
+                             f"{rig.camera.size[0]}x{rig.camera.size[1]}", hint="recalibrate for this camera mode")
+        if tuple(projector.size) != tuple(rig.projector.size):
+            raise InputError(f"the projector is {projector.size[0]}x{projector.size[1]} but the calibration is for "
+                             f"{rig.projector.size[0]}x{rig.projector.size[1]}")
+        pw, ph = rig.projector.size
+        sequence = PhaseShiftSequence((pw, ph), steps=steps, column_periods=default_periods(pw),
+                                      row_periods=default_periods(ph, finest=16.0) if rows else (), gamma=gamma)
+        patterns = phase_patterns(sequence)
+        summaries = []
+        for k in range(views):
+            angle = 2 * math.pi * k / views
+            summaries.append(_scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequence,
+                                        patterns, exposures, T_tt_obj, sim_world, save_maps, progress))
+    finally:
+        for d in owned:
+            d.close()
+    total_points = sum(v["points"] for v in summaries)
+    summary = {
+        "stage": "scan",
+        "sim": bool(sim),
+        "object": None if mesh_path is None else str(mesh_path),
+        "object_scale": scale,
+        "calibration": calibration_name,
+        "units": "mm",
+        "frame": "object (turntable frame; with --sim the object mesh's coordinates times object_scale)",
+        "sequence": sequence.to_json(),
+        "images_per_view": sequence.count * len(exposures),
+        "camera_size": list(rig.camera.size),
+        "views": summaries,
+        "points_total": total_points,
+        "valid_fraction_mean": float(np.mean([v["valid_fraction"] for v in summaries])),
+        "unwrap_failures_total": int(sum(v["unwrap_failures"] for v in summaries)),
+        "timings_s": {"total": time.perf_counter() - t_start,
+                      "capture": sum(v["timings_s"]["capture"] for v in summaries),
+                      "decode": sum(v["timings_s"]["decode"] for v in summaries),
+                      "triangulate": sum(v["timings_s"]["triangulate"] for v in summaries),
+                      "write": sum(v["timings_s"]["write"] for v in summaries)},
+    }
+    if sim_world is not None:
+        errs = [v["truth_rms_mm"] for v in summaries if v.get("truth_rms_mm") is not None]
+        summary["truth_rms_mm"] = float(np.sqrt(np.mean(np.square(errs)))) if errs else None
+    atomic_write_json(job_dir / "scan.json", summary)
+    progress(1.0, f"{views} views, {total_points} points")
+    return summary
+
+
+def _scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequence, patterns, exposures,
+               T_tt_obj, sim_world, save_maps, progress):
+    from geometry.mesh_io import write_ply
+
+    base = k / views
+    step = 1.0 / views
+    timings = {}
+    t0 = time.perf_counter()
+    if turntable is not None:
+        turntable.move_to(angle)
+    captures = []
+    for j, exposure in enumerate(exposures):
+        if exposure is not None:
+            camera.set_exposure(exposure)
+
+        def sub(fraction, message, j=j):
+            progress(base + step * 0.7 * (j + fraction) / len(exposures), f"view {k + 1}/{views}: {message}")
+
+        captures.append(capture_sequence(camera, projector, patterns, progress=sub))
+    timings["capture"] = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    if len(captures) > 1:
+        from .exposure_fusion import fuse_exposures
+
+        fused, choice, saturated = fuse_exposures(captures, sequence, exposures=exposures)
+        from .phase_decode import full_scale_of
+
+        fs = full_scale_of(captures[0].dtype) or 255.0
+        maps = decode_phase(fused, sequence, full_scale=None, saturated=saturated,
+                            shadow_modulation=0.01 * fs, min_modulation=0.025 * fs)
+    else:
+        maps = decode_phase(captures[0], sequence)
+    timings["decode"] = time.perf_counter() - t0
+    progress(base + step * 0.8, f"view {k + 1}/{views}: decoded")
+
+    t0 = time.perf_counter()
+    cloud_cam = triangulate(maps, rig)
+    R_ct, t_ct = rig.cam_from_turntable(angle)
+    # object frame: X_obj = T_obj_tt (R_ct^T (X_cam - t_ct))
+    R_tt_obj, t_tt_obj = T_tt_obj[:3, :3], T_tt_obj[:3, 3]
+    R_obj_cam = np.linalg.inv(R_tt_obj) @ R_ct.T
+    t_obj_cam = -R_obj_cam @ t_ct - np.linalg.inv(R_tt_obj) @ t_tt_obj
+    cloud = cloud_cam.transformed(R_obj_cam, t_obj_cam)
+    timings["triangulate"] = time.perf_counter() - t0
+
+    truth_rms = None
+    if sim_world is not None and len(cloud_cam):
+        tt = getattr(camera, "turntable", None)
+        truth = sim_world.truth(tt.true_angle if tt is not None else angle)
+        P_true = truth.points_cam[cloud_cam.pixels[:, 0], cloud_cam.pixels[:, 1]]
+        d = np.linalg.norm(cloud_cam.points - P_true, axis=1)
+        truth_rms = float(np.sqrt(np.nanmean(d ** 2)))
+
+    t0 = time.perf_counter()
+    view_dir = job_dir / "views" / f"{k:02d}"
+    view_dir.mkdir(parents=True, exist_ok=True)
+    write_ply(view_dir / "cloud.ply", cloud.points, np.zeros((0, 3), np.int64), vertex_colors=cloud.colors,
+              normals=cloud.normals)
+    if save_maps:
+        arrays = {"column": maps.column.astype(np.float32), "valid": maps.valid, "mean": maps.mean,
+                  "modulation": maps.modulation, "quality": maps.quality}
+        if maps.row is not None:
+            arrays["row"] = maps.row.astype(np.float32)
+        with atomic_path(view_dir / "maps.npz") as tmp:
+            with open(tmp, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
+    cam_centre_obj = t_obj_cam  # the camera centre (origin of the camera frame) in the object frame
+    pose = {
+        "view": k,
+        "angle_rad": angle,
+        "angle_deg": math.degrees(angle),
+        "frame": "points are X_obj = R_obj_from_cam @ X_cam + t_obj_from_cam",
+        "R_obj_from_cam": R_obj_cam.tolist(),
+        "t_obj_from_cam": t_obj_cam.tolist(),
+        "R_cam_from_turntable": R_ct.tolist(),
+        "t_cam_from_turntable": t_ct.tolist(),
+        "T_turntable_from_object": T_tt_obj.tolist(),
+        "camera_center_obj": cam_centre_obj.tolist(),
+        "projector_center_obj": (R_obj_cam @ rig.projector_center_cam + t_obj_cam).tolist(),
+    }
+    atomic_write_json(view_dir / "pose.json", pose)
+    timings["write"] = time.perf_counter() - t0
+    progress(base + step, f"view {k + 1}/{views}: {len(cloud)} points")
+    out = {
+        "view": k,
+        "angle_deg": math.degrees(angle),
+        "points": len(cloud),
+        "valid_fraction": maps.stats["valid_fraction"],
+        "phase_noise_rad": maps.phase_noise,
+        "noise_sigma": maps.noise_sigma,
+        "unwrap_failures": maps.stats["unwrap_failures"],
+        "unwrap_failure_fraction": maps.stats["unwrap_failure_fraction"],
+        "saturated_pixels": maps.stats["saturated_pixels"],
+        "rejected": cloud_cam.stats["rejected"],
+        "timings_s": timings,
+    }
+    if truth_rms is not None:
+        out["truth_rms_mm"] = truth_rms
+    return out

@@ -1,0 +1,154 @@
+"""`rig scan` and rig.scanning.scan_job on the simulator: files, frames, figures and bad input."""
+import json
+
+import numpy as np
+import open3d as o3d
+import pytest
+
+from geometry.errors import DeviceError, InputError
+from rig.camera_model import default_rig
+from rig.cli import main
+from rig.scanning import scan_job
+from sim.samples import sample_object
+
+SCALE = 0.25  # 320 x 256 camera: enough points to check frames and coverage, fast
+
+
+def _distance_to_mesh(V, F, P):
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
+    return scene.compute_distance(o3d.core.Tensor(P.astype(np.float32))).numpy()
+
+
+def _read_cloud(path):
+    pc = o3d.io.read_point_cloud(str(path))
+    return np.asarray(pc.points), np.asarray(pc.normals), np.asarray(pc.colors)
+
+
+def test_rig_scan_sim_writes_clouds_in_the_mesh_frame(tmp_path, capsys):
+    job = tmp_path / "job"
+    code = main(["scan", "--sim", "--object", "sample:ring", "--views", "6", "--out", str(job),
+                 "--camera-scale", str(SCALE), "--json"])
+    assert code == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert len(summary["views"]) == 6 and summary["points_total"] > 20000
+    on_disk = json.loads((job / "scan.json").read_text())
+    assert on_disk["points_total"] == summary["points_total"]
+    V, F = sample_object("ring")
+    clouds = []
+    for k, view in enumerate(summary["views"]):
+        folder = job / "views" / f"{k:02d}"
+        P, N, C = _read_cloud(folder / "cloud.ply")
+        assert len(P) == view["points"] and N.shape == P.shape and C.shape == P.shape
+        # the points lie on the object mesh, in its own coordinates (independent check of the frames)
+        d = _distance_to_mesh(V, F, P)
+        assert np.sqrt(np.mean(d ** 2)) < 0.05 and np.percentile(d, 99.9) < 0.3
+        pose = json.loads((folder / "pose.json").read_text())
+        assert pose["angle_deg"] == pytest.approx(60.0 * k)
+        # normals face the camera, whose centre pose.json gives in the same frame
+        cam = np.array(pose["camera_center_obj"])
+        assert np.mean(np.einsum("ij,ij->i", N, cam - P) > 0) > 0.99
+        maps = np.load(folder / "maps.npz")
+        assert maps["valid"].sum() >= view["points"] and maps["column"].shape == (256, 320)
+        assert 0 < view["valid_fraction"] < 1 and view["phase_noise_rad"] > 0
+        assert set(view["timings_s"]) == {"capture", "decode", "triangulate", "write"}
+        clouds.append(P)
+    # six views cover most of the ring (all but the parts facing the table)
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(0)
+    samples = V[rng.choice(len(V), 4000, replace=False)]
+    dist, _ = cKDTree(np.concatenate(clouds)).query(samples)
+    assert np.mean(dist < 2.0) > 0.75
+    assert not list(tmp_path.glob(".job.scan-*"))  # the staging folder is gone
+
+
+def test_scan_refuses_to_overwrite_and_bad_arguments(tmp_path, capsys):
+    job = tmp_path / "job"
+    assert main(["scan", "--sim", "--object", "sample:dome", "--views", "1", "--out", str(job),
+                 "--camera-scale", "0.1"]) == 0
+    capsys.readouterr()
+    assert main(["scan", "--sim", "--object", "sample:dome", "--views", "1", "--out", str(job)]) == 3
+    assert "already has a scan" in capsys.readouterr().err
+    assert main(["scan", "--sim", "--object", str(tmp_path / "missing.ply"), "--views", "2",
+                 "--out", str(tmp_path / "j2")]) == 3
+    err = capsys.readouterr().err
+    assert "missing.ply" in err and "not found" in err
+    assert main(["scan", "--sim", "--object", "sample:ring", "--views", "0", "--out", str(tmp_path / "j3")]) == 3
+    assert "views" in capsys.readouterr().err
+    assert main(["scan", "--sim", "--views", "2", "--out", str(tmp_path / "j4")]) == 3
+    assert "--object" in capsys.readouterr().err
+    assert main(["scan", "--sim", "--object", "sample:teapot", "--out", str(tmp_path / "j5")]) == 3
+    assert "unknown sample" in capsys.readouterr().err
+    big = tmp_path / "big.obj"
+    big.write_text("v 0 0 0\nv 1000 0 0\nv 0 1000 0\nv 0 0 1000\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
+    assert main(["scan", "--sim", "--object", str(big), "--out", str(tmp_path / "j6")]) == 3
+    assert "--fit" in capsys.readouterr().err
+    assert not (tmp_path / "j6").exists()
+
+
+def test_failed_scan_leaves_no_half_scan(tmp_path, monkeypatch, capsys):
+    import rig.scanning as scanning
+
+    real = scanning._scan_view
+    calls = []
+
+    def failing(*args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            raise InputError("simulated failure in view 2")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(scanning, "_scan_view", failing)
+    job = tmp_path / "job"
+    assert main(["scan", "--sim", "--object", "sample:ring", "--views", "3", "--out", str(job),
+                 "--camera-scale", "0.1"]) == 3
+    assert not (job / "views").exists() and not (job / "scan.json").exists()
+    assert not list(tmp_path.glob(".job.scan-*"))
+
+
+def test_scan_job_with_handed_in_devices_and_calibration(tmp_path):
+    """The station's path: real-device mode with devices handed in (here simulators) and a calibration."""
+    from sim.structured_light_sim import SimCamera, SimOptics, SimProjector, StructuredLightSim
+    from sim.turntable_sim import SimTurntable
+
+    rig = default_rig().scaled(SCALE)
+    V, F = sample_object("vase")
+    world = StructuredLightSim(V, F, rig, SimOptics())
+    projector, turntable = SimProjector(rig.projector.size), SimTurntable()
+    camera = SimCamera(world, projector, turntable, rng=np.random.default_rng(3))
+    with pytest.raises(InputError, match="no calibration"):
+        scan_job(tmp_path / "a", views=2, sim=False, devices=(camera, projector, turntable))
+    summary = scan_job(tmp_path / "b", views=2, calibration=rig, sim=False,
+                       devices={"camera": camera, "projector": projector, "turntable": turntable}, save_maps=False)
+    assert summary["views"][1]["points"] > 3000 and turntable.moves == 2 and projector.shown == 24
+    P, _, _ = _read_cloud(tmp_path / "b" / "views" / "01" / "cloud.ply")
+    assert np.sqrt(np.mean(_distance_to_mesh(V, F, P) ** 2)) < 0.06
+    with pytest.raises(DeviceError, match="turntable"):
+        scan_job(tmp_path / "c", views=2, calibration=rig, sim=False, devices=(camera, projector, None))
+    with pytest.raises(InputError, match="calibration is for"):
+        scan_job(tmp_path / "d", views=1, calibration=default_rig(), sim=False, devices=(camera, projector, None))
+
+
+def test_sim_scan_with_calibration_file_and_exposure_fusion(tmp_path):
+    from rig.calibration import calibration_document, save_calibration
+
+    rig = default_rig().scaled(SCALE)
+    cal = save_calibration(tmp_path / "calibration.json", calibration_document(
+        camera=rig.camera, projector=rig.projector, R_proj_from_cam=rig.R_proj_from_cam,
+        t_proj_from_cam=rig.t_proj_from_cam, turntable_axis_point_cam=rig.turntable_axis_point_cam,
+        turntable_axis_dir_cam=rig.turntable_axis_dir_cam, rms={}))
+    # the simulated camera follows the calibration's image size (320 x 256 here)
+    summary = scan_job(tmp_path / "job", "sample:dome", views=1, calibration=cal, sim=True,
+                       rng=np.random.default_rng(5), exposures=[8.0, 30.0], save_maps=False)
+    assert summary["images_per_view"] == 24
+    assert summary["views"][0]["points"] > 3000 and summary["truth_rms_mm"] < 0.06
+    with pytest.raises(InputError, match="calibration is for"):
+        scan_job(tmp_path / "bad", "sample:dome", views=1, calibration=_odd_rig(), sim=True)
+
+
+def _odd_rig():
+    r = default_rig()
+    from rig.camera_model import PinholeModel, RigGeometry
+    odd = PinholeModel(r.projector.K, r.projector.dist, (1024, 768))
+    return RigGeometry(r.camera, odd, r.R_proj_from_cam, r.t_proj_from_cam)
