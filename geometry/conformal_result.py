@@ -37,6 +37,9 @@ class ConformalMap:
         Vertices at the zeros of the form (higher genus), empty otherwise.
     zero_multiplicities : (z,) int
         Multiplicity of each zero.
+    info : dict
+        JSON-able facts about the map for reports (modulus, tau, residuals, timings, the chosen
+        form, punctures, ...); nothing the strips need.
     """
 
     case: str
@@ -48,6 +51,7 @@ class ConformalMap:
     corners: np.ndarray | None = None
     zero_vertices: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     zero_multiplicities: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    info: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if self.case not in CASES:

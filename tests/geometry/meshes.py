@@ -187,6 +187,20 @@ def double_plate(nx=60, ny=30, holes=((12, 27, 8, 22), (33, 48, 8, 22)), thickne
     return V, Fall
 
 
+def holed_plate(nx=40, ny=20, holes=((8, 16, 6, 14), (24, 32, 6, 14)), rng=None):
+    """Flat 2 x 1 plate with rectangular holes (cells removed): genus 0, ``1 + len(holes)`` boundaries."""
+    rng = np.random.default_rng(0) if rng is None else rng
+    S, F = param_grid(nx, ny, jitter=0.2, rng=rng)
+    inside = np.zeros((nx, ny), bool)
+    for x0, x1, y0, y1 in holes:
+        inside[x0:x1, y0:y1] = True
+    F = F[~np.concatenate([inside.ravel(), inside.ravel()])]
+    V = np.stack([S[:, 0] * 2.0, S[:, 1], np.zeros(len(S))], 1)
+    from geometry.topology import remove_unreferenced  # noqa: PLC0415
+    V, F, _ = remove_unreferenced(V, F)
+    return V, F
+
+
 def icosphere(subdivisions=3, jitter=0.2, rng=None):
     """Unit sphere from a subdivided icosahedron with vertices jittered along the surface."""
     rng = np.random.default_rng(0) if rng is None else rng

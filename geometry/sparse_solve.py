@@ -1,0 +1,54 @@
+"""One adapter for sparse symmetric positive definite solves: factor once, solve many.
+
+SuiteSparse CHOLMOD (through ``sksparse.cholmod``) when it imports: on this machine it is 1.5 to 3
+times faster than SuperLU on cotangent Laplacians (docs: shared notes). Otherwise scipy's SuperLU
+with a symmetric ordering (``MMD_AT_PLUS_A``), which keeps the fill of a Laplacian moderate.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+__all__ = ["factorize", "Factor", "backend"]
+
+try:  # the optional fast path; see pyproject's [fast] extra
+    from sksparse import cholmod as _cholmod
+except Exception:  # pragma: no cover - depends on the machine
+    _cholmod = None
+
+
+def backend() -> str:
+    """Name of the solver in use: ``"cholmod"`` or ``"superlu"``."""
+    return "cholmod" if _cholmod is not None else "superlu"
+
+
+class Factor:
+    """A factorization of an SPD matrix ``A``; :meth:`solve` takes ``(n,)`` or ``(n, k)`` right sides."""
+
+    def __init__(self, A, method: str | None = None):
+        A = sp.csc_matrix(A, dtype=np.float64)
+        self.shape = A.shape
+        self.method = method or backend()
+        if self.method == "cholmod":
+            self._f = _cholmod.cholesky(A)
+        elif self.method == "superlu":
+            from scipy.sparse.linalg import splu
+            self._f = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                           options={"SymmetricMode": True})
+        else:
+            raise ValueError(f"unknown method {method!r}")
+
+    def solve(self, b):
+        """Solve ``A x = b``; ``b`` is ``(n,)`` or ``(n, k)``, real or complex."""
+        b = np.asarray(b)
+        if np.iscomplexobj(b):
+            return self.solve(b.real) + 1j * self.solve(b.imag)
+        b = np.asarray(b, dtype=np.float64)
+        if self.method == "cholmod":
+            return self._f(b)
+        return self._f.solve(b)
+
+
+def factorize(A, method: str | None = None) -> Factor:
+    """Factor a sparse SPD matrix once for many solves (CHOLMOD if available, else SuperLU)."""
+    return Factor(A, method)
