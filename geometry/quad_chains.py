@@ -19,7 +19,7 @@ from .strips import StripFrame
 
 __all__ = ["Crossings", "locate_crossings", "cell_corners", "nonplanarity", "fold_diagonal",
            "quad_triangles", "quad_areas", "distance_to_mesh", "point_triangle_distance",
-           "closest_point_triangle"]
+           "closest_point_triangle", "MeshDistance"]
 
 
 @dataclass(frozen=True)
@@ -236,9 +236,48 @@ def nonplanarity(Q):
     return np.where(nn > 1e-300, dist / np.maximum(mean, 1e-300), 0.0)
 
 
-def fold_diagonal(Q) -> np.ndarray:
-    """True where a quad folds along its diagonal 0-2, False for 1-3 (the shorter one)."""
-    return np.linalg.norm(Q[:, 2] - Q[:, 0], axis=1) <= np.linalg.norm(Q[:, 3] - Q[:, 1], axis=1)
+def fold_diagonal(Q, surface=None) -> np.ndarray:
+    """Which diagonal each quad folds along: True for 0-2, False for 1-3.
+
+    Parameters
+    ----------
+    Q : (n, 4, 3) float
+    surface : MeshDistance, optional
+        With the mesh, the fold whose diagonal lies nearer the surface (a quad folded the other way
+        would bulge away from it); without, or where both are as near, the shorter diagonal.
+    """
+    d02 = np.linalg.norm(Q[:, 2] - Q[:, 0], axis=1)
+    d13 = np.linalg.norm(Q[:, 3] - Q[:, 1], axis=1)
+    shorter = d02 <= d13
+    if surface is None or len(Q) == 0:
+        return shorter
+    m = np.concatenate([0.5 * (Q[:, 0] + Q[:, 2]), 0.5 * (Q[:, 1] + Q[:, 3])])
+    dist = surface(m)
+    a, b = dist[:len(Q)], dist[len(Q):]
+    tie = np.abs(a - b) <= 1e-3 * np.maximum(np.minimum(d02, d13), 1e-300)
+    return np.where(tie, shorter, a < b)
+
+
+class MeshDistance:
+    """Distance from points to a mesh, with the search structure built once (see
+    :func:`distance_to_mesh`)."""
+
+    def __init__(self, V, F, k: int = 12):
+        self.V = np.asarray(V, float)
+        self.F = np.asarray(F, np.int64)
+        self.k = min(k, len(self.F))
+        self.tree = cKDTree(self.V[self.F].mean(axis=1))
+
+    def __call__(self, points):
+        points = np.asarray(points, float).reshape(-1, 3)
+        if len(points) == 0:
+            return np.zeros(0)
+        k = self.k
+        _, idx = self.tree.query(points, k=k)
+        idx = idx.reshape(len(points), k)
+        A, B, C = (self.V[self.F[idx.ravel(), i]] for i in range(3))
+        P = np.repeat(points, k, axis=0)
+        return point_triangle_distance(P, A, B, C).reshape(len(points), k).min(axis=1)
 
 
 def quad_triangles(Q, diag02=None):
@@ -316,14 +355,7 @@ def distance_to_mesh(V, F, points, k: int = 12):
     -------
     d : (p,) float
     """
-    points = np.asarray(points, float)
-    centroids = V[F].mean(axis=1)
-    k = min(k, len(F))
-    _, idx = cKDTree(centroids).query(points, k=k)
-    idx = idx.reshape(len(points), k)
-    A, B, C = (V[F[idx.ravel(), i]] for i in range(3))
-    P = np.repeat(points, k, axis=0)
-    return point_triangle_distance(P, A, B, C).reshape(len(points), k).min(axis=1)
+    return MeshDistance(V, F, k)(points)
 
 
 def closest_point_triangle(P, A, B, C):

@@ -139,7 +139,7 @@ def strip_counts(frame, dens_t, dens_s, strips=None, strips_v=None, width=None):
 
 
 def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize: bool = True,
-                 max_sub: int = 8, progress=None) -> StripSet:
+                 tolerance: float | None = 0.004, max_sub: int = 12, progress=None) -> StripSet:
     """Cut a conformally mapped mesh into two woven families of flattened strips.
 
     Parameters
@@ -152,6 +152,10 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         Target strip width, used for the counts not given.
     equalize : bool
         Space the cut lines for even physical widths (default) instead of even conformal steps.
+    tolerance : float or None
+        Cut crossing cells into quads short enough along the strip that each quad's chord stays
+        within about this fraction of the bounding-box diagonal from the surface (estimated from the
+        surface's curvature). None: only the aspect rule (quads at most 1.5 times as long as wide).
     max_sub : int
         At most this many quads per crossing cell along a strip (1: one quad per crossing, the
         corners all at crossings).
@@ -175,6 +179,9 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     n_h, n_v = strip_counts(frame, dens_t, dens_s, strips, strips_v, width)
     levels = {}
     width_spread = {}
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+    tol = None if tolerance is None else float(tolerance) * diag
+    kappa = sp.face_curvature(V, F) if tol else None
     for fam, axis, n, (lo, hi), per, dens in (("h", 1, n_h, frame.t_range, frame.periodic_t, dens_t),
                                              ("v", 0, n_v, frame.s_range, frame.periodic_s, dens_s)):
         uniform = sp.place_levels(lo, hi, n, per)
@@ -191,7 +198,13 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     cr = qc.locate_crossings(V, F, st, frame, levels["v"], levels["h"])
     C = qc.cell_corners(cr.pid, ps, pt)
     nv, nh = C.shape[:2]
-    m_h, m_v = _subdivision(cr.points[C], max_sub)
+    centres = qc.locate_crossings(V, F, st, frame, _midpoints(levels["v"], ps), _midpoints(levels["h"], pt))
+    if tol:
+        k_cell = np.maximum(kappa[cr.face[C]].max(axis=-1), kappa[centres.face[centres.pid]])
+        max_len = np.sqrt(8 * tol / np.maximum(k_cell, 1e-300))
+    else:
+        max_len = None
+    m_h, m_v = _subdivision(cr.points[C], max_sub, max_len)
     sub_s, off_s = _refine(levels["v"], m_h, ps)
     sub_t, off_t = _refine(levels["h"], m_v, pt)
     # The h strips' quads end on the h cut lines at refined s; the v strips' on the v cut lines at
@@ -199,7 +212,6 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     # very same crossing points: the corners the two families share.
     grid_h = qc.locate_crossings(V, F, st, frame, sub_s, levels["h"])
     grid_v = qc.locate_crossings(V, F, st, frame, levels["v"], sub_t)
-    centres = qc.locate_crossings(V, F, st, frame, _midpoints(levels["v"], ps), _midpoints(levels["h"], pt))
     timings["crossings"] = time.perf_counter() - t1
     say(0.4, "unfolding the strips")
     t1 = time.perf_counter()
@@ -219,8 +231,9 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
     pieces = []
     side_errors, all_errors = [], []
+    surface = qc.MeshDistance(V, F)
     for fam, idx, Q3, quad_cell, cells, mid, starts, closed in raw:
-        d02 = qc.fold_diagonal(Q3)
+        d02 = qc.fold_diagonal(Q3, surface)
         Q2 = fl.flatten_chain(Q3, d02)
         e_side, e_all = fl.flatten_error(Q3, Q2)
         side_errors.append(e_side)
@@ -265,7 +278,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     timings["weave"] = time.perf_counter() - t1
     say(0.8, "measuring the strips")
     t1 = time.perf_counter()
-    report = _measure(V, F, pieces, side_errors, all_errors)
+    report = _measure(V, F, pieces, side_errors, all_errors, surface)
     timings["measure"] = time.perf_counter() - t1
     report["subdivision"] = {"h": [int(x) for x in m_h], "v": [int(x) for x in m_v],
                              "note": "quads per crossing cell along the h (v) strips, per cell column (row)"}
@@ -290,11 +303,12 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                     centre_pts.reshape(nv, nh, 3))
 
 
-def _subdivision(Qc, max_sub):
+def _subdivision(Qc, max_sub, max_len=None):
     """Quads per crossing cell along the h strips (per column) and the v strips (per row).
 
-    A cell much longer than wide is cut so its quads are at most about 1.5 times as long as wide:
-    short quads follow the surface and the leaf's length closely.
+    A cell much longer than wide is cut so its quads are at most about 1.5 times as long as wide,
+    and (with ``max_len : (n_v, n_h)``) at most ``max_len`` long, where the surface bends: short
+    quads follow the surface and the leaf's length closely.
     """
     along_s = 0.5 * (np.linalg.norm(Qc[..., 1, :] - Qc[..., 0, :], axis=-1)
                      + np.linalg.norm(Qc[..., 2, :] - Qc[..., 3, :], axis=-1))
@@ -303,8 +317,13 @@ def _subdivision(Qc, max_sub):
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(along_t > 0, along_s / np.maximum(along_t, 1e-300), 1.0)
     ratio = np.nan_to_num(ratio, nan=1.0, posinf=float(max_sub) * 1.5)
-    m_h = np.clip(np.ceil(ratio.max(axis=1) / 1.5), 1, max_sub).astype(np.int64)
-    m_v = np.clip(np.ceil((1.0 / np.maximum(ratio, 1e-12)).max(axis=0) / 1.5), 1, max_sub).astype(np.int64)
+    need_h = ratio / 1.5
+    need_v = 1.0 / np.maximum(ratio, 1e-12) / 1.5
+    if max_len is not None:
+        need_h = np.maximum(need_h, along_s / max_len)
+        need_v = np.maximum(need_v, along_t / max_len)
+    m_h = np.clip(np.ceil(need_h.max(axis=1)), 1, max_sub).astype(np.int64)
+    m_v = np.clip(np.ceil(need_v.max(axis=0)), 1, max_sub).astype(np.int64)
     return m_h, m_v
 
 
@@ -357,7 +376,7 @@ def _letters(p: int) -> str:
     return s
 
 
-def _measure(V, F, pieces, side_errors, all_errors):
+def _measure(V, F, pieces, side_errors, all_errors, surface):
     area_mesh = float(sp._face_areas(V, F).sum())
     area = {"h": 0.0, "v": 0.0}
     samples, nonplanar, widths, lengths = [], [], [], 0.0
@@ -375,7 +394,8 @@ def _measure(V, F, pieces, side_errors, all_errors):
         widths.append(0.5 * (r0 + r1))
         lengths += float(np.linalg.norm(0.5 * (q[:, 1] + q[:, 2]) - 0.5 * (q[:, 0] + q[:, 3]), axis=1).sum())
         strip_widths[s.family].append(float(np.concatenate([r0, r1[-1:]]).mean()))
-    dist = qc.distance_to_mesh(V, F, np.concatenate(samples))
+    dist = surface(np.concatenate(samples))
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     widths = np.concatenate(widths)
     nonplanar = np.concatenate(nonplanar)
     e_side = np.concatenate(side_errors)
@@ -394,7 +414,8 @@ def _measure(V, F, pieces, side_errors, all_errors):
         "flatten_side_error_max": float(e_side.max()),
         "nonplanarity_max": float(nonplanar.max()),
         "nonplanarity_mean": float(nonplanar.mean()),
-        "distance_to_mesh_mm": {"mean": float(dist.mean()), "max": float(dist.max())},
+        "distance_to_mesh_mm": {"mean": float(dist.mean()), "p99": float(np.percentile(dist, 99)),
+                                "max": float(dist.max()), "max_rel_diagonal": float(dist.max() / diag)},
         "coverage": {"h": area["h"] / area_mesh, "v": area["v"] / area_mesh},
         "crossings": int(sum(len(s.cells) for s in pieces if s.family == "h")),
         "quads": {"h": int(sum(len(s.quads3d) for s in pieces if s.family == "h")),

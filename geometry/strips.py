@@ -38,7 +38,7 @@ from .conformal_result import ConformalMap
 from .errors import InputError
 
 __all__ = ["StripFrame", "strip_frame", "st_coordinates", "width_density", "place_levels",
-           "estimated_widths", "reduce_lattice"]
+           "estimated_widths", "reduce_lattice", "face_curvature"]
 
 
 @dataclass(frozen=True)
@@ -205,7 +205,7 @@ def _face_areas(V, F):
     return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
 
 
-def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256):
+def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256, power: float = 1.0):
     """Mean physical width per unit of one strip coordinate, as a histogram.
 
     Parameters
@@ -218,6 +218,9 @@ def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256):
     axis : int
         1 for the h family (its strips lie between levels of ``t``), 0 for the v family (``s``).
     bins : int
+    power : float
+        Which mean of the width along each leaf to use: 1, the length-weighted mean (area /
+        length); larger values weigh the widest parts more (``inf``: the widest point).
 
     Returns
     -------
@@ -246,13 +249,20 @@ def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256):
         c = np.mod(c - lo, hi - lo) + lo
     edges = np.linspace(lo, hi, bins + 1)
     idx = np.clip(((c - lo) / (hi - lo) * bins).astype(np.int64), 0, bins - 1)
-    A = np.bincount(idx, area3, bins)
     L = np.bincount(idx, leaf, bins)
     ok = L > 0
     if not ok.any():
         raise InputError("the conformal map has no area: all faces are degenerate in the conformal image")
+    wf = scale * det / abs(along)  # each face's physical width per unit of the coordinate
+    if np.isinf(power):
+        M = np.zeros(bins)
+        np.maximum.at(M, idx, wf)
+    else:
+        # Normalised to the largest width so high powers stay finite.
+        top = float(wf.max()) if wf.max() > 0 else 1.0
+        M = (np.bincount(idx, leaf * (wf / top) ** power, bins) / np.maximum(L, 1e-300)) ** (1.0 / power) * top
     centers = 0.5 * (edges[1:] + edges[:-1])
-    w = np.interp(centers, centers[ok], A[ok] / L[ok])  # empty bins take their neighbours' width
+    w = np.interp(centers, centers[ok], M[ok])  # empty bins take their neighbours' width
     return edges, w
 
 
@@ -313,3 +323,29 @@ def estimated_widths(levels, periodic: bool, period: float, edges, w):
     if periodic:
         lv = np.concatenate([lv, [lv[0] + period]])
     return np.diff(cum(lv))
+
+
+def face_curvature(V, F):
+    """A smooth estimate of the largest normal curvature at each face, ``(m,)`` (1 / length).
+
+    The change of the vertex normals along each edge over its length, the largest of the three
+    edges, averaged over the neighbouring faces twice (one noisy triangle of a scan should not
+    decide where the cut lines go).
+    """
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    vn = np.zeros_like(V)
+    for c in range(3):
+        np.add.at(vn, F[:, c], fn)
+    vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+    k = np.zeros(len(F))
+    for a, b in ((0, 1), (1, 2), (2, 0)):
+        dn = np.linalg.norm(vn[F[:, a]] - vn[F[:, b]], axis=1)
+        dx = np.linalg.norm(V[F[:, a]] - V[F[:, b]], axis=1)
+        k = np.maximum(k, dn / np.maximum(dx, 1e-300))
+    count = np.bincount(F.ravel(), minlength=len(V)).astype(float)
+    for _ in range(2):
+        kv = np.bincount(F.ravel(), np.repeat(k, 3), minlength=len(V)) / np.maximum(count, 1)
+        k = kv[F].mean(axis=1)
+    return k

@@ -1,0 +1,97 @@
+"""Isometric unfolding of quad chains, against shapes known in the plane."""
+from __future__ import annotations
+
+import numpy as np
+from shapely.geometry import Polygon
+
+from geometry.flatten import flatten_chain, flatten_error, split_overlapping, strip_outline
+from geometry.quad_chains import nonplanarity
+
+
+def _chain_from_plane(P2):
+    """Quads of a planar strip given by its two sides ``P2 : (n + 1, 2, 2)`` (side a, side b)."""
+    a, b = P2[:, 0], P2[:, 1]
+    return np.stack([a[:-1], a[1:], b[1:], b[:-1]], axis=1)
+
+
+def _random_rotation(rng):
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+def test_planar_curved_strip_comes_back_up_to_a_rigid_motion():
+    rng = np.random.default_rng(3)
+    n = 30
+    ang = np.linspace(0, 2.0, n + 1)  # an annular arc of 2 rad, radii 5 and 6
+    a = np.stack([5 * np.cos(ang), 5 * np.sin(ang)], axis=1)
+    b = np.stack([6 * np.cos(ang), 6 * np.sin(ang)], axis=1)
+    Q2_true = _chain_from_plane(np.stack([b, a], axis=1))  # side a outside: counter-clockwise quads
+    R = _random_rotation(rng)
+    Q3 = np.concatenate([Q2_true, np.zeros(Q2_true.shape[:2] + (1,))], axis=2) @ R.T + rng.normal(size=3)
+    Q2 = flatten_chain(Q3)
+    # Compare all pairwise distances of all corners (rigid-motion invariant).
+    X, Y = Q2.reshape(-1, 2), Q2_true.reshape(-1, 2)
+    DX = np.linalg.norm(X[:, None] - X[None], axis=2)
+    DY = np.linalg.norm(Y[:, None] - Y[None], axis=2)
+    assert np.abs(DX - DY).max() < 1e-9
+    sides, all6 = flatten_error(Q3, Q2)
+    assert sides.max() < 1e-12 and all6.max() < 1e-9
+    # Consecutive quads share their rung exactly.
+    assert np.abs(Q2[1:, [0, 3]] - Q2[:-1, [1, 2]]).max() < 1e-12
+
+
+def test_nonplanar_quad_keeps_sides_and_fold_and_reports_the_other_diagonal():
+    h = 0.1
+    Q3 = np.array([[[0, 0, 0], [1, 0, h], [1, 1, 0], [0, 1, h]]], float)
+    assert nonplanarity(Q3)[0 ] > 0.05
+    Q2 = flatten_chain(Q3)
+    sides, all6 = flatten_error(Q3, Q2)
+    assert sides.max() < 1e-12
+    d3 = np.linalg.norm(Q3[0, 1] - Q3[0, 3])  # both diagonals have equal length; 0-2 is the fold
+    d2_fold = np.linalg.norm(Q2[0, 2] - Q2[0, 0])
+    d2_other = np.linalg.norm(Q2[0, 3] - Q2[0, 1])
+    assert abs(d2_fold - np.linalg.norm(Q3[0, 2] - Q3[0, 0])) < 1e-12
+    assert abs(all6[0] - abs(d2_other - d3) / d3) < 1e-12 and all6[0] > 1e-3
+    planar = Q3.copy()
+    planar[:, :, 2] = 0
+    assert nonplanarity(planar)[0] == 0
+
+
+def test_outline_is_counter_clockwise_without_repeated_point():
+    ang = np.linspace(0, 1.0, 9)
+    a = np.stack([3 * np.cos(ang), 3 * np.sin(ang)], 1)
+    b = np.stack([4 * np.cos(ang), 4 * np.sin(ang)], 1)
+    Q2 = _chain_from_plane(np.stack([b, a], axis=1))
+    out = strip_outline(Q2)
+    assert len(out) == 2 * 9
+    assert not np.allclose(out[0], out[-1])
+    poly = Polygon(out)
+    assert poly.is_valid and poly.exterior.is_ccw
+    true_area = 0.5 * 1.0 * (16 - 9) * (np.sin(1 / 8) / (1 / 8))  # a polygonal arc band
+    assert abs(poly.area - true_area) < 1e-3 * true_area
+
+
+def test_a_strip_that_winds_over_itself_is_split_into_simple_pieces():
+    ang = np.linspace(0, 3.5 * np.pi, 71)  # a flat spiral band turning 1.75 times: it overlaps
+    ra, rb = 5.0 + 0.05 * ang, 5.6 + 0.05 * ang
+    Q2 = _chain_from_plane(np.stack([np.stack([rb * np.cos(ang), rb * np.sin(ang)], 1),
+                                     np.stack([ra * np.cos(ang), ra * np.sin(ang)], 1)], axis=1))
+    assert not Polygon(strip_outline(Q2)).is_valid
+    cuts = split_overlapping(Q2)
+    assert cuts
+    bounds = [0] + cuts + [len(Q2)]
+    for a, b in zip(bounds[:-1], bounds[1:]):
+        assert Polygon(strip_outline(Q2[a:b])).is_valid
+    # Each piece is as long as it can be: adding the next quad would overlap.
+    for a, b in zip(bounds[:-2], bounds[1:-1]):
+        assert not Polygon(strip_outline(Q2[a:b + 1])).is_valid
+    # Only allowed cut points are used.
+    allowed = np.arange(0, len(Q2), 5)
+    cuts = split_overlapping(Q2, allowed=allowed)
+    assert cuts and all(c % 5 == 0 for c in cuts)
+    # A full flat ring, opened: its ends touch, which a clearance counts as overlap.
+    ang = np.linspace(0, 2 * np.pi, 41)
+    ring = _chain_from_plane(np.stack([np.stack([4 * np.cos(ang), 4 * np.sin(ang)], 1),
+                                       np.stack([3 * np.cos(ang), 3 * np.sin(ang)], 1)], axis=1))
+    assert len(split_overlapping(ring, clearance=0.02)) == 1
+    assert split_overlapping(ring[:30], clearance=0.02) == []
