@@ -55,8 +55,9 @@ class PhaseMaps:
         ``shadow`` (no projector light), ``low_modulation``, ``saturated``, ``unwrap_failure``,
         ``out_of_range`` (decoded outside the projector).
     wrapped : dict of str -> (levels, h, w) float32
-        Wrapped phase of each level, per axis (``"columns"``, ``"rows"``).
+        Wrapped phase of each level, per axis (``"columns"``, ``"rows"``); only with ``full_maps``.
     level_modulation : dict of str -> (levels, h, w) float32
+        Only with ``full_maps``.
     noise_sigma : float
         Estimated intensity noise (RMS over valid pixels), image units.
     phase_noise : float
@@ -186,7 +187,7 @@ def _eval_periodic(phi, coef, n_steps):
 def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | None = None,
                  shadow_modulation: float | None = None, min_modulation: float | None = None,
                  unwrap_tolerance: float = 0.5, compensate: bool = True,
-                 saturated: np.ndarray | None = None) -> PhaseMaps:
+                 saturated: np.ndarray | None = None, full_maps: bool = False) -> PhaseMaps:
     """Decode a captured phase-shifting sequence.
 
     Parameters
@@ -209,6 +210,9 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
         Measure and subtract the residual non-linearity error (see the module docstring).
     saturated : (h, w) bool, optional
         Pixels already known to be saturated (from exposure fusion).
+    full_maps : bool
+        Also return the wrapped phase and the modulation of every level (``wrapped``,
+        ``level_modulation``); otherwise those dicts are empty.
 
     Returns
     -------
@@ -234,8 +238,16 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
     # Pixels the projector does not reach are dropped first (from the coarsest column level, which
     # blur cannot attenuate); everything else works on the compacted list of lit pixels.
     idx0 = [sequence.index("columns", 0, k) for k in range(N)]
-    S0, C0, *_ = _level_sums(stack, idx0, shifts)
-    lit_full = (np.hypot(S0, C0) * np.float32(2.0 / N)) >= shadow_modulation
+    if N == 4 and stack.dtype == np.uint8:
+        # integer arithmetic: S^2 + C^2 >= (N B_min / 2)^2 without converting 1.3M pixels to float
+        i0, i1, i2, i3 = (stack[i].astype(np.int16) for i in idx0)
+        S0 = (i1 - i3).astype(np.int32)
+        C0 = (i0 - i2).astype(np.int32)
+        lit_full = S0 * S0 + C0 * C0 >= (2.0 * shadow_modulation) ** 2
+        A0 = None
+    else:
+        S0, C0, A0, _, _ = _level_sums(stack, idx0, shifts)
+        lit_full = (np.hypot(S0, C0) * np.float32(2.0 / N)) >= shadow_modulation
     keep = np.flatnonzero(lit_full.ravel())
     sub = stack.reshape(n_img, -1)[:, keep]
     m = keep.size
@@ -283,16 +295,23 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
     row = full(np.where(valid_c, core["coords"]["rows"], np.nan), np.nan, np.float64) if "rows" in core["coords"] else None
     mean = np.zeros(h * w, np.float32)
     mean[keep] = mean_c
-    if m < h * w:  # texture of the unlit pixels too (cheap: their mean only)
+    if m < h * w:  # texture of the unlit pixels: the mean of the coarsest column level is enough
         rest = np.flatnonzero(~lit_full.ravel())
-        acc = np.zeros(rest.size, np.float32)
-        flat = stack.reshape(n_img, -1)
-        for i in range(n_img):
-            acc += flat[i, rest]
-        mean[rest] = acc / np.float32(n_img)
+        if A0 is None:
+            flat = stack.reshape(n_img, -1)
+            acc = flat[idx0[0], rest].astype(np.float32)
+            for i in idx0[1:]:
+                acc += flat[i, rest]
+            mean[rest] = acc * np.float32(1.0 / N)
+        else:
+            mean[rest] = A0.ravel()[rest]
     mean = mean.reshape(h, w)
-    wrapped = {a: np.stack([full(x, np.nan, np.float32) for x in v]) for a, v in core["wrapped"].items()}
-    level_mod = {a: np.stack([full(x, 0, np.float32) for x in v]) for a, v in core["level_mod"].items()}
+    if full_maps:
+        wrapped = {a: np.stack([full(x, np.nan, np.float32) for x in v]) for a, v in core["wrapped"].items()}
+        level_mod = {a: np.stack([full(x, 0, np.float32) for x in v]) for a, v in core["level_mod"].items()}
+    else:
+        wrapped, level_mod = {}, {}
+    modulation = full(Bf_c, 0, np.float32)
     masks = {"shadow": full(shadow_c, True, bool), "low_modulation": full(lowmod_c, False, bool),
              "saturated": full(sat_c & ~shadow_c, False, bool), "unwrap_failure": full(fail_c, False, bool),
              "out_of_range": full(oor_c & ~shadow_c, False, bool)}
@@ -313,7 +332,7 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
         "compensation_rad": core["compensation"],
         "sequence": sequence.describe(),
     }
-    return PhaseMaps(column=column, row=row, valid=valid, mean=mean, modulation=level_mod["columns"][-1],
+    return PhaseMaps(column=column, row=row, valid=valid, mean=mean, modulation=modulation,
                      quality=full(np.where(valid_c, snr, 0), 0, np.float32),
                      coord_std=full(np.where(valid_c, std_c, np.inf), np.inf, np.float32),
                      masks=masks, wrapped=wrapped, level_modulation=level_mod,

@@ -13,6 +13,7 @@ and points with too few neighbours at a similar depth (flying pixels at silhouet
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -93,8 +94,36 @@ def _column_and_slope(proj, Y, dY):
     return K[0, 0] * xd + K[0, 2], K[0, 0] * dxd, (y, rad, xy, r2, yy)
 
 
+def _newton_columns(proj, t, dY, columns, iterations=8, tol_step=1e-6, tol_resid=1e-3):
+    """Newton's method along rays ``s -> dY * s + t`` (projector frame, three (n,) component arrays,
+    any float type) for the distorted column ``columns``. Returns ``(s, row_at)``, NaN where none."""
+    dt = dY[0].dtype
+    K = proj.K
+    tt = [dt.type(v) for v in t]
+    x0 = (columns - dt.type(K[0, 2])) / dt.type(K[0, 0])
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        s = (x0 * tt[2] - tt[0]) / (dY[0] - x0 * dY[2])
+        for _ in range(iterations):
+            Y = (dY[0] * s + tt[0], dY[1] * s + tt[1], dY[2] * s + tt[2])
+            u, du, yinfo = _column_and_slope(proj, Y, dY)
+            resid = u - columns
+            step = resid / du
+            s = s - step
+            if not np.nanmax(np.abs(step), initial=0.0) >= tol_step:
+                break
+        if isinstance(yinfo, tuple):  # the row only where needed: y_d of the 5-term model
+            y, rad, xy, r2, yy = yinfo
+            k = np.zeros(5)
+            k[:min(proj.dist.size, 5)] = proj.dist[:5]
+            yinfo = y * rad + dt.type(k[2]) * (r2 + 2 * yy) + dt.type(2 * k[3]) * xy
+        row_at = dt.type(K[1, 1]) * yinfo + dt.type(K[1, 2])
+        # the last step moved s by less than tol_step: the residual before it bounds the error
+        bad = ~(np.abs(resid) < tol_resid) | ~(s > 0) | ~(Y[2] > 0)
+    return np.where(bad, np.nan, s), row_at
+
+
 def intersect_columns(rig: RigGeometry, rays_cam: np.ndarray, columns: np.ndarray, *, iterations: int = 8):
-    """Distance along each camera ray to the surface of projector column ``columns``.
+    """Distance along each camera ray to the surface of projector column ``columns`` (float64).
 
     Parameters
     ----------
@@ -111,32 +140,24 @@ def intersect_columns(rig: RigGeometry, rays_cam: np.ndarray, columns: np.ndarra
     row_at : (n,) float
         The projector row where the solution projects (for the row consistency check).
     """
-    proj = rig.projector
-    R, t = rig.R_proj_from_cam, rig.t_proj_from_cam
-    Rd = rays_cam @ R.T  # ray directions in the projector frame
-    dY = (np.ascontiguousarray(Rd[:, 0]), np.ascontiguousarray(Rd[:, 1]), np.ascontiguousarray(Rd[:, 2]))
-    # Start: the plane of the column ignoring distortion; Newton then converges in 2-3 steps.
-    x0 = (columns - proj.K[0, 2]) / proj.K[0, 0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s = (x0 * t[2] - t[0]) / (dY[0] - x0 * dY[2])
-        for _ in range(iterations):
-            Y = (dY[0] * s + t[0], dY[1] * s + t[1], dY[2] * s + t[2])
-            u, du, yinfo = _column_and_slope(proj, Y, dY)
-            resid = u - columns
-            step = resid / du
-            s = s - step
-            if not np.nanmax(np.abs(step), initial=0.0) >= 1e-6:
-                break
-        if isinstance(yinfo, tuple):  # the row only where needed: y_d of the 5-term model
-            y, rad, xy, r2, yy = yinfo
-            k = np.zeros(5)
-            k[:min(proj.dist.size, 5)] = proj.dist[:5]
-            yinfo = y * rad + k[2] * (r2 + 2 * yy) + 2 * k[3] * xy
-        row_at = proj.K[1, 1] * yinfo + proj.K[1, 2]
-        # the last step moved s by < 1e-6 mm: the residual before it bounds the error
-        bad = ~(np.abs(resid) < 1e-3) | ~(s > 0) | ~(Y[2] > 0)
-    s = np.where(bad, np.nan, s)
-    return s, row_at
+    Rd = np.asarray(rays_cam, float) @ rig.R_proj_from_cam.T  # ray directions in the projector frame
+    dY = tuple(np.ascontiguousarray(Rd[:, i]) for i in range(3))
+    return _newton_columns(rig.projector, rig.t_proj_from_cam, dY, np.asarray(columns, float), iterations)
+
+
+_RAY_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def _cached_rays(rig: RigGeometry):
+    """float32 camera rays of every pixel, in the camera frame (n, 3) and in the projector frame (three
+    (n,) arrays): computed once per rig. float32 keeps the points within 1e-4 mm and halves the work."""
+    entry = _RAY_CACHE.get(rig)
+    if entry is None:
+        r = rig.camera.pixel_rays.reshape(-1, 3)
+        rp = r @ rig.R_proj_from_cam.T
+        entry = (r.astype(np.float32), tuple(np.ascontiguousarray(rp[:, i], dtype=np.float32) for i in range(3)))
+        _RAY_CACHE[rig] = entry
+    return entry
 
 
 def _ray_midpoints(rig: RigGeometry, rays_cam, columns, rows):
@@ -158,41 +179,39 @@ def _ray_midpoints(rig: RigGeometry, rays_cam, columns, rows):
     return X, gap, (s > 0) & (q > 0)
 
 
-def _normals_from_map(P, valid):
-    """Normals of an organised point map ``(h, w, 3)`` by cross products of neighbour differences."""
-    def diff(axis):
-        fwd = np.full(P.shape, np.nan)
-        bwd = np.full(P.shape, np.nan)
-        if axis == 1:
-            fwd[:, :-1] = P[:, 1:] - P[:, :-1]
-            bwd[:, 1:] = fwd[:, :-1]
-        else:
-            fwd[:-1] = P[1:] - P[:-1]
-            bwd[1:] = fwd[:-1]
-        cen = fwd + bwd
-        one = np.where(np.isnan(fwd), bwd, fwd)
-        return np.where(np.isnan(cen), one, cen)
+def _neighbours(rows, cols, shape):
+    """Indices (into the point list, -1 where none) of the right, left, down and up neighbours of
+    points at pixels ``(rows, cols)`` of an image of ``shape``."""
+    h, w = shape
+    grid = np.full((h + 2, w + 2), -1, np.int64)  # padded: every neighbour lookup stays in range
+    grid[rows + 1, cols + 1] = np.arange(len(rows))
+    pos = (rows + 1) * (w + 2) + (cols + 1)
+    flat = grid.ravel()
+    return flat[pos + 1], flat[pos - 1], flat[pos + w + 2], flat[pos - w - 2]
 
-    gx, gy = diff(1), diff(0)
+
+def _normals(X, right, left, down, up):
+    """Normals of points ``X`` (n, 3) from neighbour differences (central where both exist), facing
+    the camera at the origin; NaN where a direction has no neighbour at all. ``X`` has a NaN row
+    appended for the index -1."""
+    Xs = X[:-1]
+
+    def grad(a, b):
+        Pa, Pb = X[a], X[b]
+        g = Pa - Pb
+        bad = np.isnan(g[:, 0])
+        if bad.any():
+            fwd = Pa[bad] - Xs[bad]
+            bwd = Xs[bad] - Pb[bad]
+            g[bad] = np.where(np.isnan(fwd[:, :1]), bwd, fwd)
+        return g
+
+    gx, gy = grad(right, left), grad(down, up)
     n = np.cross(gx, gy)
-    n /= np.linalg.norm(n, axis=2, keepdims=True)
-    # face the camera (at the origin)
-    flip = np.einsum("ijk,ijk->ij", n, P) > 0
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    flip = np.einsum("ij,ij->i", n, Xs) > 0
     n[flip] *= -1
     return n
-
-
-def _neighbour_support(z, valid, max_jump):
-    """How many of the 4 neighbours are valid and within ``max_jump`` (h, w) of each pixel's depth."""
-    h, w = z.shape
-    zz = np.where(valid, z, np.nan)
-    count = np.zeros((h, w), np.int8)
-    with np.errstate(invalid="ignore"):
-        count[:, 1:] += np.abs(zz[:, 1:] - zz[:, :-1]) <= max_jump[:, 1:]
-        count[:, :-1] += np.abs(zz[:, :-1] - zz[:, 1:]) <= max_jump[:, :-1]
-        count[1:, :] += np.abs(zz[1:] - zz[:-1]) <= max_jump[1:]
-        count[:-1, :] += np.abs(zz[:-1] - zz[1:]) <= max_jump[:-1]
-    return count
 
 
 def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max_row_error: float = 2.0,
@@ -240,11 +259,13 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     if method == "ray" and maps.row is None:
         raise InputError("triangulating by rays needs decoded rows", hint="capture with rows or use method='plane'")
     idx = np.flatnonzero(maps.valid.ravel())
-    rays = cam.pixel_rays.reshape(-1, 3)[idx]
-    cols = maps.column.ravel()[idx]
+    rays32, rays_proj = _cached_rays(rig)
+    rays = rays32[idx]
     rejected = {}
     if method == "plane":
-        s, row_at = intersect_columns(rig, rays, cols)
+        cols = maps.column.ravel()[idx].astype(np.float32)
+        s, row_at = _newton_columns(rig.projector, rig.t_proj_from_cam, tuple(c[idx] for c in rays_proj), cols,
+                                    tol_step=1e-4, tol_resid=2e-2)
         X = rays * s[:, None]
         ok = np.isfinite(s)
         rejected["no_solution"] = int((~ok).sum())
@@ -253,46 +274,45 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
             rejected["row_disagrees"] = int(bad_row.sum())
             ok &= ~bad_row
     else:
-        X, gap, front = _ray_midpoints(rig, rays, cols, maps.row.ravel()[idx])
+        rays64 = rays.astype(np.float64)
+        rays64 /= np.linalg.norm(rays64, axis=1, keepdims=True)
+        X, gap, front = _ray_midpoints(rig, rays64, maps.column.ravel()[idx], maps.row.ravel()[idx])
         ok = front & np.isfinite(gap)
         rejected["no_solution"] = int((~ok).sum())
         bad_gap = ok & ~(gap <= max_ray_gap)
         rejected["ray_gap"] = int(bad_gap.sum())
         ok &= ~bad_gap
-    # Organised-map work (normals, neighbour support) only inside the box of decoded pixels.
-    rows_any = np.flatnonzero(maps.valid.any(axis=1))
-    cols_any = np.flatnonzero(maps.valid.any(axis=0))
-    if rows_any.size:
-        r0, r1, c0, c1 = rows_any[0], rows_any[-1] + 1, cols_any[0], cols_any[-1] + 1
-    else:
-        r0 = r1 = c0 = c1 = 0
-    hh, ww = r1 - r0, c1 - c0
-    rr_all, cc_all = np.divmod(idx[ok], w)
-    P = np.full((hh, ww, 3), np.nan)
-    P[rr_all - r0, cc_all - c0] = X[ok]
-    valid = np.isfinite(P[..., 2])
+        X = X.astype(np.float32)
+    idx = idx[ok]
+    X = np.concatenate([X[ok], np.full((1, 3), np.nan, X.dtype)])  # the extra row answers index -1
+    rr, cc = np.divmod(idx, w)
+    right, left, down, up = _neighbours(rr, cc, (h, w))
+    keep = np.ones(len(idx), bool)
     if min_neighbours > 0:
-        footprint = np.where(valid, P[..., 2], 0) / cam.K[0, 0]
-        support = _neighbour_support(P[..., 2], valid, jump_pixels * footprint)
-        lonely = valid & (support < min_neighbours)
+        z = X[:, 2]
+        tol = np.float32(jump_pixels / cam.K[0, 0]) * z[:-1]
+        with np.errstate(invalid="ignore"):
+            support = sum((np.abs(z[nb] - z[:-1]) <= tol).astype(np.int8) for nb in (right, left, down, up))
+        lonely = support < min_neighbours
         rejected["outliers"] = int(lonely.sum())
-        P[lonely] = np.nan
-        valid &= ~lonely
-    normals = _normals_from_map(P, valid)
-    good = valid & np.isfinite(normals[..., 0])
-    rejected["no_normal"] = int((valid & ~good).sum())
-    rr, cc = np.nonzero(good)
-    mean = maps.mean[r0:r1, c0:c1][good]
-    top = np.percentile(mean, 99.5) if mean.size else 1.0
+        X[:-1][lonely] = np.nan
+        keep &= ~lonely
+    normals = _normals(X, right, left, down, up)
+    good = keep & np.isfinite(normals[:, 0])
+    rejected["no_normal"] = int((keep & ~good).sum())
+    idx, rr, cc = idx[good], rr[good], cc[good]
+    mean = maps.mean.ravel()[idx]
+    top = np.percentile(mean[:: max(1, mean.size // 20000)], 99.5) if mean.size else 1.0
     grey = np.clip(mean / max(float(top), 1e-6), 0, 1).astype(np.float32)
-    cloud = PointCloud(points=P[good], normals=normals[good], colors=np.repeat(grey[:, None], 3, axis=1),
-                       pixels=np.stack([rr + r0, cc + c0], axis=1).astype(np.int32),
-                       quality=maps.quality[r0:r1, c0:c1][good],
-                       stats={"points": int(good.sum()), "decoded_pixels": int(idx.size), "rejected": rejected,
+    points = X[:-1][good].astype(np.float64)
+    cloud = PointCloud(points=points, normals=normals[good].astype(np.float64),
+                       colors=np.repeat(grey[:, None], 3, axis=1),
+                       pixels=np.stack([rr, cc], axis=1).astype(np.int32),
+                       quality=maps.quality.ravel()[idx],
+                       stats={"points": int(good.sum()), "decoded_pixels": int(maps.valid.sum()), "rejected": rejected,
                               "method": method})
     if return_map:
-        full = np.full((h, w, 3), np.nan)
-        P[~good] = np.nan
-        full[r0:r1, c0:c1] = P
-        return cloud, full
+        full = np.full((h * w, 3), np.nan)
+        full[idx] = points
+        return cloud, full.reshape(h, w, 3)
     return cloud

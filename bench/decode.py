@@ -1,0 +1,179 @@
+"""Benchmark: decode and triangulate one view (12 images at 1280 x 1024), and OpenCV's decoder.
+
+    .venv/bin/python bench/decode.py [--object ring] [--repeat 5] [--json]
+
+One view of a sample object is rendered by the simulator at the default rig's full resolution:
+
+* ours: 3 frequencies x 4 steps (12 images), temporal unwrapping, triangulation with distortion;
+  timed over ``--repeat`` runs (the camera's pixel rays are computed once per rig and excluded;
+  their one-off cost is printed separately);
+* OpenCV: ``cv2.structured_light.SinusoidalPattern`` (3-step PSP, the same 20-pixel period,
+  spatial unwrapping) on its own 3 patterns rendered on the same view, once as OpenCV generates
+  them and once gamma pre-corrected like ours. Its phase is relative (no projector
+  correspondence), so it is given the best offset from the truth before errors are measured, then
+  triangulated with our triangulator.
+
+Errors are against the simulator's ground truth: projector column (pixels) and 3D points (mm).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import time
+
+import cv2
+import numpy as np
+
+from rig.camera_model import default_rig
+from rig.patterns import PhaseShiftSequence, phase_patterns
+from rig.phase_decode import PhaseMaps, decode_phase
+from rig.triangulate import triangulate
+from sim.samples import sample_object
+from sim.structured_light_sim import SimOptics, StructuredLightSim
+
+
+def _point_errors(cloud_map, truth):
+    good = np.isfinite(cloud_map[..., 2])
+    d = np.linalg.norm(cloud_map[good] - truth.points_cam[good], axis=1)
+    return good, d
+
+
+def _as_maps(column, valid, mean):
+    h, w = valid.shape
+    zeros = np.zeros((h, w), np.float32)
+    return PhaseMaps(column=np.where(valid, column, np.nan), row=None, valid=valid, mean=mean.astype(np.float32),
+                     modulation=zeros, quality=zeros, coord_std=zeros, masks={}, wrapped={}, level_modulation={},
+                     noise_sigma=float("nan"), phase_noise=float("nan"), noise_model=(0.0, 0.0))
+
+
+def run_ours(images, seq, rig, truth, repeat):
+    times, t_dec, t_tri = [], [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        maps = decode_phase(images, seq)
+        t1 = time.perf_counter()
+        cloud, P = triangulate(maps, rig, return_map=True)
+        t2 = time.perf_counter()
+        times.append(t2 - t0)
+        t_dec.append(t1 - t0)
+        t_tri.append(t2 - t1)
+    v = maps.valid
+    col_err = maps.column[v] - truth.proj_uv[..., 0][v]
+    good, d = _point_errors(P, truth)
+    return {
+        "images": int(len(images)),
+        "time_s_min": min(times), "time_s_median": statistics.median(times),
+        "decode_s_min": min(t_dec), "triangulate_s_min": min(t_tri),
+        "valid_pixels": int(v.sum()), "points": int(good.sum()),
+        "column_rms_px": float(np.sqrt(np.mean(col_err ** 2))),
+        "unwrap_errors": int(np.sum(np.abs(col_err) > seq.column_periods[-1] / 2)),
+        "point_rms_mm": float(np.sqrt(np.mean(d ** 2))),
+        "point_p99_mm": float(np.percentile(d, 99)),
+        "phase_noise_estimate_rad": maps.phase_noise,
+    }
+
+
+def run_opencv(sim, rig, angle, truth, repeat, rng, gamma_precorrect):
+    pw, ph = rig.projector.size
+    params = cv2.structured_light.SinusoidalPattern.Params()
+    params.width, params.height = pw, ph
+    period = 20.0
+    params.nbrOfPeriods = int(round(pw / period))
+    params.methodId = cv2.structured_light.PSP
+    params.setMarkers = False
+    sp = cv2.structured_light.SinusoidalPattern_create(params)
+    _, patterns = sp.generate()
+    patterns = [np.asarray(p) for p in patterns]
+    if gamma_precorrect:
+        lut = np.round(255 * (np.arange(256) / 255.0) ** (1 / sim.optics.projector_gamma)).astype(np.uint8)
+        patterns = [lut[p] for p in patterns]
+    images = [sim.render(p, angle, rng=rng) for p in patterns]
+    w, h = rig.camera.size
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        wrapped, shadow = sp.computePhaseMap(images)
+        unwrapped = sp.unwrapPhaseMap(wrapped, (w, h), shadowMask=shadow)
+        times.append(time.perf_counter() - t0)
+    phase = np.asarray(unwrapped, np.float64)
+    valid = (np.asarray(shadow) > 0) & truth.lit & np.isfinite(phase)
+    u_true = truth.proj_uv[..., 0]
+    # relative phase: give it the best sign and offset from the truth
+    best = None
+    for sign in (1.0, -1.0):
+        u = sign * phase * period / (2 * np.pi)
+        offset = np.median((u_true - u)[valid])
+        err = (u + offset - u_true)[valid]
+        score = np.mean(np.abs(err) < period / 2)
+        if best is None or score > best[0]:
+            best = (score, u + offset, err)
+    _, u_est, err = best
+    wrong = np.abs(err) > period / 2
+    valid_ok = valid.copy()
+    valid_ok[valid] = ~wrong
+    mean = np.mean(np.stack(images).astype(np.float32), axis=0)
+    cloud, P = triangulate(_as_maps(u_est, valid_ok, mean), rig, return_map=True)
+    good, d = _point_errors(P, truth)
+    return {
+        "images": 3, "gamma_precorrected": gamma_precorrect,
+        "time_s_min": min(times), "time_s_median": statistics.median(times),
+        "valid_pixels": int(valid.sum()),
+        "unwrap_errors": int(wrong.sum()),
+        "column_rms_px": float(np.sqrt(np.mean(err[~wrong] ** 2))) if (~wrong).any() else None,
+        "points": int(good.sum()),
+        "point_rms_mm": float(np.sqrt(np.mean(d ** 2))) if d.size else None,
+        "point_p99_mm": float(np.percentile(d, 99)) if d.size else None,
+    }
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--object", default="ring", help="sample object (ring, vase, dome)")
+    ap.add_argument("--angle", type=float, default=0.6, help="turntable angle, radians")
+    ap.add_argument("--repeat", type=int, default=5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    rng = np.random.default_rng(args.seed)
+    rig = default_rig()
+    V, F = sample_object(args.object)
+    optics = SimOptics()
+    sim = StructuredLightSim(V, F, rig, optics)
+    t0 = time.perf_counter()
+    truth = sim.truth(args.angle)
+    t_truth = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    _ = rig.camera.pixel_rays  # once per rig: excluded from the per-view times
+    t_rays = time.perf_counter() - t0
+    seq = PhaseShiftSequence(rig.projector.size, steps=4, gamma=optics.projector_gamma)
+    t0 = time.perf_counter()
+    images = sim.render_sequence(phase_patterns(seq), args.angle, rng=rng)
+    t_render = time.perf_counter() - t0
+    result = {
+        "camera": list(rig.camera.size), "object": args.object, "lit_fraction": float(truth.lit.mean()),
+        "sim_truth_s": t_truth, "sim_render_12_s": t_render, "camera_rays_once_s": t_rays,
+        "ours": run_ours(images, seq, rig, truth, args.repeat),
+        "opencv_sinusoidal": run_opencv(sim, rig, args.angle, truth, args.repeat, rng, gamma_precorrect=False),
+        "opencv_sinusoidal_precorrected": run_opencv(sim, rig, args.angle, truth, args.repeat, rng,
+                                                     gamma_precorrect=True),
+    }
+    if args.json:
+        print(json.dumps(result, indent=2))
+        return
+    print(f"one view, camera {rig.camera.size[0]}x{rig.camera.size[1]}, object {args.object}, "
+          f"lit {100 * result['lit_fraction']:.1f}% of pixels")
+    print(f"simulator: truth {t_truth:.2f} s, 12 images {t_render:.2f} s; camera rays (once per rig) {t_rays:.2f} s")
+    for key in ("ours", "opencv_sinusoidal", "opencv_sinusoidal_precorrected"):
+        r = result[key]
+        extra = f" (decode {r['decode_s_min']:.3f} + triangulate {r['triangulate_s_min']:.3f})" if key == "ours" else ""
+        print(f"{key:32s} {r['images']:2d} images  time min {r['time_s_min']:.3f} s median {r['time_s_median']:.3f} s"
+              f"{extra}")
+        cr = "n/a" if r["column_rms_px"] is None else f"{r['column_rms_px']:.4f}"
+        pr = "n/a" if r["point_rms_mm"] is None else f"{r['point_rms_mm']:.4f}"
+        print(f"{'':32s} valid {r['valid_pixels']}  unwrap errors {r['unwrap_errors']}  column RMS {cr} px  "
+              f"points {r['points']}  point RMS {pr} mm")
+
+
+if __name__ == "__main__":
+    main()
