@@ -72,7 +72,7 @@ CREATE TABLE IF NOT EXISTS artifacts (
 CREATE TABLE IF NOT EXISTS gcode (
     job TEXT NOT NULL, file TEXT NOT NULL, position INTEGER NOT NULL, lines INTEGER NOT NULL,
     last_sent INTEGER NOT NULL DEFAULT 0, last_acked INTEGER NOT NULL DEFAULT 0,
-    done INTEGER NOT NULL DEFAULT 0, PRIMARY KEY (job, file)
+    done INTEGER NOT NULL DEFAULT 0, at REAL, PRIMARY KEY (job, file)
 );
 """
 
@@ -456,13 +456,13 @@ class Job:
     def line_sent(self, file: str, line: int) -> None:
         """Record that ``line`` of ``file`` is about to be (or was) sent: call BEFORE writing it."""
         with self.store.transaction() as db:
-            db.execute("UPDATE gcode SET last_sent=MAX(last_sent, ?) WHERE job=? AND file=?",
-                       (line, self.id, file))
+            db.execute("UPDATE gcode SET last_sent=MAX(last_sent, ?), at=? WHERE job=? AND file=?",
+                       (line, time.time(), self.id, file))
 
     def line_acked(self, file: str, line: int) -> None:
         with self.store.transaction() as db:
-            db.execute("UPDATE gcode SET last_acked=MAX(last_acked, ?) WHERE job=? AND file=?",
-                       (line, self.id, file))
+            db.execute("UPDATE gcode SET last_acked=MAX(last_acked, ?), at=? WHERE job=? AND file=?",
+                       (line, time.time(), self.id, file))
 
     def file_done(self, file: str) -> None:
         with self.store.transaction() as db:
@@ -478,19 +478,23 @@ class Job:
     def gcode_progress(self) -> list[dict]:
         rows = self.store.query("SELECT * FROM gcode WHERE job=? ORDER BY position", (self.id,))
         return [{"file": r["file"], "lines": r["lines"], "last_sent": r["last_sent"],
-                 "last_acked": r["last_acked"], "done": bool(r["done"])} for r in rows]
+                 "last_acked": r["last_acked"], "done": bool(r["done"]), "at": r["at"]} for r in rows]
 
     # --- the status everyone reads --------------------------------------------------------------
-    def status(self) -> dict:
-        """The job's status as the stable ``rig status --json`` schema (docs/STATION.md)."""
+    def status(self, plan=None) -> dict:
+        """The job's status as the stable ``rig status --json`` schema (docs/STATION.md).
+
+        ``plan``: the stages the job runs (others show as ``not_planned``); all when None.
+        """
         row = self._row()
         stages = []
         for name in STAGES:
             record = self.stage(name)
+            idle = "pending" if plan is None or name in plan else "not_planned"
             stages.append({
                 "stage": name,
                 "state": STAGE_STATE[name].value,
-                "status": record["status"] if record else "pending",
+                "status": record["status"] if record else idle,
                 "seconds": record["seconds"] if record else None,
                 "started": record["started"] if record else None,
                 "finished": record["finished"] if record else None,

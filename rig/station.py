@@ -45,8 +45,9 @@ STAGE_INPUTS = {
 
 #: The job parameters each stage depends on: a change to any of them re-runs the stage.
 STAGE_PARAMS = {
-    "calibrate": ("sim", "seed", "calibration"),
-    "scan": ("sim", "seed", "object", "object_sha256", "views", "scan_options"),
+    "calibrate": ("sim", "seed", "calibration", "sim_calibration", "camera_scale"),
+    "scan": ("sim", "seed", "object", "object_sha256", "views", "sim_calibration", "camera_scale",
+             "scan_options"),
     "mesh": ("target_vertices", "closed"),
     "foliate": ("strips", "strips_v", "width_mm", "size_mm"),
     "layout": ("sheet", "margin", "spacing", "material", "paper"),
@@ -55,6 +56,10 @@ STAGE_PARAMS = {
 
 DEFAULTS = {
     "sim": True, "seed": 0, "calibration": None, "views": 8, "scan_options": {},
+    # With --sim: "calibrate" runs the simulated calibration as the job's first stage; "truth" scans
+    # with the simulator's true geometry (a perfect calibration; quick tests). camera_scale shrinks
+    # the simulated camera image (1 = the default rig's 1280 x 1024).
+    "sim_calibration": "calibrate", "camera_scale": 1.0,
     "target_vertices": 8000, "closed": None, "strips": 12, "strips_v": 12, "width_mm": None,
     "size_mm": 150.0, "sheet": "600x400", "margin": 5.0, "spacing": 3.0, "material": "card",
     "paper": None, "cut": True, "port": None, "check": False,
@@ -85,7 +90,19 @@ def job_params(config: StationConfig, *, object_path, sim: bool = True, **overri
     params.update(object=str(object_path), object_sha256=_sha256(object_path), sim=bool(sim))
     if not sim and params["calibration"] is None:
         params["calibration"] = str(config.calibration_file)
+    if params["sim_calibration"] not in ("calibrate", "truth"):
+        raise InputError(f"sim_calibration must be 'calibrate' or 'truth', not {params['sim_calibration']!r}")
     return params
+
+
+def plan_stages(params: dict) -> list[str]:
+    """The stages a job with ``params`` runs, in order."""
+    sim = params.get("sim", True)
+    plan = ["calibrate"] if sim and params.get("sim_calibration", "calibrate") == "calibrate" else []
+    plan += ["scan", "mesh", "foliate", "layout"]
+    if params.get("cut", True) and not params.get("paper"):
+        plan.append("cut")
+    return plan
 
 
 def stage_params(params: dict, stage: str) -> dict:
@@ -229,11 +246,7 @@ class Station:
                 job.move(State.DONE, "every stage complete already, the cut included")
 
     def _plan(self, params: dict) -> list[str]:
-        plan = ["calibrate"] if params.get("sim", True) or not params.get("calibration") else []
-        plan += ["scan", "mesh", "foliate", "layout"]
-        if params.get("cut", True) and not params.get("paper"):
-            plan.append("cut")
-        return plan
+        return plan_stages(params)
 
     # --- one stage ------------------------------------------------------------------------------
     def _run_stage(self, job: Job, stage: str, params: dict) -> StageResult:
@@ -292,11 +305,15 @@ class Station:
         from . import calibrating
 
         with self._staging(job, "calibrate") as (tmp, promoted):
-            summary = calibrating.calibrate_sim(tmp / "calibration.json", rng=self._rng(params, "calibrate"))
+            summary = calibrating.calibrate_sim(tmp / "calibration.json", rng=self._rng(params, "calibrate"),
+                                                camera_scale=float(params.get("camera_scale", 1.0)),
+                                                progress=progress)
         return _jsonable(summary), promoted
 
-    def _calibration_path(self, job: Job, params: dict) -> Path:
+    def _calibration_path(self, job: Job, params: dict) -> Path | None:
         if params.get("sim", True):
+            if params.get("sim_calibration", "calibrate") == "truth":
+                return None
             return job.dir / "calibration.json"
         path = Path(params["calibration"])
         if not path.is_file():
@@ -308,11 +325,13 @@ class Station:
         from . import scanning
 
         calibration = self._calibration_path(job, params)
+        options = dict(params.get("scan_options") or {})
+        if calibration is None and params.get("camera_scale", 1.0) != 1.0:
+            options["camera_scale"] = float(params["camera_scale"])  # a calibration brings its own size
         with self._staging(job, "scan") as (tmp, promoted):
             summary = scanning.scan_job(tmp, params["object"], views=params["views"],
                                         calibration=calibration, sim=params.get("sim", True),
-                                        rng=self._rng(params, "scan"), progress=progress,
-                                        **params.get("scan_options", {}))
+                                        rng=self._rng(params, "scan"), progress=progress, **options)
         return _jsonable(summary), promoted
 
     def _stage_mesh(self, job: Job, params: dict, progress):
@@ -388,4 +407,6 @@ def _jsonable(summary) -> dict:
 
     if summary is None:
         return {}
+    # keys starting with "_" hold in-memory objects for the caller, not results to keep
+    summary = {k: v for k, v in summary.items() if not str(k).startswith("_")}
     return json.loads(json.dumps(summary, default=_json_default))

@@ -22,6 +22,10 @@ def add_job_options(parser) -> None:
                    "--port an emulator is started")
     g.add_argument("--check", action="store_true", help="run the G-code in GRBL's check mode ($C) first")
     g.add_argument("--seed", type=int, help="random seed of the simulators")
+    g.add_argument("--camera-scale", type=float, metavar="F",
+                   help="with --sim: shrink the simulated camera image by F (e.g. 0.5; default 1)")
+    g.add_argument("--no-calibrate", action="store_true",
+                   help="with --sim: scan with the simulator's true geometry instead of calibrating first")
 
 
 def job_overrides(args) -> dict:
@@ -30,6 +34,7 @@ def job_overrides(args) -> dict:
         "size_mm": args.size, "target_vertices": args.target_vertices, "sheet_preset": args.sheet,
         "material_preset": args.material, "paper": args.paper, "cut": False if args.no_cut else None,
         "port": args.port, "check": True if args.check else None, "seed": args.seed,
+        "camera_scale": args.camera_scale, "sim_calibration": "truth" if args.no_calibrate else None,
     }
 
 

@@ -26,7 +26,9 @@ def run(args) -> int:
         job = store.latest()
         if job is None:
             raise InputError("there are no jobs yet", path=store.root, hint="start one with `rig run` or `rig demo`")
-    status = job.status()
+    from rig.station import plan_stages
+
+    status = job.status(plan=plan_stages(job.params))
     if args.json:
         print_json(status)
     else:

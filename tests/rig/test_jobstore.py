@@ -70,6 +70,7 @@ def test_gcode_progress_sent_and_acked(tmp_path):
         job.line_acked("sheets/sheet_01.gcode", n)
     job.line_sent("sheets/sheet_01.gcode", 5)  # never goes backwards
     p = job.gcode_progress()
+    assert p[0].pop("at") > 0
     assert p[0] == {"file": "sheets/sheet_01.gcode", "lines": 100, "last_sent": 40, "last_acked": 30,
                     "done": False}
     assert p[1]["last_sent"] == 0
