@@ -259,14 +259,26 @@ def fold_diagonal(Q, surface=None) -> np.ndarray:
 
 
 class MeshDistance:
-    """Distance from points to a mesh, with the search structure built once (see
-    :func:`distance_to_mesh`)."""
+    """Distance from points to a mesh, with the search structure built once.
 
-    def __init__(self, V, F, k: int = 12):
-        self.V = np.asarray(V, float)
-        self.F = np.asarray(F, np.int64)
-        self.k = min(k, len(self.F))
-        self.tree = cKDTree(self.V[self.F].mean(axis=1))
+    The ``k`` faces with the nearest centroids are tried for each point; the exact distance to
+    those is an upper bound of the true distance, equal to it unless the nearest face is not among
+    them (it is on meshes of well-shaped triangles). Per-face plane data are precomputed, so each
+    candidate costs three dot products unless the point lies outside the face's prism.
+    """
+
+    def __init__(self, V, F, k: int = 8):
+        V = np.asarray(V, float)
+        F = np.asarray(F, np.int64)
+        self.k = min(k, len(F))
+        self.A, self.B, self.C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+        ab, ac = self.B - self.A, self.C - self.A
+        n = np.cross(ab, ac)
+        nn = np.maximum((n * n).sum(axis=1), 1e-300)[:, None]
+        self.g1 = np.cross(ac, n) / nn  # l1 = (p - A) . g1
+        self.g2 = np.cross(n, ab) / nn  # l2 = (p - A) . g2
+        self.nhat = n / np.sqrt(nn)
+        self.tree = cKDTree((self.A + self.B + self.C) / 3)
 
     def __call__(self, points):
         points = np.asarray(points, float).reshape(-1, 3)
@@ -274,10 +286,23 @@ class MeshDistance:
             return np.zeros(0)
         k = self.k
         _, idx = self.tree.query(points, k=k)
-        idx = idx.reshape(len(points), k)
-        A, B, C = (self.V[self.F[idx.ravel(), i]] for i in range(3))
+        f = idx.reshape(-1)
         P = np.repeat(points, k, axis=0)
-        return point_triangle_distance(P, A, B, C).reshape(len(points), k).min(axis=1)
+        ap = P - self.A[f]
+        l1 = (ap * self.g1[f]).sum(axis=1)
+        l2 = (ap * self.g2[f]).sum(axis=1)
+        d = np.abs((ap * self.nhat[f]).sum(axis=1))
+        out = np.nonzero((l1 < 0) | (l2 < 0) | (l1 + l2 > 1))[0]
+        if len(out):
+            fo, Po = f[out], P[out]
+            best = np.full(len(out), np.inf)
+            for p0, p1 in ((self.A, self.B), (self.B, self.C), (self.C, self.A)):
+                x, e = p0[fo], p1[fo] - p0[fo]
+                u = np.clip(((Po - x) * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-300), 0, 1)
+                r = Po - x - u[:, None] * e
+                best = np.minimum(best, (r * r).sum(axis=1))
+            d[out] = np.sqrt(best)
+        return d.reshape(len(points), k).min(axis=1)
 
 
 def quad_triangles(Q, diag02=None):
@@ -308,37 +333,27 @@ def quad_areas(Q, diag02=None):
 
 def point_triangle_distance(P, A, B, C):
     """Exact distance from 3D points to triangles (row by row), ``(k,)``."""
-    # Ericson, Real-Time Collision Detection, 5.1.5, vectorised.
     ab, ac, ap = B - A, C - A, P - A
-    d1 = np.einsum("ij,ij->i", ab, ap)
-    d2 = np.einsum("ij,ij->i", ac, ap)
-    bp = P - B
-    d3 = np.einsum("ij,ij->i", ab, bp)
-    d4 = np.einsum("ij,ij->i", ac, bp)
-    cp = P - C
-    d5 = np.einsum("ij,ij->i", ab, cp)
-    d6 = np.einsum("ij,ij->i", ac, cp)
-    va = d3 * d6 - d5 * d4
-    vb = d5 * d2 - d1 * d6
-    vc = d1 * d4 - d3 * d2
-    den = np.maximum(va + vb + vc, 1e-300)
-    v = vb / den
-    w = vc / den
-    X = A + ab * v[:, None] + ac * w[:, None]  # interior projection
-    # Regions, from the most specific to the least.
-    def seg(p0, p1):
-        e = p1 - p0
-        u = np.clip(np.einsum("ij,ij->i", P - p0, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-300), 0, 1)
-        return p0 + u[:, None] * e
-    inside = (va >= 0) & (vb >= 0) & (vc >= 0)
-    out = np.where(inside[:, None], X, np.nan)
-    cands = np.stack([seg(A, B), seg(B, C), seg(C, A)], axis=1)
-    dc = np.linalg.norm(cands - P[:, None], axis=2).min(axis=1)
-    di = np.linalg.norm(out - P, axis=1)
-    return np.where(inside, di, dc)
+    n = np.cross(ab, ac)
+    nn = np.maximum((n * n).sum(axis=1), 1e-300)
+    # Barycentrics of the projection onto the triangle's plane.
+    l1 = (np.cross(ap, ac) * n).sum(axis=1) / nn
+    l2 = (np.cross(ab, ap) * n).sum(axis=1) / nn
+    d = np.abs((ap * n).sum(axis=1)) / np.sqrt(nn)
+    out = np.nonzero((l1 < 0) | (l2 < 0) | (l1 + l2 > 1))[0]
+    if len(out):
+        # Outside the triangle's prism: the nearest point is on an edge.
+        Po, best = P[out], np.full(len(out), np.inf)
+        for p0, p1 in ((A, B), (B, C), (C, A)):
+            x, e = p0[out], p1[out] - p0[out]
+            u = np.clip(((Po - x) * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-300), 0, 1)
+            r = Po - x - u[:, None] * e
+            best = np.minimum(best, (r * r).sum(axis=1))
+        d[out] = np.sqrt(best)
+    return d
 
 
-def distance_to_mesh(V, F, points, k: int = 12):
+def distance_to_mesh(V, F, points, k: int = 8):
     """Distance from points to the mesh ``(V, F)``, by the ``k`` faces with the nearest centroids.
 
     Parameters

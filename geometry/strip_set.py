@@ -232,8 +232,10 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     pieces = []
     side_errors, all_errors = [], []
     surface = qc.MeshDistance(V, F)
-    for fam, idx, Q3, quad_cell, cells, mid, starts, closed in raw:
-        d02 = qc.fold_diagonal(Q3, surface)
+    # Fold diagonals of every quad of both families at once (one batch of distance queries).
+    sizes = [len(r[2]) for r in raw]
+    folds = np.split(qc.fold_diagonal(np.concatenate([r[2] for r in raw]), surface), np.cumsum(sizes)[:-1])
+    for (fam, idx, Q3, quad_cell, cells, mid, starts, closed), d02 in zip(raw, folds):
         Q2 = fl.flatten_chain(Q3, d02)
         e_side, e_all = fl.flatten_error(Q3, Q2)
         side_errors.append(e_side)
@@ -269,11 +271,17 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     owner = {"h": np.empty(nv * nh, object), "v": np.empty(nv * nh, object)}
     for s in pieces:
         owner[s.family][s.cells] = s.id
+    at3, at2 = _project_marks(centre_pts[np.concatenate([s.cells for s in pieces])],
+                              np.concatenate([s.quads3d[s._mid] for s in pieces]),
+                              np.concatenate([s.quads2d[s._mid] for s in pieces]),
+                              np.concatenate([s.diag02[s._mid] for s in pieces]))
+    start = 0
     for s in pieces:
         other = "v" if s.family == "h" else "h"
         over = colour[s.cells] if s.family == "h" else ~colour[s.cells]
-        at3, at2 = _project_marks(centre_pts[s.cells], s.quads3d[s._mid], s.quads2d[s._mid], s.diag02[s._mid])
-        s.crossings = crossing_marks(s.cells, at3, at2, owner[other][s.cells], over)
+        n = len(s.cells)
+        s.crossings = crossing_marks(s.cells, at3[start:start + n], at2[start:start + n], owner[other][s.cells], over)
+        start += n
         del s._mid
     timings["weave"] = time.perf_counter() - t1
     say(0.8, "measuring the strips")
@@ -384,9 +392,13 @@ def _measure(V, F, pieces, side_errors, all_errors, surface):
     for s in pieces:
         area[s.family] += float(qc.quad_areas(s.quads3d, s.diag02).sum())
         T = qc.quad_triangles(s.quads3d, s.diag02)  # (n, 2, 3, 3)
-        # Samples on the folded paper: triangle centroids and edge midpoints (corners lie on the mesh).
-        mids = 0.5 * (T + T[:, :, [1, 2, 0]])
-        samples.append(np.concatenate([T.mean(axis=2), mids.reshape(len(T), -1, 3)], axis=1).reshape(-1, 3))
+        # Samples on the folded paper, where it is farthest from the surface: the triangles'
+        # centroids and the midpoints of the long sides and the fold (the corners lie on the mesh;
+        # the rungs are the sides of the neighbouring quads too).
+        Q = s.quads3d
+        fold = np.where(s.diag02[:, None], 0.5 * (Q[:, 0] + Q[:, 2]), 0.5 * (Q[:, 1] + Q[:, 3]))
+        samples.append(np.concatenate([T.mean(axis=2), 0.5 * (Q[:, [0, 3]] + Q[:, [1, 2]]), fold[:, None]],
+                                      axis=1).reshape(-1, 3))
         nonplanar.append(qc.nonplanarity(s.quads3d))
         q = s.quads2d
         r0 = np.linalg.norm(q[:, 3] - q[:, 0], axis=1)

@@ -335,9 +335,8 @@ def face_curvature(V, F):
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64)
     fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    vn = np.zeros_like(V)
-    for c in range(3):
-        np.add.at(vn, F[:, c], fn)
+    fi = F.ravel()
+    vn = np.stack([np.bincount(fi, np.repeat(fn[:, d], 3), minlength=len(V)) for d in range(3)], axis=1)
     vn /= np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
     k = np.zeros(len(F))
     for a, b in ((0, 1), (1, 2), (2, 0)):

@@ -1,0 +1,101 @@
+"""Strips on the real meshes of ../shared/data/meshes, through the real conformal core."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from geometry.conformal import conformal_map
+from geometry.errors import InputError
+from geometry.mesh_io import read_mesh
+from geometry.strip_set import build_strips
+
+MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
+pytestmark = pytest.mark.skipif(not (MESHES / "index.json").exists(), reason="shared meshes not present")
+
+
+def _map(name):
+    entry = json.loads((MESHES / "index.json").read_text())[name]
+    V, F = read_mesh(MESHES / entry["file"])
+    return conformal_map(V, F, corners=entry.get("corners"))
+
+
+@pytest.fixture(scope="module")
+def sophie():
+    return _map("sophie_quad")
+
+
+@pytest.fixture(scope="module")
+def kitten():
+    return _map("kitten")
+
+
+def _diag(cmap):
+    return float(np.linalg.norm(np.ptp(cmap.V, axis=0)))
+
+
+def _check_woven(ss):
+    """Every crossing on both partners (opposite sides), every outline simple, joins paired."""
+    by_id = {s.id: s for s in ss.strips}
+    seen = 0
+    for s in ss.strips:
+        assert Polygon(s.outline2d).is_valid, f"{s.id} overlaps itself"
+        for c in s.crossings:
+            back = [d for d in by_id[c["with"]].crossings if d["cell"] == c["cell"]]
+            assert len(back) == 1 and back[0]["with"] == s.id and back[0]["over"] != c["over"]
+            seen += 1
+    assert seen == 2 * ss.report["crossings"] == 2 * ss.n_h * ss.n_v
+    labels = [j["label"] for s in ss.strips for j in s.joins]
+    assert all(labels.count(x) == 2 for x in labels)  # every join has its two ends
+
+
+def test_sophie_with_its_corners(sophie):
+    ss = build_strips(sophie, 24, 24)
+    rep = ss.report
+    assert (rep["h"], rep["v"]) == (24, 24)
+    assert not rep["closed"]["h"] and not rep["closed"]["v"]
+    _check_woven(ss)
+    assert all(s.joins == [] for s in ss.strips)  # open strips end at the boundary
+    assert 0.97 <= rep["coverage"]["h"] <= 1.03 and 0.97 <= rep["coverage"]["v"] <= 1.03
+    d = rep["distance_to_mesh_mm"]
+    diag = _diag(sophie)
+    assert d["mean"] < 1e-3 * diag and d["p99"] < 1e-2 * diag
+    # Even widths: the placed cut lines even out the strips' mean widths that equal conformal steps
+    # leave 1.7 to 1.9 apart.
+    for fam in "hv":
+        assert rep["width_spread"][fam]["conformal_steps"] > 1.5
+        assert rep["width_spread"][fam]["placed"] < 1.01
+    assert rep["flatten_side_error_max"] < 1e-9
+    # The rectangle's corners are the corners of the outermost crossings.
+    P = ss.crossings.points[ss.crossings.pid[[0, -1, -1, 0], [0, 0, -1, -1]]]
+    assert np.linalg.norm(P - sophie.V[sophie.corners], axis=1).max() < 1e-6 * diag
+
+
+def test_sophie_with_40_strips_stays_within_one_percent(sophie):
+    ss = build_strips(sophie, 40, 40)
+    assert ss.report["distance_to_mesh_mm"]["max"] < 1e-2 * _diag(sophie)
+    _check_woven(ss)
+
+
+def test_kitten_closed_loops(kitten):
+    ss = build_strips(kitten, 24, 24)
+    rep = ss.report
+    assert rep["closed"] == {"h": True, "v": True}
+    assert abs(rep["crossing_angle_deg"] - 90) < 1.0  # the Kitten's lattice is nearly rectangular
+    _check_woven(ss)
+    assert rep["weave"]["conflicts"] == 0
+    for s in ss.strips:
+        assert s.closed
+    d = rep["distance_to_mesh_mm"]
+    diag = _diag(kitten)
+    assert d["mean"] < 2e-3 * diag and d["p99"] < 1.5e-2 * diag
+    assert 0.93 <= rep["coverage"]["h"] <= 1.03 and 0.95 <= rep["coverage"]["v"] <= 1.03
+
+
+def test_higher_genus_meshes_are_refused_with_a_clear_error():
+    cmap = _map("eight")
+    with pytest.raises(InputError, match="not supported"):
+        build_strips(cmap, 12, 12)

@@ -1,0 +1,93 @@
+"""The strips stage writes what the issue and docs/CONTRACTS.md promise, in millimetres."""
+from __future__ import annotations
+
+import json
+import xml.etree.ElementTree as ET
+
+import cv2
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from geometry.errors import InputError
+from rig.strips_stage import write_strips
+from tests.geometry.strip_maps import bent_rectangle_map, torus_map
+
+REPORT_KEYS = {"h", "v", "length_mm", "width_mm", "flatten_error_max", "nonplanarity_max",
+               "distance_to_mesh_mm", "coverage", "crossings"}
+
+
+def test_torus_stage_writes_every_file(tmp_path):
+    cmap = torus_map(nu=90, nv=30)
+    rep = write_strips(cmap, tmp_path, strips=8, size=200.0)
+    assert REPORT_KEYS <= set(rep)
+    assert set(rep["width_mm"]) >= {"min", "mean", "max"}
+    assert set(rep["distance_to_mesh_mm"]) >= {"mean", "max"}
+    assert set(rep["coverage"]) == {"h", "v"}
+    assert rep["scale"] == pytest.approx(200.0 / 8.0, rel=1e-3)  # torus R=3, r=1: longest side 8
+    for name in ("strips.json", "strips.svg", "strips.png", "assembly.md"):
+        assert (tmp_path / name).stat().st_size > 0
+    assert not list(tmp_path.glob(".*tmp*"))  # nothing half-written left behind
+
+    doc = json.loads((tmp_path / "strips.json").read_text())
+    strips = doc["strips"]
+    assert doc["units"] == "mm"
+    assert {s["family"] for s in strips} == {"h", "v"}
+    ids = {s["id"] for s in strips}
+    for s in strips:
+        assert {"id", "family", "label", "closed", "outline2d", "joins", "quads3d", "quads2d", "crossings"} <= set(s)
+        q3, q2 = np.asarray(s["quads3d"]), np.asarray(s["quads2d"])
+        assert q3.shape[1:] == (4, 3) and q2.shape == q3.shape[:2] + (2,)
+        # Same quad, same corner order: the side lengths agree.
+        for a, b in ((0, 1), (1, 2), (2, 3), (3, 0)):
+            l3 = np.linalg.norm(q3[:, a] - q3[:, b], axis=1)
+            l2 = np.linalg.norm(q2[:, a] - q2[:, b], axis=1)
+            assert np.allclose(l2, l3, rtol=1e-3, atol=1e-3)
+        out = np.asarray(s["outline2d"])
+        assert not np.allclose(out[0], out[-1])
+        poly = Polygon(out)
+        assert poly.is_valid and poly.exterior.is_ccw
+        assert s["closed"] and [j["label"] for j in s["joins"]] == [f"{s['id']}.J0"] * 2
+        for c in s["crossings"]:
+            assert c["with"] in ids and isinstance(c["over"], bool)
+            assert poly.buffer(1e-6).contains(__import__("shapely").geometry.Point(c["at2d"]))
+    # In millimetres: the torus is 200 mm across.
+    allp = np.concatenate([np.asarray(s["quads3d"]).reshape(-1, 3) for s in strips])
+    assert np.ptp(allp, axis=0).max() == pytest.approx(200.0, rel=0.02)
+
+    svg = ET.parse(tmp_path / "strips.svg").getroot()
+    assert svg.get("width").endswith("mm") and svg.get("height").endswith("mm")
+    vb = [float(x) for x in svg.get("viewBox").split()]
+    assert float(svg.get("width")[:-2]) == pytest.approx(vb[2], rel=1e-3)  # 1 user unit = 1 mm
+    paths = [p for p in svg.iter("{http://www.w3.org/2000/svg}path") if p.get("id")]
+    assert {p.get("id") for p in paths} == ids
+
+    img = cv2.imread(str(tmp_path / "strips.png"))
+    assert img is not None and img.shape[2] == 3
+    # Both families' colours show: warm (h) and cool (v) pixels.
+    b, g, r = (img[..., i].astype(int) for i in range(3))
+    assert ((r - b) > 60).sum() > 1000 and ((b - r) > 60).sum() > 1000
+    guide = (tmp_path / "assembly.md").read_text()
+    assert "Weaving order" in guide and "h0" in guide and "v0" in guide
+
+
+def test_stage_width_in_mm_after_scaling(tmp_path):
+    cmap, _ = bent_rectangle_map(2.0, 1.0, nu=40, nv=20)
+    rep = write_strips(cmap, tmp_path, width=10.0, size=200.0)
+    # Bent onto half a cylinder of radius 2/pi, the longest side is the diameter 4/pi: the flat
+    # 2 x 1 rectangle becomes (2 k) x (1 k) mm with k = 200 / (4 / pi).
+    k = 200.0 / (4 / np.pi)
+    assert rep["scale"] == pytest.approx(k, rel=2e-3)
+    assert rep["h"] == round(1.0 * k / 10.0) and rep["v"] == round(2.0 * k / 10.0)
+    assert rep["width_mm"]["mean"] == pytest.approx(10.0, rel=0.03)
+
+
+def test_stage_rejects_bad_arguments(tmp_path):
+    cmap, _ = bent_rectangle_map(2.0, 1.0, nu=20, nv=10)
+    with pytest.raises(InputError):
+        write_strips(cmap, tmp_path, strips=4, size=-1.0)
+    with pytest.raises(InputError):
+        write_strips(cmap, tmp_path, width=0.0)
+    with pytest.raises(InputError):
+        write_strips(cmap, tmp_path)
+    assert not (tmp_path / "strips.json").exists()
