@@ -170,7 +170,9 @@ def tree_cotree(V, F, me: MeshEdges, root=None) -> TreeCotree:
     E = me.E
     length = np.linalg.norm(V[E[:, 1]] - V[E[:, 0]], axis=1)
     if root is None:
-        used = np.unique(F)
+        from .topology import _used_vertices
+
+        used = _used_vertices(F)
         root = int(used[np.argmin(np.linalg.norm(V[used] - V[used].mean(0), axis=1))])
     w = np.where(me.boundary, 1e-9 * length.mean(), length)
     A = sp.coo_matrix((w, (E[:, 0], E[:, 1])), shape=(n, n)).tocsr()

@@ -18,6 +18,34 @@ __all__ = [
 ]
 
 
+def _unique(key, return_inverse=False, return_counts=False):
+    """``np.unique`` for 1-D integer keys by one argsort (numpy's hash-based unique is several
+    times slower on the half-edge keys of large meshes)."""
+    key = np.asarray(key)
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    start = np.ones(len(sk), bool)
+    start[1:] = sk[1:] != sk[:-1]
+    uniq = sk[start]
+    out = [uniq]
+    if return_inverse:
+        inv = np.empty(len(key), np.int64)
+        inv[order] = np.cumsum(start) - 1
+        out.append(inv)
+    if return_counts:
+        out.append(np.diff(np.append(np.flatnonzero(start), len(sk))))
+    return out[0] if len(out) == 1 else tuple(out)
+
+
+def _used_vertices(F):
+    """Sorted vertex indices that some face uses."""
+    F = np.asarray(F, dtype=np.int64)
+    n = int(F.max()) + 1 if F.size else 0
+    mark = np.zeros(n, bool)
+    mark[F.reshape(-1)] = True
+    return np.flatnonzero(mark)
+
+
 def _halfedges(F):
     """Directed half-edges ``(m*3, 2)``: corner k of face f gives ``F[f, k] -> F[f, (k+1) % 3]``."""
     F = np.asarray(F, dtype=np.int64)
@@ -46,7 +74,7 @@ def edge_topology(F):
     n = int(H.max()) + 1 if len(H) else 0
     # Integer keys make the unique ~10x faster than np.unique(axis=0).
     key = np.minimum(H[:, 0], H[:, 1]) * n + np.maximum(H[:, 0], H[:, 1])
-    ukey, inverse, counts = np.unique(key, return_inverse=True, return_counts=True)
+    ukey, inverse, counts = _unique(key, return_inverse=True, return_counts=True)
     E = np.stack([ukey // n, ukey % n], axis=1) if n else np.zeros((0, 2), np.int64)
     return E, inverse.reshape(-1, 3), counts
 
@@ -73,10 +101,9 @@ def boundary_loops(F):
     """
     H = _halfedges(F)
     n = int(H.max()) + 1 if len(H) else 0
-    # A half-edge is on the boundary when no face uses the opposite half-edge.
-    code = H[:, 0] * n + H[:, 1]
-    rev = H[:, 1] * n + H[:, 0]
-    bnd = H[~np.isin(code, rev)]
+    # A half-edge is on the boundary when its edge has one face only.
+    _, FE, counts = edge_topology(F)
+    bnd = H[counts[FE.reshape(-1)] == 1]
     if len(bnd) == 0:
         return []
     nxt = np.full(n, -1, dtype=np.int64)
@@ -121,7 +148,7 @@ def connected_components(F):
     A = sp.coo_matrix((np.ones(3 * m), (rows, F.reshape(-1) + m)), shape=(m + n, m + n))
     count, labels = _cc(A, directed=False)
     face_labels = labels[:m]
-    uniq, inv, sizes = np.unique(face_labels, return_inverse=True, return_counts=True)
+    uniq, inv, sizes = _unique(face_labels, return_inverse=True, return_counts=True)
     order = np.argsort(-sizes, kind="stable")
     rank = np.empty_like(order)
     rank[order] = np.arange(len(order))
@@ -148,7 +175,7 @@ def mesh_topology(V, F):
     """
     F = np.asarray(F, dtype=np.int64)
     E, _, _ = edge_topology(F)
-    used = np.unique(F)
+    used = _used_vertices(F)
     nv, ne, nf = len(used), len(E), len(F)
     euler = nv - ne + nf
     count, labels = connected_components(F)
@@ -231,7 +258,7 @@ def remove_unreferenced(V, F):
         Index in the input of each kept vertex.
     """
     F = np.asarray(F, dtype=np.int64)
-    used = np.unique(F)
+    used = _used_vertices(F)
     new = np.full(len(V), -1, dtype=np.int64)
     new[used] = np.arange(len(used))
     return np.asarray(V, dtype=np.float64)[used], new[F], used
@@ -322,7 +349,7 @@ def check_mesh(V, F, *, path=None, allow_components=False):
     c = np.concatenate([b_for_a0, b_for_a1])
     A = sp.coo_matrix((np.ones(len(r)), (r, c)), shape=(3 * m, 3 * m))
     _, fan = _cc(A, directed=False)
-    pairs = np.unique(Fl * (3 * m) + fan)
+    pairs = _unique(Fl * (3 * m) + fan)
     fans_per_vertex = np.bincount(pairs // (3 * m), minlength=len(V))
     if fans_per_vertex.max() > 1:
         bad = np.flatnonzero(fans_per_vertex > 1)

@@ -1,0 +1,97 @@
+"""``rig foliate MESH --out DIR``: conformal map of a mesh, its report, OBJ and preview.
+
+With ``--strips N`` (and ``--strips-v M``, ``--width MM``, ``--size MM``) it also cuts the
+surface into woven strips (rig.strips_stage).
+"""
+from __future__ import annotations
+
+import argparse
+
+from ._common import print_json, reporter
+
+
+def _int_list(count):
+    def parse(text):
+        try:
+            values = [int(x) for x in text.replace(" ", "").split(",") if x != ""]
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {count} comma-separated vertex indices, got {text!r}")
+        if len(values) != count:
+            raise argparse.ArgumentTypeError(f"expected {count} comma-separated vertex indices, got {len(values)}")
+        return values
+    return parse
+
+
+def _positive(kind):
+    def parse(text):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}")
+        if value <= 0:
+            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
+        return value
+    return parse
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "foliate", help="conformal map of a mesh (report.json, conformal.obj, conformal.png)",
+        description="Map a triangle mesh (PLY, OBJ, OFF, STL) conformally by holomorphic 1-forms: "
+                    "a disk onto a rectangle, an annulus onto a cylinder, a torus onto a flat "
+                    "torus, higher genus and bordered surfaces by a holomorphic form with its zeros, "
+                    "a sphere punctured at two points onto a cylinder.")
+    p.add_argument("mesh", metavar="MESH", help="the mesh file")
+    p.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    p.add_argument("--corners", type=_int_list(4), metavar="I,J,K,L",
+                   help="disk: four boundary vertices (0-based) in boundary order (default: automatic)")
+    p.add_argument("--punctures", type=_int_list(2), metavar="I,J",
+                   help="closed genus 0: the two vertices to puncture (default: two far apart)")
+    p.add_argument("--keep-largest", action="store_true",
+                   help="keep only the largest connected component")
+    p.add_argument("--strips", type=_positive(int), metavar="N", help="also cut into N strips")
+    p.add_argument("--strips-v", type=_positive(int), metavar="M", help="strips in the other direction")
+    p.add_argument("--width", type=_positive(float), metavar="MM", help="strip width in millimetres")
+    p.add_argument("--size", type=_positive(float), metavar="MM", help="size of the woven object in millimetres")
+    p.add_argument("--json", action="store_true", help="print the report as JSON on standard output")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from rig.foliating import foliate
+
+    rep = reporter(args)
+    with rep.stage("foliate") as progress:
+        report = foliate(args.mesh, args.out, corners=args.corners, strips=args.strips,
+                         strips_v=args.strips_v, width=args.width, size=args.size,
+                         keep_largest=args.keep_largest, punctures=args.punctures, progress=progress)
+    if args.json:
+        print_json(report)
+    else:
+        _print_summary(report, args.out)
+    return 0
+
+
+def _print_summary(report, out) -> None:
+    t = report["topology"]
+    lines = [f"{report['mesh']}: {t['vertices']} vertices, {t['faces']} faces, genus {t['genus']}, "
+             f"{t['boundaries']} boundary loop{'' if t['boundaries'] == 1 else 's'} -> case {report['case']}"]
+    if "corners" in report:
+        lines.append(f"corners {report['corners']}{' (automatic)' if report['corners_auto'] else ''}")
+    if "punctures" in report:
+        lines.append(f"punctured at {report['punctures']}{' (automatic)' if report['punctures_auto'] else ''}")
+    if "modulus" in report:
+        lines.append(f"modulus {report['modulus']:.6g}")
+    if "tau" in report:
+        lines.append(f"tau {report['tau'][0]:.6g} + {report['tau'][1]:.6g} i")
+    if report["case"] in ("higher_genus", "bordered"):
+        lines.append(f"zeros {report['zeros']} at vertices {report['zero_vertices']}")
+    q = report["quality"]
+    lines.append(f"quasi-conformal ratio: mean {q['qc_mean']:.4f}, 95% {q['qc_p95']:.4f}; "
+                 f"holomorphic form in {report['timings_s'].get('holomorphic', 0):.2f} s")
+    if "strips" in report:
+        lines.append(f"strips: {report['strips']}" if not isinstance(report["strips"], dict)
+                     else "strips: " + ", ".join(f"{k} {v}" for k, v in report["strips"].items()
+                                                 if isinstance(v, (int, float, str))))
+    lines.append(f"wrote {out}/report.json, conformal.obj, conformal.png")
+    print("\n".join(lines))

@@ -1,0 +1,213 @@
+"""The foliate stage: mesh file in, conformal map and its report out (and strips when asked).
+
+Writes into ``out_dir``:
+
+- ``report.json``: topology, case, corners, modulus / tau, zeros, residuals, quality, timings;
+- ``conformal.obj``: the mesh cut open along the cut graph, ``vt`` the conformal coordinates of
+  each face corner (``f v/vt``), scaled so the image's shorter period or side is 1;
+- ``conformal.png``: a shaded view coloured by a checkerboard of the conformal coordinates;
+- with ``strips``/``strips_v``/``width``/``size``: what :mod:`rig.strips_stage` writes.
+
+Vertex indices in the report (``corners``, ``punctures``, ``zero_vertices``) are those of the
+input file; ``zero_vertices_obj`` are those of ``conformal.obj`` (which may add vertices where a
+chord between two boundary vertices was split).
+"""
+from __future__ import annotations
+
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+
+from geometry.conformal import conformal_map
+from geometry.errors import InputError
+from geometry.files import atomic_write_json
+from geometry.mesh_io import read_mesh, write_obj
+from geometry.quality import conformality
+from geometry.topology import connected_components, keep_largest_component
+
+log = logging.getLogger(__name__)
+
+__all__ = ["foliate", "write_conformal_obj"]
+
+
+def _quiet(fraction, message=""):
+    return None
+
+
+def write_conformal_obj(path, cmap):
+    """Write the cut-open mesh with per-corner ``vt`` (corners with equal vertex and uv share one).
+
+    Returns
+    -------
+    vt_count : int
+    """
+    F = cmap.F
+    uv = cmap.uv.reshape(-1)
+    vid = F.reshape(-1)
+    # Corners of one vertex inside the disk agree up to rounding; across a seam they differ.
+    tol = 1e-9 * max(1.0, float(np.abs(uv).max()))
+    key = np.stack([vid, np.round(uv.real / tol), np.round(uv.imag / tol)], 1)
+    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
+    first = np.zeros(len(uniq), np.int64)
+    first[inverse[::-1]] = np.arange(len(uv))[::-1]
+    vt = np.stack([uv.real[first], uv.imag[first]], 1)
+    write_obj(path, cmap.V, F, uv=vt, uv_faces=inverse.reshape(-1, 3))
+    return len(vt)
+
+
+def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, width=None, size=None,
+            keep_largest=False, punctures=None, progress=None) -> dict:
+    """Conformal map of a mesh file, with its report, OBJ and preview (and strips when asked).
+
+    Parameters
+    ----------
+    mesh_path : str or os.PathLike
+        PLY, OBJ, OFF or STL.
+    out_dir : str or os.PathLike
+        Output folder (created).
+    corners : sequence of 4 int, optional
+        Disk case: boundary corners in boundary order (input vertex indices).
+    strips, strips_v : int, optional
+        Number of strips in the two directions (handed to :mod:`rig.strips_stage`).
+    width, size : float, optional
+        Strip width and object size in millimetres (handed to :mod:`rig.strips_stage`).
+    keep_largest : bool
+        Keep only the largest component instead of refusing a mesh of several.
+    punctures : sequence of 2 int, optional
+        Sphere case: the vertices to puncture (input vertex indices).
+    progress : callable, optional
+        ``progress(fraction, message)``.
+
+    Returns
+    -------
+    report : dict
+        What ``report.json`` holds.
+    """
+    progress = progress or _quiet
+    t_start = time.perf_counter()
+    mesh_path = Path(mesh_path)
+    out_dir = Path(out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError("the output path exists and is not a folder", path=out_dir,
+                         hint="give --out a folder name")
+    timings = {}
+    progress(0.0, "reading the mesh")
+    t = time.perf_counter()
+    V, F = read_mesh(mesh_path)
+    timings["read"] = time.perf_counter() - t
+    input_index = np.arange(len(V))
+    dropped = None
+    count, labels = connected_components(F)
+    if count > 1 and keep_largest:
+        sizes = np.bincount(labels)
+        V, F, input_index = keep_largest_component(V, F)
+        dropped = {"components": int(count - 1), "faces": int(sizes[1:].sum())}
+        log.info("kept the largest of %d components", count)
+    to_local = np.full(len(input_index) and int(input_index.max()) + 1, -1, np.int64)
+    to_local[input_index] = np.arange(len(input_index))
+
+    def local(idx, what):
+        if idx is None:
+            return None
+        idx = np.asarray(idx, dtype=np.int64).reshape(-1)
+        if (idx < 0).any() or (idx >= len(to_local)).any() or (to_local[idx] < 0).any():
+            raise InputError(f"{what} {idx.tolist()} are not vertices of the kept mesh", path=mesh_path,
+                             hint="vertex indices are 0-based and must lie on the mesh"
+                                  + (" (inside the largest component)" if dropped else ""))
+        return to_local[idx]
+
+    lc = local(corners, "corners")
+    lp = local(punctures, "punctures")
+    progress(0.1, "conformal map")
+    try:
+        cmap = conformal_map(V, F, corners=lc, punctures=lp)
+    except InputError as exc:
+        raise InputError(exc.message, path=exc.path or mesh_path, hint=exc.hint) from None
+    info = cmap.info
+    timings.update(info["timings_s"])
+    # Indices of the conformal map's own mesh back to the input file.
+    cm_to_input = input_index[info["input_vertex"]] if "input_vertex" in info else input_index
+    n_in = len(cm_to_input)
+    if cmap.case == "sphere":
+        cm_to_input = cm_to_input[info["punctured_vertex"]]
+        n_in = len(cm_to_input)
+
+    def to_input(idx):
+        idx = np.asarray(idx, dtype=np.int64)
+        return np.where(idx < n_in, cm_to_input[np.minimum(idx, n_in - 1)], -1)
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    progress(0.6, "writing conformal.obj")
+    t = time.perf_counter()
+    vt_count = write_conformal_obj(out_dir / "conformal.obj", cmap)
+    timings["write_obj"] = time.perf_counter() - t
+    quality = conformality(cmap.V, cmap.F, cmap.uv)
+    progress(0.7, "rendering conformal.png")
+    t = time.perf_counter()
+    files = {"obj": "conformal.obj", "png": "conformal.png"}
+    try:
+        from geometry.render import render_png
+
+        render_png(out_dir / "conformal.png", cmap.V, cmap.F, uv=cmap.uv)
+    except (ImportError, OSError) as exc:  # a preview is not worth failing the stage for
+        log.warning("no preview: %s", exc)
+        files["png"] = None
+        files["png_error"] = str(exc)
+    timings["render"] = time.perf_counter() - t
+
+    topo = info["topology"]
+    report = {
+        "mesh": str(mesh_path),
+        "topology": {k: topo[k] for k in ("vertices", "faces", "components", "boundaries", "euler", "genus")},
+        "case": cmap.case,
+        "scale": float(cmap.scale),
+        "periods": [[float(p.real), float(p.imag)] for p in np.atleast_1d(cmap.periods)],
+        "zeros": int(cmap.zero_multiplicities.sum()),
+        "zero_vertices": to_input(cmap.zero_vertices).tolist(),
+        "zero_vertices_obj": cmap.zero_vertices.tolist(),
+        "zero_multiplicities": cmap.zero_multiplicities.tolist(),
+        "zero_points": cmap.V[cmap.zero_vertices].tolist(),
+        "residuals": info["residuals"],
+        "quality": quality,
+        "form": info.get("form"),
+        "solver": info.get("solver"),
+        "files": files,
+        "conformal_obj": {"vertices": int(len(cmap.V)), "faces": int(len(cmap.F)), "vt": int(vt_count)},
+    }
+    if dropped:
+        report["dropped"] = dropped  # the topology above is that of the kept component
+    if cmap.case == "quad":
+        report["corners"] = to_input(cmap.corners).tolist()
+        report["corners_auto"] = info["corners_auto"]
+        report["modulus"] = info["modulus"]
+        report["modulus_bounds"] = info["modulus_bounds"]
+    if cmap.case in ("annulus", "sphere"):
+        report["modulus"] = info["modulus"]
+    if cmap.case == "sphere":
+        report["punctures"] = (input_index[info["input_vertex"]] if "input_vertex" in info
+                               else input_index)[info["punctures"]].tolist()
+        report["punctures_auto"] = info["punctures_auto"]
+    if cmap.case == "torus":
+        report["tau"] = info["tau"]
+    if cmap.case in ("higher_genus", "bordered"):
+        report["expected_zeros"] = info.get("expected_zeros", info.get("double_cover", {}).get("expected_zeros"))
+        report["uniformity"] = info.get("uniformity")
+    if cmap.case == "bordered":
+        report["double_cover"] = info["double_cover"]
+    if "cancelled_extrema" in info:
+        report["cancelled_extrema"] = info["cancelled_extrema"]
+    if any(x is not None for x in (strips, strips_v, width, size)):
+        progress(0.8, "strips")
+        t = time.perf_counter()
+        from rig.strips_stage import write_strips
+
+        report["strips"] = write_strips(cmap, out_dir, strips=strips, strips_v=strips_v, width=width,
+                                        size=size, progress=None)
+        timings["strips"] = time.perf_counter() - t
+    timings["total"] = time.perf_counter() - t_start
+    report["timings_s"] = {k: round(float(v), 4) for k, v in timings.items()}
+    atomic_write_json(out_dir / "report.json", report)
+    progress(1.0, "done")
+    return report

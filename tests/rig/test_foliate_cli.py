@@ -1,0 +1,158 @@
+"""``rig foliate`` end to end: files, report keys, the OBJ's conformality, and clear errors."""
+import json
+import sys
+import types
+
+import numpy as np
+import pytest
+
+from geometry.mesh_io import write_ply
+from geometry.quality import quasi_conformal_ratio
+from rig.cli import main
+from tests.geometry import meshes
+
+
+def _read_obj_uv(path):
+    """Independent little OBJ reader: vertices, faces and per-corner vt."""
+    V, T, F, FT = [], [], [], []
+    for line in path.read_text().splitlines():
+        tok = line.split()
+        if not tok:
+            continue
+        if tok[0] == "v":
+            V.append([float(x) for x in tok[1:4]])
+        elif tok[0] == "vt":
+            T.append([float(x) for x in tok[1:3]])
+        elif tok[0] == "f":
+            pairs = [t.split("/") for t in tok[1:]]
+            F.append([int(p[0]) - 1 for p in pairs])
+            FT.append([int(p[1]) - 1 for p in pairs])
+    V, T, F, FT = map(np.array, (V, T, F, FT))
+    uv = T[FT, 0] + 1j * T[FT, 1]
+    return V, F, uv
+
+
+def _run(args, capsys):
+    code = main(args)
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+def test_bent_rectangle_through_the_files(tmp_path, capsys):
+    V, F, corners = meshes.bent_rectangle(2.5, 1.0, n_vertices=20000, rng=np.random.default_rng(7))
+    write_ply(tmp_path / "bent.ply", V, F)
+    code, out, err = _run(["foliate", str(tmp_path / "bent.ply"), "--out", str(tmp_path / "o"),
+                           "--corners", ",".join(map(str, corners)), "--json"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report == json.loads((tmp_path / "o" / "report.json").read_text())
+    for key in ("topology", "case", "corners", "modulus", "zeros", "residuals", "timings_s"):
+        assert key in report
+    assert report["topology"] == {"vertices": len(V), "faces": len(F), "components": 1,
+                                  "boundaries": 1, "euler": 1, "genus": 0}
+    assert report["case"] == "quad" and report["corners"] == corners.tolist()
+    assert report["modulus"] == pytest.approx(2.5, rel=5e-3)
+    assert report["timings_s"]["holomorphic"] > 0
+    Vo, Fo, uv = _read_obj_uv(tmp_path / "o" / "conformal.obj")
+    assert len(Fo) >= len(F)  # chords at the corners may be split
+    # the image is the 2.5 x 1 rectangle: shorter side 1
+    assert uv.real.min() == pytest.approx(0, abs=1e-6) and uv.real.max() == pytest.approx(2.5, rel=5e-3)
+    assert uv.imag.min() == pytest.approx(0, abs=1e-6) and uv.imag.max() == pytest.approx(1.0, abs=1e-6)
+    q = quasi_conformal_ratio(Vo, Fo, uv)
+    P = Vo[Fo]
+    area = 0.5 * np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    assert np.sum(q * area) / area.sum() <= 1.02
+    png = (tmp_path / "o" / "conformal.png").read_bytes()
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_torus_and_human_summary(tmp_path, capsys):
+    V, F = meshes.torus(3.0, 1.0, n_vertices=3000)
+    write_ply(tmp_path / "t.ply", V, F)
+    code, out, err = _run(["foliate", str(tmp_path / "t.ply"), "--out", str(tmp_path / "o")], capsys)
+    assert code == 0, err
+    assert "case torus" in out and "tau" in out
+    report = json.loads((tmp_path / "o" / "report.json").read_text())
+    assert report["case"] == "torus"
+    assert complex(*report["tau"]) == pytest.approx(meshes.torus_tau(3.0, 1.0), rel=1e-2)
+    _, _, uv = _read_obj_uv(tmp_path / "o" / "conformal.obj")
+    assert np.isfinite(uv).all()
+
+
+def test_genus_two_reports_its_zeros(tmp_path, capsys):
+    V, F = meshes.double_plate()
+    write_ply(tmp_path / "g2.ply", V, F)
+    code, out, err = _run(["foliate", str(tmp_path / "g2.ply"), "--out", str(tmp_path / "o"), "--json"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["case"] == "higher_genus" and report["zeros"] == 2
+    assert sum(report["zero_multiplicities"]) == 2 and len(report["zero_vertices"]) >= 1
+
+
+def test_keep_largest_and_several_components(tmp_path, capsys):
+    V1, F1 = meshes.flat_annulus(n_vertices=800)
+    V2, F2 = meshes.icosphere(1)
+    V = np.concatenate([V1, V2 * 0.1 + 10])
+    F = np.concatenate([F1, F2 + len(V1)])
+    write_ply(tmp_path / "two.ply", V, F)
+    code, out, err = _run(["foliate", str(tmp_path / "two.ply"), "--out", str(tmp_path / "o")], capsys)
+    assert code == 3 and "2 separate components" in err and "--keep-largest" in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "o" / "report.json").exists()
+    code, out, err = _run(["foliate", str(tmp_path / "two.ply"), "--out", str(tmp_path / "o"),
+                           "--keep-largest", "--json"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["case"] == "annulus" and report["dropped"]["components"] == 1
+
+
+@pytest.mark.parametrize("content, args, code, words", [
+    (None, [], 3, "file not found"),
+    (b"ply\nformat ascii 1.0\nelement vertex 3\n", [], 3, "not a PLY"),
+    ("nonmanifold", [], 3, "non-manifold edges"),
+    ("rect", ["--corners", "0,1,2,12"], 3, "not on the boundary"),
+    ("rect", ["--corners", "1,2"], 2, "4 comma-separated"),
+    ("rect", ["--strips", "-3"], 2, "must be positive"),
+])
+def test_errors(tmp_path, capsys, content, args, code, words):
+    path = tmp_path / "m.ply"
+    if content == "nonmanifold":
+        V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1.]])
+        write_ply(path, V, np.array([[0, 1, 2], [1, 0, 3], [0, 1, 4]]))
+    elif content == "rect":
+        V, F, _ = meshes.flat_rectangle(n_vertices=200)
+        write_ply(path, V, F)
+    elif content is not None:
+        path.write_bytes(content)
+    if code == 2:
+        with pytest.raises(SystemExit) as exc:
+            main(["foliate", str(path), "--out", str(tmp_path / "o")] + args)
+        assert exc.value.code == 2
+        assert words in capsys.readouterr().err
+        return
+    got, out, err = _run(["foliate", str(path), "--out", str(tmp_path / "o")] + args, capsys)
+    assert got == code and words in err and "Traceback" not in err
+    assert str(path) in err
+
+
+def test_strip_options_call_the_strips_stage(tmp_path, capsys, monkeypatch):
+    calls = {}
+
+    def write_strips(cmap, out_dir, *, strips=None, strips_v=None, width=None, size=None, progress=None):
+        calls.update(case=cmap.case, out_dir=out_dir, strips=strips, strips_v=strips_v, width=width, size=size)
+        return {"count": 7}
+
+    fake = types.ModuleType("rig.strips_stage")
+    fake.write_strips = write_strips
+    monkeypatch.setitem(sys.modules, "rig.strips_stage", fake)
+    V, F, _ = meshes.flat_rectangle(n_vertices=300)
+    write_ply(tmp_path / "r.ply", V, F)
+    code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o"), "--strips", "5",
+                           "--strips-v", "4", "--width", "12.5", "--size", "200", "--json"], capsys)
+    assert code == 0, err
+    assert calls == {"case": "quad", "out_dir": tmp_path / "o", "strips": 5, "strips_v": 4,
+                     "width": 12.5, "size": 200.0}
+    assert json.loads(out)["strips"] == {"count": 7}
+    calls.clear()
+    code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o2"), "--json"], capsys)
+    assert code == 0 and calls == {} and "strips" not in json.loads(out)
