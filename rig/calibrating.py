@@ -459,8 +459,10 @@ class _Adjustment:
 
     def solve(self, x0=None):
         x0 = self.x0 if x0 is None else x0
-        sol = least_squares(self.residuals, x0, method="trf", x_scale="jac", ftol=1e-12, xtol=1e-12,
-                            gtol=1e-12, max_nfev=200)
+        # Levenberg-Marquardt (MINPACK, QR-based): a few hundred parameters at most, and no SVD per
+        # iteration, which the trust-region solver would need.
+        sol = least_squares(self.residuals, x0, method="lm", x_scale="jac", ftol=1e-12, xtol=1e-12,
+                            gtol=1e-12, max_nfev=100 * (len(x0) + 1))
         return sol.x
 
     def point_errors(self, x):

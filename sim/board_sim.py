@@ -180,10 +180,15 @@ class BoardSim:
             light = cv2.GaussianBlur(light, (0, 0), self.optics.projector_blur_px, borderType=cv2.BORDER_REPLICATE)
         return light
 
-    def expected(self, view: BoardViewTruth, pattern: np.ndarray, *, exposure: float = 1.0) -> np.ndarray:
-        """Noise-free image (output units, float32, not clipped) of one pose under one pattern."""
+    def expected(self, view: BoardViewTruth, pattern: np.ndarray | None = None, *, exposure: float = 1.0,
+                 light: np.ndarray | None = None) -> np.ndarray:
+        """Noise-free image (output units, float32, not clipped) of one pose under one pattern.
+
+        ``light`` (from :meth:`projector_light`) may be given instead of ``pattern`` to reuse it.
+        """
         o = self.optics
-        light = self.projector_light(pattern)
+        if light is None:
+            light = self.projector_light(pattern)
         uv = np.nan_to_num(view.proj_uv, nan=-1e6).astype(np.float32)
         sampled = cv2.remap(light, uv[..., 0], uv[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
                             borderValue=0.0)
@@ -193,11 +198,12 @@ class BoardSim:
             value = cv2.GaussianBlur(value, (0, 0), self.look.camera_blur_px, borderType=cv2.BORDER_REPLICATE)
         return value
 
-    def render(self, view: BoardViewTruth, pattern: np.ndarray, *, exposure: float = 1.0, rng=None) -> np.ndarray:
+    def render(self, view: BoardViewTruth, pattern: np.ndarray | None = None, *, exposure: float = 1.0, rng=None,
+               light: np.ndarray | None = None) -> np.ndarray:
         """One captured image: shot and read noise, rounding, saturation (uint8 or uint16)."""
         rng = np.random.default_rng() if rng is None else rng
         o = self.optics
-        mean_e = self.expected(view, pattern, exposure=exposure) / np.float32(o.gain)
+        mean_e = self.expected(view, pattern, exposure=exposure, light=light) / np.float32(o.gain)
         sigma = np.sqrt(np.maximum(mean_e, 0) + np.float32(o.read_noise_e ** 2))
         e = mean_e + sigma * rng.standard_normal(mean_e.shape, dtype=np.float32)
         value = np.clip(np.rint(e * np.float32(o.gain)), 0, o.max_value)
@@ -325,10 +331,20 @@ def simulate_calibration_captures(rig: RigGeometry, board: Board, *, rng, poses=
         plan.append((f"turntable_{k:02d}", R, t, 0, float(np.radians(a))))
     views, capture_dirs, turntable_dirs = [], [], []
     for n, (name, R, t, group, angle) in enumerate(plan):
-        report(n / len(plan), f"rendering {name}")
+        report(0.3 * n / len(plan), f"ray casting {name}")
         truth = sim.truth(R, t)
-        images = sim.render_sequence(truth, patterns, rng=rng)
-        views.append({"name": name, "images": images, "group": group, "angle": angle, "truth": truth})
+        h, w = truth.lit.shape
+        views.append({"name": name, "images": np.empty((len(patterns), h, w),
+                                                       np.uint8 if sim.optics.bits <= 8 else np.uint16),
+                      "group": group, "angle": angle, "truth": truth})
+    # Pattern by pattern, so that each pattern's projector light (gamma, defocus) is computed once.
+    for i, pattern in enumerate(patterns):
+        report(0.3 + 0.6 * i / len(patterns), f"rendering pattern {i + 1} of {len(patterns)}")
+        light = sim.projector_light(pattern)
+        for view in views:
+            view["images"][i] = sim.render(view["truth"], light=light, rng=rng)
+    for view, (name, R, t, group, angle) in zip(views, plan):
+        images = view["images"]
         if out_dir is not None:
             folder = Path(out_dir) / name
             folder.mkdir(parents=True, exist_ok=True)
