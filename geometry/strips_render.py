@@ -45,7 +45,8 @@ def _view(scene, V, d, size):
 
 
 def render_weave(strip_set, *, size: int = 512) -> np.ndarray:
-    """Two orthographic views (front and back) of the surface with its strips.
+    """Two orthographic views of the surface with its strips (front and side for an open surface,
+    two opposite sides for a closed one).
 
     Parameters
     ----------
@@ -62,14 +63,20 @@ def render_weave(strip_set, *, size: int = 512) -> np.ndarray:
     n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     m = n.sum(axis=0)
     total = np.linalg.norm(n, axis=1).sum()
-    if np.linalg.norm(m) > 0.3 * total:  # an open surface: look at the side it faces
-        d = -m / np.linalg.norm(m) + np.array([0.25, -0.25, -0.15])
-    else:
+    if np.linalg.norm(m) > 0.3 * total:  # an open surface: face it, then from 40 degrees aside
+        front = -m / np.linalg.norm(m)
+        up = np.array([0.0, 0.0, 1.0]) if abs(front[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        side = np.cross(front, up)
+        side /= np.linalg.norm(side)
+        a = np.radians(40)
+        dirs = (front, np.cos(a) * front + np.sin(a) * side)
+    else:  # a closed surface: from two opposite sides
         d = np.array([-0.55, -0.75, -0.45])
+        dirs = (d, d * np.array([-1.0, -1.0, 1.0]))
     from .raycast import RayScene
     scene = RayScene(V, F)
     views = []
-    for dd in (d, d * np.array([-1.0, -1.0, 1.0])):
+    for dd in dirs:
         face, bary, shade = _view(scene, V, dd, size)
         hit = face >= 0
         img = np.ones((size * size, 3))

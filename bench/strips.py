@@ -1,0 +1,81 @@
+"""Benchmark of the strips stage: Sophie (21k vertices, with its corners) and an 80k-vertex torus.
+
+Run by hand::
+
+    .venv/bin/python bench/strips.py [--strips 40] [--repeat 3] [--out DIR]
+
+For each mesh: the conformal map (for reference), then ``build_strips`` (cut lines, crossings,
+quads, unfolding, weave, measurements) with the given number of strips per family, best of
+``--repeat`` runs, per stage; then the whole ``write_strips`` stage (files and picture included).
+Target: ``build_strips`` under 2 s beyond the conformal map.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from geometry.conformal import conformal_map  # noqa: E402
+from geometry.mesh_io import read_mesh  # noqa: E402
+from geometry.strip_set import build_strips  # noqa: E402
+from rig.strips_stage import write_strips  # noqa: E402
+
+MESHES = ROOT / ".." / "shared" / "data" / "meshes"
+
+
+def _meshes():
+    index = json.loads((MESHES / "index.json").read_text())
+    V, F = read_mesh(MESHES / index["sophie_quad"]["file"])
+    yield "sophie_quad", V, F, index["sophie_quad"]["corners"]
+    from tests.geometry.meshes import torus
+    V, F = torus(3.0, 1.0, n_vertices=80_000)
+    yield "torus_80k", V, F, None
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--strips", type=int, default=40)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--out", type=Path, default=None, help="keep the written files here")
+    args = ap.parse_args(argv)
+    results = {}
+    for name, V, F, corners in _meshes():
+        t = time.perf_counter()
+        cmap = conformal_map(V, F, corners=corners)
+        t_conf = time.perf_counter() - t
+        best, rep = None, None
+        for _ in range(args.repeat):
+            t = time.perf_counter()
+            ss = build_strips(cmap, args.strips, args.strips)
+            dt = time.perf_counter() - t
+            if best is None or dt < best:
+                best, rep = dt, ss.report
+        out = args.out / name if args.out else Path(tempfile.mkdtemp(prefix=f"strips-{name}-"))
+        t = time.perf_counter()
+        summary = write_strips(cmap, out, strips=args.strips, strips_v=args.strips, size=200.0)
+        t_stage = time.perf_counter() - t
+        results[name] = {
+            "vertices": int(len(V)), "faces": int(len(F)), "case": cmap.case,
+            "conformal_s": round(t_conf, 3), "build_strips_s": round(best, 3),
+            "build_strips_stages_s": rep["timings_s"], "write_strips_s": round(t_stage, 3),
+            "write_strips_stages_s": summary["timings_s"],
+            "quads": rep["quads"], "crossings": rep["crossings"],
+            "distance_to_mesh_rel_max": round(rep["distance_to_mesh_mm"]["max_rel_diagonal"], 5),
+            "coverage": {k: round(v, 4) for k, v in rep["coverage"].items()},
+            "out": str(out),
+        }
+        print(json.dumps({name: results[name]}, indent=1), flush=True)
+    peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    print(json.dumps({"peak_rss_mb": round(peak_mb, 1)}))
+    return results
+
+
+if __name__ == "__main__":
+    main()
