@@ -1,13 +1,16 @@
 """Multi-view registration: turntable prior, pairwise ICP coarse to fine, pose graph with loop closure.
 
 Views come from a turntable, so their stored poses are already close (a few degrees off at
-worst). Every pair of neighbouring views is refined by symmetric point-to-plane ICP on three
-voxel levels (symmetric ICP stays stable on near-symmetric objects where plain point-to-plane
-slides to wrong minima), with a coloured-ICP polish where both clouds carry colour. Each pairwise
-result is gated against the prior: a correction larger than a turntable can plausibly be wrong
-by is rejected and the pair keeps its prior relative pose. The accepted pairs form a pose graph
-(neighbours as odometry, the ring's closing pair and second neighbours as loop closures) that
-Open3D's global optimisation solves with view 0 fixed: the turntable's zero defines the frame.
+worst). Every pair of neighbouring views is refined by symmetric point-to-plane ICP (Gauss-Newton
+on Rusinkiewicz's symmetric objective, a Tukey kernel, three voxel levels coarse to fine) with
+the turntable pose as a prior term: on a surface of revolution Open3D's own symmetric ICP slid
+20 to 80 degrees along the symmetry (measured on the simulator's ring), where the prior term
+keeps the pose; elsewhere the points decide. A coloured-ICP polish is optional. Each pairwise
+result is also gated: a correction larger than a turntable can plausibly be off by is rejected.
+The accepted pairs form a pose graph (neighbours, the ring's closing pair and second neighbours as
+loop closures) weighted by point-to-plane information matrices, together with the turntable poses
+as weak edges to view 0, and Open3D's global optimisation solves it with view 0 fixed: the
+turntable's zero defines the frame.
 
 Transforms ``T : (4, 4)`` map column vectors: ``pose[i]`` maps view ``i``'s cloud frame to the
 common (turntable) frame.
@@ -15,11 +18,13 @@ common (turntable) frame.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
 
 from . import open3d_cloud as o3c
 from .errors import InputError
 
-__all__ = ["register_views", "rotation_angle", "candidate_pairs"]
+__all__ = ["register_views", "rotation_angle", "candidate_pairs", "prior_icp", "prior_information"]
 
 
 def rotation_angle(T):
@@ -48,7 +53,8 @@ def _colour_varies(view):
 
 
 def register_views(views, priors, *, voxel, max_angle_deg=6.0, max_shift=None, min_overlap=0.1,
-                   pairs=None, colored=False, progress=None):
+                   pairs=None, colored=False, prior_sigma_deg=(0.5, 0.5, 2.0), prior_sigma_mm=1.0,
+                   progress=None):
     """Register filtered views to each other, starting from their prior (turntable) poses.
 
     Parameters
@@ -73,6 +79,11 @@ def register_views(views, priors, *, voxel, max_angle_deg=6.0, max_shift=None, m
         Polish with coloured ICP where both views carry colour and keep the polish where it agrees
         with the geometry. Off by default: on simulated scans with a smooth albedo it made the
         pairwise error worse (0.03 to 0.4 mm) than symmetric ICP alone.
+    prior_sigma_deg : (3,) float
+        How far (standard deviation, degrees) the turntable poses may be off about the x, y and z
+        (turntable) axes; the priors enter the pose graph with this weight.
+    prior_sigma_mm : float
+        The same for their translation.
     progress : callable, optional
         ``progress(fraction, message)``.
 
@@ -81,10 +92,11 @@ def register_views(views, priors, *, voxel, max_angle_deg=6.0, max_shift=None, m
     poses : (k, 4, 4) float64
         Registered poses, view frame to turntable frame (view 0 keeps its prior).
     report : dict
-        ``"pairs"`` (per pair: source, target, loop_closure, overlap, fitness, rmse_mm after ICP
-        and after the global optimisation, correction_deg/mm against the prior, status),
-        ``"corrections"`` (per view: angle_deg, shift_mm of the final pose against its prior),
-        ``"rmse_mm"`` (mean over the accepted pairs after optimisation).
+        ``"pairs"`` (per pair: source, target, loop_closure, overlap, fitness and rmse_mm
+        (point-to-plane) after pairwise ICP, final_fitness and final_rmse_mm at the optimised
+        poses, correction_deg/mm against the prior, status: accepted, gated or no overlap),
+        ``"corrections"`` (per view: angle_deg, about_z_deg, shift_mm of the final pose against
+        its prior), ``"rmse_mm"`` (mean final RMSE over the accepted pairs).
 
     Raises
     ------
@@ -95,59 +107,67 @@ def register_views(views, priors, *, voxel, max_angle_deg=6.0, max_shift=None, m
     k = len(views)
     if len(priors) != k:
         raise ValueError("one prior pose per view is needed")
-    report = {"pairs": [], "corrections": [], "rmse_mm": 0.0, "method": "symmetric ICP"}
+    report = {"pairs": [], "corrections": [], "rmse_mm": 0.0}
     if k == 1:
         report["corrections"] = [{"view": 0, "angle_deg": 0.0, "shift_mm": 0.0}]
         return priors.copy(), report
-    world = np.concatenate([(v["points"] @ p[:3, :3].T + p[:3, 3]) for v, p in zip(views, priors)])
+    # Work in the common frame: every view moved by its prior, so that the prior's uncertainty (a
+    # turntable angle is a rotation about the turntable's z axis) is expressed where it lives.
+    moved = [_moved(v, T) for v, T in zip(views, priors)]
+    world = np.concatenate([v["points"] for v in moved])
     diagonal = float(np.linalg.norm(np.ptp(world, axis=0)))
     if max_shift is None:
         max_shift = max(0.05 * diagonal, 10 * voxel)
     levels = [4.0 * voxel, 2.0 * voxel, 1.0 * voxel]
-    pyramid = [[_level(v, s) for s in levels] for v in views]
+    pyramid = [[_level(v, size) for size in levels] for v in moved]
+    trees = [[cKDTree(level["points"]) for level in view] for view in pyramid]
     pairs = candidate_pairs(k) if pairs is None else pairs
     fine_distance = 1.5 * voxel
+    view_prior = prior_information(prior_sigma_deg, prior_sigma_mm)
+    pair_prior = view_prior / 2.0  # both views of a pair carry a turntable error
     edges, rows = [], []
     for n, (s, t, loop) in enumerate(pairs):
         if progress:
             progress(n / max(len(pairs), 1), f"registering views {s:02d} -> {t:02d}")
-        init = np.linalg.inv(priors[t]) @ priors[s]
-        row = _register_pair(pyramid[s], pyramid[t], views[s], views[t], init, levels, fine_distance,
+        row = _register_pair(pyramid[s], pyramid[t], trees[t], views[s], views[t], levels, pair_prior,
                              colored=colored)
-        correction = np.linalg.inv(init) @ row["transform"]
+        correction = row["transform"]
         row.update(source=s, target=t, loop_closure=bool(loop),
                    correction_deg=float(np.degrees(rotation_angle(correction))),
                    correction_mm=float(np.linalg.norm(correction[:3, 3])))
         if row["overlap"] < min_overlap:
             row["status"] = "no overlap"
         elif row["correction_deg"] > max_angle_deg or row["correction_mm"] > max_shift:
-            # ICP ran away from the turntable pose: trust the turntable for this pair instead
+            # the pair wants a correction no turntable is off by (a wrong minimum): leave it out
             row["status"] = "gated"
         else:
             row["status"] = "accepted"
-        if row["status"] != "no overlap":
-            transform = row["transform"] if row["status"] == "accepted" else init
-            info = o3c.information_matrix(views[s]["points"], views[t]["points"], transform=transform,
-                                          max_distance=fine_distance)
-            edges.append({"source": s, "target": t, "transform": transform, "information": info,
-                          "uncertain": bool(loop) or row["status"] == "gated", "row": len(rows)})
+        if row["status"] == "accepted":
+            edges.append({"source": s, "target": t, "transform": correction, "information": row["information"],
+                          "uncertain": False})
+        del row["information"]
         rows.append(row)
     _check_connected(k, rows, min_overlap)
-    poses, pruned = o3c.optimize_pose_graph(priors, edges, max_distance=fine_distance, reference=0)
-    for i in pruned:
-        rows[edges[i]["row"]]["status"] = "pruned"
+    # The turntable poses enter the graph as well, as edges to the fixed view 0 with a turntable's
+    # uncertainty: they hold the directions pairwise ICP cannot see and barely pull elsewhere.
+    for i in range(1, k):
+        edges.append({"source": i, "target": 0, "transform": np.eye(4), "information": view_prior,
+                      "uncertain": False})
+    graph, _ = o3c.optimize_pose_graph(np.stack([np.eye(4)] * k), edges, max_distance=fine_distance,
+                                       reference=0)
+    poses = np.einsum("kij,kjl->kil", graph, priors)
     # The honest figure: how well each pair fits at the final poses.
-    fine = [p[-1] for p in pyramid]
     for row in rows:
         s, t = row["source"], row["target"]
-        T = np.linalg.inv(poses[t]) @ poses[s]
-        row["final_fitness"], row["final_rmse_mm"] = o3c.evaluate(fine[s]["points"], fine[t]["points"],
-                                                                  transform=T, max_distance=fine_distance)
+        T = np.linalg.inv(graph[t]) @ graph[s]
+        _, row["final_fitness"], row["final_rmse_mm"], _ = prior_icp(
+            pyramid[s][-1], pyramid[t][-1], tree=trees[t][-1], init=T, max_distance=fine_distance,
+            tukey=0.5 * voxel, prior_info=np.zeros((6, 6)), max_iteration=0)
         del row["transform"]
     for i in range(k):
-        delta = poses[i] @ np.linalg.inv(priors[i])
-        report["corrections"].append({"view": i, "angle_deg": float(np.degrees(rotation_angle(delta))),
-                                      "shift_mm": float(np.linalg.norm(delta[:3, 3]))})
+        report["corrections"].append({"view": i, "angle_deg": float(np.degrees(rotation_angle(graph[i]))),
+                                      "about_z_deg": float(np.degrees(np.arctan2(graph[i][1, 0], graph[i][0, 0]))),
+                                      "shift_mm": float(np.linalg.norm(graph[i][:3, 3]))})
     good = [r["final_rmse_mm"] for r in rows if r["status"] == "accepted"]
     report["rmse_mm"] = float(np.mean(good)) if good else float("nan")
     report["pairs"] = rows
@@ -155,34 +175,136 @@ def register_views(views, priors, *, voxel, max_angle_deg=6.0, max_shift=None, m
     return poses, report
 
 
+def prior_information(sigma_deg, sigma_mm):
+    """Diagonal information of a turntable pose: rotations (rad) about x, y, z, then translations."""
+    sigma = np.concatenate([np.radians(np.broadcast_to(np.asarray(sigma_deg, float), 3)),
+                            np.broadcast_to(np.asarray(sigma_mm, float), 3)])
+    return np.diag(1.0 / sigma ** 2)
+
+
+def _moved(view, T):
+    return {"points": view["points"] @ T[:3, :3].T + T[:3, 3], "normals": view["normals"] @ T[:3, :3].T,
+            "colors": view.get("colors")}
+
+
 def _level(view, voxel):
     P, N, C = o3c.voxel_downsample(view["points"], view["normals"], view.get("colors"), voxel=voxel)
     return {"points": P, "normals": N, "colors": C}
 
 
-def _register_pair(src_levels, tgt_levels, src, tgt, init, levels, fine_distance, *, colored):
-    T = init.copy()
+def _twist(delta):
+    """(rotation vector, translation) of a small rigid correction, Open3D's order."""
+    return np.concatenate([Rotation.from_matrix(delta[:3, :3]).as_rotvec(), delta[:3, 3]])
+
+
+def _step(xi):
+    T = np.eye(4)
+    T[:3, :3] = Rotation.from_rotvec(xi[:3]).as_matrix()
+    T[:3, 3] = xi[3:]
+    return T
+
+
+def prior_icp(source, target, *, max_distance, tukey, prior_info, tree=None, init=None, max_iteration=30,
+              max_points=20000):
+    """Symmetric point-to-plane ICP with a Tukey kernel and a pull toward the starting pose.
+
+    Both clouds are in one frame (the turntable's); the result is the correction ``delta`` that
+    moves ``source`` onto ``target``. Each Gauss-Newton step minimises
+    ``sum_i w_i ((p_i - q_i) . (n_p + n_q))^2 / s^2 + xi^T L xi`` (Rusinkiewicz's symmetric
+    objective, ``s = tukey / 2``) where ``xi`` is the twist of ``delta`` and ``L`` the prior's
+    information: directions the geometry fixes are decided by the points, directions it cannot see
+    (a surface of revolution turning about its axis, along which plain ICP slides tens of degrees)
+    stay at the turntable pose.
+
+    Parameters
+    ----------
+    source, target : dict
+        ``"points"``, ``"normals"`` in the common frame.
+    max_distance : float
+        Correspondence distance (mm).
+    tukey : float
+        Tukey biweight scale (mm).
+    prior_info : (6, 6) float
+        Information of the correction's twist (rotation vector in rad, translation in mm).
+    tree : scipy.spatial.cKDTree, optional
+        A tree over ``target["points"]`` (built if not given).
+    init : (4, 4) float, optional
+        Starting correction (default identity).
+
+    Returns
+    -------
+    delta : (4, 4) float64
+    fitness : float
+        Share of the source points with a target point within ``max_distance`` at the end.
+    rmse : float
+        RMS point-to-plane residual of those correspondences (mm).
+    information : (6, 6) float64
+        Point-to-plane information of the final correspondences, scaled by ``1 / s^2``.
+    """
+    P, NP = source["points"], source["normals"]
+    if len(P) > max_points:  # an even subset: the solve needs thousands of rows, not a million
+        pick = np.linspace(0, len(P) - 1, max_points).astype(np.int64)
+        P, NP = P[pick], NP[pick]
+    Q, NQ = target["points"], target["normals"]
+    tree = cKDTree(Q) if tree is None else tree
+    sigma2 = (0.5 * tukey) ** 2
+    delta = np.eye(4) if init is None else np.asarray(init, dtype=np.float64).copy()
+    for iteration in range(int(max_iteration) + 1):
+        p = P @ delta[:3, :3].T + delta[:3, 3]
+        n_p = NP @ delta[:3, :3].T
+        d, j = tree.query(p, k=1, distance_upper_bound=max_distance, workers=-1)
+        ok = np.isfinite(d)
+        fitness = float(ok.mean())
+        p, n_p, q, n_q = p[ok], n_p[ok], Q[j[ok]], NQ[j[ok]]
+        same_side = np.einsum("ij,ij->i", n_p, n_q) > 0.5  # partners on opposite sides of a thin wall
+        p, q, n = p[same_side], q[same_side], n_p[same_side] + n_q[same_side]
+        n /= np.linalg.norm(n, axis=1, keepdims=True)
+        r = np.einsum("ij,ij->i", p - q, n)
+        u = r / tukey
+        w = np.where(np.abs(u) < 1, (1 - u ** 2) ** 2, 0.0)
+        J = np.concatenate([np.cross(p, n), n], axis=1)
+        H = (J * w[:, None]).T @ J / sigma2
+        if len(r) < 6:
+            return delta, fitness, float("inf"), np.zeros((6, 6))
+        good = w > 0
+        rmse = float(np.sqrt(np.mean(r[good] ** 2))) if good.any() else float("inf")
+        if iteration == max_iteration:
+            break
+        xi = _twist(delta)
+        g = (J.T @ (w * r)) / sigma2
+        step = -np.linalg.solve(H + prior_info, g + prior_info @ xi)
+        delta = _step(step) @ delta
+        if np.linalg.norm(step[:3]) < 1e-8 and np.linalg.norm(step[3:]) < 1e-6:
+            break
+    return delta, fitness, rmse, H
+
+
+def _register_pair(src_levels, tgt_levels, tgt_trees, src, tgt, levels, prior_info, *, colored):
     # Coarse levels reach far (the turntable may be off by a few degrees); the fine level looks only
     # at close partners. The Tukey kernel keeps the ragged borders where two views stop overlapping
     # from pulling the result: on simulated scans it cut the pairwise error from 0.02 to 0.008 mm.
-    for n, (s_level, t_level, size) in enumerate(zip(src_levels, tgt_levels, levels)):
+    delta = np.eye(4)
+    for n, (s_level, t_level, tree, size) in enumerate(zip(src_levels, tgt_levels, tgt_trees, levels)):
         fine = n == len(levels) - 1
-        T, _, _ = o3c.icp(s_level, t_level, init=T, max_distance=(1.5 if fine else 2.5) * size,
-                          method="symmetric", max_iteration=40, tukey=(0.5 if fine else 1.0) * size)
-    method = "symmetric"
-    fitness, rmse = o3c.evaluate(src_levels[-1]["points"], tgt_levels[-1]["points"], transform=T,
-                                 max_distance=fine_distance)
+        delta, fitness, rmse, info = prior_icp(s_level, t_level, tree=tree, init=delta,
+                                               max_distance=(1.5 if fine else 2.5) * size,
+                                               tukey=(0.5 if fine else 1.0) * size, prior_info=prior_info,
+                                               max_iteration=30 if fine else 20)
+    method = "symmetric point-to-plane with turntable prior"
     if colored and _colour_varies(src) and _colour_varies(tgt):
-        Tc, _, _ = o3c.icp(src_levels[-1], tgt_levels[-1], init=T, max_distance=fine_distance,
-                           method="colored", max_iteration=30)
-        fc, rc = o3c.evaluate(src_levels[-1]["points"], tgt_levels[-1]["points"], transform=Tc,
-                              max_distance=fine_distance)
-        step = np.linalg.inv(T) @ Tc
+        fine_distance = 1.5 * levels[-1]
+        Tc, fc, rc = o3c.icp(src_levels[-1], tgt_levels[-1], init=delta, max_distance=fine_distance,
+                             method="colored", max_iteration=30)
+        step = np.linalg.inv(delta) @ Tc
         # keep the photometric polish only if it agrees with the geometry
-        if fc >= 0.98 * fitness and rc <= 1.05 * rmse and np.degrees(rotation_angle(step)) < 1.0 \
+        if fc >= 0.98 * fitness and np.degrees(rotation_angle(step)) < 1.0 \
                 and np.linalg.norm(step[:3, 3]) < 2 * levels[-1]:
-            T, fitness, rmse, method = Tc, fc, rc, "symmetric+colored"
-    return {"transform": T, "overlap": fitness, "fitness": fitness, "rmse_mm": rmse, "method": method}
+            delta, method = Tc, method + " + colored ICP"
+            _, fitness, rmse, info = prior_icp(src_levels[-1], tgt_levels[-1], tree=tgt_trees[-1], init=delta,
+                                               max_distance=fine_distance, tukey=0.5 * levels[-1],
+                                               prior_info=prior_info, max_iteration=0)
+    return {"transform": delta, "information": info, "overlap": fitness, "fitness": fitness, "rmse_mm": rmse,
+            "method": method}
 
 
 def _check_connected(k, rows, min_overlap):
