@@ -422,8 +422,10 @@ def _measure(V, F, pieces, side_errors, all_errors, surface):
         "width_mm": {"min": float(widths.min()), "mean": float(widths.mean()), "max": float(widths.max())},
         # max/min over the strips of a family of their mean rung length (measured, flattened).
         "strip_width_spread": {"h": spread(strip_widths["h"]), "v": spread(strip_widths["v"])},
-        "flatten_error_max": float(e_all.max()),
-        "flatten_side_error_max": float(e_side.max()),
+        # Relative error of the quads' edges (the four sides) in the flattening; the unfolded
+        # diagonal of a nonplanar quad changes by its nonplanarity (the paper bends there).
+        "flatten_error_max": float(e_side.max()),
+        "flatten_diagonal_error_max": float(e_all.max()),
         "nonplanarity_max": float(nonplanar.max()),
         "nonplanarity_mean": float(nonplanar.mean()),
         "distance_to_mesh_mm": {"mean": float(dist.mean()), "p99": float(np.percentile(dist, 99)),

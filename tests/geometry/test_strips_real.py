@@ -68,7 +68,7 @@ def test_sophie_with_its_corners(sophie):
     for fam in "hv":
         assert rep["width_spread"][fam]["conformal_steps"] > 1.5
         assert rep["width_spread"][fam]["placed"] < 1.01
-    assert rep["flatten_side_error_max"] < 1e-9
+    assert rep["flatten_error_max"] < 1e-9 and rep["flatten_diagonal_error_max"] < 0.2
     # The rectangle's corners are the corners of the outermost crossings.
     P = ss.crossings.points[ss.crossings.pid[[0, -1, -1, 0], [0, 0, -1, -1]]]
     assert np.linalg.norm(P - sophie.V[sophie.corners], axis=1).max() < 1e-6 * diag
@@ -93,6 +93,23 @@ def test_kitten_closed_loops(kitten):
     diag = _diag(kitten)
     assert d["mean"] < 2e-3 * diag and d["p99"] < 1.5e-2 * diag
     assert 0.93 <= rep["coverage"]["h"] <= 1.03 and 0.95 <= rep["coverage"]["v"] <= 1.03
+
+
+def test_sophie_annulus_closed_around_and_open_across():
+    cmap = _map("sophie_annulus")
+    ss = build_strips(cmap, 16, 24)
+    rep = ss.report
+    closed = rep["closed"]
+    assert closed["h"] != closed["v"]  # one family goes around the annulus, the other across
+    _check_woven(ss)
+    for s in ss.strips:
+        if s.closed:  # a loop (or a piece of one): both ends join the same strip
+            assert len(s.joins) == 2
+            assert all(j["label"].split(".J")[0] == f"{s.family}{s.index}" for j in s.joins)
+        else:
+            assert s.joins == []
+    assert 0.96 <= rep["coverage"]["h"] <= 1.03 and 0.96 <= rep["coverage"]["v"] <= 1.03
+    assert rep["distance_to_mesh_mm"]["mean"] < 2e-3 * _diag(cmap)
 
 
 def test_higher_genus_meshes_are_refused_with_a_clear_error():
