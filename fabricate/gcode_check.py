@@ -1,0 +1,280 @@
+"""A strict checker for laser G-code, used by the tests and by ``rig cut`` before streaming.
+
+Rules (each violation is reported with its line number):
+
+- **Words**: only ``G0 G1 G17 G21 G90 G94 M4 M5`` and ``X Y F S``, one motion command per line;
+  comments in ``;`` or ``( )``. No inch mode, no relative mode, no ``M3`` (constant power would burn
+  corners), no Z.
+- **Lines** at most 80 characters (GRBL's line buffer).
+- **Set-up**: ``G21`` and ``G90`` before the first motion, a feed before the first ``G1``.
+- **Power**: ``S`` from 0 to ``max_power``.
+- **Bounds**: every target inside the bed, ``[0, width] x [0, height]``.
+- **Laser off on rapids**: no ``G0`` while ``M4`` is in effect, and ``M5`` at the end.
+- **Cut order**: nothing is lasered inside a closed contour after that contour has been cut (a
+  freed part may shift: marks, labels and inner contours go first). If the program marks its
+  operations with ``; op: NAME`` comments, no ``engrave`` or ``score`` section may follow ``cut``.
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from geometry.errors import InputError
+
+MAX_LINE = 80
+ALLOWED_G = {0, 1, 17, 21, 90, 94}
+ALLOWED_M = {4, 5}
+_WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
+_OP = re.compile(r";\s*op:\s*(\w+)")
+
+
+@dataclass
+class CheckResult:
+    """What :func:`check_gcode` found."""
+
+    problems: list = field(default_factory=list)     # (line number, message)
+    lines: int = 0
+    moves: int = 0
+    bounds: tuple = (0.0, 0.0, 0.0, 0.0)              # xmin, ymin, xmax, ymax of all targets
+    closed_contours: int = 0
+
+    @property
+    def ok(self) -> bool:
+        return not self.problems
+
+    def messages(self, limit: int = 20) -> list:
+        return [f"line {n}: {m}" if n else m for n, m in self.problems[:limit]]
+
+
+def _strip_comment(line: str) -> str:
+    line = re.sub(r"\([^)]*\)", "", line)
+    return line.split(";", 1)[0]
+
+
+def _parse(text: str):
+    """Yield (line number, raw line, words dict or error string)."""
+    for n, raw in enumerate(text.splitlines(), start=1):
+        code = _strip_comment(raw).strip()
+        if not code:
+            yield n, raw, {}
+            continue
+        words = []
+        rest = _WORD.sub(lambda m: words.append((m.group(1).upper(), float(m.group(2)))) or "", code)
+        if rest.strip():
+            yield n, raw, f"cannot read {rest.strip()!r}"
+            continue
+        yield n, raw, words
+
+
+def parse_moves(text: str) -> dict:
+    """The motion of a program: targets, feeds, rapid flags, laser state and synchronisations.
+
+    Returns
+    -------
+    dict with ``points (n, 2)``, ``feed (n,)`` mm/min, ``rapid (n,)`` bool, ``laser (n,)`` bool
+    (``M4`` in effect), ``sync (n,)`` bool (a laser state change came just before the move),
+    ``line (n,)`` int, ``op (n,)`` str (the ``; op:`` section).
+    """
+    pos = np.zeros(2)
+    feed, laser, mode, sync, op = 0.0, False, None, False, ""
+    pts, feeds, rapids, lasers, syncs, lines, ops = [], [], [], [], [], [], []
+    for n, raw, words in _parse(text):
+        m = _OP.search(raw)
+        if m:
+            op = m.group(1).lower()
+        if isinstance(words, str) or not words:
+            continue
+        target = pos.copy()
+        has_xy = False
+        for letter, value in words:
+            if letter == "G" and value in (0, 1):
+                mode = int(value)
+            elif letter == "M" and value == 4:
+                laser, sync = True, True
+            elif letter == "M" and value in (3, 5):
+                laser, sync = (value == 3), True
+            elif letter == "F":
+                feed = value
+            elif letter in "XY":
+                target["XY".index(letter)] = value
+                has_xy = True
+        if has_xy and mode is not None:
+            pts.append(target.copy())
+            feeds.append(feed)
+            rapids.append(mode == 0)
+            lasers.append(laser)
+            syncs.append(sync)
+            lines.append(n)
+            ops.append(op)
+            sync = False
+            pos = target
+    return {"points": np.array(pts, float).reshape(-1, 2), "feed": np.array(feeds, float),
+            "rapid": np.array(rapids, bool), "laser": np.array(lasers, bool),
+            "sync": np.array(syncs, bool), "line": np.array(lines, int), "op": ops}
+
+
+def check_gcode(text: str, *, bed=(600.0, 400.0), max_power: int = 1000) -> CheckResult:
+    """Check a laser program against the rules above; see :class:`CheckResult`."""
+    res = CheckResult()
+    W, H = float(bed[0]), float(bed[1])
+    units = absolute = False
+    feed = None
+    laser = False
+    last_m = None
+    mode = None
+    pos = np.zeros(2)
+    seen_cut_section = False
+    sections = False
+    section = ""
+    power = 0.0
+    runs = []            # laser-on polylines: (first line number, points, section, power)
+    current = None
+    xs, ys = [], []
+    for n, raw, words in _parse(text):
+        res.lines = n
+        if len(raw) > MAX_LINE:
+            res.problems.append((n, f"{len(raw)} characters, more than {MAX_LINE}"))
+        m = _OP.search(raw)
+        if m:
+            name = m.group(1).lower()
+            sections, section = True, name
+            if name == "cut":
+                seen_cut_section = True
+            elif seen_cut_section and name in ("engrave", "score"):
+                res.problems.append((n, f"{name} section after the cut section"))
+        if isinstance(words, str):
+            res.problems.append((n, words))
+            continue
+        if not words:
+            continue
+        target = pos.copy()
+        has_xy = False
+        motion_words = 0
+        for letter, value in words:
+            if letter == "G":
+                if value != int(value) or int(value) not in ALLOWED_G:
+                    res.problems.append((n, f"unsupported G{value:g}"))
+                    continue
+                g = int(value)
+                if g in (0, 1):
+                    mode = g
+                    motion_words += 1
+                elif g == 21:
+                    units = True
+                elif g == 90:
+                    absolute = True
+            elif letter == "M":
+                if value != int(value) or int(value) not in ALLOWED_M:
+                    res.problems.append((n, f"unsupported M{value:g}"))
+                    continue
+                last_m = int(value)
+                if last_m == 4:
+                    laser = True
+                    current = None
+                else:
+                    laser = False
+                    if current is not None and len(current[1]) >= 2:
+                        runs.append(current)
+                    current = None
+            elif letter == "S":
+                power = value
+                if not 0 <= value <= max_power:
+                    res.problems.append((n, f"S{value:g} outside 0..{max_power}"))
+            elif letter == "F":
+                if value <= 0:
+                    res.problems.append((n, f"F{value:g} must be positive"))
+                feed = value
+            elif letter in "XY":
+                target["XY".index(letter)] = value
+                has_xy = True
+            else:
+                res.problems.append((n, f"unsupported word {letter}{value:g}"))
+        if motion_words > 1:
+            res.problems.append((n, "more than one motion command on a line"))
+        if not has_xy:
+            continue
+        if mode is None:
+            res.problems.append((n, "coordinates without G0 or G1"))
+            continue
+        if not units:
+            res.problems.append((n, "motion before G21 (millimetres)"))
+            units = True
+        if not absolute:
+            res.problems.append((n, "motion before G90 (absolute coordinates)"))
+            absolute = True
+        if not (0.0 <= target[0] <= W and 0.0 <= target[1] <= H):
+            res.problems.append((n, f"X{target[0]:g} Y{target[1]:g} outside the {W:g} x {H:g} mm bed"))
+        if mode == 0 and laser:
+            res.problems.append((n, "rapid (G0) with the laser on: M5 first"))
+        if mode == 1 and feed is None:
+            res.problems.append((n, "G1 before any feed rate F"))
+        if laser and mode == 1:
+            if current is None:
+                current = (n, [pos.copy()], section, power)
+            current[1].append(target.copy())
+        res.moves += 1
+        xs.append(target[0])
+        ys.append(target[1])
+        pos = target
+    if current is not None and len(current[1]) >= 2:
+        runs.append(current)
+    if laser or last_m != 5:
+        res.problems.append((0, "the program does not end with the laser off (M5)"))
+    if xs:
+        res.bounds = (min(xs), min(ys), max(xs), max(ys))
+    res.problems.extend(_cut_order_problems(runs, res, sections))
+    return res
+
+
+def _cut_order_problems(runs, res: CheckResult, sections: bool) -> list:
+    """Laser-on runs that lie inside a contour closed (cut) before them.
+
+    Which closed runs are cuts: those of the ``cut`` section when the program names its sections,
+    else those at the highest power of the program (a closed engraved ``O`` frees nothing).
+    """
+    problems = []
+    closed = []
+    top = max((r[3] for r in runs), default=0.0)
+    for k, (n, pts, section, power) in enumerate(runs):
+        if (section != "cut") if sections else (power < top):
+            continue
+        P = np.asarray(pts)
+        if len(P) >= 4 and np.hypot(*(P[0] - P[-1])) < 1e-3:
+            poly = Polygon(P[:-1])
+            if poly.is_valid and poly.area > 1e-6:
+                closed.append((k, n, poly))
+    res.closed_contours = len(closed)
+    if not closed:
+        return problems
+    allP = np.concatenate([np.asarray(r[1]) for r in runs])
+    rid = np.concatenate([np.full(len(r[1]), k) for k, r in enumerate(runs)])
+    for k, n, poly in closed:
+        x0, y0, x1, y1 = poly.bounds
+        sel = np.flatnonzero((rid > k) & (allP[:, 0] > x0) & (allP[:, 0] < x1)
+                             & (allP[:, 1] > y0) & (allP[:, 1] < y1))
+        if not len(sel):
+            continue
+        inside = shapely.contains_xy(poly, allP[sel, 0], allP[sel, 1])
+        for r in np.unique(rid[sel[inside]]):
+            problems.append((runs[r][0], f"lasers inside the contour cut at line {n} after it was cut"))
+    return problems
+
+
+def check_gcode_file(path, *, bed=(600.0, 400.0), max_power: int = 1000) -> CheckResult:
+    """Check a file; raise :class:`InputError` listing the first problems if it breaks a rule."""
+    try:
+        text = open(path, encoding="ascii").read()
+    except FileNotFoundError:
+        raise InputError("G-code file not found", path=path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read the G-code file: {exc}", path=path) from None
+    res = check_gcode(text, bed=bed, max_power=max_power)
+    if not res.ok:
+        more = f" (and {len(res.problems) - 5} more)" if len(res.problems) > 5 else ""
+        raise InputError("G-code fails the checks: " + "; ".join(res.messages(5)) + more, path=path,
+                         hint="regenerate it with `rig layout`, or fix the lines named")
+    return res
