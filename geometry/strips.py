@@ -266,7 +266,7 @@ def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256, power
     return edges, w
 
 
-def place_levels(lo: float, hi: float, n: int, periodic: bool, edges=None, w=None, *, offset: float = 0.0):
+def place_levels(lo: float, hi: float, n: int, periodic: bool, edges=None, w=None):
     """Positions of the cut lines of one family.
 
     Parameters
@@ -276,13 +276,11 @@ def place_levels(lo: float, hi: float, n: int, periodic: bool, edges=None, w=Non
     n : int
         Number of strips.
     periodic : bool
-        Closed strips: ``n`` cut lines in ``[lo + offset, hi + offset)``; otherwise ``n + 1`` lines
-        from ``lo`` to ``hi`` (the outermost on the boundary).
+        Closed strips: ``n`` cut lines in ``[lo, hi)``, the first at ``lo``; otherwise ``n + 1``
+        lines from ``lo`` to ``hi`` (the outermost on the boundary).
     edges, w : arrays, optional
         Width density from :func:`width_density`. Without it, the levels are evenly spaced in the
         conformal coordinate (the paper's slicing).
-    offset : float
-        Periodic only: where the first cut line lies.
 
     Returns
     -------
@@ -298,7 +296,7 @@ def place_levels(lo: float, hi: float, n: int, periodic: bool, edges=None, w=Non
         levels = np.interp(k * W[-1], W, edges)
         levels[0], levels[-1] = lo, hi
     if periodic:
-        levels = levels[:-1] + offset
+        levels = levels[:-1]
     return levels
 
 

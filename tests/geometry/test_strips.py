@@ -6,7 +6,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from geometry.conformal_result import ConformalMap
 from geometry.errors import InputError
 from geometry.strip_set import build_strips
 from tests.geometry.strip_maps import (bent_point, bent_rectangle_map, flat_annulus_map, torus_angles,
@@ -217,3 +216,21 @@ def test_odd_counts_on_a_torus_report_odd_cycles_at_the_seam():
         seq = [c["over"] for c in s.crossings]
         inner = sum(x == y for x, y in zip(seq[:-1], seq[1:]))
         assert inner == 0  # the floats are at the seams, never inside a strip
+
+
+def test_crossings_outside_a_ragged_boundary_are_snapped_onto_it():
+    # The discrete map of a disk reaches the rectangle's sides only roughly: pull the image of the
+    # top side 0.2% inside, so the top cut line's crossings fall just outside the image.
+    cmap, radius = bent_rectangle_map(2.0, 1.0, nu=40, nv=20)
+    F = cmap.F
+    top = np.isclose(cmap.V[F][:, :, 1], 1.0)
+    inner = ~np.isin(F, cmap.corners)
+    uv = np.where(top & inner, cmap.uv - 2e-3j, cmap.uv)
+    ss = build_strips(dataclasses.replace(cmap, uv=uv), 10, 16)
+    assert ss.crossings.snapped.sum() >= 15  # the top row (the corners stay where they are)
+    top_row = ss.crossings.points[ss.crossings.pid[:, -1]]
+    assert np.allclose(top_row[:, 1], 1.0, atol=1e-9)  # snapped onto the top boundary of the mesh
+    truth = bent_point(np.linspace(0, 2.0, 17), np.ones(17), 2.0, radius)
+    assert np.abs(top_row - truth).max() < 0.02  # near where the top crossings belong
+    assert 0.97 <= ss.report["coverage"]["h"] <= 1.03
+    _check_crossings_agree(ss, 0.01)

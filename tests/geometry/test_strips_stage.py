@@ -7,7 +7,7 @@ import xml.etree.ElementTree as ET
 import cv2
 import numpy as np
 import pytest
-from shapely.geometry import Polygon
+from shapely.geometry import Point, Polygon
 
 from geometry.errors import InputError
 from rig.strips_stage import write_strips
@@ -50,7 +50,7 @@ def test_torus_stage_writes_every_file(tmp_path):
         assert s["closed"] and [j["label"] for j in s["joins"]] == [f"{s['id']}.J0"] * 2
         for c in s["crossings"]:
             assert c["with"] in ids and isinstance(c["over"], bool)
-            assert poly.buffer(1e-6).contains(__import__("shapely").geometry.Point(c["at2d"]))
+            assert poly.buffer(1e-6).contains(Point(c["at2d"]))
     # In millimetres: the torus is 200 mm across.
     allp = np.concatenate([np.asarray(s["quads3d"]).reshape(-1, 3) for s in strips])
     assert np.ptp(allp, axis=0).max() == pytest.approx(200.0, rel=0.02)
