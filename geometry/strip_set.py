@@ -135,6 +135,16 @@ def strip_counts(frame, dens_t, dens_s, strips=None, strips_v=None, width=None):
         n_v = max(1, int(round(ext_s / (ext_t / n_h))))
         if frame.periodic_s and n_v % 2:
             n_v += 1
+    for name, n, wraps in (("h", n_h, frame.periodic_t), ("v", n_v, frame.periodic_s)):
+        # A family whose strips follow each other around the surface (a periodic coordinate) needs
+        # at least 3: with fewer, its cut lines cut the surface into halves (or not at all), and the
+        # quads are chords across half the surface.
+        if wraps and n < 3:
+            raise InputError(f"{n} {name} strip(s) cannot go around this surface: a family that wraps "
+                             "around needs at least 3", hint="ask for at least 3 strips in each family")
+    if n_h * n_v > 250_000:
+        raise InputError(f"{n_h} x {n_v} strips make {n_h * n_v} crossings, more than anyone can weave",
+                         hint="use fewer strips or a larger --width")
     return n_h, n_v
 
 

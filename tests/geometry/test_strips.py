@@ -183,6 +183,9 @@ def test_counts_from_a_width_and_evenness_for_closed_loops():
         build_strips(tor)
     with pytest.raises(InputError):
         build_strips(tor, 0)
+    with pytest.raises(InputError, match="at least 3"):
+        build_strips(tor, 2, 8)  # two strips around the tube would be chords across it
+    assert build_strips(cmap, 1, 1).report["coverage"]["h"] > 0.97  # one open strip is fine
 
 
 def test_mirrored_map_gives_the_same_counter_clockwise_strips():
