@@ -10,8 +10,10 @@ One view of a sample object is rendered by the simulator at the default rig's fu
 * OpenCV: ``cv2.structured_light.SinusoidalPattern`` (3-step PSP, the same 20-pixel period,
   spatial unwrapping) on its own 3 patterns rendered on the same view, once as OpenCV generates
   them and once gamma pre-corrected like ours. Its phase is relative (no projector
-  correspondence), so it is given the best offset from the truth before errors are measured, then
-  triangulated with our triangulator.
+  correspondence), so each connected region is given its best offset from the truth before errors
+  are measured (the most favourable reading), then triangulated with our triangulator. Its
+  wrapped phase is also compared with the truth directly (best sign and offset), which does not
+  depend on unwrapping.
 
 Errors are against the simulator's ground truth: projector column (pixels) and 3D points (mm).
 """
@@ -60,6 +62,7 @@ def run_ours(images, seq, rig, truth, repeat):
         t_tri.append(t2 - t1)
     v = maps.valid
     col_err = maps.column[v] - truth.proj_uv[..., 0][v]
+    wrapped_rms = float(np.sqrt(np.mean((col_err * 2 * np.pi / seq.column_periods[-1]) ** 2)))
     good, d = _point_errors(P, truth)
     return {
         "images": int(len(images)),
@@ -67,6 +70,7 @@ def run_ours(images, seq, rig, truth, repeat):
         "decode_s_min": min(t_dec), "triangulate_s_min": min(t_tri),
         "valid_pixels": int(v.sum()), "points": int(good.sum()),
         "column_rms_px": float(np.sqrt(np.mean(col_err ** 2))),
+        "wrapped_phase_rms_rad": wrapped_rms,
         "unwrap_errors": int(np.sum(np.abs(col_err) > seq.column_periods[-1] / 2)),
         "point_rms_mm": float(np.sqrt(np.mean(d ** 2))),
         "point_p99_mm": float(np.percentile(d, 99)),
@@ -97,18 +101,34 @@ def run_opencv(sim, rig, angle, truth, repeat, rng, gamma_precorrect):
         unwrapped = sp.unwrapPhaseMap(wrapped, (w, h), shadowMask=shadow)
         times.append(time.perf_counter() - t0)
     phase = np.asarray(unwrapped, np.float64)
+    wrapped = np.asarray(wrapped, np.float64)
     valid = (np.asarray(shadow) > 0) & truth.lit & np.isfinite(phase)
     u_true = truth.proj_uv[..., 0]
-    # relative phase: give it the best sign and offset from the truth
-    best = None
+    true_phase = 2 * np.pi * u_true / period
+    # wrapped phase against the truth, independent of unwrapping: best sign and constant offset
+    wrapped_rms = None
     for sign in (1.0, -1.0):
-        u = sign * phase * period / (2 * np.pi)
-        offset = np.median((u_true - u)[valid])
-        err = (u + offset - u_true)[valid]
-        score = np.mean(np.abs(err) < period / 2)
-        if best is None or score > best[0]:
-            best = (score, u + offset, err)
-    _, u_est, err = best
+        d = np.exp(1j * (wrapped[valid] - sign * true_phase[valid]))
+        r = np.angle(d * np.conj(np.mean(d) / abs(np.mean(d))))
+        rms = float(np.sqrt(np.mean(r ** 2)))
+        if wrapped_rms is None or rms < wrapped_rms:
+            wrapped_rms, best_sign = rms, sign
+    # relative phase: give each connected region its best offset from the truth (the most
+    # favourable reading of a spatially unwrapped phase)
+    n_comp, labels = cv2.connectedComponents(valid.astype(np.uint8), connectivity=4)
+    u = best_sign * phase * period / (2 * np.pi)
+    u_est = np.full(u.shape, np.nan)
+    lab = labels[valid]
+    diff = (u_true - u)[valid]
+    offsets = np.zeros(n_comp)
+    order = np.argsort(lab, kind="stable")
+    bounds = np.searchsorted(lab[order], np.arange(n_comp + 1))
+    for c in range(1, n_comp):
+        part = diff[order[bounds[c]:bounds[c + 1]]]
+        if part.size:
+            offsets[c] = np.median(part)
+    u_est[valid] = u[valid] + offsets[lab]
+    err = (u_est - u_true)[valid]
     wrong = np.abs(err) > period / 2
     valid_ok = valid.copy()
     valid_ok[valid] = ~wrong
@@ -119,6 +139,8 @@ def run_opencv(sim, rig, angle, truth, repeat, rng, gamma_precorrect):
         "images": 3, "gamma_precorrected": gamma_precorrect,
         "time_s_min": min(times), "time_s_median": statistics.median(times),
         "valid_pixels": int(valid.sum()),
+        "wrapped_phase_rms_rad": wrapped_rms,
+        "regions": int(n_comp - 1),
         "unwrap_errors": int(wrong.sum()),
         "column_rms_px": float(np.sqrt(np.mean(err[~wrong] ** 2))) if (~wrong).any() else None,
         "points": int(good.sum()),
@@ -171,8 +193,8 @@ def main(argv=None):
               f"{extra}")
         cr = "n/a" if r["column_rms_px"] is None else f"{r['column_rms_px']:.4f}"
         pr = "n/a" if r["point_rms_mm"] is None else f"{r['point_rms_mm']:.4f}"
-        print(f"{'':32s} valid {r['valid_pixels']}  unwrap errors {r['unwrap_errors']}  column RMS {cr} px  "
-              f"points {r['points']}  point RMS {pr} mm")
+        print(f"{'':32s} valid {r['valid_pixels']}  phase RMS {r['wrapped_phase_rms_rad']:.4f} rad  "
+              f"unwrap errors {r['unwrap_errors']}  column RMS {cr} px  points {r['points']}  point RMS {pr} mm")
 
 
 if __name__ == "__main__":

@@ -266,8 +266,8 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
     mean_c, Bf_c, var_c = core["mean"], core["level_mod"]["columns"][-1], core["var"]
     sel = np.flatnonzero(valid_c)
     if sel.size >= 10:
-        if sel.size > 200_000:
-            sel = sel[:: sel.size // 200_000 + 1]
+        if sel.size > 100_000:
+            sel = sel[:: sel.size // 100_000 + 1]
         a_s = mean_c[sel].astype(np.float64)
         v_s = var_c[sel].astype(np.float64)
         M = np.stack([np.ones_like(a_s), a_s], axis=1)
@@ -392,8 +392,8 @@ def _decode_compact(sub, sequence, full_scale, shadow_modulation, min_modulation
                 sel = np.flatnonzero(fit_px)
                 if sel.size > 200:
                     # resid = ratio * err_coarse - err_fine: fit -err_fine as a function of phi
-                    if sel.size > 100_000:
-                        sel = sel[:: sel.size // 100_000 + 1]
+                    if sel.size > 50_000:
+                        sel = sel[:: sel.size // 50_000 + 1]
                     coef = _fit_periodic_error(phi[sel], -resid[sel], N)
                     corr = _eval_periodic(phi, coef, N)
                     Phi_new = Phi_new - corr

@@ -94,32 +94,62 @@ def _column_and_slope(proj, Y, dY):
     return K[0, 0] * xd + K[0, 2], K[0, 0] * dxd, (y, rad, xy, r2, yy)
 
 
-def _newton_columns(proj, t, dY, columns, iterations=8, tol_step=1e-6, tol_resid=1e-3):
+def _row_of(proj, Y):
+    """Distorted projector row of projector-frame points ``Y = (X, Y, Z)`` (three (n,) arrays)."""
+    x, y = Y[0] / Y[2], Y[1] / Y[2]
+    xd = proj.distort_normalized(np.stack([x, y], axis=1).astype(np.float64))
+    return proj.K[1, 1] * xd[:, 1] + proj.K[1, 2]
+
+
+def _newton_columns(proj, t, dY, columns, iterations=8, tol_step=1e-6, tol_resid=1e-3, s0=None, need_row=True):
     """Newton's method along rays ``s -> dY * s + t`` (projector frame, three (n,) component arrays,
-    any float type) for the distorted column ``columns``. Returns ``(s, row_at)``, NaN where none."""
+    any float type) for the distorted column ``columns``, from ``s0`` (default: the column's plane
+    without distortion). Pixels leave the iteration once their step is below ``tol_step`` (mm):
+    Newton converges quadratically here (the column changes smoothly along the ray, curvature of the
+    order of 1 / depth), so after a step ``h`` the error left is about ``h^2 / depth``: a 0.2 mm step
+    leaves 1e-4 mm.
+
+    Returns ``(s, row_at)``: NaN where there is no solution; ``row_at`` (the projector row where the
+    solution lands) is None unless ``need_row``."""
     dt = dY[0].dtype
     K = proj.K
     tt = [dt.type(v) for v in t]
-    x0 = (columns - dt.type(K[0, 2])) / dt.type(K[0, 0])
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        s = (x0 * tt[2] - tt[0]) / (dY[0] - x0 * dY[2])
+        if s0 is None:
+            x0 = (columns - dt.type(K[0, 2])) / dt.type(K[0, 0])
+            s = (x0 * tt[2] - tt[0]) / (dY[0] - x0 * dY[2])
+        else:
+            s = np.array(s0, dtype=dt)
+        resid = np.full(len(s), np.nan, dt)
+        active = None
         for _ in range(iterations):
-            Y = (dY[0] * s + tt[0], dY[1] * s + tt[1], dY[2] * s + tt[2])
-            u, du, yinfo = _column_and_slope(proj, Y, dY)
-            resid = u - columns
-            step = resid / du
-            s = s - step
-            if not np.nanmax(np.abs(step), initial=0.0) >= tol_step:
+            if active is None:
+                dYa, sa, ca = dY, s, columns
+            else:
+                dYa, sa, ca = [d[active] for d in dY], s[active], columns[active]
+            Y = (dYa[0] * sa + tt[0], dYa[1] * sa + tt[1], dYa[2] * sa + tt[2])
+            u, du, _ = _column_and_slope(proj, Y, dYa)
+            r = u - ca
+            step = r / du
+            if active is None:
+                s = sa - step
+                resid = r
+                active = np.flatnonzero(np.abs(step) >= tol_step)  # NaN drops out (no solution)
+            else:
+                s[active] = sa - step
+                resid[active] = r
+                active = active[np.abs(step) >= tol_step]
+            if active.size == 0:
                 break
-        if isinstance(yinfo, tuple):  # the row only where needed: y_d of the 5-term model
-            y, rad, xy, r2, yy = yinfo
-            k = np.zeros(5)
-            k[:min(proj.dist.size, 5)] = proj.dist[:5]
-            yinfo = y * rad + dt.type(k[2]) * (r2 + 2 * yy) + dt.type(2 * k[3]) * xy
-        row_at = dt.type(K[1, 1]) * yinfo + dt.type(K[1, 2])
-        # the last step moved s by less than tol_step: the residual before it bounds the error
-        bad = ~(np.abs(resid) < tol_resid) | ~(s > 0) | ~(Y[2] > 0)
-    return np.where(bad, np.nan, s), row_at
+        z = dY[2] * s + tt[2]
+        # a converged pixel's last step was below tol_step: the residual before it bounds the error
+        bad = ~(np.abs(resid) < tol_resid) | ~(s > 0) | ~(z > 0)
+        bad[active] = True  # not converged within the iterations
+        s = np.where(bad, np.nan, s)
+        row_at = None
+        if need_row:
+            row_at = _row_of(proj, (dY[0] * s + tt[0], dY[1] * s + tt[1], z))
+    return s, row_at
 
 
 def intersect_columns(rig: RigGeometry, rays_cam: np.ndarray, columns: np.ndarray, *, iterations: int = 8):
@@ -146,16 +176,41 @@ def intersect_columns(rig: RigGeometry, rays_cam: np.ndarray, columns: np.ndarra
 
 
 _RAY_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+#: Depths (mm along the ray) at which the per-pixel start s(u) = (a + b u) / (1 + c u) is exact.
+_FIT_DEPTHS = (280.0, 420.0, 650.0)
 
 
 def _cached_rays(rig: RigGeometry):
-    """float32 camera rays of every pixel, in the camera frame (n, 3) and in the projector frame (three
-    (n,) arrays): computed once per rig. float32 keeps the points within 1e-4 mm and halves the work."""
+    """Per-pixel data computed once per rig: float32 camera rays in the camera frame (three (n,)
+    arrays), in the projector frame (three (n,) arrays), and the coefficients ``(a, b, c)`` of
+    ``s(u) = (a + b u) / (1 + c u)``, the distance along the ray to projector column ``u``. The
+    rational form is exact without projector distortion and within a small fraction of a millimetre
+    with it, so one Newton step finishes the job. float32 keeps the points within 1e-4 mm."""
     entry = _RAY_CACHE.get(rig)
     if entry is None:
         r = rig.camera.pixel_rays.reshape(-1, 3)
         rp = r @ rig.R_proj_from_cam.T
-        entry = (r.astype(np.float32), tuple(np.ascontiguousarray(rp[:, i], dtype=np.float32) for i in range(3)))
+        t = rig.t_proj_from_cam
+        s_i, u_i = [], []
+        for depth in _FIT_DEPTHS:
+            Y = rp * depth + t
+            with np.errstate(divide="ignore", invalid="ignore"):
+                u_i.append(rig.projector.project(Y)[:, 0])
+            s_i.append(np.full(len(r), depth))
+        # a + b u_i - c s_i u_i = s_i (i = 1..3); subtracting the first equation leaves 2 x 2
+        (s1, s2, s3), (u1, u2, u3) = s_i, u_i
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            p11, p12, q1 = u2 - u1, -(s2 * u2 - s1 * u1), s2 - s1
+            p21, p22, q2 = u3 - u1, -(s3 * u3 - s1 * u1), s3 - s1
+            det = p11 * p22 - p12 * p21
+            bb = (q1 * p22 - p12 * q2) / det
+            cc = (p11 * q2 - q1 * p21) / det
+            aa = s1 - bb * u1 + cc * s1 * u1
+        coef = (aa, bb, cc)
+        f32 = np.float32
+        entry = (tuple(np.ascontiguousarray(r[:, i], dtype=f32) for i in range(3)),
+                 tuple(np.ascontiguousarray(rp[:, i], dtype=f32) for i in range(3)),
+                 tuple(np.ascontiguousarray(c, dtype=f32) for c in coef))
         _RAY_CACHE[rig] = entry
     return entry
 
@@ -183,7 +238,7 @@ def _neighbours(rows, cols, shape):
     """Indices (into the point list, -1 where none) of the right, left, down and up neighbours of
     points at pixels ``(rows, cols)`` of an image of ``shape``."""
     h, w = shape
-    grid = np.full((h + 2, w + 2), -1, np.int64)  # padded: every neighbour lookup stays in range
+    grid = np.full((h + 2, w + 2), -1, np.int32)  # padded: every neighbour lookup stays in range
     grid[rows + 1, cols + 1] = np.arange(len(rows))
     pos = (rows + 1) * (w + 2) + (cols + 1)
     flat = grid.ravel()
@@ -191,27 +246,31 @@ def _neighbours(rows, cols, shape):
 
 
 def _normals(X, right, left, down, up):
-    """Normals of points ``X`` (n, 3) from neighbour differences (central where both exist), facing
-    the camera at the origin; NaN where a direction has no neighbour at all. ``X`` has a NaN row
-    appended for the index -1."""
-    Xs = X[:-1]
-
+    """Normals of points ``X = (x, y, z)`` (three (n + 1,) arrays, the last entry NaN so that index
+    -1 means "no neighbour") from neighbour differences, central where both neighbours exist, one-sided
+    otherwise; facing the camera at the origin. NaN where a direction has no neighbour at all."""
     def grad(a, b):
-        Pa, Pb = X[a], X[b]
-        g = Pa - Pb
-        bad = np.isnan(g[:, 0])
-        if bad.any():
-            fwd = Pa[bad] - Xs[bad]
-            bwd = Xs[bad] - Pb[bad]
-            g[bad] = np.where(np.isnan(fwd[:, :1]), bwd, fwd)
+        g = [c[a] - c[b] for c in X]
+        bad = np.flatnonzero(np.isnan(g[0]))
+        if bad.size:
+            ia, ib = a[bad], b[bad]
+            fwd = [c[ia] - c[bad] for c in X]
+            bwd = [c[bad] - c[ib] for c in X]
+            use_bwd = np.isnan(fwd[0])
+            for k in range(3):
+                g[k][bad] = np.where(use_bwd, bwd[k], fwd[k])
         return g
 
     gx, gy = grad(right, left), grad(down, up)
-    n = np.cross(gx, gy)
-    n /= np.linalg.norm(n, axis=1, keepdims=True)
-    flip = np.einsum("ij,ij->i", n, Xs) > 0
-    n[flip] *= -1
-    return n
+    n0 = gx[1] * gy[2] - gx[2] * gy[1]
+    n1 = gx[2] * gy[0] - gx[0] * gy[2]
+    n2 = gx[0] * gy[1] - gx[1] * gy[0]
+    n = len(n0)
+    facing = n0 * X[0][:n] + n1 * X[1][:n] + n2 * X[2][:n]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1 / np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+    inv = np.where(facing > 0, -inv, inv)
+    return np.stack([n0 * inv, n1 * inv, n2 * inv], axis=1)
 
 
 def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max_row_error: float = 2.0,
@@ -259,52 +318,60 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     if method == "ray" and maps.row is None:
         raise InputError("triangulating by rays needs decoded rows", hint="capture with rows or use method='plane'")
     idx = np.flatnonzero(maps.valid.ravel())
-    rays32, rays_proj = _cached_rays(rig)
-    rays = rays32[idx]
+    rays_cam, rays_proj, start = _cached_rays(rig)
+    rays = [c[idx] for c in rays_cam]
     rejected = {}
     if method == "plane":
         cols = maps.column.ravel()[idx].astype(np.float32)
-        s, row_at = _newton_columns(rig.projector, rig.t_proj_from_cam, tuple(c[idx] for c in rays_proj), cols,
-                                    tol_step=1e-4, tol_resid=2e-2)
-        X = rays * s[:, None]
+        a, b, c = (x[idx] for x in start)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            s0 = (a + b * cols) / (1 + c * cols)
+        s, row_at = _newton_columns(rig.projector, rig.t_proj_from_cam, tuple(x[idx] for x in rays_proj), cols,
+                                    tol_step=0.2, tol_resid=np.inf, s0=s0, need_row=maps.row is not None)
         ok = np.isfinite(s)
         rejected["no_solution"] = int((~ok).sum())
         if maps.row is not None:
             bad_row = ok & ~(np.abs(row_at - maps.row.ravel()[idx]) <= max_row_error)
             rejected["row_disagrees"] = int(bad_row.sum())
             ok &= ~bad_row
+        X = [r * s for r in rays]
     else:
-        rays64 = rays.astype(np.float64)
+        rays64 = np.stack(rays, axis=1).astype(np.float64)
         rays64 /= np.linalg.norm(rays64, axis=1, keepdims=True)
-        X, gap, front = _ray_midpoints(rig, rays64, maps.column.ravel()[idx], maps.row.ravel()[idx])
+        P, gap, front = _ray_midpoints(rig, rays64, maps.column.ravel()[idx], maps.row.ravel()[idx])
         ok = front & np.isfinite(gap)
         rejected["no_solution"] = int((~ok).sum())
         bad_gap = ok & ~(gap <= max_ray_gap)
         rejected["ray_gap"] = int(bad_gap.sum())
         ok &= ~bad_gap
-        X = X.astype(np.float32)
-    idx = idx[ok]
-    X = np.concatenate([X[ok], np.full((1, 3), np.nan, X.dtype)])  # the extra row answers index -1
+        X = [P[:, k].astype(np.float32) for k in range(3)]
+    if not ok.all():
+        idx = idx[ok]
+        X = [x[ok] for x in X]
+    nan = np.full(1, np.nan, np.float32)
+    X = [np.concatenate([x, nan]) for x in X]  # the extra entry answers the neighbour index -1
     rr, cc = np.divmod(idx, w)
     right, left, down, up = _neighbours(rr, cc, (h, w))
     keep = np.ones(len(idx), bool)
     if min_neighbours > 0:
-        z = X[:, 2]
-        tol = np.float32(jump_pixels / cam.K[0, 0]) * z[:-1]
+        z = X[2]
+        zs = z[:-1]
+        tol = np.float32(jump_pixels / cam.K[0, 0]) * zs
         with np.errstate(invalid="ignore"):
-            support = sum((np.abs(z[nb] - z[:-1]) <= tol).astype(np.int8) for nb in (right, left, down, up))
+            support = sum((np.abs(z[nb] - zs) <= tol).astype(np.int8) for nb in (right, left, down, up))
         lonely = support < min_neighbours
         rejected["outliers"] = int(lonely.sum())
-        X[:-1][lonely] = np.nan
+        for x in X:
+            x[:-1][lonely] = np.nan
         keep &= ~lonely
     normals = _normals(X, right, left, down, up)
     good = keep & np.isfinite(normals[:, 0])
     rejected["no_normal"] = int((keep & ~good).sum())
     idx, rr, cc = idx[good], rr[good], cc[good]
+    points = np.stack([x[:-1][good] for x in X], axis=1).astype(np.float64)
     mean = maps.mean.ravel()[idx]
     top = np.percentile(mean[:: max(1, mean.size // 20000)], 99.5) if mean.size else 1.0
     grey = np.clip(mean / max(float(top), 1e-6), 0, 1).astype(np.float32)
-    points = X[:-1][good].astype(np.float64)
     cloud = PointCloud(points=points, normals=normals[good].astype(np.float64),
                        colors=np.repeat(grey[:, None], 3, axis=1),
                        pixels=np.stack([rr, cc], axis=1).astype(np.int32),

@@ -87,3 +87,78 @@ def test_shadow_rays():
     o = np.zeros((2, 3))
     d = np.array([[0, 0, 1.0], [0, 0, 1.0]])
     assert scene.occluded(o, d, np.array([10.0, 4.0])).tolist() == [True, False]
+
+
+# -- triangulation on exact projector coordinates ------------------------------------------------
+
+from rig.phase_decode import PhaseMaps  # noqa: E402
+from rig.triangulate import intersect_columns, triangulate  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def exact_view():
+    from sim.samples import sample_object
+    from sim.structured_light_sim import SimOptics, StructuredLightSim
+
+    rig = default_rig().scaled(0.3)
+    V, F = sample_object("vase")
+    return rig, StructuredLightSim(V, F, rig, SimOptics()).truth(0.7)
+
+
+def _maps(truth, rows=True, column=None, row=None):
+    valid = truth.lit.copy()
+    h, w = valid.shape
+    col = np.where(valid, truth.proj_uv[..., 0] if column is None else column, np.nan)
+    rw = np.where(valid, truth.proj_uv[..., 1] if row is None else row, np.nan) if rows else None
+    ones = np.ones((h, w), np.float32)
+    return PhaseMaps(column=col, row=rw, valid=valid, mean=100 * ones, modulation=ones, quality=ones,
+                     coord_std=ones, masks={}, wrapped={}, level_modulation={}, noise_sigma=1.0, phase_noise=0.01,
+                     noise_model=(1.0, 0.0))
+
+
+@pytest.mark.parametrize("method", ["plane", "ray"])
+def test_exact_coordinates_give_exact_points(exact_view, method):
+    rig, truth = exact_view
+    cloud, P = triangulate(_maps(truth), rig, method=method, return_map=True)
+    good = np.isfinite(P[..., 2])
+    assert good.sum() > 0.97 * truth.lit.sum()
+    err = np.linalg.norm(P[good] - truth.points_cam[good], axis=1)
+    assert np.max(err) < 2e-3  # float32 rays and Newton's stopping rule stay far below the noise
+    assert np.median(np.einsum("ij,ij->i", cloud.normals, truth.normals_cam[good])) > 0.995
+    assert cloud.colors.shape == (len(cloud), 3) and np.all((cloud.colors >= 0) & (cloud.colors <= 1))
+    assert np.array_equal(cloud.points, P[cloud.pixels[:, 0], cloud.pixels[:, 1]])
+
+
+def test_float64_intersection_agrees(exact_view):
+    rig, truth = exact_view
+    rows, cols = np.nonzero(truth.lit)
+    rays = rig.camera.pixel_rays[rows, cols]
+    s, row_at = intersect_columns(rig, rays, truth.proj_uv[rows, cols, 0])
+    assert np.max(np.abs(rays * s[:, None] - truth.points_cam[rows, cols])) < 1e-6
+    assert np.max(np.abs(row_at - truth.proj_uv[rows, cols, 1])) < 1e-6
+
+
+def test_outliers_and_row_disagreement_are_rejected(exact_view):
+    rig, truth = exact_view
+    rows, cols = np.nonzero(truth.lit)
+    column = truth.proj_uv[..., 0].copy()
+    row = truth.proj_uv[..., 1].copy()
+    k = len(rows) // 2
+    r, c = rows[k], cols[k]
+    column[r, c] += 15.0  # one flying pixel, tens of mm off its neighbours
+    row[rows[k + 40], cols[k + 40]] += 9.0  # a decoded row that disagrees with the column
+    cloud, P = triangulate(_maps(truth, column=column, row=row), rig, return_map=True)
+    assert np.isnan(P[r, c, 2]) and np.isnan(P[rows[k + 40], cols[k + 40], 2])
+    assert cloud.stats["rejected"]["outliers"] >= 1 and cloud.stats["rejected"]["row_disagrees"] == 1
+    kept, _ = triangulate(_maps(truth, column=column, rows=False), rig, min_neighbours=0, return_map=True)
+    assert len(kept) > len(cloud)
+
+
+def test_triangulation_bad_input(exact_view):
+    rig, truth = exact_view
+    with pytest.raises(InputError, match="calibration"):
+        triangulate(_maps(truth), None)
+    with pytest.raises(InputError, match="calibrated camera"):
+        triangulate(_maps(truth), default_rig())
+    with pytest.raises(InputError, match="needs decoded rows"):
+        triangulate(_maps(truth, rows=False), rig, method="ray")
