@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import time
 
@@ -50,23 +51,26 @@ def _as_maps(column, valid, mean):
 
 
 def run_ours(images, seq, rig, truth, repeat):
-    times, t_dec, t_tri = [], [], []
+    times, t_dec, t_tri, cpu = [], [], [], []
     for _ in range(repeat):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         maps = decode_phase(images, seq)
         t1 = time.perf_counter()
-        cloud, P = triangulate(maps, rig, return_map=True)
+        cloud = triangulate(maps, rig)
         t2 = time.perf_counter()
+        cpu.append(time.process_time() - c0)
         times.append(t2 - t0)
         t_dec.append(t1 - t0)
         t_tri.append(t2 - t1)
+    _, P = triangulate(maps, rig, return_map=True)
     v = maps.valid
     col_err = maps.column[v] - truth.proj_uv[..., 0][v]
     wrapped_rms = float(np.sqrt(np.mean((col_err * 2 * np.pi / seq.column_periods[-1]) ** 2)))
     good, d = _point_errors(P, truth)
     return {
         "images": int(len(images)),
-        "time_s_min": min(times), "time_s_median": statistics.median(times),
+        "time_s_min": min(times), "time_s_median": statistics.median(times), "cpu_s_min": min(cpu),
         "decode_s_min": min(t_dec), "triangulate_s_min": min(t_tri),
         "valid_pixels": int(v.sum()), "points": int(good.sum()),
         "column_rms_px": float(np.sqrt(np.mean(col_err ** 2))),
@@ -94,12 +98,14 @@ def run_opencv(sim, rig, angle, truth, repeat, rng, gamma_precorrect):
         patterns = [lut[p] for p in patterns]
     images = [sim.render(p, angle, rng=rng) for p in patterns]
     w, h = rig.camera.size
-    times = []
+    times, cpu = [], []
     for _ in range(repeat):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         wrapped, shadow = sp.computePhaseMap(images)
         unwrapped = sp.unwrapPhaseMap(wrapped, (w, h), shadowMask=shadow)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
     phase = np.asarray(unwrapped, np.float64)
     wrapped = np.asarray(wrapped, np.float64)
     valid = (np.asarray(shadow) > 0) & truth.lit & np.isfinite(phase)
@@ -137,7 +143,7 @@ def run_opencv(sim, rig, angle, truth, repeat, rng, gamma_precorrect):
     good, d = _point_errors(P, truth)
     return {
         "images": 3, "gamma_precorrected": gamma_precorrect,
-        "time_s_min": min(times), "time_s_median": statistics.median(times),
+        "time_s_min": min(times), "time_s_median": statistics.median(times), "cpu_s_min": min(cpu),
         "valid_pixels": int(valid.sum()),
         "wrapped_phase_rms_rad": wrapped_rms,
         "regions": int(n_comp - 1),
@@ -166,13 +172,16 @@ def main(argv=None):
     truth = sim.truth(args.angle)
     t_truth = time.perf_counter() - t0
     t0 = time.perf_counter()
-    _ = rig.camera.pixel_rays  # once per rig: excluded from the per-view times
+    from rig.triangulate import _cached_rays
+
+    _cached_rays(rig)  # pixel rays and per-pixel start: once per rig, excluded from the per-view times
     t_rays = time.perf_counter() - t0
     seq = PhaseShiftSequence(rig.projector.size, steps=4, gamma=optics.projector_gamma)
     t0 = time.perf_counter()
     images = sim.render_sequence(phase_patterns(seq), args.angle, rng=rng)
     t_render = time.perf_counter() - t0
     result = {
+        "load_average": os.getloadavg()[0],
         "camera": list(rig.camera.size), "object": args.object, "lit_fraction": float(truth.lit.mean()),
         "sim_truth_s": t_truth, "sim_render_12_s": t_render, "camera_rays_once_s": t_rays,
         "ours": run_ours(images, seq, rig, truth, args.repeat),
@@ -185,12 +194,13 @@ def main(argv=None):
         return
     print(f"one view, camera {rig.camera.size[0]}x{rig.camera.size[1]}, object {args.object}, "
           f"lit {100 * result['lit_fraction']:.1f}% of pixels")
-    print(f"simulator: truth {t_truth:.2f} s, 12 images {t_render:.2f} s; camera rays (once per rig) {t_rays:.2f} s")
+    print(f"simulator: truth {t_truth:.2f} s, 12 images {t_render:.2f} s; per-rig triangulation tables (once) "
+          f"{t_rays:.2f} s; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores")
     for key in ("ours", "opencv_sinusoidal", "opencv_sinusoidal_precorrected"):
         r = result[key]
         extra = f" (decode {r['decode_s_min']:.3f} + triangulate {r['triangulate_s_min']:.3f})" if key == "ours" else ""
         print(f"{key:32s} {r['images']:2d} images  time min {r['time_s_min']:.3f} s median {r['time_s_median']:.3f} s"
-              f"{extra}")
+              f"{extra}; CPU {r['cpu_s_min']:.3f} s")
         cr = "n/a" if r["column_rms_px"] is None else f"{r['column_rms_px']:.4f}"
         pr = "n/a" if r["point_rms_mm"] is None else f"{r['point_rms_mm']:.4f}"
         print(f"{'':32s} valid {r['valid_pixels']}  phase RMS {r['wrapped_phase_rms_rad']:.4f} rad  "

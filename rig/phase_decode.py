@@ -238,19 +238,22 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
     # Pixels the projector does not reach are dropped first (from the coarsest column level, which
     # blur cannot attenuate); everything else works on the compacted list of lit pixels.
     idx0 = [sequence.index("columns", 0, k) for k in range(N)]
+    A0 = None
     if N == 4 and stack.dtype == np.uint8:
-        # integer arithmetic: S^2 + C^2 >= (N B_min / 2)^2 without converting 1.3M pixels to float
-        i0, i1, i2, i3 = (stack[i].astype(np.int16) for i in idx0)
-        S0 = (i1 - i3).astype(np.int32)
-        C0 = (i0 - i2).astype(np.int32)
-        lit_full = S0 * S0 + C0 * C0 >= (2.0 * shadow_modulation) ** 2
-        A0 = None
+        # A loose superset of the lit pixels in saturating uint8 arithmetic (SIMD in OpenCV):
+        # B >= b_min implies max(|S|, |C|) >= 2 b_min / sqrt(2). The exact test follows on the
+        # compacted pixels.
+        import cv2
+
+        i0, i1, i2, i3 = (stack[i] for i in idx0)
+        m = cv2.max(cv2.absdiff(i1, i3), cv2.absdiff(i0, i2))
+        lit_full = m >= np.sqrt(2.0) * shadow_modulation - 1e-9
     else:
         S0, C0, A0, _, _ = _level_sums(stack, idx0, shifts)
         lit_full = (np.hypot(S0, C0) * np.float32(2.0 / N)) >= shadow_modulation
     keep = np.flatnonzero(lit_full.ravel())
     sub = stack.reshape(n_img, -1)[:, keep]
-    m = keep.size
+    n_kept = keep.size
     core = _decode_compact(sub, sequence, full_scale, shadow_modulation, min_modulation, tol, compensate)
     if saturated is not None:
         core["sat"] |= np.asarray(saturated, bool).ravel()[keep]
@@ -295,7 +298,7 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
     row = full(np.where(valid_c, core["coords"]["rows"], np.nan), np.nan, np.float64) if "rows" in core["coords"] else None
     mean = np.zeros(h * w, np.float32)
     mean[keep] = mean_c
-    if m < h * w:  # texture of the unlit pixels: the mean of the coarsest column level is enough
+    if n_kept < h * w:  # texture of the unlit pixels: the mean of the coarsest column level is enough
         rest = np.flatnonzero(~lit_full.ravel())
         if A0 is None:
             flat = stack.reshape(n_img, -1)
@@ -325,7 +328,7 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
         "unwrap_failures": n_fail,
         "unwrap_failure_fraction": n_fail / max(n_valid + n_fail, 1),
         "saturated_pixels": int((sat_c & ~shadow_c).sum()),
-        "shadow_pixels": int(n_pix - m + shadow_c.sum()),
+        "shadow_pixels": int(n_pix - n_kept + shadow_c.sum()),
         "low_modulation_pixels": int(lowmod_c.sum()),
         "noise_sigma": noise_sigma,
         "phase_noise_rad": phase_noise,
