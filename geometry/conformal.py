@@ -40,7 +40,7 @@ from .harmonic import (closed_residual, coclosed_residual, dirichlet_harmonic, h
                        mesh_operators)
 from .holomorphic import (choose_form, conjugate_matrix, conjugation_residual, form_geometry,
                           form_zeros, uniformity)
-from .laplacian import face_geometry
+from .laplacian import cross
 from .sparse_solve import backend
 from .topology import boundary_loops, check_mesh, mesh_topology, orient_faces, remove_unreferenced
 
@@ -254,7 +254,7 @@ def _quad(V, F, corners, clock):
     du, dv = ops.d0 @ u, ops.d0 @ v
     fg = form_geometry(V, F, me, np.stack([du, dv], 1))
     # conjugation: n x (M grad u) against grad v
-    rot = np.cross(fg.normal, M * fg.G[:, :, 0])
+    rot = cross(fg.normal, M * fg.G[:, :, 0])
     conj = np.sqrt(np.sum(fg.area * np.sum((rot - fg.G[:, :, 1]) ** 2, 1)) /
                    np.sum(fg.area * np.sum(fg.G[:, :, 1] ** 2, 1)))
     residuals = {
@@ -300,7 +300,7 @@ def _annulus(V, F, clock, extra=None):
     scale = 1.0 / min(1.0, abs(period))
     uv = scale * (phi - phi.real.min())
     g_u, g_t = fg.G[:, :, 0], fg.G[:, :, 1]
-    rot = np.cross(fg.normal, g_u)
+    rot = cross(fg.normal, g_u)
     conj = np.sqrt(np.sum(fg.area * np.sum((rot - lam * g_t) ** 2, 1)) / np.sum(fg.area * np.sum(g_u ** 2, 1)))
     residuals = {
         "closed": max(closed_residual(me, du), closed_residual(me, theta)),

@@ -50,19 +50,29 @@ class MeshEdges:
 
 def mesh_edges(F) -> MeshEdges:
     """Build :class:`MeshEdges` for an edge-manifold mesh."""
-    from .topology import edge_topology
-
     F = np.asarray(F, dtype=np.int64)
-    E, FE, counts = edge_topology(F)
-    S = np.where(F == E[FE, 0], 1.0, -1.0)
     m = len(F)
-    flat = FE.reshape(-1)
-    order = np.argsort(flat, kind="stable")
-    faces = np.repeat(np.arange(m), 3)[order]
-    first = np.searchsorted(flat[order], np.arange(len(E)))
+    a = F.reshape(-1)
+    b = F[:, [1, 2, 0]].reshape(-1)
+    n = int(F.max()) + 1
+    key = np.minimum(a, b) * n + np.maximum(a, b)
+    # One sort gives the edges, each side's edge and each edge's faces.
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    start = np.ones(len(sk), bool)
+    start[1:] = sk[1:] != sk[:-1]
+    first = np.flatnonzero(start)
+    ukey = sk[first]
+    E = np.stack([ukey // n, ukey % n], axis=1)
+    counts = np.diff(np.append(first, len(sk)))
+    FE = np.empty(3 * m, np.int64)
+    FE[order] = np.cumsum(start) - 1
+    FE = FE.reshape(m, 3)
+    S = np.where(F == E[FE, 0], 1.0, -1.0)
+    faces = order // 3
     EF = np.full((len(E), 2), -1, dtype=np.int64)
     EF[:, 0] = faces[first]
-    two = counts == 2
+    two = counts >= 2
     EF[two, 1] = faces[first[two] + 1]
     return MeshEdges(E=E, FE=FE, S=S, EF=EF, boundary=counts == 1)
 
@@ -255,19 +265,16 @@ def closed_form_basis(F, me: MeshEdges, tc: TreeCotree, loops=None):
             eta[e, k + j] = s
             e, s = loop_edge[-1]
             eta[e, k + j] = -s
-    levels = tree_levels(tc.fparent)
     FE, S = me.FE, me.S
+    m = len(F)
+    r = np.arange(m)
     side = np.argmax(FE == tc.fparent_edge[:, None], axis=1)  # side of each face on its parent edge
-    for faces in reversed(levels[1:]):
-        fe = FE[faces]
-        sg = S[faces]
-        ks = side[faces]
-        r = np.arange(len(faces))
-        pe = fe[r, ks]
-        mask = np.ones_like(sg)
-        mask[r, ks] = 0.0
-        total = np.einsum("fs,fsk->fk", sg * mask, eta[fe])
-        eta[pe] = -sg[r, ks][:, None] * total
+    PE, SPE = FE[r, side], S[r, side]
+    E1, S1 = FE[r, (side + 1) % 3], S[r, (side + 1) % 3]
+    E2, S2 = FE[r, (side + 2) % 3], S[r, (side + 2) % 3]
+    for faces in reversed(tree_levels(tc.fparent)[1:]):
+        # closedness of each face fixes its parent edge once its children are done
+        eta[PE[faces]] = -SPE[faces, None] * (S1[faces, None] * eta[E1[faces]] + S2[faces, None] * eta[E2[faces]])
     return eta
 
 

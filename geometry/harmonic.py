@@ -33,11 +33,15 @@ class MeshOperators:
     _pin: int = 0
 
     def neumann_factor(self, pin: int = 0) -> Factor:
-        """Factor of ``L`` with vertex ``pin`` held at 0 (the Laplacian is singular otherwise)."""
+        """Factor of ``L + c e_pin e_pin^T``, positive definite on a connected mesh.
+
+        For a right-hand side orthogonal to the constants (every ``d0^T`` of something), its
+        solution is exactly the solution of ``L f = b`` with ``f[pin] = 0``: no row or column has
+        to be cut out of the matrix.
+        """
         if self._neumann is None or self._pin != pin:
-            keep = np.ones(self.n, bool)
-            keep[pin] = False
-            self._neumann = factorize(self.L[keep][:, keep])
+            c = float(self.L[pin, pin]) or 1.0
+            self._neumann = factorize(self.L + sp.csc_matrix(([c], ([pin], [pin])), shape=self.L.shape))
             self._pin = pin
         return self._neumann
 
@@ -70,10 +74,7 @@ def harmonic_forms(ops: MeshOperators, eta, pin: int = 0):
     if eta.shape[1] == 0:
         return eta.copy()
     rhs = -(ops.d0.T @ (ops.w[:, None] * eta))
-    keep = np.ones(ops.n, bool)
-    keep[pin] = False
-    f = np.zeros((ops.n, eta.shape[1]))
-    f[keep] = ops.neumann_factor(pin).solve(rhs[keep])
+    f = ops.neumann_factor(pin).solve(rhs)
     return eta + ops.d0 @ f
 
 
@@ -89,8 +90,9 @@ def dirichlet_harmonic(ops: MeshOperators, fixed, values):
     free[fixed] = False
     u = np.zeros(ops.n)
     u[fixed] = values
-    Lff = ops.L[free][:, free]
-    rhs = -(ops.L[free][:, fixed] @ u[fixed])
+    rows = ops.L.tocsr()[free].tocsc()
+    Lff = rows[:, free]
+    rhs = -(rows[:, fixed] @ u[fixed])
     u[free] = factorize(Lff).solve(rhs)
     return u
 

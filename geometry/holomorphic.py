@@ -13,10 +13,20 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .cut_graph import MeshEdges
-from .laplacian import face_geometry, face_gradients
+from .laplacian import cross, face_geometry, face_gradients
 
 __all__ = ["FormGeometry", "form_geometry", "conjugate_matrix", "choose_form", "form_zeros",
            "conjugation_residual", "uniformity"]
+
+
+def _rotate(normal, G):
+    """``n x g`` for ``normal (m, 3)`` and gradients ``G (m, 3, k)``."""
+    n0, n1, n2 = (normal[:, i, None] for i in range(3))
+    out = np.empty_like(G)
+    out[:, 0] = n1 * G[:, 2] - n2 * G[:, 1]
+    out[:, 1] = n2 * G[:, 0] - n0 * G[:, 2]
+    out[:, 2] = n0 * G[:, 1] - n1 * G[:, 0]
+    return out
 
 
 class FormGeometry:
@@ -35,13 +45,19 @@ class FormGeometry:
 
     def wedge(self):
         """``A_ij = sum_f area (g_i x g_j) . n``, ``(k, k)`` antisymmetric."""
-        rot = np.cross(self.normal[:, :, None], self.G, axis=1)  # n x g_j
+        rot = _rotate(self.normal, self.G)  # n x g_j
         # (g_i x g_j) . n = g_i . (g_j x n) = -g_i . (n x g_j)
-        return -np.einsum("f,fdi,fdj->ij", self.area, self.G, rot)
+        return -self._inner(self.G, rot)
 
     def gram(self):
         """``B_ij = sum_f area g_i . g_j``, ``(k, k)`` symmetric."""
-        return np.einsum("f,fdi,fdj->ij", self.area, self.G, self.G)
+        return self._inner(self.G, self.G)
+
+    def _inner(self, X, Y):
+        """``sum_f area X_f^T Y_f`` as one matrix product (BLAS), ``(k, k)``."""
+        k = X.shape[2]
+        Xa = (X * self.area[:, None, None]).reshape(-1, k)
+        return Xa.T @ Y.reshape(-1, k)
 
 
 def form_geometry(V, F, me: MeshEdges, omega) -> FormGeometry:
@@ -67,7 +83,7 @@ def conjugation_residual(fg: FormGeometry, x, Lam) -> float:
     """
     g = fg.G @ x
     gs = fg.G @ (Lam @ x)
-    rot = np.cross(fg.normal, g)
+    rot = cross(fg.normal, g)
     num = np.sum(fg.area * np.sum((rot - gs) ** 2, axis=1))
     den = np.sum(fg.area * np.sum(g ** 2, axis=1))
     return float(np.sqrt(num / max(den, 1e-300)))
@@ -186,7 +202,7 @@ def form_zeros(F, me: MeshEdges, omega_real, n=None, cancel_rings=3):
         j, jj = F[:, (k + 1) % 3], F[:, (k + 2) % 3]
         s1 = sgn(step[:, k], v, j)              # v -> j
         s2 = sgn(-step[:, (k + 2) % 3], v, jj)  # v -> jj
-        np.add.at(changes, v, (s1 != s2).astype(np.int64))
+        changes += np.bincount(v, weights=(s1 != s2), minlength=n).astype(np.int64)
     index = 1 - changes // 2
     used = np.zeros(n, bool)
     used[F.reshape(-1)] = True

@@ -14,10 +14,19 @@ __all__ = ["cotan_weights", "laplacian", "incidence", "face_geometry", "face_gra
            "edge_signs"]
 
 
+def cross(a, b):
+    """Row-wise cross product of ``(k, 3)`` arrays (several times faster than ``np.cross``)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
+
+
 def face_geometry(V, F):
     """Per-face area ``(m,)`` and unit normal ``(m, 3)``."""
     P = np.asarray(V, dtype=np.float64)[F]
-    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    n = cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
     a2 = np.linalg.norm(n, axis=1)
     return 0.5 * a2, n / np.maximum(a2, 1e-300)[:, None]
 
@@ -41,8 +50,8 @@ def cotan_weights(V, F, E, FE):
         c = P[:, (k + 2) % 3]
         a = P[:, k] - c
         b = P[:, (k + 1) % 3] - c
-        cot = np.einsum("ij,ij->i", a, b) / np.maximum(np.linalg.norm(np.cross(a, b), axis=1), 1e-300)
-        np.add.at(w, FE[:, k], 0.5 * cot)
+        cot = np.einsum("ij,ij->i", a, b) / np.maximum(np.linalg.norm(cross(a, b), axis=1), 1e-300)
+        w += np.bincount(FE[:, k], weights=0.5 * cot, minlength=len(E))
     return w
 
 
@@ -98,13 +107,13 @@ def face_gradients(V, F, FE, S, omega):
     P = np.asarray(V, dtype=np.float64)[F]
     e1 = P[:, 1] - P[:, 0]
     e2 = P[:, 2] - P[:, 0]
-    n = np.cross(e1, e2)
-    a2 = np.einsum("ij,ij->i", n, n)
+    n = cross(e1, e2)
+    a2 = np.einsum("ij,ij->i", n, n)[:, None]
     # Dual basis of (e1, e2) in the face plane: b1 . e1 = 1, b1 . e2 = 0, and so on.
-    b1 = np.cross(e2, n) / a2[:, None]
-    b2 = np.cross(n, e1) / a2[:, None]
-    vals = omega[FE] * S[:, :, None]  # (m, 3, k): side k -> k+1
-    d01 = vals[:, 0]                  # integral 0 -> 1
-    d02 = -vals[:, 2]                 # side 2 runs 2 -> 0
-    G = b1[:, :, None] * d01[:, None, :] + b2[:, :, None] * d02[:, None, :]
+    b1 = cross(e2, n) / a2
+    b2 = cross(n, e1) / a2
+    d01 = omega[FE[:, 0]] * S[:, 0, None]   # integral 0 -> 1, (m, k)
+    d02 = -omega[FE[:, 2]] * S[:, 2, None]  # side 2 runs 2 -> 0
+    G = b1[:, :, None] * d01[:, None, :]
+    G += b2[:, :, None] * d02[:, None, :]
     return G[:, :, 0] if single else G

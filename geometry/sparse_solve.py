@@ -6,10 +6,15 @@ with a symmetric ordering (``MMD_AT_PLUS_A``), which keeps the fill of a Laplaci
 """
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["factorize", "Factor", "backend"]
+__all__ = ["factorize", "Factor", "backend", "METIS_FROM"]
+
+#: Matrix size from which CHOLMOD is told to order by METIS instead of its default (AMD).
+METIS_FROM = 200_000
 
 try:  # the optional fast path; see pyproject's [fast] extra
     from sksparse import cholmod as _cholmod
@@ -18,7 +23,15 @@ except Exception:  # pragma: no cover - depends on the machine
 
 
 def backend() -> str:
-    """Name of the solver in use: ``"cholmod"`` or ``"superlu"``."""
+    """Name of the solver in use: ``"cholmod"`` or ``"superlu"``.
+
+    ``LEAFWEAVE_SOLVER=superlu`` forces the fallback (for benchmarks and tests).
+    """
+    forced = os.environ.get("LEAFWEAVE_SOLVER", "").strip().lower()
+    if forced in ("cholmod", "superlu"):
+        if forced == "cholmod" and _cholmod is None:
+            raise RuntimeError("LEAFWEAVE_SOLVER=cholmod but scikit-sparse is not installed")
+        return forced
     return "cholmod" if _cholmod is not None else "superlu"
 
 
@@ -30,7 +43,10 @@ class Factor:
         self.shape = A.shape
         self.method = method or backend()
         if self.method == "cholmod":
-            self._f = _cholmod.cholesky(A)
+            # Nested dissection (METIS) costs more to compute than AMD but fills far less on
+            # large meshes: measured at 1M vertices 31 s against 55 s (shared notes).
+            ordering = "metis" if A.shape[0] >= METIS_FROM else "default"
+            self._f = _cholmod.cholesky(A, ordering_method=ordering)
         elif self.method == "superlu":
             from scipy.sparse.linalg import splu
             self._f = splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,

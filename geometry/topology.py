@@ -11,6 +11,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components as _cc
 
 from .errors import InputError
+from .laplacian import cross as _cross
 
 __all__ = [
     "edges", "edge_topology", "boundary_loops", "connected_components", "mesh_topology",
@@ -239,7 +240,7 @@ def orient_faces(F, V=None):
         vlab[out.reshape(-1)] = np.repeat(labels, 3)
         open_comp = {int(vlab[loop[0]]) for loop in loops}
         P = V[out]
-        vol = np.einsum("ij,ij->i", P[:, 0], np.cross(P[:, 1], P[:, 2]))
+        vol = np.einsum("ij,ij->i", P[:, 0], _cross(P[:, 1], P[:, 2]))
         cvol = np.bincount(labels, weights=vol, minlength=count)
         turn = np.array([(c not in open_comp) and cvol[c] < 0 for c in range(count)])
         tf = turn[labels]
@@ -314,7 +315,7 @@ def check_mesh(V, F, *, path=None, allow_components=False):
     F = F.astype(np.int64)
     repeated = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 2] == F[:, 0])
     P = V[F].astype(np.float64)
-    area2 = np.linalg.norm(np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
+    area2 = np.linalg.norm(_cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0]), axis=1)
     l2 = np.concatenate([np.sum((P[:, 1] - P[:, 0]) ** 2, 1), np.sum((P[:, 2] - P[:, 1]) ** 2, 1),
                          np.sum((P[:, 0] - P[:, 2]) ** 2, 1)])
     scale = np.median(l2) if len(l2) else 1.0
