@@ -411,24 +411,44 @@ class Grbl:
         return self.wait_status(lambda s: s.hold_complete or s.state in ("Idle", "Alarm", "Check"),
                                 timeout, poll=0.02)
 
-    def wait_idle(self, timeout: float, *, tick: Callable[[], None] | None = None) -> GrblStatus:
-        """Wait until the controller is ``Idle`` (the buffer has run out); ``tick`` is called meanwhile."""
-        deadline = time.monotonic() + timeout
+    def wait_idle(self, timeout: float | None = None, *, tick: Callable[[], None] | None = None) -> GrblStatus:
+        """Wait until the controller is ``Idle`` in two reports in a row (its buffer has run out).
+
+        ``tick`` is called about every 50 ms meanwhile (it may hold, resume or raise). With
+        ``timeout=None`` there is no deadline (a held job may wait for its operator), but silence
+        from the controller for ``reply_timeout`` still raises :class:`ConnectionLost`.
+        """
+        deadline = None if timeout is None else time.monotonic() + timeout
+        idle_reports = 0
         while True:
             self._check_events_idle()
             if tick is not None:
                 tick()
-            try:
-                return self.wait_status(lambda s: s.state == "Idle", min(0.25, max(deadline - time.monotonic(), 0.01)))
-            except ConnectionLost:
-                raise
-            except DeviceError:
-                if time.monotonic() >= deadline:
-                    raise
-                if self._status is not None and self._status.state == "Alarm":
+            with self._status_cond:
+                count = self._status_count
+            self.write_realtime(RT_STATUS)
+            with self._status_cond:
+                self._status_cond.wait_for(lambda: self._status_count > count or self._lost, 0.1)
+                status, fresh = self._status, self._status_count > count
+            if self._lost:
+                raise ConnectionLost(f"lost the connection to the controller at {self.url}: {self._lost}")
+            if fresh:
+                if status.state == "Alarm":
                     code = self.alarm
-                    raise GrblAlarm(f"controller alarm while finishing the job: "
-                                    f"{alarm_message(code) if code else 'alarm state'}", code=code) from None
+                    raise GrblAlarm("controller alarm while finishing the job"
+                                    + (f": {alarm_message(code)}" if code else ""), code=code,
+                                    hint="check the machine; unlock with $X or home before the next job")
+                idle_reports = idle_reports + 1 if status.state == "Idle" else 0
+                if idle_reports >= 2:
+                    return status
+            now = time.monotonic()
+            if now - self._last_rx > self.reply_timeout:
+                raise ConnectionLost(f"the controller at {self.url} stopped answering "
+                                     f"(nothing for {self.reply_timeout:g} s)")
+            if deadline is not None and now > deadline:
+                state = status.raw if status else "no status report"
+                raise DeviceError(f"the controller did not finish within {timeout:g} s (last report: {state})")
+            time.sleep(0.05 if status is not None and status.state != "Idle" else 0.0)
 
     def _check_events_idle(self):
         while True:

@@ -757,8 +757,10 @@ class GrblEmulator:
     def _service_pending(self) -> bool:
         """Push a parsed line's blocks into the planner as room appears; ``ok`` once all are in."""
         pend = self._pending
-        if pend.get("sync") and (self._planner or self._state == "Run"):
-            return False
+        if pend.get("sync"):
+            if self._planner or self._state == "Run":
+                return False
+            self._stopped_since = None  # a deliberate stop, not starvation
         if pend.get("dwell") is not None:
             if self._dwell_until is None:
                 if self._planner:
@@ -774,7 +776,7 @@ class GrblEmulator:
             self._queue_block(blocks.pop(0))
         if blocks:
             return False
-        if pend.get("dwell") is not None or pend.get("sync"):
+        if pend.get("dwell") is not None:
             self._stopped_since = None  # a deliberate stop, not starvation
         if pend.get("record") is not None and pend["record"].kind != "motion" and pend["record"].t_start is None:
             pend["record"].t_start = pend["record"].t_end = time.monotonic()
@@ -948,8 +950,8 @@ class GrblEmulator:
         program_end = False
         for value in m_words:
             if value in (3, 4, 5):
+                spindle_change = g["spindle"] != f"M{int(value)}"
                 g["spindle"] = f"M{int(value)}"
-                spindle_change = True
             elif value in (2, 30):
                 program_end = True
             elif value in (0, 1, 7, 8, 9):
@@ -1023,12 +1025,13 @@ class GrblEmulator:
                 self._send("ok")
                 return 0
             blocks[-1].last_of_line = True
-            self._pending = {"record": rec, "blocks": blocks}
+            # GRBL syncs every spindle state change, even in laser mode (gcode.c, spindle_sync)
+            self._pending = {"record": rec, "blocks": blocks, "sync": spindle_change}
             self._service_pending()
             return 0
-        # modal-only line (S, F, M3/M4/M5, G90...): in laser mode spindle changes do not sync
+        # modal-only line (S, F, M3/M4/M5, G90...): a spindle state change waits for the buffer to empty
         rec = self._log(raw.strip(), "modal")
-        sync = (spindle_change and not self.settings[32]) or program_end
+        sync = spindle_change or program_end
         self._pending = {"record": rec, "blocks": [], "sync": sync}
         self._service_pending()
         return 0

@@ -1,0 +1,313 @@
+"""Station I/O over Modbus and the interlocked cut, against the GRBL and Modbus station emulators.
+
+Everything runs on loopback through the real transports (pyserial to the GRBL emulator, pymodbus
+TCP to the station emulator). Times are wall-clock ``time.monotonic()`` on both emulators.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+from fabricate.cutting import JobControl, cut_files, resume_preamble, sigint_pauses
+from fabricate.grbl import ConnectionLost
+from fabricate.modbus_io import ModbusLink, RegisterMap, parse_endpoint
+from fabricate.station_io import InterlockWatcher, ModbusTurntable, StationIO
+from geometry.errors import DeviceError, InputError, SafetyStop
+from sim.grbl_emulator import GrblEmulator
+from sim.modbus_station import ModbusStationEmulator
+
+
+@pytest.fixture
+def station():
+    st = ModbusStationEmulator(time_scale=20.0)
+    st.start()
+    try:
+        yield st
+    finally:
+        st.close()
+
+
+@pytest.fixture
+def io(station):
+    with StationIO.open(station.address) as handle:
+        yield handle
+
+
+@pytest.fixture
+def controller():
+    emu = GrblEmulator(time_scale=5.0, settings={32: 1})
+    emu.start_socket()
+    try:
+        yield emu
+        assert emu.snapshot()["rx_overflows"] == 0
+    finally:
+        emu.close()
+
+
+def write_job(path, segments: int, *, feed: float = 1200.0) -> list[str]:
+    """A laser job of 1 mm moves along a zigzag; returns the lines as written."""
+    lines = ["; test job", f"; estimated_s: {segments * 60.0 / feed:.1f}", "G21 G90", "M4 S500", f"F{feed:g}"]
+    x = y = 0.0
+    for k in range(segments):
+        if (k // 20) % 2 == 0:
+            x += 1.0
+        else:
+            y += 1.0 if k % 2 else 0.0
+            x -= 1.0
+        lines.append(f"G1 X{x:.3f} Y{y:.3f}")
+    lines.append("M5")
+    path.write_text("\n".join(lines) + "\n")
+    return lines
+
+
+def sent_lines(lines):
+    from fabricate.grbl import clean_line
+    return [clean_line(t) for t in lines if clean_line(t)]
+
+
+# ---------------------------------------------------------------- the I/O module
+def test_default_map_reads_inputs_and_drives_coils(station, io):
+    inputs = io.read_inputs()
+    assert inputs.lid_closed and inputs.estop_released and inputs.chiller_ok and inputs.safe
+    station.open_lid()
+    station.set_chiller(False)
+    inputs = io.read_inputs()
+    assert not inputs.lid_closed and not inputs.safe and not inputs.chiller_ok
+    assert inputs.reason == "lid open"
+    station.press_estop()
+    assert io.read_inputs().reason == "emergency stop pressed and lid open"
+    io.set_laser_enable(True)
+    io.extraction(True)
+    assert station.coils == {"laser_enable": True, "air_assist": True, "exhaust": True}
+    assert io.outputs() == station.coils
+    assert io.all_off() == []
+    assert station.coils == {"laser_enable": False, "air_assist": False, "exhaust": False}
+
+
+def test_register_map_and_endpoints_are_checked():
+    assert RegisterMap.from_mapping({"lid_closed": 5}).lid_closed == 5
+    with pytest.raises(InputError, match="unknown"):
+        RegisterMap.from_mapping({"lid": 0})
+    with pytest.raises(InputError, match="0..65535"):
+        RegisterMap.from_mapping({"exhaust": -1})
+    assert parse_endpoint("10.0.0.2:1502") == {"kind": "tcp", "host": "10.0.0.2", "port": 1502}
+    assert parse_endpoint("tcp://host") == {"kind": "tcp", "host": "host", "port": 502}
+    assert parse_endpoint("rtu:/dev/ttyUSB1@9600") == {"kind": "rtu", "port": "/dev/ttyUSB1", "baudrate": 9600}
+    with pytest.raises(InputError):
+        parse_endpoint("host:notaport")
+
+
+def test_unreachable_station_is_a_device_error():
+    import socket
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    with pytest.raises(DeviceError, match="cannot reach"):
+        ModbusLink.tcp("127.0.0.1", port, timeout=0.2)
+
+
+def test_watcher_polls_at_least_10_hz_and_trips_once_per_opening(station, io):
+    trips = []
+    with pytest.raises(InputError):
+        InterlockWatcher(io, poll_hz=5)
+    watcher = InterlockWatcher(io, on_trip=trips.append, poll_hz=20).start()
+    try:
+        n0 = station.requests
+        time.sleep(1.0)
+        assert station.requests - n0 >= 10
+        station.open_lid()
+        time.sleep(0.2)
+        assert trips == []  # not armed: no cut running
+        station.close_lid()
+        watcher.arm()
+        io.set_laser_enable(True)
+        station.open_lid()
+        time.sleep(0.3)
+        assert trips == ["lid open"] and not station.coil("laser_enable")
+        assert not watcher.clear_trip()  # still open
+        station.close_lid()
+        assert watcher.wait_safe(1.0) and watcher.clear_trip()
+    finally:
+        watcher.stop()
+
+
+def test_turntable_moves_and_reports_arrival(station, io):
+    table = ModbusTurntable(io, timeout=5.0)
+    table.move_to(math.radians(90.0))
+    assert math.degrees(table.angle) == pytest.approx(90.0, abs=0.01)
+    assert station.angle_deg == pytest.approx(90.0, abs=0.01)
+    table.move_to(math.radians(-10.0))  # the shorter way round, and angles wrap
+    assert math.degrees(table.angle) == pytest.approx(350.0, abs=0.01)
+    station.turntable_dps = 0.0
+    slow = ModbusTurntable(io, timeout=0.3)
+    with pytest.raises(DeviceError, match="did not reach"):
+        slow.move_to(math.radians(180.0))
+    table.close()
+
+
+# ---------------------------------------------------------------- the interlocked cut
+def _run_in_thread(fn, **kwargs):
+    out = {}
+
+    def target():
+        try:
+            out["result"] = fn(**kwargs)
+        except BaseException as exc:  # handed to the test
+            out["error"] = exc
+
+    thread = threading.Thread(target=target, daemon=True)
+    thread.start()
+    return thread, out
+
+
+def _wait(predicate, timeout, step=0.005):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(step)
+    return False
+
+
+def test_lid_opened_mid_job_holds_within_100ms_and_resumes_losing_nothing(tmp_path, controller, station):
+    lines = write_job(tmp_path / "sheet_01.gcode", 240)
+    control = JobControl()
+    acked = []
+    thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "sheet_01.gcode"], port=controller.url,
+                                 io=station.address, control=control, on_ack=acked.append)
+    assert _wait(lambda: len(controller.executed_lines("motion")) > 30, 10)
+    assert station.coil("air_assist") and station.coil("exhaust") and station.coil("laser_enable")
+    t_open = time.monotonic()
+    station.open_lid()
+    assert _wait(lambda: any(e == "hold" and t >= t_open for t, e in controller.events), 1.0)
+    t_hold = next(t for t, e in controller.events if e == "hold" and t >= t_open)
+    assert t_hold - t_open <= 0.100
+    laser_off = [t for t, v in station.coil_changes("laser_enable", t_open) if not v]
+    assert laser_off and laser_off[0] - t_open <= 0.100
+    time.sleep(0.6)
+    control.resume()  # the operator presses resume with the lid still open: refused
+    time.sleep(0.3)
+    assert not any(e == "resume" and t >= t_open for t, e in controller.events)
+    t_close = time.monotonic()
+    station.close_lid()
+    time.sleep(0.2)
+    assert not any(e == "resume" and t >= t_open for t, e in controller.events)  # closing alone is not enough
+    control.resume()
+    thread.join(30)
+    assert "error" not in out, out.get("error")
+    t_resume = next(t for t, e in controller.events if e == "resume")
+    assert t_resume >= t_close
+    # no line began executing between the hold and the resume
+    started_while_held = [e for e in controller.executed_lines("motion") if t_hold < e.t_start < t_resume]
+    assert started_while_held == []
+    assert [e.text for e in controller.executed_lines()] == sent_lines(lines)
+    assert out["result"]["interlock_trips"] == [{"reason": "lid open"}]
+    assert acked == [n for n, t in enumerate(lines, 1) if sent_lines([t])]
+    assert station.coils == {"laser_enable": False, "air_assist": False, "exhaust": False}
+
+
+def test_air_assist_and_exhaust_bracket_the_cut(tmp_path, controller, station):
+    write_job(tmp_path / "a.gcode", 20)
+    t0 = time.monotonic()
+    result = cut_files([tmp_path / "a.gcode"], port=controller.url, io=station.address)
+    motion = controller.executed_lines("motion")
+    for name in ("air_assist", "exhaust", "laser_enable"):
+        changes = station.coil_changes(name, t0)
+        on = [t for t, v in changes if v]
+        off = [t for t, v in changes if not v]
+        assert on and on[0] < motion[0].t_start, name
+        assert off and off[-1] >= motion[-1].t_end, name
+    assert result["sheets"][0]["acknowledged"] == 24  # 3 set-up lines, 20 moves, M5
+    assert result["sheets"][0]["estimated_s"] == pytest.approx(1.0)
+
+
+def test_estop_mid_job_holds_and_operator_can_abort(tmp_path, controller, station):
+    write_job(tmp_path / "a.gcode", 300)
+    control = JobControl()
+    thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "a.gcode"], port=controller.url,
+                                 io=station.address, control=control)
+    assert _wait(lambda: len(controller.executed_lines("motion")) > 20, 10)
+    station.press_estop()
+    assert _wait(lambda: controller.snapshot()["state"] == "Hold:0", 2.0)
+    control.abort()
+    thread.join(15)
+    assert isinstance(out.get("error"), SafetyStop) and "aborted" in str(out["error"])
+    assert "--start" in str(out["error"])
+    assert controller.snapshot()["state"] == "Idle"  # reset after the hold completed: no ALARM:3
+    assert not station.coil("laser_enable")
+
+
+def test_disconnect_mid_job_faults_with_last_acknowledged_line(tmp_path, controller, station):
+    write_job(tmp_path / "a.gcode", 400)
+    acked = []
+    thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "a.gcode"], port=controller.url,
+                                 io=station.address, on_ack=acked.append)
+    assert _wait(lambda: len(acked) > 50, 10)
+    controller.drop_connection()
+    thread.join(15)
+    error = out.get("error")
+    assert isinstance(error, ConnectionLost), error
+    assert error.last_acked["line"] == acked[-1] and error.path.endswith("a.gcode")
+    assert "lost the connection" in str(error) and f"line {acked[-1]}" in str(error)
+    assert not station.coil("laser_enable")
+
+
+def test_resume_from_a_line_travels_with_the_laser_off(tmp_path, controller):
+    lines = write_job(tmp_path / "a.gcode", 60)
+    start = 40  # file line 40 is the 35th move: G1 from the end point of file line 39
+    x, y = (float(v[1:]) for v in lines[start - 2].split()[1:])
+    cut_files([tmp_path / "a.gcode"], port=controller.url, start=start)
+    executed = controller.executed_lines()
+    assert [e.text for e in executed[:3]] == ["M5", "G21G90", f"G0X{x:.3f}Y{y:.3f}"]
+    assert executed[2].laser[0] == "M5" and executed[2].rapid
+    assert executed[2].end == pytest.approx((x, y, 0.0))
+    restored = [e.text for e in executed[3:5]]
+    assert restored == ["F1200S500", "M4"]
+    assert [e.text for e in executed[5:]] == sent_lines(lines[start - 1:])
+    assert resume_preamble([(1, "G20G91"), (2, "G1X1F10"), (3, "G1X1")], 3)[2] == "G0X25.400Y0.000"
+
+
+def test_check_mode_stops_a_bad_job_before_cutting(tmp_path, controller, station):
+    lines = write_job(tmp_path / "a.gcode", 10)
+    lines.insert(8, "G5 X1")
+    (tmp_path / "a.gcode").write_text("\n".join(lines) + "\n")
+    with pytest.raises(InputError, match="line 9"):
+        cut_files([tmp_path / "a.gcode"], port=controller.url, io=station.address, check=True)
+    assert controller.executed_lines("motion") == []
+    assert not station.coil("laser_enable")
+
+
+def test_bad_gcode_files_are_input_errors(tmp_path, controller):
+    long = tmp_path / "long.gcode"
+    long.write_text("G1 X" + "1" * 90 + "\n")
+    with pytest.raises(InputError, match="at most 80"):
+        cut_files([long], port=controller.url)
+    with pytest.raises(InputError, match="not found"):
+        cut_files([tmp_path / "missing.gcode"], port=controller.url)
+
+
+def test_first_ctrl_c_pauses_second_aborts(tmp_path, controller):
+    write_job(tmp_path / "a.gcode", 300)
+    control = JobControl()
+
+    def interrupt_twice():
+        _wait(lambda: len(controller.executed_lines("motion")) > 20, 10)
+        os.kill(os.getpid(), signal.SIGINT)
+        _wait(lambda: controller.snapshot()["state"] == "Hold:0", 2.0)
+        time.sleep(0.2)
+        os.kill(os.getpid(), signal.SIGINT)
+
+    helper = threading.Thread(target=interrupt_twice, daemon=True)
+    helper.start()
+    with sigint_pauses(control), pytest.raises(SafetyStop, match="aborted"):
+        cut_files([tmp_path / "a.gcode"], port=controller.url, control=control)
+    helper.join(5)
+    first_hold_done = min(t for t, e in controller.events if e == "hold complete")
+    last_reset = max(t for t, e in controller.events if e == "reset")
+    assert first_hold_done < last_reset  # paused first; the abort reset only a stopped machine
+    assert controller.snapshot()["state"] == "Idle"
