@@ -32,7 +32,8 @@ from shapely.ops import split as shapely_split
 from geometry.errors import InputError
 
 _EPS = 1e-6
-_COMPACT_TRIES = 4  # candidate rotations slid into contact per part and sheet
+_COMPACT_TRIES = 4
+_TILTS = (0.0, 3.0, -3.0, 8.0, -8.0)  # degrees off the part's long axis tried in free rotation  # candidate rotations slid into contact per part and sheet
 
 
 # --------------------------------------------------------------------------------------------------
@@ -167,13 +168,24 @@ def _min_rect_angle(poly: Polygon) -> float:
     return -math.degrees(math.atan2(e[1], e[0]))
 
 
-def fits_sheet(outline, *, sheet=(600.0, 400.0), margin=5.0, rotation_step_deg=None) -> bool:
-    """Whether one part fits on an empty sheet inside the margin in some allowed rotation."""
+def fits_sheet(outline, *, sheet=(600.0, 400.0), margin=5.0, rotation_step_deg=None,
+               diagonal=True, slack=0.0) -> bool:
+    """Whether one part fits on an empty sheet inside the margin in some allowed rotation.
+
+    With ``diagonal=False`` only the nesting's usual rotations count (the part's long axis along
+    a sheet side, give or take a few degrees): a strip that fits only corner to corner would take
+    a sheet to itself, so :func:`split_strips` splits it instead. ``slack`` (mm) asks for that
+    much room to spare, so that a piece is easy to place, not only just possible.
+    """
     poly = _as_polygon(outline)
     hull = np.asarray(poly.convex_hull.exterior.coords)
     inner = (sheet[0] - 2 * margin, sheet[1] - 2 * margin)
-    angles = _allowed_angles_for_fit(poly, rotation_step_deg)
-    return bool((_hull_angles_fitting(hull, inner, angles) >= -1e-9).any())
+    if diagonal or rotation_step_deg:
+        angles = _allowed_angles_for_fit(poly, rotation_step_deg)
+    else:
+        base = _min_rect_angle(poly)
+        angles = np.array([base + t + q for t in _TILTS for q in (0.0, 90.0, 180.0, 270.0)])
+    return bool((_hull_angles_fitting(hull, inner, angles) >= slack - 1e-9).any())
 
 
 def _allowed_angles_for_fit(poly: Polygon, rotation_step_deg):
@@ -285,8 +297,7 @@ def _candidate_angles(poly: Polygon, rotation_step_deg, inner) -> list:
         angles = np.arange(0.0, 360.0, float(rotation_step_deg))
     else:
         base = _min_rect_angle(poly)
-        tilts = [0.0, 3.0, -3.0, 8.0, -8.0]
-        angles = [base + t for t in tilts] + [base + 180.0 + t for t in tilts]
+        angles = [base + t for t in _TILTS] + [base + 180.0 + t for t in _TILTS]
         angles += [base + 90.0, base + 270.0]
         # the best-fitting rotation, so that a part that fits only diagonally is still tried
         fine = _allowed_angles_for_fit(poly, None)
@@ -456,6 +467,20 @@ def _place_on(sh: _Sheet, poly, kernels, g0, res, margin, spacing, W, H):
         score = (round(c.y, 3), round(c.x, 3))
         if best is None or score < best[0]:
             best = (score, k.angle, t, final)
+    if best is None and not sh.polys:
+        # An empty sheet and a part that fits only within less than a raster cell (a long strip
+        # laid corner to corner): place it exactly at its best-fitting rotation.
+        P0 = np.asarray(poly.exterior.coords)[:-1]
+        hull = np.asarray(poly.convex_hull.exterior.coords)
+        fine = np.concatenate([np.arange(0.0, 360.0, 0.1), [k.angle for k in kernels]])
+        slack = _hull_angles_fitting(hull, (W - 2 * margin, H - 2 * margin), fine)
+        a = float(fine[int(np.argmax(slack))])
+        if slack.max() >= 0:
+            R = _rotate(P0, a)
+            t = np.array([margin, margin]) - R.min(0) + max(float(slack.max()), 0.0) / 2.0
+            final = Polygon(R + t)
+            if _exact_ok(final, sh, margin, spacing, W, H):
+                return a, t, final
     return None if best is None else best[1:]
 
 
@@ -549,20 +574,35 @@ def check_nesting(outlines, nesting: Nesting, *, tolerance=1e-6) -> list:
 # splitting strips that are longer than the sheet
 # --------------------------------------------------------------------------------------------------
 def _local_tangent(poly: Polygon, at) -> np.ndarray:
-    """Unit vector along the strip at point ``at``: principal axis of the nearby outline."""
-    pt = Point(at)
-    half = max(poly.exterior.distance(pt), 1e-3)
-    ring = shapely.segmentize(poly.exterior, max(half / 2.0, 0.05))
-    C = np.asarray(ring.coords)
-    for r in (4.0, 8.0, 16.0):
-        near = C[np.hypot(*(C - np.asarray(at)).T) < r * half]
-        if len(near) >= 6:
-            break
-    if len(near) < 3:
-        near = C
-    X = near - near.mean(0)
-    _, _, vt = np.linalg.svd(X, full_matrices=False)
-    return vt[0] / np.linalg.norm(vt[0])
+    """Unit vector along the strip at point ``at``.
+
+    The strip is clipped to a disc around ``at`` of 1.5 times its typical width (twice its area
+    over its perimeter); the long axis of that piece's minimum rectangle runs along the strip, also
+    near an end, where the outline's own corners would mislead a fit to the nearby outline.
+    """
+    at = np.asarray(at, float)
+    width = 2.0 * poly.area / max(poly.length, 1e-12)
+    for scale in (1.5, 3.0, 6.0):
+        piece = poly.intersection(Point(at).buffer(scale * width, quad_segs=16))
+        if piece.is_empty or piece.area <= 0:
+            continue
+        if piece.geom_type != "Polygon":
+            # the disc may catch another arm of a curled strip: keep the piece holding the point
+            parts = [g for g in getattr(piece, "geoms", []) if g.geom_type == "Polygon"]
+            if not parts:
+                continue
+            piece = min(parts, key=lambda g: g.distance(Point(at)))
+        rect = np.asarray(piece.minimum_rotated_rectangle.exterior.coords)[:4]
+        e0, e1 = rect[1] - rect[0], rect[2] - rect[1]
+        l0, l1 = np.hypot(*e0), np.hypot(*e1)
+        if max(l0, l1) > 1.15 * min(l0, l1):
+            e = e0 if l0 >= l1 else e1
+            return e / np.linalg.norm(e)
+    # no clear direction (a nearly square piece): fall back to the whole outline's long axis
+    rect = np.asarray(poly.minimum_rotated_rectangle.exterior.coords)[:4]
+    e0, e1 = rect[1] - rect[0], rect[2] - rect[1]
+    e = e0 if np.hypot(*e0) >= np.hypot(*e1) else e1
+    return e / np.linalg.norm(e)
 
 
 def cross_section(poly: Polygon, at, tangent=None):
@@ -602,7 +642,8 @@ def split_strips(strips, *, sheet=(600.0, 400.0), margin=5.0, rotation_step_deg=
         Strips as in ``strips.json`` (``id``, ``label``, ``outline2d``, ``crossings`` with ``at2d``,
         ``joins``).
     sheet, margin, rotation_step_deg
-        As for :func:`nest_outlines`.
+        As for :func:`nest_outlines`. A strip is split when it does not fit along a side of the
+        sheet (see ``fits_sheet(..., diagonal=False)``).
 
     Returns
     -------
@@ -621,7 +662,7 @@ def split_strips(strips, *, sheet=(600.0, 400.0), margin=5.0, rotation_step_deg=
     for strip in strips:
         poly = _as_polygon(strip["outline2d"], f"strip {strip.get('id')}: outline2d")
         if fits_sheet(np.asarray(poly.exterior.coords)[:-1], sheet=sheet, margin=margin,
-                      rotation_step_deg=rotation_step_deg):
+                      rotation_step_deg=rotation_step_deg, diagonal=False):
             out.append(strip)
             continue
         out.extend(_split_one(strip, poly, sheet, margin, rotation_step_deg))
@@ -632,12 +673,14 @@ def _split_one(strip, poly, sheet, margin, rotation_step_deg):
     label = str(strip.get("label", strip["id"]))
     crossings = list(strip.get("crossings", []))
     pending = [(poly, [])]   # (polygon, joins made by cuts)
+    room = max(5.0, 0.01 * max(sheet))   # a cut piece fits with this much to spare
     done = []
     n_join = 0
     while pending:
         piece, joins = pending.pop()
         ring = np.asarray(piece.exterior.coords)[:-1]
-        if fits_sheet(ring, sheet=sheet, margin=margin, rotation_step_deg=rotation_step_deg):
+        if fits_sheet(ring, sheet=sheet, margin=margin, rotation_step_deg=rotation_step_deg,
+                      diagonal=False, slack=0.0 if piece is poly else room):
             done.append((piece, joins))
             continue
         best = None
@@ -653,7 +696,7 @@ def _split_one(strip, poly, sheet, margin, rotation_step_deg):
             A, B, mid, seg = res
             for keep, rest in ((A, B), (B, A)):
                 if fits_sheet(np.asarray(keep.exterior.coords)[:-1], sheet=sheet, margin=margin,
-                              rotation_step_deg=rotation_step_deg):
+                              rotation_step_deg=rotation_step_deg, diagonal=False, slack=room):
                     if best is None or keep.area > best[0].area:
                         best = (keep, rest, mid, seg)
         if best is None:

@@ -128,7 +128,8 @@ def _page_content(arts, sheet, plan, col, row, title) -> bytes:
     sx, sy = plan["step_mm"]
     x0, y0 = col * sx, row * sy
     ox, oy = PAGE_MARGIN, PAGE_MARGIN + BAND        # where the tile's corner is on the page, mm
-    ops = [f"{_n(PT_PER_MM)} 0 0 {_n(PT_PER_MM)} 0 0 cm", "1 J 1 j"]
+    k = f"{PT_PER_MM:.9f}"   # points per millimetre: written in full, the scale is the point
+    ops = [f"{k} 0 0 {k} 0 0 cm", "1 J 1 j"]
     # the tile's artwork, clipped to the tile
     ops += ["q", f"{_n(ox)} {_n(oy)} {_n(cw)} {_n(ch)} re W n",
             f"1 0 0 1 {_n(ox - x0)} {_n(oy - y0)} cm", "0.2 w", "0.6 G",

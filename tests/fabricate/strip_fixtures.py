@@ -63,7 +63,7 @@ def woven_set(count, *, rng, min_len=100.0, max_len=700.0, min_w=10.0, max_w=30.
         fam = "h" if i % 2 == 0 else "v"
         other = "v" if fam == "h" else "h"
         if i % 2 == 0:
-            R = float(rng.uniform(max(L / 2.5, 150.0), 900.0))
+            R = float(rng.uniform(max(L / 1.2, 200.0), 1200.0))
             strips.append(arc_strip(R, w, math.degrees(L / R), sid=f"{fam}{i}", family=fam,
                                     partner=other, start_deg=float(rng.uniform(0, 360))))
         else:

@@ -83,6 +83,10 @@ def test_part_larger_than_the_sheet_is_a_clear_error():
     # a diagonal fit: 620 x 10 fits a 600 x 400 sheet only turned
     thin = [[0, 0], [620, 0], [620, 10], [0, 10]]
     assert fits_sheet(thin, sheet=(600.0, 400.0), margin=5.0)
+    assert not fits_sheet(thin, sheet=(600.0, 400.0), margin=5.0, diagonal=False)
+    # split_strips cuts such a strip rather than give it a sheet of its own
+    long_thin = wavy_strip(650.0, 10.0, 1.0, 600.0, sid="h5", pitch=20.0)
+    assert len(split_strips([long_thin], sheet=(600.0, 400.0), margin=5.0)) == 2
     nesting = nest_outlines([thin], sheet=(600.0, 400.0), margin=5.0, spacing=3.0)
     _assert_valid([thin], nesting)
 
@@ -96,7 +100,7 @@ def test_long_strip_is_split_at_a_crossing_with_matching_join_labels():
     total = sum(Polygon(p["outline2d"]).area for p in pieces)
     assert total == pytest.approx(Polygon(strip["outline2d"]).area, rel=1e-6)
     for p in pieces:
-        assert fits_sheet(p["outline2d"], sheet=(600.0, 400.0), margin=5.0)
+        assert fits_sheet(p["outline2d"], sheet=(600.0, 400.0), margin=5.0, diagonal=False)
         assert Polygon(p["outline2d"]).exterior.is_ccw
     joins = [[j for j in p["joins"] if isinstance(j, dict)] for p in pieces]
     assert len(joins[0]) == len(joins[1]) == 1
@@ -116,11 +120,11 @@ def test_long_strip_is_split_at_a_crossing_with_matching_join_labels():
 def test_very_long_strip_is_split_into_as_many_pieces_as_needed():
     strip = wavy_strip(1900.0, 15.0, 5.0, 500.0, sid="v2", pitch=30.0)
     pieces = split_strips([strip], sheet=(600.0, 400.0), margin=5.0)
-    # 590 x 390 inside the margin: its diagonal (707 mm) bounds a piece, so 3 pieces at least, and
-    # a greedy cut at crossings every 30 mm must not need more
-    assert len(pieces) == math.ceil(1900.0 / math.hypot(590.0, 390.0))
+    # 590 mm along the sheet inside the margin: 4 pieces at least, and a greedy cut at crossings
+    # every 30 mm must not need more
+    assert len(pieces) == math.ceil(1900.0 / 590.0)
     for p in pieces:
-        assert fits_sheet(p["outline2d"], sheet=(600.0, 400.0), margin=5.0)
+        assert fits_sheet(p["outline2d"], sheet=(600.0, 400.0), margin=5.0, diagonal=False)
     labels = [j["label"] for p in pieces for j in p["joins"] if isinstance(j, dict)]
     # every join label appears on exactly two pieces
     assert all(labels.count(lab) == 2 for lab in labels)
