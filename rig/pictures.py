@@ -11,12 +11,15 @@ numpy z-buffering for points; images are written with OpenCV, atomically.
 from __future__ import annotations
 
 import json
+import logging
 import re
 from pathlib import Path
 
 import numpy as np
 
 from geometry.files import atomic_path
+
+log = logging.getLogger(__name__)
 
 PICTURES_DIR = "pictures"
 
@@ -165,6 +168,11 @@ def ensure_pictures(job, *, say=None, size=(800, 600)) -> list[dict]:
             if say:
                 say(f"picture '{what}' not made: {exc}")
             continue
+        except Exception as exc:  # a picture is never worth failing a finished job for
+            log.exception("rendering %s failed", what)
+            if say:
+                say(f"picture '{what}' not made: {type(exc).__name__}: {exc}")
+            continue
         for path in ([made] if isinstance(made, Path) else made or []):
             pictures.append({"path": str(path), "what": what if name else f"{what}: {path.stem}",
                              "by": "rendered"})
@@ -185,7 +193,7 @@ def _scan_views(job_dir: Path, path: Path, size):
         raise FileNotFoundError("no views/*/cloud.ply")
     points, colors = [], []
     for k, cloud in enumerate(clouds):
-        P = np.asarray(read_cloud(cloud)[0], float)
+        P = np.asarray(read_cloud(cloud)["points"], float)
         step = max(1, len(P) // 40000)
         points.append(P[::step])
         colors.append(np.broadcast_to(_PALETTE[k % len(_PALETTE)], (len(P[::step]), 3)))
@@ -233,23 +241,38 @@ def _strips_on_surface(job_dir: Path, path: Path, size):
 
 
 def _weave(job_dir: Path, path: Path, size):
-    """The h strips' quads, each coloured by the family on top at its nearest crossing."""
+    """The mesh with each crossing's neighbourhood coloured by the family on top there.
+
+    A plain weave shows as a checkerboard: orange where a horizontal strip lies over its vertical
+    partner, blue where it lies under.
+    """
+    from scipy.spatial import cKDTree
+
+    from geometry.mesh_io import read_mesh
+
     strips = _strip_quads(job_dir)
-    h_color, v_color = np.array([0.90, 0.55, 0.20]), np.array([0.25, 0.50, 0.85])
-
-    def color_of(i, k, strip):
-        crossings = strip.get("crossings") or []
-        if not crossings:
-            return h_color
-        centre = np.mean(np.asarray(strip["quads3d"][k], float), axis=0)
-        at = np.asarray([c["at3d"] for c in crossings], float)
-        nearest = crossings[int(np.argmin(np.linalg.norm(at - centre, axis=1)))]
-        return h_color if nearest.get("over") else v_color
-
-    mesh = _quads_mesh(strips, "h", color_of)
-    if mesh is None:
-        raise FileNotFoundError("strips.json holds no h strips")
-    return write_png(path, render_mesh(mesh[0], mesh[1], face_colors=mesh[2], size=size))
+    V, F = read_mesh(_need(job_dir / "mesh.ply"))
+    at, over, radius = [], [], []
+    for strip in strips:
+        if strip.get("family") != "h":
+            continue
+        width = float(strip.get("width_mm") or 0.0) or None
+        for c in strip.get("crossings") or []:
+            at.append(c["at3d"])
+            over.append(bool(c.get("over")))
+            radius.append(width)
+    if not at:
+        raise FileNotFoundError("strips.json holds no crossings")
+    at = np.asarray(at, float)
+    over = np.asarray(over)
+    spacing = np.median(cKDTree(at).query(at, k=2)[0][:, 1]) if len(at) > 1 else 1.0
+    centres = V[F].mean(axis=1)
+    dist, nearest = cKDTree(at).query(centres)
+    colors = np.full((len(F), 3), 0.80)
+    near = dist < 0.45 * spacing
+    colors[near & over[nearest]] = [0.90, 0.55, 0.20]
+    colors[near & ~over[nearest]] = [0.25, 0.50, 0.85]
+    return write_png(path, render_mesh(V, F, face_colors=colors, size=size))
 
 
 _MOVE = re.compile(r"([GXYSM])\s*([-+]?\d*\.?\d+)")

@@ -51,7 +51,7 @@ STAGE_PARAMS = {
     "mesh": ("target_vertices", "closed"),
     "foliate": ("strips", "strips_v", "width_mm", "size_mm"),
     "layout": ("sheet", "margin", "spacing", "material", "paper"),
-    "cut": ("port", "check"),
+    "cut": ("port", "io", "check"),
 }
 
 DEFAULTS = {
@@ -62,7 +62,9 @@ DEFAULTS = {
     "sim_calibration": "calibrate", "camera_scale": 1.0,
     "target_vertices": 8000, "closed": None, "strips": 12, "strips_v": 12, "width_mm": None,
     "size_mm": 150.0, "sheet": "600x400", "margin": 5.0, "spacing": 3.0, "material": "card",
-    "paper": None, "cut": True, "port": None, "check": False,
+    "paper": None, "cut": True, "port": None, "io": None, "check": False,
+    # With --sim and no --port, the emulated controller runs machine time this much faster.
+    "sim_time_scale": 50.0,
 }
 
 
@@ -133,6 +135,7 @@ class Station:
         self.config = config
         self.store = store
         self.reporter = reporter or ProgressReporter(False, quiet=True)
+        self.interrupted: State | None = None  # the state a dead process left the job in
 
     # --- entry points ---------------------------------------------------------------------------
     def new_job(self, params: dict, job_id: str | None = None) -> Job:
@@ -179,6 +182,7 @@ class Station:
                 raise JobStateError(f"job {job.id} was left {state.value} by a process that ended",
                                     hint=f"`rig resume {job.id}` finishes it")
             job.move(State.FAULT, f"the process working on the job ended during {state.value}")
+            self.interrupted = state
             state = State.FAULT
         if state is State.FAULT:
             if not resume:
@@ -359,14 +363,16 @@ class Station:
             summary = layout.layout_job(tmp / "foliate" / "strips.json", tmp / "sheets",
                                         sheet=params["sheet"], margin=params["margin"],
                                         spacing=params["spacing"], material=params["material"],
-                                        paper=params.get("paper"))
+                                        paper=params.get("paper") or "a4", job_name=job.id,
+                                        progress=progress)
         return _jsonable(summary), promoted
 
     def _stage_cut(self, job: Job, params: dict, progress):
         from .cutting_job import cut_job
 
-        summary = cut_job(job, params, progress=progress, say=self.reporter.message)
-        return _jsonable(summary), []
+        summary = cut_job(job, params, self.config, progress=progress, say=self.reporter.message,
+                          interrupted=self.interrupted)
+        return _jsonable(summary), ["cut.json"]
 
 
 def _previous(plan: list[str], stage: str) -> str:

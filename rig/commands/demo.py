@@ -15,8 +15,8 @@ from ._common import print_json
 from .run import add_job_options, job_overrides
 
 #: The demo's choices where the station defaults are for real work (few views, small images).
-DEMO = {"sample": "ring", "views": 6, "strips": 10, "strips_v": 10, "target_vertices": 5000,
-        "size_mm": 150.0, "scan_options": {}}
+DEMO = {"sample": "ring", "views": 6, "strips": 10, "strips_v": 10, "target_vertices": 4000,
+        "size_mm": 150.0, "closed": True, "camera_scale": 0.5}
 
 
 def register(subparsers) -> None:

@@ -14,6 +14,11 @@ def add_job_options(parser) -> None:
     g.add_argument("--width", type=float, metavar="MM", help="target strip width (instead of counts)")
     g.add_argument("--size", type=float, metavar="MM", help="longest side of the woven object")
     g.add_argument("--target-vertices", type=int, metavar="N", help="vertices of the merged mesh")
+    closed = g.add_mutually_exclusive_group()
+    closed.add_argument("--closed", dest="closed", action="store_const", const=True,
+                        help="close the merged surface (the unseen underside is filled in)")
+    closed.add_argument("--open", dest="closed", action="store_const", const=False,
+                        help="leave unseen regions open (default: decided by hole size)")
     g.add_argument("--sheet", metavar="PRESET", help="sheet preset of the station configuration")
     g.add_argument("--material", metavar="NAME", help="material preset of the station configuration")
     g.add_argument("--paper", choices=("a4", "letter"), help="print the sheets on paper: no laser cut")
@@ -31,7 +36,8 @@ def add_job_options(parser) -> None:
 def job_overrides(args) -> dict:
     return {
         "views": args.views, "strips": args.strips, "strips_v": args.strips_v, "width_mm": args.width,
-        "size_mm": args.size, "target_vertices": args.target_vertices, "sheet_preset": args.sheet,
+        "size_mm": args.size, "target_vertices": args.target_vertices, "closed": args.closed,
+        "sheet_preset": args.sheet,
         "material_preset": args.material, "paper": args.paper, "cut": False if args.no_cut else None,
         "port": args.port, "check": True if args.check else None, "seed": args.seed,
         "camera_scale": args.camera_scale, "sim_calibration": "truth" if args.no_calibrate else None,

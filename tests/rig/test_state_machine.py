@@ -95,3 +95,10 @@ def test_diagram_has_every_edge_of_the_table():
     short = mermaid()
     assert "--> fault" not in short and "note right of fault" in short
     assert short.startswith("stateDiagram-v2\n")
+
+
+def test_docs_show_the_generated_diagram():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "STATION.md").read_text()
+    assert "```mermaid\n" + mermaid() + "```" in doc, "regenerate with: python -m rig.state_diagram"

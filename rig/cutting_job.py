@@ -1,0 +1,255 @@
+"""The cut stage of a job: stream its sheets with :func:`fabricate.cutting.cut_files`, recording
+every line sent and acknowledged, and resume an interrupted cut from the right line.
+
+Where to resume, and why. Each line is recorded as SENT just before it is written to the
+controller, and as ACKNOWLEDGED on its ``ok``. When this process dies mid-cut, the controller keeps
+executing what it has buffered (the lines it acknowledged and those still in its serial buffer):
+every line before the last one recorded as sent was written whole and runs; the last one may have
+been written whole, in part or not at all. So the cut resumes from the last line recorded as sent:
+no line is skipped, and only that one line (in flight at the moment of the crash) may run twice.
+
+Two things would break that, and are handled here:
+
+- opening the port resets an Arduino-based controller (DTR) and a soft reset flushes its buffers,
+  so the resume waits until the lines the controller may still have been running when the host
+  died (its planner blocks plus its serial buffer) have had time to finish, computed from the
+  G-code with the planner's rest-to-rest trapezoid times (an upper bound);
+- a job that died while held (paused, or stopped by an interlock) never ran its buffer: the
+  controller sat in feed hold. Then the first line not known executed is earlier: the resume starts
+  ``planner_blocks`` lines before the last acknowledged one (those may run twice; none is skipped).
+
+The resume itself goes through :func:`fabricate.cutting.resume_preamble` (laser off, rapid to the
+line's start, modal state restored).
+"""
+from __future__ import annotations
+
+import contextlib
+import math
+import re
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+
+from geometry.errors import SafetyStop
+from geometry.files import atomic_write_json
+
+PLANNER_BLOCKS = 15  # GRBL 1.1 on an Uno; the handshake's $I may say otherwise for the live cut
+_WORD = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))")
+
+
+class OperatorAbort(KeyboardInterrupt):
+    """The operator aborted the job (a second Ctrl-C during a cut, or ``rig abort``)."""
+
+
+def line_times(lines, *, max_rate_mm_min: float = 6000.0, accel: float = 1000.0) -> dict[int, float]:
+    """Upper bounds of each motion line's run time (from rest to rest), ``{line_no: seconds}``."""
+    from fabricate.planner import trapezoid_time
+
+    pos = [0.0, 0.0]
+    feed = None
+    motion = 0
+    absolute = True
+    out = {}
+    for number, text in lines:
+        values = {}
+        for letter, value in _WORD.findall(text):
+            v = float(value)
+            if letter == "G" and v in (0, 1, 2, 3):
+                motion = int(v)
+            elif letter == "G" and v in (90, 91):
+                absolute = v == 90
+            elif letter != "G":
+                values[letter] = v
+        if "F" in values:
+            feed = values["F"]
+        if "X" in values or "Y" in values:
+            target = [values.get("X", pos[0] if absolute else 0.0), values.get("Y", pos[1] if absolute else 0.0)]
+            if not absolute:
+                target = [pos[0] + target[0], pos[1] + target[1]]
+            length = math.hypot(target[0] - pos[0], target[1] - pos[1])
+            speed = (max_rate_mm_min if motion == 0 or not feed else min(feed, max_rate_mm_min)) / 60.0
+            out[number] = trapezoid_time(length, speed, accel) if length > 0 else 0.0
+            pos = target
+        elif "P" in values and "G4" in text:
+            out[number] = values["P"]
+    return out
+
+
+def resume_point(row: dict, lines, *, kept_running: bool, blocks: int = PLANNER_BLOCKS) -> tuple[int, str]:
+    """The line to resume ``row``'s file from, and why (for the operator).
+
+    Parameters
+    ----------
+    row : dict
+        The file's record: ``last_sent``, ``last_acked``.
+    lines : list of (line_no, text)
+        The file's sendable lines.
+    kept_running : bool
+        The host stopped while the controller was running (a crash, a lost connection): the
+        controller ran everything it had received. False when it was held, reset or aborted: then
+        the lines it had acknowledged into its planner may never have run.
+    """
+    numbers = [n for n, _ in lines]
+    sent, acked = row["last_sent"], row["last_acked"]
+    if sent <= 0:
+        return 0, "nothing of it was sent yet"
+    if not kept_running:
+        i = max(numbers.index(acked) - blocks + 1, 0) if acked in numbers else 0
+        start = numbers[i]
+        return start, (f"the cut stopped with the controller held or reset, so it did not run its buffer: "
+                       f"lines after {start - 1} are not known to have run ({acked} acknowledged, up to "
+                       f"{blocks} of them still in the planner); lines {start}..{acked} may run twice")
+    return sent, (f"lines up to {sent - 1} were sent whole before the interruption and a controller runs "
+                  f"what it has buffered; line {sent} was in flight (recorded just before it was written; "
+                  f"{acked} acknowledged), so it may run twice and no line is skipped")
+
+
+def drain_wait(row: dict, lines, *, blocks: int = PLANNER_BLOCKS, now: float | None = None) -> float:
+    """Seconds to wait before reopening the port so the controller's leftover buffer has run out."""
+    if not row.get("at") or row["last_sent"] <= 0:
+        return 0.0
+    times = line_times(lines)
+    numbers = [n for n, _ in lines]
+    acked = row["last_acked"]
+    lo = numbers[max(numbers.index(acked) - blocks, 0)] if acked in numbers else numbers[0]
+    bound = sum(t for n, t in times.items() if lo <= n <= row["last_sent"]) + 0.5
+    now = time.time() if now is None else now
+    return max(0.0, row["at"] + bound - now)
+
+
+@contextlib.contextmanager
+def _sim_devices(params: dict):
+    """The GRBL and Modbus station emulators for a simulated cut without ``--port``."""
+    from sim.grbl_emulator import GrblEmulator
+    from sim.modbus_station import ModbusStationEmulator
+
+    emulator = GrblEmulator(time_scale=float(params.get("sim_time_scale", 50.0)),
+                            settings={30: 1000, 32: 1, 130: 600.0, 131: 400.0})
+    station = ModbusStationEmulator()
+    try:
+        port = emulator.start_socket()
+        io = station.start()
+        yield port, io, emulator
+    finally:
+        emulator.close()
+        station.close()
+
+
+def _stdin_resumer(control) -> None:
+    """With a terminal on stdin, Enter resumes a paused cut."""
+    if not (sys.stdin and sys.stdin.isatty()):
+        return
+
+    def loop():
+        while True:
+            line = sys.stdin.readline()
+            if not line:
+                return
+            if control._pause.is_set():
+                control.resume()
+
+    threading.Thread(target=loop, name="resume-on-enter", daemon=True).start()
+
+
+def cut_job(job, params: dict, config=None, *, progress=None, say=print, interrupted=None) -> dict:
+    """Cut every sheet of ``job`` (its ``sheets/sheet_*.gcode``), resuming where it stopped.
+
+    ``interrupted`` is the state the job was left in by a process that died (None: it did not
+    die; it stopped through an abort, a fault or a pause). Returns the summary written to
+    ``JOB/cut.json``.
+    """
+    from fabricate.cutting import JobControl, cut_files, read_gcode, sigint_pauses
+
+    from .state_machine import State
+
+    files = sorted((job.dir / "sheets").glob("sheet_*.gcode"))
+    if not files:
+        from geometry.errors import InputError
+
+        raise InputError("no sheets/sheet_*.gcode to cut", path=job.dir / "sheets",
+                         hint="the layout stage makes them: rig resume JOB --from layout")
+    programs = {str(f.relative_to(job.dir)): read_gcode(f) for f in files}
+    job.gcode_files([(rel, prog["lines"][-1][0]) for rel, prog in programs.items()])
+    rows = {r["file"]: r for r in job.gcode_progress()}
+    # The controller ran its whole buffer only if the host vanished while it was cutting (a crash,
+    # or a lost connection); an abort, an alarm or a hold stopped it with lines left unrun.
+    record = job.stage("cut") or {}
+    kept_running = (getattr(interrupted, "value", interrupted) == "cutting"
+                    or "lost the connection" in (record.get("error") or ""))
+    summary = {"sheets": [], "resumed": [], "port": None, "simulated": False}
+    control = JobControl()
+    _stdin_resumer(control)
+
+    with contextlib.ExitStack() as stack:
+        port, io = params.get("port"), params.get("io")
+        if port is None and params.get("sim", True):
+            port, io, _ = stack.enter_context(_sim_devices(params))
+            summary["simulated"] = True
+        elif port is None:
+            port = config.devices.grbl_port if config is not None else None
+            io = io or (config.devices.modbus_host if config is not None else None)
+        if io is None:
+            say("warning: no station I/O: no interlock is watched during this cut")
+        summary["port"] = port
+        stack.enter_context(sigint_pauses(control))
+        stack.enter_context(_sigterm_aborts(control))
+        for rel, program in programs.items():
+            row = rows[rel]
+            if row["done"]:
+                say(f"cut: {rel} was cut already")
+                continue
+            start, why = resume_point(row, program["lines"], kept_running=kept_running)
+            if start:
+                wait = drain_wait(row, program["lines"])
+                say(f"cut: resuming {rel} from line {start}: {why}")
+                if wait > 0:
+                    say(f"cut: waiting {wait:.1f} s for the controller to finish what it had buffered "
+                        "(opening the port resets it)")
+                    time.sleep(wait)
+                summary["resumed"].append({"file": rel, "line": start, "why": why, "waited_s": wait})
+            kept_running = False  # files after the interrupted one were never started
+
+            index = list(programs).index(rel)
+
+            def on_progress(fraction, message, rel=rel, index=index):
+                if message.startswith("held:") and job.state is State.CUTTING:
+                    job.move(State.PAUSED, message[len("held:"):].split(";")[0].strip())
+                    say(f"cut: {message} (Enter resumes, Ctrl-C again aborts)")
+                elif message == "resumed" and job.state is State.PAUSED:
+                    job.move(State.CUTTING, "resumed by the operator")
+                    say("cut: resumed")
+                if progress is not None:
+                    progress((index + fraction) / len(programs), f"{Path(rel).name}: {message}")
+
+            try:
+                result = cut_files([job.dir / rel], port=port, io=io, check=bool(params.get("check")),
+                                   start=start, on_sent=lambda n, rel=rel: job.line_sent(rel, n),
+                                   on_ack=lambda n, rel=rel: job.line_acked(rel, n),
+                                   progress=on_progress, control=control)
+            except SafetyStop:
+                if control.abort_requested:
+                    raise OperatorAbort() from None
+                raise
+            job.file_done(rel)
+            summary["sheets"].extend(result["sheets"])
+            summary.setdefault("controller", result.get("controller"))
+            summary.setdefault("pauses", []).extend(result.get("pauses", []))
+            summary.setdefault("interlock_trips", []).extend(result.get("interlock_trips", []))
+    summary["files"] = job.gcode_progress()
+    atomic_write_json(job.dir / "cut.json", summary)
+    return summary
+
+
+@contextlib.contextmanager
+def _sigterm_aborts(control):
+    """``rig abort`` sends SIGTERM: during a cut that means a safe abort, not a sudden exit."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: control.abort())
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
