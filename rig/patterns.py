@@ -150,3 +150,61 @@ def phase_patterns(sequence: PhaseShiftSequence) -> np.ndarray:
                 line = np.round(255.0 * np.clip(linear, 0, 1) ** inv_gamma).astype(np.uint8)
                 out[sequence.index(axis, level, step)] = line[None, :] if axis == "columns" else line[:, None]
     return out
+
+
+# -- measuring the projector's gamma ----------------------------------------------------------------
+
+#: Grey levels shown to measure the projector's gamma: black, white, and levels in between.
+GAMMA_LEVELS = (0, 255, 40, 64, 96, 128, 160, 192, 224)
+
+
+def gamma_patterns(projector_size, levels=GAMMA_LEVELS) -> np.ndarray:
+    """Uniform frames at ``levels`` (the first two must be 0 and 255): ``(k, height, width)`` uint8."""
+    levels = [int(v) for v in levels]
+    if levels[:2] != [0, 255] or len(levels) < 4 or not all(0 <= v <= 255 for v in levels):
+        raise InputError(f"gamma levels must start with 0 and 255 and hold at least two more levels, got {levels}")
+    w, h = (int(v) for v in projector_size)
+    return np.stack([np.full((h, w), v, np.uint8) for v in levels])
+
+
+def fit_gamma(images, levels=GAMMA_LEVELS, *, full_scale: float | None = None, min_contrast: float | None = None) -> float:
+    """Projector gamma from captures of :func:`gamma_patterns`.
+
+    Per pixel, ``(I(v) - I(0)) / (I(255) - I(0)) = (v / 255)^gamma`` whatever the albedo and the
+    ambient light; the median over the well-lit, unsaturated pixels per level is fitted in log-log.
+
+    Parameters
+    ----------
+    images : (k, h, w) array
+        Captures of the frames of :func:`gamma_patterns`, in order.
+    levels : sequence of int
+    full_scale : float, optional
+        Saturation level (default: the integer type's maximum).
+    min_contrast : float, optional
+        Smallest white-minus-black difference of a pixel used (default 20% of full scale).
+
+    Returns
+    -------
+    gamma : float
+    """
+    stack = np.asarray(images, dtype=np.float64)
+    levels = np.asarray(levels, dtype=float)
+    if stack.ndim != 3 or len(stack) != len(levels):
+        raise InputError(f"gamma measurement needs {len(levels)} grey images, got an array of shape {stack.shape}")
+    if full_scale is None:
+        full_scale = float(np.iinfo(np.asarray(images).dtype).max) if np.issubdtype(np.asarray(images).dtype, np.integer) else np.inf
+    if min_contrast is None:
+        min_contrast = 0.2 * (full_scale if np.isfinite(full_scale) else stack.max())
+    black, white = stack[0], stack[1]
+    use = (white - black >= min_contrast) & (stack.max(axis=0) < full_scale)
+    if use.sum() < 50:
+        raise InputError("too few well-lit pixels to measure the projector's gamma",
+                         hint="point the projector at a matte light surface filling the camera's view")
+    norm = (stack[2:, use] - black[use]) / (white[use] - black[use])
+    med = np.median(norm, axis=1)
+    x = np.log(levels[2:] / 255.0)
+    ok = (med > 0.01) & (med < 0.99)
+    if ok.sum() < 2:
+        raise InputError("the grey levels do not resolve the projector's response")
+    y = np.log(med[ok])
+    return float(np.sum(x[ok] * y) / np.sum(x[ok] * x[ok]))  # least squares through the origin

@@ -24,7 +24,7 @@ from geometry.files import atomic_path, atomic_write_json
 
 from .camera_model import RigGeometry, default_rig
 from .devices import capture_sequence
-from .patterns import PhaseShiftSequence, default_periods, phase_patterns
+from .patterns import GAMMA_LEVELS, PhaseShiftSequence, default_periods, fit_gamma, gamma_patterns, phase_patterns
 from .phase_decode import decode_phase
 from .triangulate import triangulate
 
@@ -106,6 +106,12 @@ def _true_sim_rig(cal_rig: RigGeometry | None, camera_scale: float | None) -> Ri
     return truth.scaled(factor) if factor != 1 else truth
 
 
+def measure_gamma(camera, projector, *, levels=GAMMA_LEVELS) -> float:
+    """Show uniform grey frames and fit the projector's gamma from what the camera sees."""
+    frames = capture_sequence(camera, projector, gamma_patterns(projector.size, levels))
+    return fit_gamma(frames, levels, full_scale=getattr(camera, "full_scale", None))
+
+
 def _unpack_devices(devices):
     if isinstance(devices, dict):
         return devices.get("camera"), devices.get("projector"), devices.get("turntable")
@@ -131,7 +137,7 @@ def _open_real_devices(config_path=None):
 
 
 def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: bool = True, rng=None,
-             progress=None, devices=None, steps: int = 4, rows: bool = False, gamma: float = 2.2,
+             progress=None, devices=None, steps: int = 4, rows: bool = False, gamma="auto",
              exposures=None, camera_scale: float | None = None, fit_mm: float | None = None,
              optics=None, turntable_error_deg: float = 0.0, save_maps: bool = True, config_path=None) -> dict:
     """Scan an object on the turntable into per-view point clouds.
@@ -161,13 +167,14 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         Phase steps per level (N >= 3).
     rows : bool
         Also capture and decode rows (for a consistency check of every point).
-    gamma : float
-        The projector gamma the patterns are pre-corrected for (measured; the residual is
-        compensated by the decoder).
+    gamma : float or "auto"
+        The projector gamma the patterns are pre-corrected for; "auto" measures it first (9 grey
+        frames at the first turntable position). What remains is compensated by the decoder.
     exposures : sequence of float, optional
         Exposure times (ms) to capture each view at and fuse per pixel; default one exposure.
     camera_scale : float, optional
-        With ``sim`` and no calibration: shrink the simulated camera image (fast tests).
+        With ``sim``: shrink the simulated camera image (fast tests); a given calibration is scaled
+        with it (as for a binned camera mode).
     fit_mm : float, optional
         With ``sim``: scale the object so that its longest side is this many mm.
     optics : sim.structured_light_sim.SimOptics, optional
@@ -204,7 +211,9 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         V, F = load_object(mesh_path)
         T_tt_obj, scale = placement(V, fit_mm=fit_mm, mesh_path=mesh_path)
         cal_rig = None if calibration is None else load_rig(calibration)
-        true_rig = _true_sim_rig(cal_rig, camera_scale)
+        if cal_rig is not None and camera_scale:
+            cal_rig = cal_rig.scaled(camera_scale)
+        true_rig = _true_sim_rig(cal_rig, None if cal_rig is not None else camera_scale)
         rig = true_rig if cal_rig is None else cal_rig
         optics = optics or SimOptics()
         # The simulator holds the object in its own (scaled) frame and places it by translation only.
@@ -244,6 +253,16 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
             raise InputError(f"the projector is {projector.size[0]}x{projector.size[1]} but the calibration is for "
                              f"{rig.projector.size[0]}x{rig.projector.size[1]}")
         pw, ph = rig.projector.size
+        gamma_measured = None
+        if isinstance(gamma, str):
+            if gamma != "auto":
+                raise InputError(f"gamma must be a number or 'auto', got {gamma!r}")
+            if turntable is not None:
+                turntable.move_to(0.0)
+            progress(0.0, "measuring the projector's gamma")
+            gamma = gamma_measured = measure_gamma(camera, projector)
+        elif not float(gamma) > 0:
+            raise InputError(f"gamma must be positive, got {gamma}")
         sequence = PhaseShiftSequence((pw, ph), steps=steps, column_periods=default_periods(pw),
                                       row_periods=default_periods(ph, finest=16.0) if rows else (), gamma=gamma)
         patterns = phase_patterns(sequence)
@@ -266,6 +285,8 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         "frame": "object (turntable frame; with --sim the object mesh's coordinates times object_scale)",
         "sequence": sequence.to_json(),
         "images_per_view": sequence.count * len(exposures),
+        "gamma": sequence.gamma,
+        "gamma_measured": gamma_measured is not None,
         "camera_size": list(rig.camera.size),
         "views": summaries,
         "points_total": total_points,
@@ -309,15 +330,14 @@ def _scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequ
     t0 = time.perf_counter()
     if len(captures) > 1:
         from .exposure_fusion import fuse_exposures
-
-        fused, choice, saturated = fuse_exposures(captures, sequence, exposures=exposures)
         from .phase_decode import full_scale_of
 
-        fs = full_scale_of(captures[0].dtype) or 255.0
+        fs = getattr(camera, "full_scale", None) or full_scale_of(captures[0].dtype) or 255.0
+        fused, choice, saturated = fuse_exposures(captures, sequence, exposures=exposures, full_scale=fs)
         maps = decode_phase(fused, sequence, full_scale=None, saturated=saturated,
                             shadow_modulation=0.01 * fs, min_modulation=0.025 * fs)
     else:
-        maps = decode_phase(captures[0], sequence)
+        maps = decode_phase(captures[0], sequence, full_scale=getattr(camera, "full_scale", None))
     timings["decode"] = time.perf_counter() - t0
     progress(base + step * 0.8, f"view {k + 1}/{views}: decoded")
 

@@ -347,6 +347,11 @@ class SimCamera:
     def size(self) -> tuple:
         return tuple(self.sim.rig.camera.size)
 
+    @property
+    def full_scale(self) -> int:
+        """The saturation level of its images (255 for 8 bits, 4095 for 12)."""
+        return self.sim.optics.max_value
+
     def set_exposure(self, exposure_ms: float) -> None:
         from geometry.errors import InputError
 

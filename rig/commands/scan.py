@@ -35,7 +35,8 @@ def register(subparsers) -> None:
     p.add_argument("--config", metavar="FILE", help="station configuration (real devices)")
     p.add_argument("--steps", type=int, default=4, metavar="N", help="phase steps per frequency (>= 3, default 4)")
     p.add_argument("--rows", action="store_true", help="also capture rows (a consistency check per point)")
-    p.add_argument("--gamma", type=float, default=2.2, help="measured projector gamma (default 2.2)")
+    p.add_argument("--gamma", default="auto",
+                   help="projector gamma to pre-correct the patterns for, or 'auto' to measure it first (default)")
     p.add_argument("--exposures", metavar="MS[,MS...]",
                    help="capture each view at these exposures (ms) and fuse them per pixel")
     p.add_argument("--camera-scale", type=float, metavar="S",
@@ -77,6 +78,12 @@ def run(args) -> int:
         raise InputError(f"--camera-scale must be between 0.05 and 1, got {args.camera_scale}")
     if args.calibration and not Path(args.calibration).is_file():
         raise InputError("calibration file not found", path=args.calibration, hint="run `rig calibrate` first")
+    gamma = args.gamma
+    if gamma != "auto":
+        try:
+            gamma = float(gamma)
+        except ValueError:
+            raise InputError(f"--gamma must be a number or 'auto', got {gamma!r}") from None
     calibration = args.calibration
     if not args.sim and calibration is None:
         from rig.config import load_config
@@ -93,7 +100,7 @@ def run(args) -> int:
         with reporter(args).stage("scan") as progress:
             summary = scan_job(tmp, args.object, views=args.views, calibration=calibration, sim=args.sim,
                                rng=np.random.default_rng(args.seed), progress=progress, steps=args.steps,
-                               rows=args.rows, gamma=args.gamma, exposures=_exposures(args.exposures),
+                               rows=args.rows, gamma=gamma, exposures=_exposures(args.exposures),
                                camera_scale=args.camera_scale, fit_mm=args.fit,
                                turntable_error_deg=args.turntable_error, save_maps=not args.no_maps,
                                config_path=args.config)

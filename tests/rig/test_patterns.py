@@ -54,3 +54,22 @@ def test_bad_sequences(kwargs, match):
 def test_json_roundtrip():
     seq = PhaseShiftSequence((1280, 800), steps=5, row_periods=(1024, 128, 16), gamma=2.0)
     assert PhaseShiftSequence.from_json(seq.to_json()) == seq
+
+
+@pytest.mark.parametrize("gamma, bits", [(1.8, 8), (2.2, 12), (2.6, 8)])
+def test_gamma_is_measured_from_grey_frames(gamma, bits):
+    """The simulator's projector gamma is recovered from captures of uniform grey frames."""
+    from rig.camera_model import default_rig
+    from rig.patterns import fit_gamma, gamma_patterns
+    from sim.samples import sample_object
+    from sim.structured_light_sim import SimOptics, StructuredLightSim
+
+    rig = default_rig().scaled(0.2)
+    V, F = sample_object("dome")
+    sim = StructuredLightSim(V, F, rig, SimOptics(projector_gamma=gamma, bits=bits))
+    frames = sim.render_sequence(gamma_patterns(rig.projector.size), 0.0, rng=np.random.default_rng(0))
+    assert abs(fit_gamma(frames, full_scale=(1 << bits) - 1) - gamma) < 0.02
+    with pytest.raises(InputError, match="well-lit"):
+        fit_gamma(np.zeros_like(frames))
+    with pytest.raises(InputError, match="0 and 255"):
+        gamma_patterns((10, 10), levels=(10, 255, 40, 60))

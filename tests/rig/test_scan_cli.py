@@ -121,7 +121,9 @@ def test_scan_job_with_handed_in_devices_and_calibration(tmp_path):
         scan_job(tmp_path / "a", views=2, sim=False, devices=(camera, projector, turntable))
     summary = scan_job(tmp_path / "b", views=2, calibration=rig, sim=False,
                        devices={"camera": camera, "projector": projector, "turntable": turntable}, save_maps=False)
-    assert summary["views"][1]["points"] > 3000 and turntable.moves == 2 and projector.shown == 24
+    # the gamma is measured first (9 grey frames at angle 0), then 2 views of 12 images
+    assert summary["views"][1]["points"] > 3000 and turntable.moves == 3 and projector.shown == 9 + 24
+    assert summary["gamma_measured"] and abs(summary["gamma"] - world.optics.projector_gamma) < 0.02
     P, _, _ = _read_cloud(tmp_path / "b" / "views" / "01" / "cloud.ply")
     assert np.sqrt(np.mean(_distance_to_mesh(V, F, P) ** 2)) < 0.06
     with pytest.raises(DeviceError, match="turntable"):
@@ -152,3 +154,15 @@ def _odd_rig():
     from rig.camera_model import PinholeModel, RigGeometry
     odd = PinholeModel(r.projector.K, r.projector.dist, (1024, 768))
     return RigGeometry(r.camera, odd, r.R_proj_from_cam, r.t_proj_from_cam)
+
+
+def test_twelve_bit_camera_saturation_is_seen(tmp_path):
+    from sim.structured_light_sim import SimOptics
+
+    fine = scan_job(tmp_path / "a", "sample:dome", views=1, camera_scale=0.15, optics=SimOptics(bits=12),
+                    rng=np.random.default_rng(1), save_maps=False)
+    assert fine["views"][0]["saturated_pixels"] == 0 and fine["views"][0]["points"] > 1000
+    hot = scan_job(tmp_path / "b", "sample:dome", views=1, camera_scale=0.15, gamma=2.2,
+                   optics=SimOptics(bits=12, signal_electrons=30000.0), rng=np.random.default_rng(1), save_maps=False)
+    assert hot["views"][0]["saturated_pixels"] > 100  # 4095 is the 12-bit camera's ceiling, not 65535
+    assert hot["views"][0]["points"] < fine["views"][0]["points"]
