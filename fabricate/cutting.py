@@ -416,9 +416,8 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
                 fraction = sheet["acknowledged"] / max(sheet["lines"], 1)
                 remaining = (estimate * (1.0 - fraction)) if estimate else (
                     elapsed * (1.0 - fraction) / fraction if fraction > 0 else None)
-                report(f"sheet {n_sheet + 1}/{len(jobs)}: line {sheet['acknowledged']}/{sheet['lines']} "
-                       f"acknowledged, {_clock(elapsed)} elapsed"
-                       + (f", ~{_clock(remaining)} remaining" if remaining is not None else ""))
+                report(f"sheet {n_sheet + 1}/{len(jobs)}: {sheet['acknowledged']}/{sheet['lines']} lines, "
+                       f"{_clock(elapsed)} elapsed" + (f", ~{_clock(remaining)} left" if remaining is not None else ""))
 
             if station is not None:
                 station.extraction(True)

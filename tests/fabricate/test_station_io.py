@@ -311,3 +311,30 @@ def test_first_ctrl_c_pauses_second_aborts(tmp_path, controller):
     last_reset = max(t for t, e in controller.events if e == "reset")
     assert first_hold_done < last_reset  # paused first; the abort reset only a stopped machine
     assert controller.snapshot()["state"] == "Idle"
+
+
+# ---------------------------------------------------------------- the console command
+def test_rig_cut_sim_streams_a_sheets_folder_and_logs(tmp_path, capsys):
+    from rig.cli import main
+
+    sheets = tmp_path / "sheets"
+    sheets.mkdir()
+    for n in (1, 2):
+        write_job(sheets / f"sheet_0{n}.gcode", 30)
+    assert main(["cut", str(sheets), "--sim", "--json"]) == 0
+    import json
+    summary = json.loads(capsys.readouterr().out)
+    assert [s["acknowledged"] for s in summary["sheets"]] == [34, 34]
+    log = json.loads((sheets / "cut_log.json").read_text())
+    assert log["acknowledged"] == 36 and log["sent"] == 36  # the last file line (M5)
+
+
+def test_rig_cut_without_io_warns_that_no_interlock_is_watched(tmp_path, controller, capsys, monkeypatch):
+    from rig.cli import main
+
+    monkeypatch.chdir(tmp_path)  # no ./station.toml here
+    monkeypatch.delenv("LEAFWEAVE_CONFIG", raising=False)
+    write_job(tmp_path / "a.gcode", 5)
+    assert main(["cut", str(tmp_path / "a.gcode"), "--port", controller.url]) == 0
+    assert "no interlock is watched" in capsys.readouterr().err
+    assert main(["cut", str(tmp_path / "missing.gcode"), "--port", controller.url]) == 3

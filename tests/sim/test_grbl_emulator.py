@@ -1,0 +1,216 @@
+"""The GRBL emulator speaks GRBL 1.1's protocol: checked byte by byte over a raw pyserial link.
+
+Expected values come from GRBL's documentation (Interfacing with Grbl, the real-time command and
+message references) and from closed-form trapezoid kinematics, not from the emulator's own code.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+import pytest
+import serial
+
+from sim.grbl_emulator import GrblEmulator
+
+
+@pytest.fixture
+def link(request):
+    params = getattr(request, "param", {})
+    emu = GrblEmulator(**{"time_scale": 1.0, "settings": {32: 1, 10: 3}, **params})
+    url = emu.start_socket()
+    ser = serial.serial_for_url(url, baudrate=115200, timeout=0.5)
+    try:
+        assert read_until(ser, lambda l: l.startswith("Grbl 1.1"))
+        yield emu, ser
+    finally:
+        ser.close()
+        emu.close()
+
+
+def read_lines(ser, seconds):
+    out = []
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        line = ser.readline().decode().strip()
+        if line:
+            out.append(line)
+    return out
+
+
+def read_until(ser, predicate, timeout=2.0):
+    deadline = time.monotonic() + timeout
+    seen = []
+    while time.monotonic() < deadline:
+        line = ser.readline().decode().strip()
+        if line:
+            seen.append(line)
+            if predicate(line):
+                return seen
+    return None
+
+
+def status(ser):
+    ser.write(b"?")
+    return read_until(ser, lambda l: l.startswith("<"))[-1]
+
+
+def test_rx_buffer_holds_128_bytes_and_counts_the_rest_as_overflow(link):
+    emu, ser = link
+    ser.write(b"G" * 200)
+    time.sleep(0.2)
+    snap = emu.snapshot()
+    assert snap["rx_used"] == 128 and snap["rx_overflows"] == 72
+    assert "Bf:15,0" in status(ser)
+
+
+def test_ok_is_withheld_while_the_15_block_planner_is_full_then_reset_in_motion_alarms(link):
+    emu, ser = link
+    ser.write(b"G91F60\n" + b"G1X1\n" * 17)  # 92 bytes; each move takes about 1 s
+    time.sleep(0.3)
+    oks = [l for l in read_lines(ser, 0.2) if l == "ok"]
+    # 1 for G91F60, 15 for the queued blocks; the 16th line waits in the parser, the 17th in the RX buffer
+    assert len(oks) == 16
+    report = status(ser)
+    assert report.startswith("<Run|") and "Bf:0,123" in report
+    ser.write(b"\x18")
+    lines = read_until(ser, lambda l: l.startswith("Grbl"))
+    assert "ALARM:3" in lines  # a reset in motion loses position: GRBL says so
+    assert read_until(ser, lambda l: l.startswith("[MSG:"))[-1] == "[MSG:'$H'|'$X' to unlock]"
+    ser.write(b"G91\n")
+    assert read_until(ser, lambda l: l.startswith(("ok", "error")))[-1] == "error:9"
+    ser.write(b"$X\n")
+    assert read_until(ser, lambda l: l == "ok")[-2] == "[MSG:Caution: Unlocked]"
+    assert status(ser).startswith("<Idle|")
+
+
+@pytest.mark.parametrize("link", [{"time_scale": 4.0, "settings": {32: 1, 120: 10.0, 121: 10.0}}], indirect=True)
+def test_resume_is_ignored_until_the_hold_is_complete(link):
+    emu, ser = link
+    ser.write(b"G91G1X50F600\n")  # 10 mm/s; at 10 mm/s^2 a hold takes 1 s of machine time
+    time.sleep(0.5)
+    ser.write(b"!")
+    time.sleep(0.02)
+    ser.write(b"~")  # too early: Hold:1
+    assert status(ser).startswith("<Hold:1|")
+    time.sleep(0.35)  # 1 s machine time at x4
+    held = status(ser)
+    assert held.startswith("<Hold:0|")
+    time.sleep(0.1)
+    mpos = lambda report: report.split("|")[1]
+    assert mpos(status(ser)) == mpos(held)  # stopped: nothing moves
+    ser.write(b"~")
+    assert status(ser).startswith("<Run|")
+    ser.write(b"!")
+    time.sleep(0.4)
+    ser.write(b"\x18")  # a reset once the hold is complete raises no alarm
+    lines = read_until(ser, lambda l: l.startswith("Grbl"))
+    assert "ALARM:3" not in lines and status(ser).startswith("<Idle|")
+
+
+@pytest.mark.parametrize("link", [{"time_scale": 10.0, "settings": {32: 1, 120: 100.0, 121: 100.0}}], indirect=True)
+def test_a_single_move_takes_its_trapezoid_time(link):
+    emu, ser = link
+    ser.write(b"G91G1X10F600\n")
+    assert read_until(ser, lambda l: l == "ok") and emu.wait_idle(5)
+    (move,) = emu.executed_lines("motion")
+    # 10 mm/s, 100 mm/s^2: 0.1 s up, 0.1 s down (0.5 mm each), 9 mm at 10 mm/s: 1.1 s machine time
+    assert (move.t_end - move.t_start) * 10.0 == pytest.approx(1.1, abs=1e-6)
+
+
+@pytest.mark.parametrize("link", [{"time_scale": 10.0, "settings": {32: 1, 120: 100.0, 121: 100.0}}], indirect=True)
+def test_a_corner_slows_to_the_junction_deviation_speed(link):
+    emu, ser = link
+    ser.write(b"G91G1X10F6000\nG1Y10\n")
+    assert len([l for l in read_lines(ser, 0.1) if l == "ok"]) == 2 and emu.wait_idle(5)
+    first, second = emu.executed_lines("motion")
+    a, delta, length = 100.0, 0.01, 10.0
+    sin_half = math.sqrt(0.5)  # a right angle
+    v_corner = math.sqrt(a * delta * sin_half / (1.0 - sin_half))
+    v_peak = math.sqrt((2 * a * length + v_corner ** 2) / 2)  # 100 mm/s is never reached in 10 mm
+    t_block = v_peak / a + (v_peak - v_corner) / a
+    assert (first.t_end - first.t_start) * 10.0 == pytest.approx(t_block, rel=1e-6)
+    assert (second.t_end - first.t_start) * 10.0 == pytest.approx(2 * t_block, rel=1e-6)
+
+
+def test_check_mode_parses_without_moving_and_resets_when_left(link):
+    emu, ser = link
+    ser.write(b"$C\n")
+    assert read_until(ser, lambda l: l == "ok")[-2] == "[MSG:Enabled]"
+    ser.write(b"G1X5\n")
+    assert read_until(ser, lambda l: l.startswith("error"))[-1] == "error:22"
+    ser.write(b"G1X5F100\n")
+    assert read_until(ser, lambda l: l == "ok")
+    assert status(ser).startswith("<Check|")
+    ser.write(b"$C\n")
+    lines = read_until(ser, lambda l: l.startswith("Grbl"))
+    assert lines[:2] == ["[MSG:Disabled]", "ok"]
+    assert emu.executed_lines("motion") == []
+
+
+def test_errors_for_bad_lines(link):
+    emu, ser = link
+    for line, code in [(b"G5X1", 20), (b"X", 2), (b"1X2", 1), (b"G0X1X2", 25), (b"G1X" + b"1" * 80, 11),
+                       (b"$99=1", 3), (b"G0G1X1", 21)]:
+        ser.write(line + b"\n")
+        assert read_until(ser, lambda l: l.startswith(("ok", "error")))[-1] == f"error:{code}", line
+    ser.write(b"\n(only a comment)\n")
+    assert [l for l in read_lines(ser, 0.2) if l == "ok"] == ["ok", "ok"]
+
+
+def test_hard_limit_alarm_ignores_the_stream_until_reset(link):
+    emu, ser = link
+    emu.trigger_alarm(1)
+    assert read_until(ser, lambda l: l == "[MSG:Reset to continue]")[0] == "ALARM:1"
+    ser.write(b"G91\n")
+    assert read_lines(ser, 0.2) == []  # nothing answered
+    ser.write(b"\x18")
+    assert read_until(ser, lambda l: l == "[MSG:'$H'|'$X' to unlock]")
+    assert status(ser).startswith("<Alarm|")
+
+
+def test_eeprom_write_loses_bytes_that_arrive_during_it(link):
+    emu, ser = link
+    ser.write(b"$110=5000\n")
+    deadline = time.monotonic() + 1.0
+    while emu.settings[110] != 5000 and time.monotonic() < deadline:
+        time.sleep(0.0005)
+    ser.write(b"G91\n")  # arrives while the EEPROM write keeps the serial interrupt off (~15 ms)
+    lines = read_lines(ser, 0.2)
+    assert lines == ["ok"]  # the $110 ok only: G91 never arrived
+    assert emu.snapshot()["eeprom_dropped"] == 4
+    assert emu.settings[110] == 5000
+
+
+@pytest.mark.parametrize("link", [{"latency_s": 0.02}], indirect=True)
+def test_serial_latency_applies_both_ways(link):
+    emu, ser = link
+    t0 = time.monotonic()
+    status(ser)
+    assert time.monotonic() - t0 >= 0.04
+
+
+@pytest.mark.parametrize("link", [{"time_scale": 5.0}], indirect=True)
+def test_starvation_is_counted_when_the_sender_is_slow(link):
+    emu, ser = link
+    ser.write(b"G91F3000\n")
+    for _ in range(4):
+        ser.write(b"G1X1\n")  # 1 mm at 50 mm/s: done long before the next line comes
+        time.sleep(0.05)
+    assert emu.wait_idle(2)
+    assert emu.snapshot()["starvations"] == 3
+
+
+def test_opening_the_pty_resets_and_greets_every_time():
+    emu = GrblEmulator(settings={32: 1})
+    path = emu.start_pty()
+    try:
+        for _ in range(2):
+            with serial.serial_for_url(path, baudrate=115200, timeout=0.5) as ser:
+                assert read_until(ser, lambda l: l.startswith("Grbl 1.1h"))
+                ser.write(b"$I\n")
+                assert "[OPT:V,15,128]" in read_until(ser, lambda l: l == "ok")
+            time.sleep(0.05)  # a USB port, too, takes a moment between close and open
+        assert emu.snapshot()["resets"] == 2  # each open rebooted it
+    finally:
+        emu.close()
