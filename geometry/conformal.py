@@ -42,7 +42,7 @@ from .holomorphic import (choose_form, conjugate_matrix, conjugation_residual, f
                           form_zeros, uniformity)
 from .laplacian import cross
 from .sparse_solve import backend
-from .topology import boundary_loops, check_mesh, mesh_topology, orient_faces, remove_unreferenced
+from .topology import boundary_loops, prepare_mesh, remove_unreferenced
 
 __all__ = ["conformal_map", "classify", "auto_corners", "auto_punctures"]
 
@@ -101,12 +101,10 @@ def conformal_map(V, F, corners=None, punctures=None) -> ConformalMap:
     clock = _Clock()
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
-    check_mesh(V, F)
+    F, topo = prepare_mesh(V, F)
     V, F, input_vertex = remove_unreferenced(V, F)
     new_index = np.full(int(input_vertex.max()) + 1, -1, np.int64)
     new_index[input_vertex] = np.arange(len(input_vertex))
-    F, _ = orient_faces(F, V)
-    topo = mesh_topology(V, F)
     case = classify(topo)
     clock.lap("check")
 

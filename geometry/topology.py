@@ -15,7 +15,7 @@ from .laplacian import cross as _cross
 
 __all__ = [
     "edges", "edge_topology", "boundary_loops", "connected_components", "mesh_topology",
-    "check_mesh", "orient_faces", "keep_largest_component", "remove_unreferenced",
+    "check_mesh", "prepare_mesh", "orient_faces", "keep_largest_component", "remove_unreferenced",
 ]
 
 
@@ -85,7 +85,7 @@ def edges(F):
     return edge_topology(F)[0]
 
 
-def boundary_loops(F):
+def boundary_loops(F, *, edge_topo=None):
     """Boundary loops of a manifold mesh, each an ordered vertex array.
 
     A loop follows the boundary half-edges in the direction of the faces' orientation, so with
@@ -99,11 +99,13 @@ def boundary_loops(F):
     Returns
     -------
     loops : list of (k,) int64
+
+    ``edge_topo`` optionally passes :func:`edge_topology`'s result for ``F`` (saves its work).
     """
     H = _halfedges(F)
     n = int(H.max()) + 1 if len(H) else 0
     # A half-edge is on the boundary when its edge has one face only.
-    _, FE, counts = edge_topology(F)
+    _, FE, counts = edge_topology(F) if edge_topo is None else edge_topo
     bnd = H[counts[FE.reshape(-1)] == 1]
     if len(bnd) == 0:
         return []
@@ -156,7 +158,7 @@ def connected_components(F):
     return len(uniq), rank[inv].astype(np.int64)
 
 
-def mesh_topology(V, F):
+def mesh_topology(V, F, *, edge_topo=None, components=None):
     """Topology of a mesh: counts, components, boundary loops, Euler characteristic and genus.
 
     Vertices that no face uses are not counted (they are not part of the surface).
@@ -173,14 +175,18 @@ def mesh_topology(V, F):
     topology : dict
         ``vertices, faces, edges, components, boundaries, euler, genus`` (ints). ``genus`` is the
         sum over components of ``(2 - b_i - chi_i) / 2``.
+
+    ``edge_topo`` and ``components`` optionally pass :func:`edge_topology` and
+    :func:`connected_components` results for ``F``.
     """
     F = np.asarray(F, dtype=np.int64)
-    E, _, _ = edge_topology(F)
+    et = edge_topology(F) if edge_topo is None else edge_topo
+    E = et[0]
     used = _used_vertices(F)
     nv, ne, nf = len(used), len(E), len(F)
     euler = nv - ne + nf
-    count, labels = connected_components(F)
-    loops = boundary_loops(F)
+    count, labels = connected_components(F) if components is None else components
+    loops = boundary_loops(F, edge_topo=et)
     # Per-component Euler characteristic and boundary count give each component's genus.
     vlab = np.full(int(F.max()) + 1, -1, dtype=np.int64)
     vlab[F.reshape(-1)] = np.repeat(labels, 3)
@@ -193,7 +199,7 @@ def mesh_topology(V, F):
             "boundaries": len(loops), "euler": int(euler), "genus": genus}
 
 
-def orient_faces(F, V=None):
+def orient_faces(F, V=None, *, edge_topo=None, components=None):
     """Orient the faces of each component consistently (outward for closed components if ``V``).
 
     Parameters
@@ -210,10 +216,18 @@ def orient_faces(F, V=None):
         A new array, faces flipped where needed.
     orientable : bool
         False if some component is not orientable (then ``F`` is returned unchanged).
+
+    ``edge_topo`` and ``components`` optionally pass :func:`edge_topology` and
+    :func:`connected_components` results for ``F``.
     """
+    out, ok, _ = _orient(F, V, edge_topo, components)
+    return out, ok
+
+
+def _orient(F, V, edge_topo, components):
     F = np.asarray(F, dtype=np.int64)
     m = len(F)
-    E, FE, counts = edge_topology(F)
+    E, FE, counts = edge_topology(F) if edge_topo is None else edge_topo
     H = _halfedges(F)
     face_of = np.repeat(np.arange(m), 3)
     inner = counts[FE.reshape(-1)] == 2
@@ -228,14 +242,17 @@ def orient_faces(F, V=None):
     A = sp.coo_matrix((np.ones(len(r)), (r, c)), shape=(2 * m, 2 * m))
     _, lab = _cc(A, directed=False)
     if np.any(lab[:m] == lab[m:]):
-        return F.copy(), False
+        return F.copy(), False, np.zeros(m, bool)
     flip = lab[:m] > lab[m:]
     out = F.copy()
     out[flip] = out[flip][:, ::-1]
     if V is not None:
         V = np.asarray(V, dtype=np.float64)
-        count, labels = connected_components(out)
-        loops = boundary_loops(out)
+        count, labels = connected_components(out) if components is None else components
+        # Reversing a face (a, b, c) -> (c, b, a) permutes its sides: 0 <- 1, 1 <- 0, 2 <- 2.
+        FE2 = FE.copy()
+        FE2[flip] = FE[flip][:, [1, 0, 2]]
+        loops = boundary_loops(out, edge_topo=(E, FE2, counts))
         vlab = np.full(int(out.max()) + 1, -1, dtype=np.int64)
         vlab[out.reshape(-1)] = np.repeat(labels, 3)
         open_comp = {int(vlab[loop[0]]) for loop in loops}
@@ -245,7 +262,8 @@ def orient_faces(F, V=None):
         turn = np.array([(c not in open_comp) and cvol[c] < 0 for c in range(count)])
         tf = turn[labels]
         out[tf] = out[tf][:, ::-1]
-    return out, True
+        flip = flip ^ tf
+    return out, True, flip
 
 
 def remove_unreferenced(V, F):
@@ -302,6 +320,30 @@ def check_mesh(V, F, *, path=None, allow_components=False):
     allow_components : bool
         Accept several components.
     """
+    _check(V, F, path, allow_components)
+
+
+def prepare_mesh(V, F, *, path=None):
+    """:func:`check_mesh`, orient the faces (outward where closed) and compute the topology,
+    sharing one edge analysis.
+
+    Returns
+    -------
+    F : (m, 3) int64
+        Consistently oriented faces.
+    topology : dict
+        As :func:`mesh_topology`.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    (E, FE, counts), comps = _check(V, F, path, False)
+    F2, _, flip = _orient(np.asarray(F, dtype=np.int64), V, (E, FE, counts), comps)
+    FE2 = FE.copy()
+    FE2[flip] = FE[flip][:, [1, 0, 2]]
+    return F2, mesh_topology(V, F2, edge_topo=(E, FE2, counts), components=comps)
+
+
+def _check(V, F, path, allow_components):
+    """:func:`check_mesh`, returning the edge topology and components it computed."""
     V = np.asarray(V)
     F = np.asarray(F)
     if V.ndim != 2 or V.shape[1] != 3 or F.ndim != 2 or F.shape[1] != 3:
@@ -357,15 +399,17 @@ def check_mesh(V, F, *, path=None, allow_components=False):
         raise InputError(f"{len(bad)} non-manifold vertices (several sheets of faces meet at one "
                          f"point), vertices {_few(bad)}", path=path,
                          hint="split or remove them (pymeshlab meshing_repair_non_manifold_vertices)")
-    _, orientable = orient_faces(F)
+    _, orientable, _ = _orient(F, None, (E, FE, counts), None)
     if not orientable:
         raise InputError("the surface is not orientable (like a Moebius strip): it has no "
                          "consistent outside", path=path,
                          hint="a woven surface needs two sides; check the mesh for a twisted band")
+    comps = connected_components(F)
     if not allow_components:
-        count, labels = connected_components(F)
+        count, labels = comps
         if count > 1:
             sizes = np.bincount(labels)
             raise InputError(f"the mesh has {count} separate components (the largest has "
                              f"{sizes[0]} faces, the others {int(sizes[1:].sum())})", path=path,
                              hint="use --keep-largest to keep only the largest component")
+    return (E, FE, counts), comps

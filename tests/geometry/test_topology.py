@@ -125,3 +125,20 @@ def test_real_meshes_topology():
         t = mesh_topology(V, F)
         assert (t["vertices"], t["faces"], t["euler"], t["boundaries"], t["genus"]) == (
             entry["vertices"], entry["faces"], entry["euler"], entry["boundaries"], entry["genus"]), name
+
+
+def test_prepare_mesh_matches_the_separate_steps():
+    V, F = meshes.torus(n_vertices=800)
+    rng = np.random.default_rng(5)
+    bad = F.copy()
+    flip = rng.random(len(F)) < 0.4
+    bad[flip] = bad[flip][:, ::-1]
+    from geometry.topology import prepare_mesh
+    F2, topo = prepare_mesh(V, bad)
+    F3, ok = orient_faces(bad, V)
+    assert ok
+    np.testing.assert_array_equal(F2, F3)
+    assert topo == mesh_topology(V, F3)
+    Vh, Fh, _ = meshes.flat_rectangle(n_vertices=300)
+    Fh2, topo = prepare_mesh(Vh, Fh[:, ::-1])
+    assert topo == mesh_topology(Vh, Fh) and len(boundary_loops(Fh2)) == 1
