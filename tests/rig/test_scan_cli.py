@@ -166,3 +166,14 @@ def test_twelve_bit_camera_saturation_is_seen(tmp_path):
                    optics=SimOptics(bits=12, signal_electrons=30000.0), rng=np.random.default_rng(1), save_maps=False)
     assert hot["views"][0]["saturated_pixels"] > 100  # 4095 is the 12-bit camera's ceiling, not 65535
     assert hot["views"][0]["points"] < fine["views"][0]["points"]
+
+
+def test_scan_with_rows_checks_every_point(tmp_path):
+    summary = scan_job(tmp_path / "job", "sample:vase", views=1, camera_scale=0.2, rows=True,
+                       rng=np.random.default_rng(2))
+    view = summary["views"][0]
+    assert summary["images_per_view"] == 24 and view["points"] > 2000
+    assert view["rejected"]["row_disagrees"] <= 0.001 * view["points"]
+    maps = np.load(tmp_path / "job" / "views" / "00" / "maps.npz")
+    assert "row" in maps and np.isfinite(maps["row"][maps["valid"]]).all()
+    assert summary["truth_rms_mm"] < 0.06

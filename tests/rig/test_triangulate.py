@@ -33,7 +33,13 @@ def test_rays_invert_projection_at_pixel_centres():
     d = model.rays(px)
     assert np.allclose(np.linalg.norm(d, axis=1), 1.0)
     # pixel_rays: row i, column j is the ray of (u, v) = (j, i)
-    assert np.allclose(model.pixel_rays[7, 11], model.rays(np.array([[11.0, 7.0]]))[0])
+    small = model.scaled(0.1)
+    assert small.pixel_rays.shape == (102, 128, 3)
+    assert np.allclose(small.pixel_rays[7, 11], small.rays(np.array([[11.0, 7.0]]))[0])
+    # scaling keeps pixel centres at integers: a point seen at (u, v) lands at ((u+0.5) f - 0.5, ...)
+    P = np.array([[10.0, -20.0, 400.0]])
+    u, v = model.project(P)[0]
+    assert np.allclose(small.project(P)[0], [(u + 0.5) * 0.1 - 0.5, (v + 0.5) * 0.1 - 0.5])
 
 
 def test_rig_json_roundtrip_and_bad_input():

@@ -108,10 +108,16 @@ def _theoretical_phase_noise(sim, seq, angle, valid):
     return np.sqrt(np.mean((2 / N) * sigma2[valid] / B[valid] ** 2))
 
 
-def test_scan_accuracy_against_ground_truth(ring_sim):
+@pytest.mark.parametrize("scale", [SMALL, pytest.param(1.0, marks=pytest.mark.slow)])
+def test_scan_accuracy_against_ground_truth(ring_sim, scale):
     """Matte object, default rig and noise: RMS point error <= 0.05 mm, unwrap failures <= 1e-5 of
-    valid pixels, estimated phase noise within 20% of sqrt(2/N) sigma / B (and so is the real one)."""
-    sim = ring_sim
+    valid pixels, estimated phase noise within 20% of sqrt(2/N) sigma / B (and so is the real one).
+    The full 1280 x 1024 camera is the default rig itself; the half-size one is the quick check."""
+    if scale == SMALL:
+        sim = ring_sim
+    else:
+        V, F = sample_object("ring")
+        sim = StructuredLightSim(V, F, default_rig(), SimOptics())
     seq = PhaseShiftSequence(sim.rig.projector.size, gamma=sim.optics.projector_gamma)
     rng = np.random.default_rng(7)
     angle = 1.1
