@@ -51,6 +51,7 @@ def job_summary(job: Job, results=None, pictures=None) -> dict:
         "stages": stages,
         "seconds_this_run": total,
         "cut": job.gcode_progress(),
+        "cut_resumed": ((job.stage("cut") or {}).get("summary") or {}).get("resumed", []),
         "pictures": [dict(p) for p in (pictures or [])],
     }
 
@@ -79,6 +80,8 @@ def print_summary(summary: dict, file=None) -> None:
             cut.add_row(f["file"], str(f["lines"]), str(f["last_sent"]), str(f["last_acked"]),
                         "yes" if f["done"] else "no")
         console.print(cut)
+    for r in summary.get("cut_resumed") or []:
+        console.print(f"{r['file']} resumed from line {r['line']}: {r['why']}")
     if summary["pictures"]:
         pics = Table(title="pictures", title_justify="left")
         pics.add_column("what")

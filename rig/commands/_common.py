@@ -41,7 +41,8 @@ def open_job_arg(args, spec: str):
 
 
 def reporter(args) -> ProgressReporter:
-    return ProgressReporter(None, quiet=bool(getattr(args, "json", False)))
+    """Bars only on a terminal and never with --json; stage messages always go to stderr."""
+    return ProgressReporter(False if getattr(args, "json", False) else None)
 
 
 def print_json(obj) -> None:

@@ -29,6 +29,9 @@ def add_job_options(parser) -> None:
     g.add_argument("--seed", type=int, help="random seed of the simulators")
     g.add_argument("--camera-scale", type=float, metavar="F",
                    help="with --sim: shrink the simulated camera image by F (e.g. 0.5; default 1)")
+    g.add_argument("--sim-time-scale", type=float, metavar="F",
+                   help="with --sim and no --port: the emulated laser runs F times faster than real time "
+                        "(default 50)")
     g.add_argument("--no-calibrate", action="store_true",
                    help="with --sim: scan with the simulator's true geometry instead of calibrating first")
 
@@ -40,7 +43,7 @@ def job_overrides(args) -> dict:
         "sheet_preset": args.sheet,
         "material_preset": args.material, "paper": args.paper, "cut": False if args.no_cut else None,
         "port": args.port, "check": True if args.check else None, "seed": args.seed,
-        "camera_scale": args.camera_scale, "sim_calibration": "truth" if args.no_calibrate else None,
+        "camera_scale": args.camera_scale, "sim_time_scale": args.sim_time_scale, "sim_calibration": "truth" if args.no_calibrate else None,
     }
 
 

@@ -1,0 +1,171 @@
+"""SIGKILL the station during scanning, during foliation and during cutting; `rig resume` finishes.
+
+One job goes through all three crashes (so the pipeline runs once): ``rig run`` is killed while
+scanning, ``rig resume`` is killed while foliating, the next ``rig resume`` is killed mid-cut, and
+the last one finishes. After each crash no completed stage is redone (its record, start time and
+checksums are unchanged). The GRBL emulator runs here, in the test process, so it outlives the
+killed station exactly as a controller outlives its host: its execution log is the truth. It must
+show every G-code line executed, in order, none skipped; only the line in flight at the kill may
+run twice; the lines between are the resume preamble, which never burns.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from fabricate.cutting import read_gcode
+from geometry.errors import InputError
+from rig.jobstore import JobStore
+from sim.grbl_emulator import GrblEmulator
+
+pytestmark = pytest.mark.slow
+
+ROOT = Path(__file__).resolve().parents[2]
+JOB = "crash"
+
+
+def rig(*args, out, err=subprocess.STDOUT):
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    return subprocess.Popen([sys.executable, "-m", "rig.cli", *args], cwd=ROOT, env=env,
+                            stdout=out, stderr=err, start_new_session=True)
+
+
+def wait_for(store, proc, predicate, what, log, timeout=240.0):
+    """Poll the job record until ``predicate(job)``; fail if the process ends first."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            job = store.job(JOB)
+            if predicate(job):
+                return job
+        except InputError:
+            pass  # not created yet
+        if proc.poll() is not None:
+            pytest.fail(f"rig ended (exit {proc.returncode}) before {what}:\n{Path(log).read_text()[-3000:]}")
+        time.sleep(0.02)
+    proc.kill()
+    pytest.fail(f"timed out waiting for {what}")
+
+
+def kill(proc):
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait(timeout=30)
+
+
+def records(job, stages):
+    return {s: (job.stage(s)["status"], job.stage(s)["started"], job.stage(s)["finished"], job.artifacts(s))
+            for s in stages}
+
+
+def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
+    from geometry.mesh_io import write_ply
+    from sim.samples import sample_object
+
+    obj = tmp_path / "ring.ply"
+    write_ply(obj, *sample_object("ring"))
+    jobs = tmp_path / "jobs"
+    emulator = GrblEmulator(time_scale=40.0, settings={30: 1000, 32: 1, 130: 600.0, 131: 400.0})
+    url = emulator.start_socket()
+    store = None
+    try:
+        # 1. killed while scanning: one view written into the staging folder, the scan unfinished
+        log1 = tmp_path / "run.log"
+        with open(log1, "w") as out:
+            p = rig("run", "--object", str(obj), "--sim", "--jobs", str(jobs), "--name", JOB, "--port", url,
+                    "--views", "3", "--camera-scale", "0.4", "--no-calibrate", "--target-vertices", "2000",
+                    "--closed", "--strips", "6", "--strips-v", "6", out=out)
+            while not (jobs / "jobs.sqlite").exists():
+                assert p.poll() is None, log1.read_text()
+                time.sleep(0.02)
+            store = JobStore(jobs)
+            wait_for(store, p, lambda j: j.state.value == "scanning"
+                     and (j.dir / ".stage-scan" / "views" / "00" / "cloud.ply").exists(), "scanning", log1)
+            kill(p)
+        job = store.job(JOB)
+        assert job.state.value == "scanning" and job.stage("scan")["status"] == "running"
+        assert job.artifacts("scan") == {} and not (job.dir / "views").exists()
+
+        # 2. resume, killed while foliating
+        log2 = tmp_path / "resume1.log"
+        with open(log2, "w") as out:
+            p = rig("resume", JOB, "--jobs", str(jobs), out=out)
+            wait_for(store, p, lambda j: j.state.value == "foliating", "foliating", log2)
+            kill(p)
+        job = store.job(JOB)
+        before = records(job, ["scan", "mesh"])
+        assert all(r[0] == "done" for r in before.values())
+        assert job.stage("foliate")["status"] == "running" and not (job.dir / "foliate").exists()
+
+        # 3. resume, killed mid-cut (about a third of the first sheet acknowledged)
+        log3 = tmp_path / "resume2.log"
+        with open(log3, "w") as out:
+            p = rig("resume", JOB, "--jobs", str(jobs), out=out)
+            j = wait_for(store, p, lambda j: j.state.value == "cutting" and j.gcode_progress()
+                         and j.gcode_progress()[0]["last_acked"] > j.gcode_progress()[0]["lines"] // 3,
+                         "a third of the cut", log3)
+            kill(p)
+        text3 = log3.read_text()
+        assert "scan: complete already" in text3 and "mesh: complete already" in text3
+        job = store.job(JOB)
+        assert records(job, ["scan", "mesh"]) == before
+        before.update(records(job, ["foliate", "layout"]))
+        at_kill = job.gcode_progress()[0]
+        assert 0 < at_kill["last_acked"] <= at_kill["last_sent"] < at_kill["lines"]
+
+        # 4. the last resume finishes the job
+        log4, json4 = tmp_path / "resume3.log", tmp_path / "resume3.json"
+        with open(log4, "w") as err, open(json4, "w") as out:
+            p = rig("resume", JOB, "--jobs", str(jobs), "--json", out=out, err=err)
+            assert p.wait(timeout=300) == 0, log4.read_text()[-3000:]
+        text4 = log4.read_text()
+        job = store.job(JOB)
+        assert job.state.value == "done"
+        assert records(job, ["scan", "mesh", "foliate", "layout"]) == before  # nothing redone
+        for stage in ("scan", "mesh", "foliate", "layout"):
+            assert f"{stage}: complete already" in text4
+        history = [(h["from"], h["to"]) for h in job.history()]
+        assert ("cutting", "fault") in history and history[-1] == ("cutting", "done")
+        assert all(f["done"] for f in job.gcode_progress())
+
+        # The emulator's log: every line, in order, none skipped, only the in-flight one twice.
+        files = [job.dir / f["file"] for f in job.gcode_progress()]
+        program = [(f, n, t) for f in files for n, t in read_gcode(f)["lines"]]
+        texts = [t for _, _, t in program]
+        emulator.wait_idle(timeout=30)
+        executed = [e for e in emulator.executed_lines() if e.kind in ("motion", "modal", "dwell")]
+        ran = [e.text for e in executed]
+        a = 0
+        while a < min(len(ran), len(texts)) and ran[a] == texts[a]:
+            a += 1
+        assert 0 < a < len(texts), "the first run should have stopped part-way"
+        rest = ran[a:]
+        resumed = None
+        for r in (a - 1, a):  # the line in flight may run again; none may be skipped
+            tail = texts[r:]
+            if len(rest) >= len(tail) and rest[len(rest) - len(tail):] == tail:
+                resumed = r
+                preamble = executed[a:len(ran) - len(tail)]
+                break
+        assert resumed is not None, f"after line {a}, the log does not continue the program: {rest[:8]}"
+        assert len(preamble) <= 8
+        for e in preamble:  # the way back to the resume point never burns
+            assert not e.text.startswith(("G1", "G2", "G3")), e.text
+            if e.kind == "motion":
+                assert e.laser[0] == "M5" or e.rapid, (e.text, e.laser)
+        _, number, _ = program[resumed]
+        assert f"from line {number}" in text4, text4[-2000:]
+        assert emulator.rx_overflows == 0
+        summary = json.loads(json4.read_text())
+        assert summary["state"] == "done"
+        assert {s["stage"]: s["this_run"] for s in summary["stages"]}["cut"] == "ran"
+    finally:
+        emulator.close()
+        if store is not None:
+            store.close()
