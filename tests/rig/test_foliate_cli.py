@@ -156,3 +156,25 @@ def test_strip_options_call_the_strips_stage(tmp_path, capsys, monkeypatch):
     calls.clear()
     code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o2"), "--json"], capsys)
     assert code == 0 and calls == {} and "strips" not in json.loads(out)
+
+
+def test_indices_refer_to_the_input_file(tmp_path, capsys):
+    # Unused vertices in front shift every index; the report speaks the file's numbering.
+    V, F, corners = meshes.flat_rectangle(2.0, 1.0, n_vertices=600)
+    pad = np.full((5, 3), 7.0)
+    Vp = np.concatenate([pad, V])
+    write_ply(tmp_path / "r.ply", Vp, F + 5)
+    code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o"),
+                           "--corners", ",".join(str(c + 5) for c in corners), "--json"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["corners"] == (corners + 5).tolist()
+    assert report["modulus"] == pytest.approx(2.0, rel=1e-3)
+    Vg, Fg = meshes.double_plate()
+    write_ply(tmp_path / "g.ply", np.concatenate([pad, Vg]), Fg + 5)
+    code, out, err = _run(["foliate", str(tmp_path / "g.ply"), "--out", str(tmp_path / "g"), "--json"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    zv = np.array(report["zero_vertices"])
+    assert (zv >= 5).all()
+    np.testing.assert_allclose(np.concatenate([pad, Vg])[zv], report["zero_points"])
