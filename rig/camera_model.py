@@ -130,13 +130,19 @@ class PinholeModel:
         if not np.any(_as_dist12(self.dist)):
             return xy_d.copy()
         xy = xy_d.copy()
+        k = _as_dist12(self.dist)
+        analytic = not np.any(k[5:])
         h = 1e-6
         for _ in range(iterations):
-            f = self.distort_normalized(xy) - xy_d
-            fx = (self.distort_normalized(xy + [h, 0.0]) - xy_d - f) / h
-            fy = (self.distort_normalized(xy + [0.0, h]) - xy_d - f) / h
-            a, c = fx[:, 0], fx[:, 1]  # Jacobian columns: d/dx and d/dy
-            b, d = fy[:, 0], fy[:, 1]
+            if analytic:
+                f, (a, b, c, d) = self._distort5_jacobian(xy, k)
+                f = f - xy_d
+            else:
+                f = self.distort_normalized(xy) - xy_d
+                fx = (self.distort_normalized(xy + [h, 0.0]) - xy_d - f) / h
+                fy = (self.distort_normalized(xy + [0.0, h]) - xy_d - f) / h
+                a, c = fx[:, 0], fx[:, 1]  # Jacobian: a = dxd/dx, b = dxd/dy, c = dyd/dx, d = dyd/dy
+                b, d = fy[:, 0], fy[:, 1]
             det = a * d - b * c
             dx = (d * f[:, 0] - b * f[:, 1]) / det
             dy = (-c * f[:, 0] + a * f[:, 1]) / det
@@ -145,6 +151,22 @@ class PinholeModel:
             if np.max(np.abs(dx) + np.abs(dy), initial=0.0) < 1e-13:
                 break
         return xy
+
+    @staticmethod
+    def _distort5_jacobian(xy, k):
+        """Distortion of the 5-term model and its Jacobian ``(dxd/dx, dxd/dy, dyd/dx, dyd/dy)``."""
+        k1, k2, p1, p2, k3 = k[:5]
+        x, y = xy[:, 0], xy[:, 1]
+        xx, yy, xy_ = x * x, y * y, x * y
+        r2 = xx + yy
+        rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+        rad_r = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d rad / d r^2
+        xd = x * rad + 2 * p1 * xy_ + p2 * (r2 + 2 * xx)
+        yd = y * rad + p1 * (r2 + 2 * yy) + 2 * p2 * xy_
+        cross = 2 * xy_ * rad_r + 2 * p1 * x + 2 * p2 * y
+        dxx = rad + 2 * xx * rad_r + 2 * p1 * y + 6 * p2 * x
+        dyy = rad + 2 * yy * rad_r + 6 * p1 * y + 2 * p2 * x
+        return np.stack([xd, yd], axis=1), (dxx, cross, cross, dyy)
 
     # -- pixels <-> device frame ------------------------------------------------------------------
     def normalized_to_pixels(self, xy_d: np.ndarray) -> np.ndarray:
