@@ -89,11 +89,11 @@ class StripSet:
 
     @property
     def n_h(self) -> int:
-        return self.cells.shape[1]
+        return int(self.report["h"])
 
     @property
     def n_v(self) -> int:
-        return self.cells.shape[0]
+        return int(self.report["v"])
 
 
 def _extent(edges, w):
@@ -181,6 +181,9 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     timings = {}
     V = np.asarray(cmap.V, float)
     F = np.asarray(cmap.F, np.int64)
+    periods = np.asarray(cmap.periods, complex).ravel()
+    if np.sum(np.abs(periods) > 1e-12 * max(1.0, float(np.abs(cmap.uv).max()))) > 2:
+        return _build_genus_strips(cmap, strips, strips_v, width, say, t0)
     frame = sp.strip_frame(cmap)
     st = sp.st_coordinates(cmap, frame)
     bins = int(np.clip(np.sqrt(len(F)) / 2, 32, 512))
@@ -239,65 +242,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         raw.append(("v", j, grid_v.points[Cv[j][:, [1, 2, 3, 0]]], j * nh + parent_t, j * nh + np.arange(nh),
                     mid_t, off_t[:nh], pt))
     centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
-    pieces = []
-    side_errors, all_errors = [], []
-    surface = qc.MeshDistance(V, F)
-    # Fold diagonals of every quad of both families at once (one batch of distance queries).
-    sizes = [len(r[2]) for r in raw]
-    folds = np.split(qc.fold_diagonal(np.concatenate([r[2] for r in raw]), surface), np.cumsum(sizes)[:-1])
-    for (fam, idx, Q3, quad_cell, cells, mid, starts, closed), d02 in zip(raw, folds):
-        Q2 = fl.flatten_chain(Q3, d02)
-        e_side, e_all = fl.flatten_error(Q3, Q2)
-        side_errors.append(e_side)
-        all_errors.append(e_all)
-        rung = np.linalg.norm(Q2[:, 3] - Q2[:, 0], axis=1)
-        cuts = fl.split_overlapping(Q2, clearance=0.02 * float(np.median(rung)), allowed=starts[1:])
-        bounds = [0] + cuts + [len(Q3)]
-        base = f"{fam}{idx}"
-        n_pieces = len(bounds) - 1
-        names = [base] if n_pieces == 1 else [f"{base}{_letters(p)}" for p in range(n_pieces)]
-        for p in range(n_pieces):
-            a, b = bounds[p], bounds[p + 1]
-            shift = Q2[a:b].reshape(-1, 2).min(axis=0) if p > 0 else np.zeros(2)
-            q2 = Q2[a:b] - shift
-            joins = []
-            # A join is a rung where two ends meet: the seam of a closed loop (J0) or a cut made
-            # where the flattening would overlap (J1, J2, ...). Both ends carry the same label.
-            if p > 0 or closed:
-                joins.append(_join(f"{base}.J{p}" if p > 0 else f"{base}.J0", "start", q2[0, 0], q2[0, 3]))
-            if p + 1 < n_pieces or closed:
-                joins.append(_join(f"{base}.J{p + 1}" if p + 1 < n_pieces else f"{base}.J0", "end",
-                                   q2[-1, 1], q2[-1, 2]))
-            inside = (starts >= a) & (starts < b)
-            piece = Strip(names[p], fam, idx, cells[inside], Q3[a:b], q2, bool(closed), joins,
-                          quad_cell=quad_cell[a:b], diag02=d02[a:b])
-            piece._mid = mid[inside] - a
-            pieces.append(piece)
-    timings["flatten"] = time.perf_counter() - t1
-    say(0.6, "weaving: over and under")
-    t1 = time.perf_counter()
-    chains = [r[4] for r in raw]
-    colour, conflicts, odd = plain_weave(nv * nh, chains, [r[7] for r in raw])
-    owner = {"h": np.empty(nv * nh, object), "v": np.empty(nv * nh, object)}
-    for s in pieces:
-        owner[s.family][s.cells] = s.id
-    at3, at2 = _project_marks(centre_pts[np.concatenate([s.cells for s in pieces])],
-                              np.concatenate([s.quads3d[s._mid] for s in pieces]),
-                              np.concatenate([s.quads2d[s._mid] for s in pieces]),
-                              np.concatenate([s.diag02[s._mid] for s in pieces]))
-    start = 0
-    for s in pieces:
-        other = "v" if s.family == "h" else "h"
-        over = colour[s.cells] if s.family == "h" else ~colour[s.cells]
-        n = len(s.cells)
-        s.crossings = crossing_marks(s.cells, at3[start:start + n], at2[start:start + n], owner[other][s.cells], over)
-        start += n
-        del s._mid
-    timings["weave"] = time.perf_counter() - t1
-    say(0.8, "measuring the strips")
-    t1 = time.perf_counter()
-    report = _measure(V, F, pieces, side_errors, all_errors, surface)
-    timings["measure"] = time.perf_counter() - t1
+    pieces, colour, conflicts, odd, report = _assemble(V, F, raw, centre_pts, nv * nh, say, timings, t1)
     report["subdivision"] = {"h": [int(x) for x in m_h], "v": [int(x) for x in m_v],
                              "note": "quads per crossing cell along the h (v) strips, per cell column (row)"}
     report.update({
@@ -319,6 +264,81 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     say(1.0, "strips ready")
     return StripSet(frame, levels["v"], levels["h"], cr, C, pieces, colour.reshape(nv, nh), report, V, F, st,
                     centre_pts.reshape(nv, nh, 3))
+
+
+def _assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=None):
+    """Unfold, split, weave, mark and measure strip chains.
+
+    ``raw``: per chain ``(family, index, quads3d, quad -> cell, cells, centre quad per cell, first
+    quad per cell, closed)``; ``centre_pts``: the mark point of every cell; ``ends``: optional
+    callable ``ends(family, index, q3_first_rung, q3_last_rung) -> (start_label, end_label)`` for
+    joins at the ends of open chains (branches at zeros).
+    """
+    pieces = []
+    side_errors, all_errors = [], []
+    surface = qc.MeshDistance(V, F)
+    # Fold diagonals of every quad of both families at once (one batch of distance queries).
+    sizes = [len(r[2]) for r in raw]
+    folds = np.split(qc.fold_diagonal(np.concatenate([r[2] for r in raw]), surface), np.cumsum(sizes)[:-1])
+    for (fam, idx, Q3, quad_cell, cells, mid, starts, closed), d02 in zip(raw, folds):
+        Q2 = fl.flatten_chain(Q3, d02)
+        e_side, e_all = fl.flatten_error(Q3, Q2)
+        side_errors.append(e_side)
+        all_errors.append(e_all)
+        rung = np.linalg.norm(Q2[:, 3] - Q2[:, 0], axis=1)
+        cuts = fl.split_overlapping(Q2, clearance=0.02 * float(np.median(rung)), allowed=starts[1:])
+        bounds = [0] + cuts + [len(Q3)]
+        base = f"{fam}{idx}"
+        n_pieces = len(bounds) - 1
+        outer = ends(fam, idx, Q3[0][[0, 3]], Q3[-1][[1, 2]]) if ends and not closed else (None, None)
+        names = [base] if n_pieces == 1 else [f"{base}{_letters(p)}" for p in range(n_pieces)]
+        for p in range(n_pieces):
+            a, b = bounds[p], bounds[p + 1]
+            shift = Q2[a:b].reshape(-1, 2).min(axis=0) if p > 0 else np.zeros(2)
+            q2 = Q2[a:b] - shift
+            joins = []
+            # A join is a rung where two ends meet: the seam of a closed loop (J0) or a cut made
+            # where the flattening would overlap (J1, J2, ...). Both ends carry the same label.
+            if p > 0 or closed:
+                joins.append(_join(f"{base}.J{p}" if p > 0 else f"{base}.J0", "start", q2[0, 0], q2[0, 3]))
+            elif outer[0]:  # where the strip forks at a zero
+                joins.append(_join(outer[0], "start", q2[0, 0], q2[0, 3]))
+            if p + 1 < n_pieces or closed:
+                joins.append(_join(f"{base}.J{p + 1}" if p + 1 < n_pieces else f"{base}.J0", "end",
+                                   q2[-1, 1], q2[-1, 2]))
+            elif outer[1]:
+                joins.append(_join(outer[1], "end", q2[-1, 1], q2[-1, 2]))
+            inside = (starts >= a) & (starts < b)
+            piece = Strip(names[p], fam, idx, cells[inside], Q3[a:b], q2, bool(closed), joins,
+                          quad_cell=quad_cell[a:b], diag02=d02[a:b])
+            piece._mid = mid[inside] - a
+            pieces.append(piece)
+    timings["flatten"] = time.perf_counter() - t1
+    say(0.6, "weaving: over and under")
+    t1 = time.perf_counter()
+    chains = [r[4] for r in raw]
+    colour, conflicts, odd = plain_weave(n_cells, chains, [r[7] for r in raw], init)
+    owner = {"h": np.empty(n_cells, object), "v": np.empty(n_cells, object)}
+    for s in pieces:
+        owner[s.family][s.cells] = s.id
+    at3, at2 = _project_marks(centre_pts[np.concatenate([s.cells for s in pieces])],
+                              np.concatenate([s.quads3d[s._mid] for s in pieces]),
+                              np.concatenate([s.quads2d[s._mid] for s in pieces]),
+                              np.concatenate([s.diag02[s._mid] for s in pieces]))
+    start = 0
+    for s in pieces:
+        other = "v" if s.family == "h" else "h"
+        over = colour[s.cells] if s.family == "h" else ~colour[s.cells]
+        n = len(s.cells)
+        s.crossings = crossing_marks(s.cells, at3[start:start + n], at2[start:start + n], owner[other][s.cells], over)
+        start += n
+        del s._mid
+    timings["weave"] = time.perf_counter() - t1
+    say(0.8, "measuring the strips")
+    t1 = time.perf_counter()
+    report = _measure(V, F, pieces, side_errors, all_errors, surface)
+    timings["measure"] = time.perf_counter() - t1
+    return pieces, colour, conflicts, odd, report
 
 
 def _subdivision(Qc, max_sub, max_len=None):
@@ -446,3 +466,176 @@ def _measure(V, F, pieces, side_errors, all_errors, surface):
                   "v": int(sum(len(s.quads3d) for s in pieces if s.family == "v"))},
         "surface_area_mm2": area_mesh,
     }
+
+
+def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
+    """Strips of a map with more than two periods (genus >= 2): traced leaves, branching at zeros.
+
+    See :mod:`geometry.strips_genus`. Cut lines are evenly spaced (the same spacing in both
+    directions); the numbers of strips follow from it.
+    """
+    from .strips_genus import genus_grid
+    timings = {}
+    V = np.asarray(cmap.V, float)
+    F = np.asarray(cmap.F, np.int64)
+    uv = cmap.uv
+    z = uv.reshape(-1)
+    area_c = 0.5 * np.abs(((uv[:, 1] - uv[:, 0]).conjugate() * (uv[:, 2] - uv[:, 0])).imag).sum()
+    area_p = float(sp._face_areas(V, F).sum())
+    if width is not None:
+        if not width > 0:
+            raise InputError(f"--width must be positive, got {width}")
+        h = float(width) / np.sqrt(area_p / area_c)  # conformal spacing of a strip of that width
+    else:
+        if strips is None:
+            raise InputError("give the number of strips or a strip width", hint="use --strips N or --width MM")
+        n1 = int(strips)
+        n2 = int(strips_v) if strips_v is not None else n1
+        if n1 < 1 or n2 < 1:
+            raise InputError(f"the number of strips must be at least 1, got {n1} and {n2}")
+        # Spacing so that the crossings number about n1 * n2 (square cells in the conformal image).
+        h = float(np.sqrt(area_c / (n1 * n2)))
+    if area_c / (h * h) > 250_000:
+        raise InputError("so many strips make more crossings than anyone can weave",
+                         hint="use fewer strips or a larger --width")
+    h_s, h_t, odd_periods = _even_spacing(np.asarray(cmap.periods, complex), h)
+    say(0.2, "tracing the leaves")
+    t1 = time.perf_counter()
+    g = genus_grid(V, F, uv, h_s, h_t, cmap.periods)
+    timings["crossings"] = time.perf_counter() - t1
+    t1 = time.perf_counter()
+    P, E, N, C = g["points"], g["east"], g["north"], g["cells"]
+    if len(C) == 0:
+        raise InputError("no strip crossing closes at this spacing", hint="ask for more strips")
+    cell_of = np.full(len(P), -1)
+    cell_of[C[:, 0]] = np.arange(len(C))
+    nxt = {"h": np.where(E[C[:, 0]] >= 0, cell_of[np.maximum(E[C[:, 0]], 0)], -1),
+           "v": np.where(N[C[:, 0]] >= 0, cell_of[np.maximum(N[C[:, 0]], 0)], -1)}
+    raw = []
+    counts = {}
+    for fam, order in (("h", [0, 1, 2, 3]), ("v", [1, 2, 3, 0])):
+        chains, closed = _chains(nxt[fam])
+        counts[fam] = len(chains)
+        for i, (cells, cl) in enumerate(zip(chains, closed)):
+            n = len(cells)
+            raw.append((fam, i, P[C[cells][:, order]], cells, cells, np.arange(n), np.arange(n), cl))
+    centre_pts = P[C].mean(axis=1)
+    zeros = V[np.asarray(cmap.zero_vertices, np.int64)] if len(cmap.zero_vertices) else np.zeros((0, 3))
+
+    def ends(fam, idx, first_rung, last_rung):
+        # An open chain on a closed surface ends where the leaves fork: at the zero nearest its end.
+        if len(zeros) == 0:
+            return None, None
+        out = []
+        for rung in (first_rung, last_rung):
+            d = np.linalg.norm(zeros - rung.mean(axis=0), axis=1)
+            k = int(np.argmin(d))
+            near = d[k] < 3 * np.linalg.norm(rung[1] - rung[0])  # a boundary end is no fork
+            out.append(f"{fam}.Z{k + 1}" if near else None)
+        return tuple(out)
+
+    # Start the weave from the parity of the cells' labels: its conflicts lie along the cut graph,
+    # where the labels jump by an odd number, instead of wherever a breadth-first search closes.
+    lab = g["labels"][C[:, 0]]
+    init = (lab[:, 0] + lab[:, 1]) % 2 == 0
+    pieces, colour, conflicts, odd, report = _assemble(V, F, raw, centre_pts, len(C), say, timings, t1, ends,
+                                                       init)
+    frame = sp.StripFrame(0j, complex(h_s), 1j * h_t, False, False, (0.0, 0.0), (0.0, 0.0))
+    closed_fam = {f: any(r[7] for r in raw if r[0] == f) for f in "hv"}
+    branch = len(P) - int((E >= 0).sum()) - int((N >= 0).sum()) + len(C)  # Euler count of the quads
+    report.update({
+        "h": counts["h"], "v": counts["v"],
+        "pieces": {"h": sum(s.family == "h" for s in pieces), "v": sum(s.family == "v" for s in pieces)},
+        "closed": closed_fam,
+        "crossing_angle_deg": 90.0,
+        "branching": {"zeros": int(len(zeros)),
+                      # Cells the quads leave open: Euler characteristic minus what the quads count.
+                      "open_cells": int(_euler_of(cmap) - branch),
+                      "note": "strips end where the leaves fork around a zero; the pieces that meet at "
+                              "zero k carry the join label h.Zk (v.Zk); the cell around each zero is left "
+                              "open (its area is what coverage misses)"},
+        "period_rounding": {"largest_change_spacings": round(g["rounding"], 4),
+                            # strip widths per strip width the leaves turn by (99th percentile)
+                            "correction_slope_p99": round(float(g["slope"] * h * np.sqrt(area_p / area_c)), 4),
+                            "odd_periods": int(odd_periods),
+                            "note": "the periods were rounded to whole strip spacings so the cut lines close; "
+                                    "the harmonic correction bends the leaves by this much"},
+        "spacing_conformal": {"u": h_s, "v": h_t},
+        "width_spread": {"equalized": False, "note": "evenly spaced cut lines (higher genus)"},
+        "weave": {"conflicts": len(conflicts), "odd_cycles": [raw[i][0] + str(raw[i][1]) for i in odd],
+                  "resolution": ("none needed" if not conflicts else
+                                 "where a loop crosses an odd number of strips it passes over (or under) two "
+                                 "crossings in a row at its seam; both crossings are marked")},
+        "snapped_crossings": 0,
+    })
+    timings["total"] = time.perf_counter() - t0
+    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    say(1.0, "strips ready")
+    cr = qc.Crossings(P, np.arange(len(P))[:, None], np.full(len(P), -1), np.zeros((len(P), 3)),
+                      np.zeros(len(P), bool))
+    return StripSet(frame, None, None, cr, C, pieces, colour, report, V, F, None, centre_pts)
+
+
+def _even_spacing(periods, h, spread: float = 0.1, steps: int = 41):
+    """Spacings near ``h`` at which every period spans an even number of cells (a+b even).
+
+    A plain weave colours cell ``(i, j)`` by the parity of ``i + j``; it closes around every loop
+    of the surface exactly when each period moves ``i + j`` by an even number. Among spacings within
+    ``spread`` of ``h`` in each direction, take the one with the fewest odd periods, then the
+    smallest rounding of the periods, then the nearest to ``h``.
+
+    Returns
+    -------
+    h_s, h_t : float
+    odd : int
+        Periods still odd (0 unless no spacing in the range makes them all even).
+    """
+    f = np.linspace(1 - spread, 1 + spread, steps)
+    hs = h * f[:, None, None]
+    ht = h * f[None, :, None]
+    a = periods.real[None, None] / hs
+    b = periods.imag[None, None] / ht
+    ra, rb = np.round(a), np.round(b)
+    odd = (np.mod(ra + rb, 2) != 0).sum(axis=2)
+    err = np.maximum(np.abs(a - ra), np.abs(b - rb)).max(axis=2)
+    near = np.abs(np.log(f))[:, None] + np.abs(np.log(f))[None, :]
+    score = odd * 100.0 + err + 0.1 * near
+    i, j = np.unravel_index(np.argmin(score), score.shape)
+    return float(h * f[i]), float(h * f[j]), int(odd[i, j])
+
+
+def _euler_of(cmap):
+    from .topology import mesh_topology
+    return int(mesh_topology(cmap.V, cmap.F)["euler"])
+
+
+def _chains(nxt):
+    """Split a successor array (-1: none; injective) into chains and cycles of indices."""
+    n = len(nxt)
+    has_prev = np.zeros(n, bool)
+    has_prev[nxt[nxt >= 0]] = True
+    seen = np.zeros(n, bool)
+    chains, closed = [], []
+    for start in np.nonzero(~has_prev)[0]:
+        c = [start]
+        seen[start] = True
+        k = nxt[start]
+        while k >= 0 and not seen[k]:
+            c.append(k)
+            seen[k] = True
+            k = nxt[k]
+        chains.append(np.asarray(c))
+        closed.append(False)
+    for start in np.nonzero(~seen)[0]:
+        if seen[start]:
+            continue
+        c = [start]
+        seen[start] = True
+        k = nxt[start]
+        while not seen[k]:
+            c.append(k)
+            seen[k] = True
+            k = nxt[k]
+        chains.append(np.asarray(c))
+        closed.append(True)
+    return chains, closed

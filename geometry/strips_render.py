@@ -44,6 +44,50 @@ def _view(scene, V, d, size):
     return face, bary, shade
 
 
+def _directions(V, F):
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    m = n.sum(axis=0)
+    total = np.linalg.norm(n, axis=1).sum()
+    if np.linalg.norm(m) > 0.3 * total:  # an open surface: face it, then from 40 degrees aside
+        front = -m / np.linalg.norm(m)
+        up = np.array([0.0, 0.0, 1.0]) if abs(front[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
+        side = np.cross(front, up)
+        side /= np.linalg.norm(side)
+        a = np.radians(40)
+        return (front, np.cos(a) * front + np.sin(a) * side)
+    else:  # a closed surface: from two opposite sides
+        d = np.array([-0.55, -0.75, -0.45])
+        return (d, d * np.array([-1.0, -1.0, 1.0]))
+
+
+def _render_quads(strip_set, size):
+    """The paper model itself: every cell drawn with the quads of the strip on top there."""
+    from .quad_chains import quad_triangles
+    from .raycast import RayScene
+    tris, cols = [], []
+    for s in strip_set.strips:
+        top = strip_set.over_h[s.quad_cell] if s.family == "h" else ~strip_set.over_h[s.quad_cell]
+        if not top.any():
+            continue
+        T = quad_triangles(s.quads3d[top], s.diag02[top]).reshape(-1, 3, 3)
+        pal = _H if s.family == "h" else _V
+        tris.append(T)
+        cols.append(np.repeat(pal[s.index % 2][None], len(T), axis=0))
+    T = np.concatenate(tris)
+    col = np.concatenate(cols)
+    Vq = T.reshape(-1, 3)
+    Fq = np.arange(len(Vq)).reshape(-1, 3)
+    scene = RayScene(Vq, Fq)
+    views = []
+    for dd in _directions(strip_set.V, strip_set.F):
+        face, bary, shade = _view(scene, Vq, dd, size)
+        hit = face >= 0
+        img = np.ones((size * size, 3))
+        img[hit] = col[face[hit]] * (0.3 + 0.7 * shade[hit])[:, None]
+        views.append(img.reshape(size, size, 3))
+    return (np.clip(np.concatenate(views, axis=1), 0, 1) * 255).astype(np.uint8)
+
+
 def render_weave(strip_set, *, size: int = 512) -> np.ndarray:
     """Two orthographic views of the surface with its strips (front and side for an open surface,
     two opposite sides for a closed one).
@@ -58,23 +102,13 @@ def render_weave(strip_set, *, size: int = 512) -> np.ndarray:
     -------
     image : (size, 2 * size, 3) uint8, RGB
     """
+    if strip_set.levels_s is None:
+        return _render_quads(strip_set, size)
     V, F, st = strip_set.V, strip_set.F, strip_set.st
     fr = strip_set.frame
-    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    m = n.sum(axis=0)
-    total = np.linalg.norm(n, axis=1).sum()
-    if np.linalg.norm(m) > 0.3 * total:  # an open surface: face it, then from 40 degrees aside
-        front = -m / np.linalg.norm(m)
-        up = np.array([0.0, 0.0, 1.0]) if abs(front[2]) < 0.9 else np.array([0.0, 1.0, 0.0])
-        side = np.cross(front, up)
-        side /= np.linalg.norm(side)
-        a = np.radians(40)
-        dirs = (front, np.cos(a) * front + np.sin(a) * side)
-    else:  # a closed surface: from two opposite sides
-        d = np.array([-0.55, -0.75, -0.45])
-        dirs = (d, d * np.array([-1.0, -1.0, 1.0]))
     from .raycast import RayScene
     scene = RayScene(V, F)
+    dirs = _directions(V, F)
     views = []
     for dd in dirs:
         face, bary, shade = _view(scene, V, dd, size)

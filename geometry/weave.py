@@ -19,7 +19,7 @@ from scipy.sparse.csgraph import breadth_first_order, connected_components
 __all__ = ["plain_weave", "crossing_marks"]
 
 
-def plain_weave(n_cells: int, chains, closed):
+def plain_weave(n_cells: int, chains, closed, init=None):
     """Assign over/under to every crossing cell.
 
     Parameters
@@ -29,6 +29,9 @@ def plain_weave(n_cells: int, chains, closed):
         The cells of each strip (both families), in order along the strip.
     closed : list of bool
         Whether each strip is a closed loop (its last cell touches its first across the seam).
+    init : (n_cells,) bool, optional
+        A colouring to start from instead of the breadth-first one (e.g. the parity of the cells'
+        labels, whose conflicts lie along the cut graph).
 
     Returns
     -------
@@ -56,7 +59,8 @@ def plain_weave(n_cells: int, chains, closed):
         depth[root] = 0
         for node in order[1:]:  # BFS order: a node's predecessor is already done
             depth[node] = depth[pred[node]] + 1
-    colour = depth % 2 == 0
+    colour = depth % 2 == 0 if init is None else np.asarray(init, bool).copy()
+    colour = _improve(colour, chains, closed)
     conflicts = []
     odd = []
     for i, cells in enumerate(chains):
@@ -102,3 +106,43 @@ def crossing_marks(cells, at3d, at2d, partner_ids, over):
     at2d = np.asarray(at2d, float)
     return [{"with": str(partner_ids[i]), "cell": int(cells[i]), "at3d": at3d[i].tolist(),
              "at2d": at2d[i].tolist(), "over": bool(over[i])} for i in range(len(cells))]
+
+
+def _improve(colour, chains, closed, sweeps: int = 50):
+    """Flip single cells while that removes conflicts (a cell disagreeing with most neighbours)."""
+    a, b = [], []
+    for cells, cl in zip(chains, closed):
+        cells = np.asarray(cells, np.int64)
+        a.append(cells[:-1])
+        b.append(cells[1:])
+        if cl and len(cells) > 1:
+            a.append(cells[-1:])
+            b.append(cells[:1])
+    if not a:
+        return colour
+    a, b = np.concatenate(a), np.concatenate(b)
+    keep = a != b
+    a, b = a[keep], b[keep]
+    n = len(colour)
+    deg = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
+    for _ in range(sweeps):
+        same = colour[a] == colour[b]
+        bad = np.bincount(a[same], minlength=n) + np.bincount(b[same], minlength=n)
+        flip = 2 * bad > deg
+        if not flip.any():
+            break
+        # Flip an independent set only (no two neighbours at once), so each flip helps.
+        order = np.nonzero(flip)[0]
+        blocked = np.zeros(n, bool)
+        chosen = []
+        nb = {}
+        for x, y in zip(a, b):
+            nb.setdefault(x, []).append(y)
+            nb.setdefault(y, []).append(x)
+        for c in order:
+            if not blocked[c]:
+                chosen.append(c)
+                blocked[c] = True
+                blocked[nb.get(c, [])] = True
+        colour[np.asarray(chosen)] ^= True
+    return colour

@@ -202,10 +202,10 @@ def test_mirrored_map_gives_the_same_counter_clockwise_strips():
     assert abs(a.report["coverage"]["h"] - b.report["coverage"]["h"]) < 1e-9
 
 
-def test_higher_genus_is_refused_clearly():
+def test_periods_that_do_not_generate_the_cut_translations_are_refused_clearly():
     cmap = torus_map(nu=30, nv=12)
     g2 = dataclasses.replace(cmap, case="higher_genus", periods=np.array([1, 1j, 0.5 + 2j, 3.1 + 0.2j]))
-    with pytest.raises(InputError, match="not supported"):
+    with pytest.raises(InputError, match="integer combinations of the periods"):
         build_strips(g2, 6, 6)
 
 

@@ -9,7 +9,6 @@ import pytest
 from shapely.geometry import Polygon
 
 from geometry.conformal import conformal_map
-from geometry.errors import InputError
 from geometry.mesh_io import read_mesh
 from geometry.strip_set import build_strips
 
@@ -110,9 +109,3 @@ def test_sophie_annulus_closed_around_and_open_across():
             assert s.joins == []
     assert 0.96 <= rep["coverage"]["h"] <= 1.03 and 0.96 <= rep["coverage"]["v"] <= 1.03
     assert rep["distance_to_mesh_mm"]["mean"] < 2e-3 * _diag(cmap)
-
-
-def test_higher_genus_meshes_are_refused_with_a_clear_error():
-    cmap = _map("eight")
-    with pytest.raises(InputError, match="not supported"):
-        build_strips(cmap, 12, 12)

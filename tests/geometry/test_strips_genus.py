@@ -1,0 +1,111 @@
+"""Higher genus: leaves traced across the cut, strips that fork at the zeros."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from shapely.geometry import Polygon
+
+from geometry.conformal import conformal_map
+from geometry.mesh_io import read_mesh
+from geometry.strip_set import build_strips
+from geometry.strips_genus import genus_grid
+from tests.geometry.strip_maps import torus_map
+
+MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
+
+
+def _euler_of_grid(g):
+    P = len(g["points"])
+    return P - int((g["east"] >= 0).sum()) - int((g["north"] >= 0).sum()) + len(g["cells"])
+
+
+@pytest.mark.parametrize("n_s, n_t", [(20, 8), (23, 7)])
+def test_traced_grid_of_a_torus_closes_into_quads(n_s, n_t):
+    # The flat torus 2 pi x 2.22 i: with spacings dividing the periods the grid is exact; with
+    # spacings that do not, the periods are rounded and the cut lines still close.
+    cmap = torus_map(nu=80, nv=30)
+    P1, P2 = cmap.periods
+    h_s, h_t = abs(P1) / n_s, abs(P2) / n_t
+    if (n_s, n_t) == (23, 7):
+        h_s, h_t = h_s * 1.013, h_t * 0.987
+    g = genus_grid(cmap.V, cmap.F, cmap.uv, h_s, h_t, cmap.periods)
+    assert (g["east"] >= 0).all() and (g["north"] >= 0).all()  # no walker lost
+    assert _euler_of_grid(g) == 0  # V - E + F of the torus, every cell a quad
+    assert len(g["cells"]) == len(g["points"]) == n_s * n_t
+    # Each crossing has one east and one north neighbour, and each is someone's.
+    assert len(np.unique(g["east"])) == len(g["points"]) == len(np.unique(g["north"]))
+    if (n_s, n_t) == (20, 8):
+        assert g["rounding"] < 1e-6
+    else:
+        assert 0.05 < g["rounding"] < 0.5
+
+
+@pytest.fixture(scope="module")
+def eight():
+    if not (MESHES / "index.json").exists():
+        pytest.skip("shared meshes not present")
+    entry = json.loads((MESHES / "index.json").read_text())["eight"]
+    V, F = read_mesh(MESHES / entry["file"])
+    return conformal_map(V, F)
+
+
+def test_genus_two_strips_fork_at_the_two_zeros(eight):
+    assert eight.case == "higher_genus" and len(eight.zero_vertices) == 2
+    ss = build_strips(eight, 16, 16)
+    rep = ss.report
+    # The quads leave exactly one open cell around each (simple) zero: Euler -2 = quads' count + 2.
+    assert rep["branching"]["zeros"] == 2 and rep["branching"]["open_cells"] == 2
+    by_id = {s.id: s for s in ss.strips}
+    n = floats = 0
+    for s in ss.strips:
+        assert Polygon(s.outline2d).is_valid
+        for c in s.crossings:
+            back = [d for d in by_id[c["with"]].crossings if d["cell"] == c["cell"]]
+            assert len(back) == 1 and back[0]["with"] == s.id and back[0]["over"] != c["over"]
+            assert np.allclose(back[0]["at3d"], c["at3d"], atol=1e-9)
+            n += 1
+        seq = [c["over"] for c in s.crossings] + ([s.crossings[0]["over"]] if s.closed else [])
+        floats += sum(x == y for x, y in zip(seq[:-1], seq[1:]))
+    assert n == 2 * rep["crossings"]
+    # The spacing is chosen so every period spans an even number of cells: then the plain weave
+    # closes around every loop of the surface, with no float anywhere.
+    assert rep["period_rounding"]["odd_periods"] == 0
+    assert floats == rep["weave"]["conflicts"] == 0
+    # Open strips end at a fork, labelled with the zero they end at, near it.
+    zeros = eight.V[eight.zero_vertices]
+    open_ = [s for s in ss.strips if not s.closed]
+    assert open_ and any(s.closed for s in ss.strips)
+    for s in open_:
+        assert [j["end"] for j in s.joins] == ["start", "end"]
+        for j, rung in zip(s.joins, (s.quads3d[0][[0, 3]], s.quads3d[-1][[1, 2]])):
+            fam, z = j["label"].split(".Z")
+            assert fam == s.family
+            k = int(z) - 1
+            w = np.linalg.norm(rung[1] - rung[0])
+            assert np.linalg.norm(zeros[k] - rung.mean(axis=0)) < 3 * w
+    # Every fork label is shared by the pieces that meet there (at least 2 ends per family).
+    labels = [j["label"] for s in open_ for j in s.joins]
+    assert all(labels.count(x) >= 2 for x in labels)
+    assert rep["flatten_error_max"] < 1e-9
+    assert rep["coverage"]["h"] > 0.85
+    assert rep["distance_to_mesh_mm"]["mean"] < 5e-3 * np.linalg.norm(np.ptp(eight.V, axis=0))
+
+
+def test_genus_four_has_one_open_cell_per_zero():
+    if not (MESHES / "index.json").exists():
+        pytest.skip("shared meshes not present")
+    entry = json.loads((MESHES / "index.json").read_text())["fertility"]
+    V, F = read_mesh(MESHES / entry["file"])
+    cmap = conformal_map(V, F)
+    ss = build_strips(cmap, 16, 16)
+    rep = ss.report
+    assert rep["branching"]["open_cells"] == len(cmap.zero_vertices) == 6
+    # Floats (odd cycles) are reported and counted where they are.
+    floats = 0
+    for s in ss.strips:
+        seq = [c["over"] for c in s.crossings] + ([s.crossings[0]["over"]] if s.closed else [])
+        floats += sum(x == y for x, y in zip(seq[:-1], seq[1:]))
+    assert floats == rep["weave"]["conflicts"] <= 2 * rep["period_rounding"]["odd_periods"] * rep["crossings"] ** 0.5
