@@ -11,8 +11,10 @@ What it reproduces, because the streamer's correctness depends on it:
   accelerations (``$110..$122``), GRBL's junction-deviation cornering (``$11``) and a look-ahead
   planner (reverse and forward passes, the last block ending at rest). ``time_scale`` runs machine
   time that many times faster than the wall clock so tests finish quickly;
-- planner starvation: a block that finishes with nothing queued behind it while more motion follows
-  later (the head had to stop because the sender was too slow) counts in :attr:`starvations`;
+- planner starvation, counted in :attr:`starvations`: a block that finishes with nothing queued
+  behind it while more motion follows later (the head stopped because the sender was too slow), or
+  a block whose successor arrived only after it had begun slowing down for the end of the queue
+  (:attr:`late_arrivals`: the head lost speed for the same reason);
 - ``ok`` / ``error:N``, ``ALARM:N``, status reports ``<State|MPos:...|Bf:...|FS:...>`` (``$10``),
   feed hold (``Hold:1`` while decelerating, ``Hold:0`` once stopped), resume only from ``Hold:0``,
   soft reset (``ALARM:3`` when it interrupts motion), check mode (``$C``), laser mode (``$32``),
@@ -106,6 +108,7 @@ class _Block:
     v0: float = 0.0
     v1: float = 0.0
     profile: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # t_acc, t_cruise, t_dec, v_peak
+    late: bool = False  # the next block arrived after this one had started its end-of-queue slow-down
 
 
 def _profile(length, v0, v1, vmax, accel):
@@ -164,7 +167,8 @@ class GrblEmulator:
         # counters and logs (read them through the properties)
         self.rx_overflows = 0
         self.eeprom_dropped = 0
-        self.starvations = 0
+        self.starvations = 0  # planner ran empty mid-job, or the next block came too late to keep speed
+        self.late_arrivals = 0  # the second kind alone
         self.starved_s = 0.0  # machine seconds spent stopped by starvation
         self.resets = 0
         self.max_rx_used = 0
@@ -256,7 +260,7 @@ class GrblEmulator:
             return {
                 "state": self._state_name(), "rx_overflows": self.rx_overflows,
                 "eeprom_dropped": self.eeprom_dropped, "starvations": self.starvations,
-                "starved_s": self.starved_s, "resets": self.resets, "max_rx_used": self.max_rx_used,
+                "starved_s": self.starved_s, "late_arrivals": self.late_arrivals, "resets": self.resets, "max_rx_used": self.max_rx_used,
                 "executed": len(self.executed), "planner": len(self._planner), "rx_used": len(self._rx),
                 "position": tuple(self._machine_position()),
             }
@@ -690,6 +694,9 @@ class GrblEmulator:
                 if elapsed <= old_decel_start and elapsed <= new_decel_start:
                     first.v1 = min(want, math.sqrt(first.v0 ** 2 + 2.0 * first.accel * first.length))
                     first.profile = _profile(first.length, first.v0, first.v1, first.v_nominal, first.accel)
+                elif want > first.v1 + 1e-6 and n == 2:
+                    # The next block came after this one had begun slowing for the end of the queue.
+                    first.late = True
             blocks[1].v_entry = min(blocks[1].v_entry, first.v1)
 
     def _make_block(self, record, last, start, end, feed_mm_min, rapid, prev) -> _Block | None:
@@ -729,7 +736,12 @@ class GrblEmulator:
         if self._state == "Idle":
             self._state = "Run"
             self._start_block(block, m, 0.0)
+        head = self._planner[0]
+        was_late = head.late
         self._replan(m)
+        if head.late and not was_late:
+            self.starvations += 1
+            self.late_arrivals += 1
 
     # ------------------------------------------------------------------ the line protocol
     def _parse_available(self):
