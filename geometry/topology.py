@@ -224,17 +224,20 @@ def orient_faces(F, V=None, *, edge_topo=None, components=None):
     return out, ok
 
 
-def _orient(F, V, edge_topo, components):
+def _interior_pairs(FE, counts):
+    """The two half-edges (``3 f + k``) of each interior edge."""
+    hid = np.flatnonzero(counts[FE.reshape(-1)] == 2)
+    order = hid[np.argsort(FE.reshape(-1)[hid], kind="stable")]
+    return order[0::2], order[1::2]
+
+
+def _orient(F, V, edge_topo, components, pairs=None):
     F = np.asarray(F, dtype=np.int64)
     m = len(F)
     E, FE, counts = edge_topology(F) if edge_topo is None else edge_topo
     H = _halfedges(F)
-    face_of = np.repeat(np.arange(m), 3)
-    inner = counts[FE.reshape(-1)] == 2
-    hid = np.flatnonzero(inner)
-    order = hid[np.argsort(FE.reshape(-1)[hid], kind="stable")]
-    a, b = order[0::2], order[1::2]  # the two half-edges of each interior edge
-    fa, fb = face_of[a], face_of[b]
+    a, b = _interior_pairs(FE, counts) if pairs is None else pairs
+    fa, fb = a // 3, b // 3
     same = H[a, 0] == H[b, 0]  # same direction: the two faces disagree
     # Double cover of the dual graph: node f (kept) and f + m (flipped).
     r = np.concatenate([fa, fa + m])
@@ -247,23 +250,30 @@ def _orient(F, V, edge_topo, components):
     out = F.copy()
     out[flip] = out[flip][:, ::-1]
     if V is not None:
-        V = np.asarray(V, dtype=np.float64)
-        count, labels = connected_components(out) if components is None else components
-        # Reversing a face (a, b, c) -> (c, b, a) permutes its sides: 0 <- 1, 1 <- 0, 2 <- 2.
-        FE2 = FE.copy()
-        FE2[flip] = FE[flip][:, [1, 0, 2]]
-        loops = boundary_loops(out, edge_topo=(E, FE2, counts))
-        vlab = np.full(int(out.max()) + 1, -1, dtype=np.int64)
-        vlab[out.reshape(-1)] = np.repeat(labels, 3)
-        open_comp = {int(vlab[loop[0]]) for loop in loops}
-        P = V[out]
-        vol = np.einsum("ij,ij->i", P[:, 0], _cross(P[:, 1], P[:, 2]))
-        cvol = np.bincount(labels, weights=vol, minlength=count)
-        turn = np.array([(c not in open_comp) and cvol[c] < 0 for c in range(count)])
-        tf = turn[labels]
-        out[tf] = out[tf][:, ::-1]
-        flip = flip ^ tf
+        out, flip = _outward(out, V, (E, FE, counts), flip, components)
     return out, True, flip
+
+
+def _outward(out, V, edge_topo, flip, components):
+    """Turn closed components of consistently oriented faces so their volume is positive."""
+    E, FE, counts = edge_topo
+    V = np.asarray(V, dtype=np.float64)
+    count, labels = connected_components(out) if components is None else components
+    # Reversing a face (a, b, c) -> (c, b, a) permutes its sides: 0 <- 1, 1 <- 0, 2 <- 2.
+    FE2 = FE.copy()
+    FE2[flip] = FE[flip][:, [1, 0, 2]]
+    loops = boundary_loops(out, edge_topo=(E, FE2, counts))
+    vlab = np.full(int(out.max()) + 1, -1, dtype=np.int64)
+    vlab[out.reshape(-1)] = np.repeat(labels, 3)
+    open_comp = {int(vlab[loop[0]]) for loop in loops}
+    P = V[out]
+    vol = np.einsum("ij,ij->i", P[:, 0], _cross(P[:, 1], P[:, 2]))
+    cvol = np.bincount(labels, weights=vol, minlength=count)
+    turn = np.array([(c not in open_comp) and cvol[c] < 0 for c in range(count)])
+    tf = turn[labels]
+    out[tf] = out[tf][:, ::-1]
+    flip = flip ^ tf
+    return out, flip
 
 
 def remove_unreferenced(V, F):
@@ -335,8 +345,8 @@ def prepare_mesh(V, F, *, path=None):
         As :func:`mesh_topology`.
     """
     V = np.asarray(V, dtype=np.float64)
-    (E, FE, counts), comps = _check(V, F, path, False)
-    F2, _, flip = _orient(np.asarray(F, dtype=np.int64), V, (E, FE, counts), comps)
+    (E, FE, counts), comps, (F1, flip) = _check(V, F, path, False)
+    F2, flip = _outward(F1, V, (E, FE, counts), flip, comps)
     FE2 = FE.copy()
     FE2[flip] = FE[flip][:, [1, 0, 2]]
     return F2, mesh_topology(V, F2, edge_topo=(E, FE2, counts), components=comps)
@@ -377,9 +387,7 @@ def _check(V, F, path, allow_components):
     # edge containing v. A manifold vertex has exactly one fan.
     m = len(F)
     corner = np.arange(3 * m).reshape(m, 3)
-    inner = np.flatnonzero(counts[FE.reshape(-1)] == 2)
-    order = inner[np.argsort(FE.reshape(-1)[inner], kind="stable")]
-    ha, hb = order[0::2], order[1::2]
+    ha, hb = _interior_pairs(FE, counts)
     fa, ka = ha // 3, ha % 3
     fb, kb = hb // 3, hb % 3
     # Half-edge (f, k) runs from corner k to corner k+1; match the corners by vertex.
@@ -399,7 +407,7 @@ def _check(V, F, path, allow_components):
         raise InputError(f"{len(bad)} non-manifold vertices (several sheets of faces meet at one "
                          f"point), vertices {_few(bad)}", path=path,
                          hint="split or remove them (pymeshlab meshing_repair_non_manifold_vertices)")
-    _, orientable, _ = _orient(F, None, (E, FE, counts), None)
+    F1, orientable, flip = _orient(F, None, (E, FE, counts), None, pairs=(ha, hb))
     if not orientable:
         raise InputError("the surface is not orientable (like a Moebius strip): it has no "
                          "consistent outside", path=path,
@@ -412,4 +420,4 @@ def _check(V, F, path, allow_components):
             raise InputError(f"the mesh has {count} separate components (the largest has "
                              f"{sizes[0]} faces, the others {int(sizes[1:].sum())})", path=path,
                              hint="use --keep-largest to keep only the largest component")
-    return (E, FE, counts), comps
+    return (E, FE, counts), comps, (F1, flip)
