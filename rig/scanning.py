@@ -122,24 +122,55 @@ def _unpack_devices(devices):
     return camera, projector, turntable
 
 
-def _open_real_devices(config_path=None):
+class _OwnedTurntable:
+    """The station's Modbus turntable together with the link this scan opened for it."""
+
+    def __init__(self, table, link):
+        self._table, self._link = table, link
+
+    @property
+    def angle(self) -> float:
+        return self._table.angle
+
+    def move_to(self, angle: float) -> None:
+        self._table.move_to(angle)
+
+    def close(self) -> None:
+        self._table.close()
+        self._link.close()
+
+
+def _open_real_devices(rig: RigGeometry, views: int, config_path=None, settle_s: float = 0.15):
+    """Camera, projector and (for several views) turntable named by the station configuration."""
     from .backends import open_camera, open_projector
     from .config import load_config
 
     config = load_config(config_path)
-    camera = open_camera(config.devices.camera)
+    opened = []
     try:
-        projector = open_projector(config.devices.projector_display)
+        opened.append(open_camera(config.devices.camera))
+        opened.append(open_projector(config.devices.projector_display, size=tuple(rig.projector.size),
+                                     settle_s=settle_s))
+        turntable = None
+        if views > 1:
+            from fabricate.modbus_io import ModbusLink
+            from fabricate.station_io import ModbusTurntable
+
+            link = ModbusLink.from_spec(config.devices.modbus_host, device_id=config.devices.modbus_device_id)
+            turntable = _OwnedTurntable(ModbusTurntable(link), link)
+            opened.append(turntable)
     except BaseException:
-        camera.close()
+        for device in opened:
+            device.close()
         raise
-    return camera, projector
+    return opened[0], opened[1], turntable, opened
 
 
 def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: bool = True, rng=None,
              progress=None, devices=None, steps: int = 4, rows: bool = False, gamma="auto",
              exposures=None, camera_scale: float | None = None, fit_mm: float | None = None,
-             optics=None, turntable_error_deg: float = 0.0, save_maps: bool = True, config_path=None) -> dict:
+             optics=None, turntable_error_deg: float = 0.0, save_maps: bool = True, config_path=None,
+             settle_s: float = 0.15) -> dict:
     """Scan an object on the turntable into per-view point clouds.
 
     Parameters
@@ -162,7 +193,9 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         ``progress(fraction, message)``.
     devices : dict or tuple, optional
         Real devices ``{"camera", "projector", "turntable"}`` handed in by the station; without them
-        the camera and projector are opened from the station configuration.
+        they are opened from the station configuration (``config_path``): the OpenCV camera, the
+        projector window (at the calibrated size, ``settle_s`` after each image) and, for several
+        views, the Modbus turntable of the station I/O.
     steps : int
         Phase steps per level (N >= 3).
     rows : bool
@@ -235,9 +268,7 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         if devices is not None:
             camera, projector, turntable = _unpack_devices(devices)
         else:
-            camera, projector = _open_real_devices(config_path)
-            owned = [camera, projector]
-            turntable = None
+            camera, projector, turntable, owned = _open_real_devices(rig, views, config_path, settle_s)
         if camera is None or projector is None:
             raise DeviceError("a real scan needs a camera and a projector")
         if turntable is None and views > 1:

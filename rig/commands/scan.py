@@ -33,6 +33,8 @@ def register(subparsers) -> None:
                    help="calibration.json (default: with --sim the simulator's truth; otherwise the "
                         "station configuration's [calibration] file)")
     p.add_argument("--config", metavar="FILE", help="station configuration (real devices)")
+    p.add_argument("--settle", type=float, default=0.15, metavar="S",
+                   help="real projector: seconds to wait after each pattern before capturing (default 0.15)")
     p.add_argument("--steps", type=int, default=4, metavar="N", help="phase steps per frequency (>= 3, default 4)")
     p.add_argument("--rows", action="store_true", help="also capture rows (a consistency check per point)")
     p.add_argument("--gamma", default="auto",
@@ -103,7 +105,7 @@ def run(args) -> int:
                                rows=args.rows, gamma=gamma, exposures=_exposures(args.exposures),
                                camera_scale=args.camera_scale, fit_mm=args.fit,
                                turntable_error_deg=args.turntable_error, save_maps=not args.no_maps,
-                               config_path=args.config)
+                               config_path=args.config, settle_s=args.settle)
         out.mkdir(parents=True, exist_ok=True)
         if (out / "views").exists():
             shutil.rmtree(out / "views")

@@ -177,3 +177,69 @@ def test_scan_with_rows_checks_every_point(tmp_path):
     maps = np.load(tmp_path / "job" / "views" / "00" / "maps.npz")
     assert "row" in maps and np.isfinite(maps["row"][maps["valid"]]).all()
     assert summary["truth_rms_mm"] < 0.06
+
+
+def test_real_devices_from_the_station_configuration(tmp_path, monkeypatch, capsys):
+    """Without --sim: the OpenCV camera (replaying recorded captures), the pygame projector on SDL's
+    dummy display and the Modbus turntable of the station I/O emulator, all named in the station
+    configuration, with a calibration file."""
+    import cv2
+
+    from rig.calibration import calibration_document, save_calibration
+    from rig.camera_model import PinholeModel, RigGeometry
+    from rig.config import DEFAULT_PATH
+    from rig.patterns import PhaseShiftSequence, default_periods, phase_patterns
+    from sim.modbus_station import ModbusStationEmulator
+    from sim.structured_light_sim import SimCamera, SimOptics, SimProjector, StructuredLightSim
+    from sim.turntable_sim import SimTurntable
+
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    base = default_rig().scaled(0.2)
+    # the dummy display is 1024 x 768: a projector of that size, aimed like the default one
+    proj = PinholeModel(np.array([[1400.0, 0, 511.5], [0, 1400.0, 383.5], [0, 0, 1]]), base.projector.dist, (1024, 768))
+    rig = RigGeometry(base.camera, proj, base.R_proj_from_cam, base.t_proj_from_cam,
+                      base.turntable_axis_point_cam, base.turntable_axis_dir_cam)
+    # record what the camera would see, in the order the scan captures it
+    V, F = sample_object("vase")
+    world = StructuredLightSim(V, F, rig, SimOptics())
+    sim_proj, table = SimProjector(proj.size), SimTurntable()
+    cam = SimCamera(world, sim_proj, table, rng=np.random.default_rng(4))
+    seq = PhaseShiftSequence(proj.size, column_periods=default_periods(1024), gamma=2.2)
+    frame = 0
+    views = 2
+    for k in range(views):
+        table.move_to(2 * np.pi * k / views)
+        for pattern in phase_patterns(seq):
+            sim_proj.show(pattern)
+            cv2.imwrite(str(tmp_path / f"frame_{frame:03d}.png"), cam.capture())
+            frame += 1
+    cal = save_calibration(tmp_path / "calibration.json", calibration_document(
+        camera=rig.camera, projector=rig.projector, R_proj_from_cam=rig.R_proj_from_cam,
+        t_proj_from_cam=rig.t_proj_from_cam, turntable_axis_point_cam=rig.turntable_axis_point_cam,
+        turntable_axis_dir_cam=rig.turntable_axis_dir_cam, rms={}))
+    with ModbusStationEmulator(time_scale=100.0) as station:
+        address = station.start()
+        text = DEFAULT_PATH.read_text()
+        text = text.replace('camera = "0"', f'camera = "{tmp_path / "frame_%03d.png"}"')
+        text = text.replace("projector_display = 1", "projector_display = 0")
+        text = text.replace('modbus_host = "192.168.1.50:502"', f'modbus_host = "{address}"')
+        text = text.replace('file = "calibration.json"', f'file = "{cal}"')
+        config = tmp_path / "station.toml"
+        config.write_text(text)
+        job = tmp_path / "job"
+        code = main(["scan", "--config", str(config), "--views", str(views), "--out", str(job), "--gamma", "2.2",
+                     "--settle", "0", "--json"])
+        assert code == 0, capsys.readouterr().err
+        summary = json.loads(capsys.readouterr().out)
+        assert abs(station.angle_deg - 180.0) < 0.1  # the turntable went to the second view
+    assert not summary["sim"] and len(summary["views"]) == views
+    for k in range(views):
+        P, _, _ = _read_cloud(job / "views" / f"{k:02d}" / "cloud.ply")
+        assert len(P) > 2000
+        assert np.sqrt(np.mean(_distance_to_mesh(V, F, P) ** 2)) < 0.06
+    # the camera, a replay, runs out of frames on a third view: a device error, not a traceback
+    with ModbusStationEmulator(time_scale=100.0) as station:
+        config.write_text(text.replace(address, station.start()))
+        assert main(["scan", "--config", str(config), "--views", "3", "--out", str(tmp_path / "j2"),
+                     "--gamma", "2.2", "--settle", "0"]) == 4
+        assert "no more frames" in capsys.readouterr().err
