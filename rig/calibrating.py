@@ -35,6 +35,7 @@ import glob as _glob
 import json
 import logging
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -235,11 +236,13 @@ def observe_pose(name: str, texture, column, row, valid, board: Board, *, discre
 # Capture folders
 # ------------------------------------------------------------------------------------------------
 def list_capture_images(folder) -> list:
-    """The images of one capture folder, sorted by name."""
+    """The images of one capture folder, sorted by name (numbers in names compared as numbers)."""
     folder = Path(folder)
     if not folder.is_dir():
         raise InputError("capture folder not found", path=folder)
-    return sorted(p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith("."))
+    files = [p for p in folder.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES and not p.name.startswith(".")]
+    # Natural order, so that img_2 comes before img_10; zero-padded names sort the same either way.
+    return sorted(files, key=lambda p: [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", p.name)])
 
 
 def read_capture(folder, n_expected: int, what: str) -> np.ndarray:
@@ -322,8 +325,12 @@ def decode_stack(stack: np.ndarray, spec: SequenceSpec):
     """Decode one capture: ``(texture, column, row, valid, discrete)``."""
     if spec.kind == "opencv-graycode":
         lay = GrayCodeLayout(*spec.projector_size)
-        maps = decode_graycode(stack, spec.projector_size, white_threshold=spec.white_threshold,
-                               black_threshold=spec.black_threshold)
+        # Thresholds are given in 8-bit grey levels; 12- and 16-bit images get them scaled.
+        scale = 1.0
+        if stack.dtype == np.uint16:
+            scale = (4095.0 if int(stack[lay.white_index].max()) <= 4095 else 65535.0) / 255.0
+        maps = decode_graycode(stack, spec.projector_size, white_threshold=spec.white_threshold * scale,
+                               black_threshold=spec.black_threshold * scale)
         return stack[lay.white_index], maps.column, maps.row, maps.valid, True
     from .phase_decode import decode_phase
 
@@ -407,7 +414,7 @@ class _Adjustment:
                 x += [cv2.Rodrigues(R)[0].ravel(), np.asarray(t, float)]
             self.angle_index = [i for i, p in enumerate(poses) if p.group is not None and
                                 i != self.first_of_group[p.group]]
-            x.append(np.array([angles[i] for i in self.angle_index], float))
+            x.append(np.array([angles.get(i, 0.0) for i in self.angle_index], float))
         self.x0 = np.concatenate(x)
 
     def unpack(self, x):
@@ -837,6 +844,17 @@ def calibrate_captures(capture_dirs, *, sequence: str, projector_size, board: st
     InputError
         No folders, wrong image counts, inconsistent image sizes, too few usable poses.
     """
+    summary_, _ = _calibrate_captures(
+        capture_dirs, sequence=sequence, projector_size=projector_size, board=board, board_corners=board_corners,
+        square=square, out_path=out_path, turntable_dirs=turntable_dirs, turntable_angles=turntable_angles,
+        board_margin=board_margin, white_threshold=white_threshold, black_threshold=black_threshold,
+        proj_k3=proj_k3, progress=progress)
+    return summary_
+
+
+def _calibrate_captures(capture_dirs, *, sequence, projector_size, board, board_corners, square, out_path,
+                        turntable_dirs, turntable_angles, board_margin, white_threshold, black_threshold, proj_k3,
+                        progress):
     t0 = time.perf_counter()
     report = progress or (lambda f, m: None)
     if sequence not in SEQUENCES:
@@ -903,9 +921,7 @@ def calibrate_captures(capture_dirs, *, sequence: str, projector_size, board: st
                               extra={"captures": [str(e[0]) for e in entries], "poses_skipped": problems})
         save_calibration(out_path, doc)
     report(1.0, "calibration done")
-    out = summary(result, observations, problems, out_path, timings)
-    out["_result"] = result
-    return out
+    return summary(result, observations, problems, out_path, timings), result
 
 
 def calibrate_sim(out_path=None, *, rng=None, poses=None, rig: RigGeometry | None = None,
@@ -954,10 +970,11 @@ def calibrate_sim(out_path=None, *, rng=None, poses=None, rig: RigGeometry | Non
                                         out_dir=capture_dir, progress=lambda f, m: report(0.5 * f, m))
     t_render = time.perf_counter() - t0
     if capture_dir is not None:
-        out = calibrate_captures(sim["capture_dirs"], sequence=sequence, projector_size=truth_rig.projector.size,
-                                 board=board, out_path=out_path, turntable_dirs=sim["turntable_dirs"],
-                                 turntable_angles=list(turntable_angles_deg) if sim["turntable_dirs"] else None,
-                                 progress=lambda f, m: report(0.5 + 0.5 * f, m))
+        out, result = _calibrate_captures(
+            sim["capture_dirs"], sequence=sequence, projector_size=truth_rig.projector.size, board=board,
+            board_corners=board.corners, square=board.square, out_path=out_path, turntable_dirs=sim["turntable_dirs"],
+            turntable_angles=list(turntable_angles_deg) if sim["turntable_dirs"] else None, board_margin=None,
+            white_threshold=5.0, black_threshold=10.0, proj_k3=False, progress=lambda f, m: report(0.5 + 0.5 * f, m))
     else:
         observations, problems = [], []
         for n, view in enumerate(sim["views"]):
@@ -978,9 +995,8 @@ def calibrate_sim(out_path=None, *, rng=None, poses=None, rig: RigGeometry | Non
                                   extra={"simulated": True, "poses_skipped": problems})
             save_calibration(out_path, doc)
         out = summary(result, observations, problems, out_path, timings)
-        out["_result"] = result
     out["timings_s"]["render"] = round(t_render, 3)
-    out["truth_errors"] = truth_errors(out["_result"], truth_rig)
+    out["truth_errors"] = truth_errors(result, truth_rig)
     report(1.0, "simulated calibration done")
     return out
 
@@ -991,8 +1007,17 @@ def _default_rig():
     return default_rig()
 
 
-def truth_errors(result: dict, truth: RigGeometry) -> dict:
-    """How far a calibration result is from a known rig (the simulator's truth)."""
+def truth_errors(result, truth: RigGeometry) -> dict:
+    """How far a calibration is from a known rig (the simulator's truth).
+
+    Parameters
+    ----------
+    result : dict or RigGeometry or path
+        A summary returned by :func:`calibrate_captures` / :func:`calibrate_sim`, a RigGeometry, or
+        a CALIB file.
+    truth : RigGeometry
+    """
+    result = _as_result(result)
     out = {}
     for name, model, true in (("camera", result["camera"], truth.camera),
                               ("projector", result["projector"], truth.projector)):
@@ -1014,4 +1039,23 @@ def truth_errors(result: dict, truth: RigGeometry) -> dict:
         d = p - pt
         out["turntable_axis_offset_mm"] = float(np.linalg.norm(d - at * (d @ at)))  # off the true line
         out["turntable_height_mm"] = float(d @ at)  # along the axis: where the table top is
+    return out
+
+
+def _as_result(obj) -> dict:
+    """Camera, projector, pose and turntable of a summary, a RigGeometry or a CALIB file."""
+    if isinstance(obj, (str, Path)):
+        from .calibration import load_calibration
+
+        obj = load_calibration(obj, require_turntable=False)
+    if isinstance(obj, RigGeometry):
+        return {"camera": obj.camera, "projector": obj.projector, "R_proj_from_cam": obj.R_proj_from_cam,
+                "t_proj_from_cam": obj.t_proj_from_cam,
+                "turntable": {"axis_dir_cam": obj.turntable_axis_dir_cam, "axis_point_cam": obj.turntable_axis_point_cam}}
+    out = dict(obj)
+    for key in ("camera", "projector"):
+        if isinstance(out[key], dict):
+            out[key] = PinholeModel.from_json(out[key])
+    out["R_proj_from_cam"] = np.asarray(out["R_proj_from_cam"], float)
+    out["t_proj_from_cam"] = np.asarray(out["t_proj_from_cam"], float)
     return out

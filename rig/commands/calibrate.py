@@ -124,7 +124,6 @@ def run(args) -> int:
                 board_margin=args.board_margin, out_path=out, turntable_dirs=args.turntable_captures or [],
                 turntable_angles=_angles(args.turntable_angles), white_threshold=args.white_threshold,
                 black_threshold=args.black_threshold, progress=progress)
-    summary.pop("_result", None)
     if args.export:
         export_filestorage(read_calibration(out), args.export)
         summary["export"] = str(args.export)

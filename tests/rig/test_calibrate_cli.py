@@ -70,11 +70,7 @@ def test_cli_calibrates_captures_with_turntable(captures, tmp_path, capsys):
     assert summary["poses"] == 8 and summary["corners"] == 8 * 63
     assert summary["stereo_rms"] < 0.2
     calibrated = load_calibration(out)
-    result = {"camera": calibrated.camera, "projector": calibrated.projector,
-              "R_proj_from_cam": calibrated.R_proj_from_cam, "t_proj_from_cam": calibrated.t_proj_from_cam,
-              "turntable": {"axis_dir_cam": calibrated.turntable_axis_dir_cam,
-                            "axis_point_cam": calibrated.turntable_axis_point_cam}}
-    err = truth_errors(result, rig)
+    err = truth_errors(calibrated, rig)
     assert abs(err["camera"]["fx_rel"]) < 2e-3 and abs(err["projector"]["fx_rel"]) < 2e-3, err
     assert abs(err["camera"]["cx_px"]) < 1 and abs(err["camera"]["cy_px"]) < 1, err
     assert err["projector_translation_mm"] < 1.0 and err["projector_rotation_deg"] < 0.1, err
@@ -163,9 +159,9 @@ def test_phase_sequence_captures(tmp_path):
     assert (tmp_path / "capture_00" / "sequence.json").exists()
     summary = calibrate_captures(sim["capture_dirs"], sequence="phase", projector_size=(640, 400), board=board,
                                  turntable_dirs=sim["turntable_dirs"], out_path=tmp_path / "phase.json")
-    result = summary.pop("_result")
     assert summary["poses"] == 8 and summary["projector_corners"] >= 8 * 60
-    err = truth_errors(result, rig)
+    err = truth_errors(summary, rig)
+    assert json.dumps(summary)  # the summary is JSON-able as it is
     assert abs(err["projector"]["fx_rel"]) < 2e-3 and err["projector_rotation_deg"] < 0.1, err
     assert err["turntable_axis_deg"] < 0.2, err
 
@@ -176,3 +172,23 @@ def test_cli_sim(tmp_path, capsys):
     summary = json.loads(capsys.readouterr().out)
     assert summary["poses"] == 10 and summary["truth_errors"]["turntable_axis_deg"] < 0.1
     assert load_calibration(out).camera.size == (384, 307)
+
+
+def test_image_names_sort_naturally(tmp_path):
+    from rig.calibrating import list_capture_images
+
+    for name in ("img_10.png", "img_2.png", "img_1.png", "notes.txt", ".hidden.png"):
+        (tmp_path / name).write_bytes(b"")
+    assert [p.name for p in list_capture_images(tmp_path)] == ["img_1.png", "img_2.png", "img_10.png"]
+
+
+def test_twelve_bit_captures(captures, tmp_path):
+    caps = _copy(captures[0], tmp_path)
+    for folder in sorted(caps.glob("capture_*")):
+        for f in folder.iterdir():
+            img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
+            cv2.imwrite(str(f), img.astype(np.uint16) * 16)  # a 12-bit camera stored in 16-bit PNGs
+    summary = calibrate_captures(str(caps / "capture_*"), sequence="opencv-graycode", projector_size=(640, 400),
+                                 board="chessboard", board_corners=(9, 7), square=15.0)
+    assert summary["poses"] == 5 and summary["projector_corners"] >= 5 * 60
+    assert summary["stereo_rms"] < 0.2

@@ -191,10 +191,7 @@ def test_calibration_file_errors(sim_run, tmp_path):
 
 def test_truth_errors_of_the_truth_are_zero():
     rig = default_rig()
-    result = {"camera": rig.camera, "projector": rig.projector, "R_proj_from_cam": rig.R_proj_from_cam,
-              "t_proj_from_cam": rig.t_proj_from_cam,
-              "turntable": {"axis_dir_cam": rig.turntable_axis_dir_cam, "axis_point_cam": rig.turntable_axis_point_cam}}
-    err = truth_errors(result, rig)
+    err = truth_errors(rig, rig)
     assert err["projector_rotation_deg"] < 1e-6 and err["projector_translation_mm"] < 1e-9
     assert err["turntable_axis_deg"] < 1e-6 and err["turntable_axis_offset_mm"] < 1e-9
 
