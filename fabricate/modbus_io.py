@@ -60,7 +60,8 @@ class RegisterMap:
 
 
 def parse_endpoint(spec: str) -> dict:
-    """Parse an I/O address: ``HOST:PORT`` or ``tcp://HOST:PORT`` (TCP), ``rtu:DEVICE[@BAUD]`` (RTU).
+    """Parse an I/O address: ``HOST:PORT`` or ``tcp://HOST:PORT`` (TCP), ``rtu:DEVICE[@BAUD[:PARITY]]``
+    (RTU, 8 data bits, 1 stop bit, parity ``E`` (the Modbus default), ``N`` or ``O``).
 
     Raises
     ------
@@ -69,11 +70,13 @@ def parse_endpoint(spec: str) -> dict:
     """
     text = spec.strip()
     if text.startswith("rtu:"):
-        device, _, baud = text[4:].partition("@")
-        if not device:
-            raise InputError(f"bad Modbus RTU address {spec!r}", hint="use rtu:/dev/ttyUSB1@19200")
+        device, _, serial_format = text[4:].partition("@")
+        baud, _, parity = serial_format.partition(":")
+        parity = (parity or "E").upper()
+        if not device or parity not in ("N", "E", "O"):
+            raise InputError(f"bad Modbus RTU address {spec!r}", hint="use rtu:/dev/ttyUSB1@19200 or rtu:/dev/ttyUSB1@9600:N")
         try:
-            return {"kind": "rtu", "port": device, "baudrate": int(baud) if baud else 19200}
+            return {"kind": "rtu", "port": device, "baudrate": int(baud) if baud else 19200, "parity": parity}
         except ValueError:
             raise InputError(f"bad baud rate in {spec!r}", hint="use rtu:/dev/ttyUSB1@19200") from None
     if text.startswith("tcp://"):
@@ -133,7 +136,8 @@ class ModbusLink:
         """Connect to the device named by ``spec`` (see :func:`parse_endpoint`)."""
         endpoint = parse_endpoint(spec)
         if endpoint["kind"] == "rtu":
-            return cls.rtu(endpoint["port"], baudrate=endpoint["baudrate"], device_id=device_id, timeout=timeout)
+            return cls.rtu(endpoint["port"], baudrate=endpoint["baudrate"], parity=endpoint["parity"],
+                           device_id=device_id, timeout=timeout)
         return cls.tcp(endpoint["host"], endpoint["port"], device_id=device_id, timeout=timeout)
 
     def connect(self) -> "ModbusLink":

@@ -262,6 +262,7 @@ class GrblEmulator:
                 "eeprom_dropped": self.eeprom_dropped, "starvations": self.starvations,
                 "starved_s": self.starved_s, "late_arrivals": self.late_arrivals, "resets": self.resets, "max_rx_used": self.max_rx_used,
                 "executed": len(self.executed), "planner": len(self._planner), "rx_used": len(self._rx),
+                "laser": self._laser_power(),
                 "position": tuple(self._machine_position()),
             }
 
@@ -614,6 +615,25 @@ class GrblEmulator:
             return list(self._pos)
         b, s, _ = head
         return [b.start[i] + b.unit[i] * s for i in range(3)]
+
+    def _laser_power(self) -> float:
+        """The laser's output now (S units), as GRBL drives it.
+
+        In laser mode (``$32=1``) the laser is off in a feed hold and during rapids; ``M4`` scales
+        the power with the actual speed (off when stopped), ``M3`` holds it constant. Without laser
+        mode the spindle simply runs at S while on.
+        """
+        head = self._head()
+        mode, power = head[0].record.laser if head is not None else (self._gc["spindle"], self._gc["s"])
+        if mode == "M5":
+            return 0.0
+        if not self.settings[32]:
+            return power
+        if self._state == "Hold" or (head is not None and head[0].record.rapid):
+            return 0.0
+        if mode == "M4":
+            return power * head[2] / head[0].v_nominal if head is not None and head[0].v_nominal > 0 else 0.0
+        return power
 
     def _current_speed(self) -> float:
         head = self._head()
@@ -1079,8 +1099,7 @@ class GrblEmulator:
         if int(self.settings[10]) & 2:
             fields.append(f"Bf:{PLANNER_BLOCKS - len(self._planner)},{RX_BUFFER_SIZE - len(self._rx)}")
         speed = self._current_speed() * 60.0
-        laser = self._gc["s"] if self._gc["spindle"] != "M5" and speed > 0 else 0.0
-        fields.append(f"FS:{speed:.0f},{laser:.0f}")
+        fields.append(f"FS:{speed:.0f},{self._laser_power():.0f}")
         if self._reports % (10 if self._state == "Run" else 30) == 0:
             fields.append("WCO:0.000,0.000,0.000")
         self._reports += 1

@@ -63,8 +63,15 @@ class ModbusStationEmulator:
 
     # ------------------------------------------------------------------ lifecycle
     def start(self, port: int = 0) -> str:
-        """Serve on ``127.0.0.1:port`` (0 picks a free port); return ``"127.0.0.1:PORT"``."""
-        self._thread = threading.Thread(target=self._run, args=(port,), name="modbus-station", daemon=True)
+        """Serve Modbus TCP on ``127.0.0.1:port`` (0 picks a free port); return ``"127.0.0.1:PORT"``."""
+        return self._start(("tcp", port))
+
+    def start_rtu(self, device: str, *, baudrate: int = 19200, parity: str = "E") -> str:
+        """Serve Modbus RTU on the serial ``device`` (e.g. one end of a pseudo-terminal pair)."""
+        return self._start(("rtu", device, baudrate, parity))
+
+    def _start(self, where) -> str:
+        self._thread = threading.Thread(target=self._run, args=(where,), name="modbus-station", daemon=True)
         self._thread.start()
         if not self._ready.wait(10.0) or self._error is not None:
             self.close()
@@ -73,7 +80,7 @@ class ModbusStationEmulator:
 
     def close(self):
         """Stop the server and its thread."""
-        if self._loop is not None and self._stop_future is not None:
+        if self._loop is not None and self._stop_future is not None and not self._loop.is_closed():
             self._loop.call_soon_threadsafe(lambda: self._stop_future.done() or self._stop_future.set_result(True))
         if self._thread is not None:
             self._thread.join(timeout=10.0)
@@ -85,14 +92,14 @@ class ModbusStationEmulator:
     def __exit__(self, *exc):
         self.close()
 
-    def _run(self, port: int):
+    def _run(self, where):
         try:
-            asyncio.run(self._serve(port))
+            asyncio.run(self._serve(where))
         except BaseException as exc:  # reported by start()
             self._error = exc
             self._ready.set()
 
-    async def _serve(self, port: int):
+    async def _serve(self, where):
         self._loop = asyncio.get_running_loop()
         self._stop_future = self._loop.create_future()
         bits = [False] * 16
@@ -104,9 +111,18 @@ class ModbusStationEmulator:
                      [SimData(0, count=16, values=0, datatype=DataType.REGISTERS)]),
             action=self._action,
         )
-        server = ModbusTcpServer(device, address=("127.0.0.1", port))
-        await server.serve_forever(background=True)
-        self.address = f"127.0.0.1:{server.transport.sockets[0].getsockname()[1]}"
+        if where[0] == "tcp":
+            server = ModbusTcpServer(device, address=("127.0.0.1", where[1]))
+            await server.serve_forever(background=True)
+            self.address = f"127.0.0.1:{server.transport.sockets[0].getsockname()[1]}"
+        else:
+            from pymodbus.framer import FramerType
+            from pymodbus.server import ModbusSerialServer
+
+            server = ModbusSerialServer(device, framer=FramerType.RTU, port=where[1], baudrate=where[2],
+                                        bytesize=8, parity=where[3], stopbits=1)
+            await server.serve_forever(background=True)
+            self.address = f"rtu:{where[1]}@{where[2]}"
         self._ready.set()
         try:
             await self._stop_future

@@ -97,9 +97,70 @@ def test_register_map_and_endpoints_are_checked():
         RegisterMap.from_mapping({"exhaust": -1})
     assert parse_endpoint("10.0.0.2:1502") == {"kind": "tcp", "host": "10.0.0.2", "port": 1502}
     assert parse_endpoint("tcp://host") == {"kind": "tcp", "host": "host", "port": 502}
-    assert parse_endpoint("rtu:/dev/ttyUSB1@9600") == {"kind": "rtu", "port": "/dev/ttyUSB1", "baudrate": 9600}
+    assert parse_endpoint("rtu:/dev/ttyUSB1@9600") == {"kind": "rtu", "port": "/dev/ttyUSB1", "baudrate": 9600,
+                                                       "parity": "E"}
+    assert parse_endpoint("rtu:/dev/ttyS0@19200:n")["parity"] == "N"
+    with pytest.raises(InputError):
+        parse_endpoint("rtu:/dev/ttyS0@19200:X")
     with pytest.raises(InputError):
         parse_endpoint("host:notaport")
+
+
+class SerialPair:
+    """Two pseudo-terminals joined back to back, like a null-modem cable: ``a`` and ``b`` are paths."""
+
+    def __init__(self):
+        import tty
+        self._fds = []
+        masters = []
+        self.paths = []
+        for _ in range(2):
+            master, slave = os.openpty()
+            tty.setraw(slave)
+            self._fds += [master, slave]
+            masters.append(master)
+            self.paths.append(os.ttyname(slave))
+        self.a, self.b = self.paths
+        self._masters = masters
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._relay, daemon=True)
+        self._thread.start()
+
+    def _relay(self):
+        import select
+        m1, m2 = self._masters
+        while not self._stop.is_set():
+            readable, _, _ = select.select([m1, m2], [], [], 0.02)
+            for fd in readable:
+                try:
+                    data = os.read(fd, 1024)
+                except OSError:
+                    continue
+                os.write(m2 if fd == m1 else m1, data)
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2)
+        for fd in self._fds:
+            os.close(fd)
+
+
+def test_rtu_link_over_a_serial_line():
+    pair = SerialPair()
+    st = ModbusStationEmulator(time_scale=20.0)
+    try:
+        st.start_rtu(pair.a, parity="N")  # pseudo-terminals refuse parity bits; real RS-485 uses 8E1
+        with StationIO.open(f"rtu:{pair.b}@19200:N") as rtu:
+            assert rtu.read_inputs().safe
+            st.open_lid()
+            assert rtu.read_inputs().reason == "lid open"
+            rtu.set_air_assist(True)
+            assert st.coil("air_assist")
+            ModbusTurntable(rtu, timeout=5.0).move_to(math.radians(45.0))
+            assert st.angle_deg == pytest.approx(45.0)
+    finally:
+        st.close()
+        pair.close()
 
 
 def test_unreachable_station_is_a_device_error():

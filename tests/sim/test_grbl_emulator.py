@@ -214,3 +214,18 @@ def test_opening_the_pty_resets_and_greets_every_time():
         assert emu.snapshot()["resets"] == 2  # each open rebooted it
     finally:
         emu.close()
+
+
+@pytest.mark.parametrize("link", [{"time_scale": 2.0, "settings": {32: 1, 10: 3, 120: 50.0, 121: 50.0}}], indirect=True)
+def test_laser_mode_power_follows_speed_and_is_off_in_a_hold(link):
+    emu, ser = link
+    ser.write(b"G91F600M4S1000G1X40\n")  # 10 mm/s cruise, 0.2 s to get there at 50 mm/s^2
+    time.sleep(0.5)
+    fields = dict(f.split(":") for f in status(ser)[1:-1].split("|")[1:])
+    feed, power = (float(v) for v in fields["FS"].split(","))
+    assert feed == pytest.approx(600.0) and power == pytest.approx(1000.0)  # M4 at full speed: full power
+    ser.write(b"!")
+    time.sleep(0.3)
+    report = status(ser)
+    assert report.startswith("<Hold:0|") and "|FS:0,0" in report  # stopped: laser off
+    assert emu.snapshot()["laser"] == 0.0
