@@ -132,14 +132,20 @@ def choose_form(fg: FormGeometry, Lam, P=None, faces=None, rng=None):
     P = np.eye(k) if P is None else P
     faces = np.arange(len(fg.area)) if faces is None else faces
     r = P.shape[1]
-    Q = _face_quadratics(fg, Lam, P, faces)
-    a = fg.area[faces]
-    A = a.sum()
+    a_all = fg.area[faces]
+    A = a_all.sum()
     # sum_f a (y^T Q_f y)^2 = z^T T z with z = y (x) y and T = sum_f a vec(Q_f) vec(Q_f)^T:
-    # one matrix product up front, then every evaluation costs O(r^4), independent of the mesh.
-    Qv = Q.reshape(len(faces), r * r)
-    T = Qv.T @ (a[:, None] * Qv)
-    Qbar = np.einsum("f,fij->ij", a, Q)
+    # matrix products up front (in chunks of faces, to bound memory), then every evaluation
+    # costs O(r^4), independent of the mesh.
+    T = np.zeros((r * r, r * r))
+    Qbar = np.zeros((r, r))
+    step = max(1, 2_000_000 // (r * r))
+    for lo in range(0, len(faces), step):
+        fc = faces[lo:lo + step]
+        a = a_all[lo:lo + step]
+        Qv = _face_quadratics(fg, Lam, P, fc).reshape(len(fc), r * r)
+        T += Qv.T @ (a[:, None] * Qv)
+        Qbar += (a @ Qv).reshape(r, r)
 
     def objective(y):
         z = np.outer(y, y).reshape(-1)
@@ -162,7 +168,9 @@ def choose_form(fg: FormGeometry, Lam, P=None, faces=None, rng=None):
             best = res
     y = best.x / np.linalg.norm(best.x)
     x = P @ y
-    return x / np.linalg.norm(x), float(best.fun)
+    z = np.outer(y, y).reshape(-1)
+    score = (z @ T @ z) * A / (y @ Qbar @ y) ** 2
+    return x / np.linalg.norm(x), float(score)
 
 
 def form_zeros(F, me: MeshEdges, omega_real, n=None, cancel_rings=3):

@@ -82,3 +82,28 @@ def test_sphere_punctures_given_and_bad():
         conformal_map(V, F, punctures=[0, int(F[F[:, 0] == 0][0, 1])])
     with pytest.raises(InputError, match="closed genus-0"):
         conformal_map(*meshes.torus(n_vertices=300), punctures=[0, 5])
+
+
+def test_chosen_form_is_the_most_uniform():
+    from geometry.cut_graph import closed_form_basis, tree_cotree
+    from geometry.harmonic import harmonic_forms, mesh_operators
+    from geometry.holomorphic import choose_form, conjugate_matrix, form_geometry, uniformity
+
+    V, F = meshes.double_plate()
+    me = mesh_edges(F)
+    tc = tree_cotree(V, F, me)
+    Om = harmonic_forms(mesh_operators(V, F, me), closed_form_basis(F, me, tc), pin=tc.root)
+    fg = form_geometry(V, F, me, Om)
+    Lam = conjugate_matrix(fg)
+    # the conjugate of the conjugate is minus the form
+    np.testing.assert_allclose(Lam @ Lam, -np.eye(len(Lam)), atol=0.05)
+    x, score = choose_form(fg, Lam)
+
+    def score_of(y):
+        g, gs = fg.G @ y, fg.G @ (Lam @ y)
+        return uniformity(np.sum(g * g, 1) + np.sum(gs * gs, 1), fg.area)
+
+    assert score == pytest.approx(score_of(x), rel=1e-6)
+    rng = np.random.default_rng(1)
+    others = list(np.eye(len(x))) + list(rng.standard_normal((20, len(x))))
+    assert all(score <= score_of(y) + 1e-9 for y in others)
