@@ -39,7 +39,7 @@ from .errors import InputError
 from .harmonic import (closed_residual, coclosed_residual, dirichlet_harmonic, harmonic_forms,
                        mesh_operators)
 from .holomorphic import (choose_form, conjugate_matrix, conjugation_residual, form_geometry,
-                          form_zeros, uniformity)
+                          form_zeros)
 from .laplacian import cross
 from .sparse_solve import backend
 from .topology import boundary_loops, prepare_mesh, remove_unreferenced

@@ -48,10 +48,13 @@ def write_conformal_obj(path, cmap):
     vid = F.reshape(-1)
     # Corners of one vertex inside the disk agree up to rounding; across a seam they differ.
     tol = 1e-9 * max(1.0, float(np.abs(uv).max()))
-    key = np.stack([vid, np.round(uv.real / tol), np.round(uv.imag / tol)], 1)
-    uniq, inverse = np.unique(key, axis=0, return_inverse=True)
-    first = np.zeros(len(uniq), np.int64)
-    first[inverse[::-1]] = np.arange(len(uv))[::-1]
+    ku, kv = np.round(uv.real / tol), np.round(uv.imag / tol)
+    order = np.lexsort((kv, ku, vid))
+    new = np.ones(len(order), bool)
+    new[1:] = (np.diff(vid[order]) != 0) | (np.diff(ku[order]) != 0) | (np.diff(kv[order]) != 0)
+    inverse = np.empty(len(order), np.int64)
+    inverse[order] = np.cumsum(new) - 1
+    first = order[new]  # one corner per distinct (vertex, uv)
     vt = np.stack([uv.real[first], uv.imag[first]], 1)
     write_obj(path, cmap.V, F, uv=vt, uv_faces=inverse.reshape(-1, 3))
     return len(vt)

@@ -55,6 +55,7 @@ def test_bent_rectangle_through_the_files(tmp_path, capsys):
     assert report["timings_s"]["holomorphic"] > 0
     Vo, Fo, uv = _read_obj_uv(tmp_path / "o" / "conformal.obj")
     assert len(Fo) >= len(F)  # chords at the corners may be split
+    assert report["conformal_obj"]["vt"] == len(Vo)  # a disk has no seam: one vt per vertex
     # the image is the 2.5 x 1 rectangle: shorter side 1
     assert uv.real.min() == pytest.approx(0, abs=1e-6) and uv.real.max() == pytest.approx(2.5, rel=5e-3)
     assert uv.imag.min() == pytest.approx(0, abs=1e-6) and uv.imag.max() == pytest.approx(1.0, abs=1e-6)
@@ -75,8 +76,10 @@ def test_torus_and_human_summary(tmp_path, capsys):
     report = json.loads((tmp_path / "o" / "report.json").read_text())
     assert report["case"] == "torus"
     assert complex(*report["tau"]) == pytest.approx(meshes.torus_tau(3.0, 1.0), rel=1e-2)
-    _, _, uv = _read_obj_uv(tmp_path / "o" / "conformal.obj")
+    Vo, Fo, uv = _read_obj_uv(tmp_path / "o" / "conformal.obj")
     assert np.isfinite(uv).all()
+    # the seams (two loops) duplicate only their own vertices
+    assert len(Vo) < report["conformal_obj"]["vt"] < 1.2 * len(Vo)
 
 
 def test_genus_two_reports_its_zeros(tmp_path, capsys):
