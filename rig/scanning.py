@@ -25,7 +25,7 @@ from geometry.files import atomic_path, atomic_write_json
 from .camera_model import RigGeometry, default_rig
 from .devices import capture_sequence
 from .patterns import GAMMA_LEVELS, PhaseShiftSequence, default_periods, fit_gamma, gamma_patterns, phase_patterns
-from .phase_decode import decode_phase
+from .phase_decode import PhaseMaps, as_image_stack, decode_phase, full_scale_of
 from .triangulate import triangulate
 
 #: Where the default rig aims: the object's bounding-box centre sits this high above the table.
@@ -112,6 +112,35 @@ def measure_gamma(camera, projector, *, levels=GAMMA_LEVELS) -> float:
     return fit_gamma(frames, levels, full_scale=getattr(camera, "full_scale", None))
 
 
+def graycode_maps(images, projector_size, *, full_scale=None) -> PhaseMaps:
+    """Decode an OpenCV-layout Gray-code capture (:mod:`rig.graycode`) into :class:`PhaseMaps`, so
+    that recorded Gray-code datasets triangulate like phase captures. Columns and rows are whole
+    projector pixels (their centres): about 0.29 px of quantisation, no phase noise figure."""
+    from .graycode import GrayCodeLayout, decode_graycode
+
+    stack = as_image_stack(images, GrayCodeLayout(*projector_size).n_images, what="Gray-code sequence")
+    gray = decode_graycode(stack, projector_size)
+    if full_scale is None:
+        full_scale = full_scale_of(stack.dtype)
+    layout = GrayCodeLayout(*projector_size)
+    white = stack[layout.white_index].astype(np.float32)
+    saturated = (white >= full_scale) if full_scale is not None else np.zeros(white.shape, bool)
+    valid = gray.valid & ~saturated
+    h, w = valid.shape
+    n_valid = int(valid.sum())
+    contrast = np.where(np.isfinite(gray.contrast), gray.contrast, 0).astype(np.float32)
+    return PhaseMaps(
+        column=np.where(valid, gray.column, np.nan), row=np.where(valid, gray.row, np.nan), valid=valid,
+        mean=white, modulation=contrast, quality=np.where(valid, contrast, 0).astype(np.float32),
+        coord_std=np.where(valid, np.float32(1 / np.sqrt(12)), np.inf).astype(np.float32),
+        masks={"shadow": ~gray.lit, "low_modulation": gray.lit & ~gray.code_ok, "saturated": saturated & gray.lit,
+               "unwrap_failure": np.zeros((h, w), bool), "out_of_range": np.zeros((h, w), bool)},
+        wrapped={}, level_modulation={}, noise_sigma=float("nan"), phase_noise=float("nan"), noise_model=(0.0, 0.0),
+        stats={"pixels": h * w, "valid_pixels": n_valid, "valid_fraction": n_valid / (h * w), "unwrap_failures": 0,
+               "unwrap_failure_fraction": 0.0, "saturated_pixels": int((saturated & gray.lit).sum()),
+               "sequence": f"Gray code ({layout.n_images} images, OpenCV layout)"})
+
+
 def _unpack_devices(devices):
     if isinstance(devices, dict):
         return devices.get("camera"), devices.get("projector"), devices.get("turntable")
@@ -170,7 +199,7 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
              progress=None, devices=None, steps: int = 4, rows: bool = False, gamma="auto",
              exposures=None, camera_scale: float | None = None, fit_mm: float | None = None,
              optics=None, turntable_error_deg: float = 0.0, save_maps: bool = True, config_path=None,
-             settle_s: float = 0.15) -> dict:
+             settle_s: float = 0.15, patterns: str = "phase") -> dict:
     """Scan an object on the turntable into per-view point clouds.
 
     Parameters
@@ -216,6 +245,9 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         With ``sim``: standard deviation of the turntable's positioning error.
     save_maps : bool
         Write ``maps.npz`` for each view.
+    patterns : {"phase", "graycode"}
+        Multi-frequency phase shifting (accurate), or OpenCV's complementary Gray code (whole
+        projector pixels; for comparison with other tools and their datasets).
 
     Returns
     -------
@@ -232,6 +264,10 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
     exposures = [None] if not exposures else [float(e) for e in exposures]
     if any(e is not None and not e > 0 for e in exposures):
         raise InputError(f"exposures must be positive milliseconds, got {exposures}")
+    if patterns not in ("phase", "graycode"):
+        raise InputError(f"patterns must be 'phase' or 'graycode', got {patterns!r}")
+    if patterns == "graycode" and len(exposures) > 1:
+        raise InputError("exposure fusion is for phase shifting; scan Gray code at one exposure")
 
     owned = []  # devices this call opened and must close
     sim_world = None
@@ -296,12 +332,18 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
             raise InputError(f"gamma must be positive, got {gamma}")
         sequence = PhaseShiftSequence((pw, ph), steps=steps, column_periods=default_periods(pw),
                                       row_periods=default_periods(ph, finest=16.0) if rows else (), gamma=gamma)
-        patterns = phase_patterns(sequence)
+        if patterns == "graycode":
+            from .graycode import graycode_patterns
+
+            images = graycode_patterns((pw, ph))
+        else:
+            images = phase_patterns(sequence)
         summaries = []
         for k in range(views):
             angle = 2 * math.pi * k / views
-            summaries.append(_scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequence,
-                                        patterns, exposures, T_tt_obj, sim_world, save_maps, progress))
+            summaries.append(_scan_view(job_dir, k, angle, views, camera, projector, turntable, rig,
+                                        sequence if patterns == "phase" else None, images, exposures, T_tt_obj,
+                                        sim_world, save_maps, progress))
     finally:
         for d in owned:
             d.close()
@@ -314,8 +356,9 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         "calibration": calibration_name,
         "units": "mm",
         "frame": "object (turntable frame; with --sim the object mesh's coordinates times object_scale)",
-        "sequence": sequence.to_json(),
-        "images_per_view": sequence.count * len(exposures),
+        "patterns": patterns,
+        "sequence": sequence.to_json() if patterns == "phase" else {"graycode": "OpenCV GrayCodePattern layout"},
+        "images_per_view": len(images) * len(exposures),
         "gamma": sequence.gamma,
         "gamma_measured": gamma_measured is not None,
         "camera_size": list(rig.camera.size),
@@ -359,9 +402,10 @@ def _scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequ
     timings["capture"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    if len(captures) > 1:
+    if sequence is None:  # Gray code
+        maps = graycode_maps(captures[0], projector.size, full_scale=getattr(camera, "full_scale", None))
+    elif len(captures) > 1:
         from .exposure_fusion import fuse_exposures
-        from .phase_decode import full_scale_of
 
         fs = getattr(camera, "full_scale", None) or full_scale_of(captures[0].dtype) or 255.0
         fused, choice, saturated = fuse_exposures(captures, sequence, exposures=exposures, full_scale=fs)
@@ -425,8 +469,8 @@ def _scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequ
         "angle_deg": math.degrees(angle),
         "points": len(cloud),
         "valid_fraction": maps.stats["valid_fraction"],
-        "phase_noise_rad": maps.phase_noise,
-        "noise_sigma": maps.noise_sigma,
+        "phase_noise_rad": None if not np.isfinite(maps.phase_noise) else maps.phase_noise,
+        "noise_sigma": None if not np.isfinite(maps.noise_sigma) else maps.noise_sigma,
         "unwrap_failures": maps.stats["unwrap_failures"],
         "unwrap_failure_fraction": maps.stats["unwrap_failure_fraction"],
         "saturated_pixels": maps.stats["saturated_pixels"],

@@ -35,6 +35,8 @@ def register(subparsers) -> None:
     p.add_argument("--config", metavar="FILE", help="station configuration (real devices)")
     p.add_argument("--settle", type=float, default=0.15, metavar="S",
                    help="real projector: seconds to wait after each pattern before capturing (default 0.15)")
+    p.add_argument("--patterns", choices=("phase", "graycode"), default="phase",
+                   help="phase shifting (default) or OpenCV's Gray code (whole projector pixels)")
     p.add_argument("--steps", type=int, default=4, metavar="N", help="phase steps per frequency (>= 3, default 4)")
     p.add_argument("--rows", action="store_true", help="also capture rows (a consistency check per point)")
     p.add_argument("--gamma", default="auto",
@@ -105,7 +107,7 @@ def run(args) -> int:
                                rows=args.rows, gamma=gamma, exposures=_exposures(args.exposures),
                                camera_scale=args.camera_scale, fit_mm=args.fit,
                                turntable_error_deg=args.turntable_error, save_maps=not args.no_maps,
-                               config_path=args.config, settle_s=args.settle)
+                               config_path=args.config, settle_s=args.settle, patterns=args.patterns)
         out.mkdir(parents=True, exist_ok=True)
         if (out / "views").exists():
             shutil.rmtree(out / "views")
@@ -134,7 +136,8 @@ def _print_summary(summary: dict, out: Path) -> None:
         table.add_column(c, justify="right")
     for v in summary["views"]:
         row = [str(v["view"]), f"{v['angle_deg']:.1f}", str(v["points"]), f"{100 * v['valid_fraction']:.1f}%",
-               f"{1000 * v['phase_noise_rad']:.1f}", str(v["unwrap_failures"]), f"{sum(v['timings_s'].values()):.2f}"]
+               "-" if v["phase_noise_rad"] is None else f"{1000 * v['phase_noise_rad']:.1f}",
+               str(v["unwrap_failures"]), f"{sum(v['timings_s'].values()):.2f}"]
         if with_truth:
             row.append("-" if v.get("truth_rms_mm") is None else f"{v['truth_rms_mm']:.4f}")
         table.add_row(*row)

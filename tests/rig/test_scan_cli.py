@@ -243,3 +243,16 @@ def test_real_devices_from_the_station_configuration(tmp_path, monkeypatch, caps
         assert main(["scan", "--config", str(config), "--views", "3", "--out", str(tmp_path / "j2"),
                      "--gamma", "2.2", "--settle", "0"]) == 4
         assert "no more frames" in capsys.readouterr().err
+
+
+def test_graycode_scan_for_interoperability(tmp_path, capsys):
+    job = tmp_path / "job"
+    assert main(["scan", "--sim", "--object", "sample:vase", "--views", "1", "--out", str(job), "--camera-scale", "0.2",
+                 "--patterns", "graycode", "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    view = summary["views"][0]
+    assert summary["images_per_view"] == 44 and view["phase_noise_rad"] is None and view["points"] > 2000
+    # whole projector pixels: about 0.29 px of quantisation, a few tenths of a millimetre
+    assert 0.05 < summary["truth_rms_mm"] < 0.4
+    with pytest.raises(InputError, match="exposure fusion"):
+        scan_job(tmp_path / "x", "sample:vase", views=1, patterns="graycode", exposures=[5, 20])
