@@ -230,7 +230,7 @@ def cut_job(job, params: dict, config=None, *, progress=None, say=print, interru
                                    progress=on_progress, control=control)
             except SafetyStop:
                 if control.abort_requested:
-                    raise OperatorAbort() from None
+                    raise OperatorAbort("aborted by the operator (laser off) during") from None
                 raise
             job.file_done(rel)
             summary["sheets"].extend(result["sheets"])

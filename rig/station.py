@@ -19,6 +19,8 @@ import hashlib
 import logging
 import os
 import shutil
+import signal
+import threading
 import time
 from pathlib import Path
 
@@ -158,6 +160,7 @@ class Station:
         """
         self._recover(job, resume=resume)
         job.claim()
+        previous = _sigterm_raises()
         try:
             if changes:
                 params = dict(job.params)
@@ -169,6 +172,8 @@ class Station:
                 job.invalidate(STAGES[STAGES.index(from_stage):])
             return self._run(job)
         finally:
+            if previous is not None:
+                signal.signal(signal.SIGTERM, previous)
             job.release()
 
     def _recover(self, job: Job, *, resume: bool) -> None:
@@ -262,10 +267,11 @@ class Station:
         try:
             with self.reporter.stage(stage) as progress:
                 summary, artifacts = getattr(self, f"_stage_{stage}")(job, params, progress)
-        except KeyboardInterrupt:
-            job.stage_failed(stage, "interrupted by the operator")
+        except KeyboardInterrupt as exc:
+            how = str(exc) or "operator interrupted"
+            job.stage_failed(stage, f"{how} {stage}")
             if job.state in WORKING_STATES:
-                job.move(State.IDLE, f"abort: operator interrupted {stage}")
+                job.move(State.IDLE, f"abort: {how} {stage}")
             raise
         except LeafweaveError as exc:
             job.stage_failed(stage, str(exc))
@@ -373,6 +379,20 @@ class Station:
         summary = cut_job(job, params, self.config, progress=progress, say=self.reporter.message,
                           interrupted=self.interrupted)
         return _jsonable(summary), ["cut.json"]
+
+
+def _sigterm_raises():
+    """``rig abort`` sends SIGTERM: make it an :class:`OperatorAbort` in the main thread (the cut
+    stage replaces this with a safe stop of the laser while it streams). Returns the old handler."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum, frame):
+        from .cutting_job import OperatorAbort
+
+        raise OperatorAbort("rig abort during")
+
+    return signal.signal(signal.SIGTERM, handler)
 
 
 def _previous(plan: list[str], stage: str) -> str:

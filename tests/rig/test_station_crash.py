@@ -54,6 +54,11 @@ def wait_for(store, proc, predicate, what, log, timeout=240.0):
     pytest.fail(f"timed out waiting for {what}")
 
 
+def acked(job):
+    progress = job.gcode_progress()
+    return progress[0]["last_acked"] if progress else 0
+
+
 def kill(proc):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
@@ -155,16 +160,53 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
                 break
         assert resumed is not None, f"after line {a}, the log does not continue the program: {rest[:8]}"
         assert len(preamble) <= 8
-        for e in preamble:  # the way back to the resume point never burns
-            assert not e.text.startswith(("G1", "G2", "G3")), e.text
+        assert any(e.kind == "motion" for e in preamble)  # it moves back to where the line starts
+        for e in preamble:  # and that way back never burns
             if e.kind == "motion":
-                assert e.laser[0] == "M5" or e.rapid, (e.text, e.laser)
+                assert e.rapid and e.laser[0] == "M5", (e.text, e.laser)
         _, number, _ = program[resumed]
         assert f"from line {number}" in text4, text4[-2000:]
         assert emulator.rx_overflows == 0
         summary = json.loads(json4.read_text())
         assert summary["state"] == "done"
         assert {s["stage"]: s["this_run"] for s in summary["stages"]}["cut"] == "ran"
+        assert summary["cut_resumed"][0]["line"] == number
+
+        # 5. Ctrl-C while cutting: the first pauses (feed hold), the second aborts (laser off)
+        log5 = tmp_path / "recut.log"
+        with open(log5, "w") as out:
+            p = rig("resume", JOB, "--jobs", str(jobs), "--from", "cut", out=out)
+            wait_for(store, p, lambda j: j.state.value == "cutting" and acked(j) > 50,
+                     "the re-cut", log5)
+            n_events = len(emulator.events)
+            os.kill(p.pid, signal.SIGINT)
+            wait_for(store, p, lambda j: j.state.value == "paused", "the pause", log5, timeout=10)
+            time.sleep(0.3)
+            assert emulator.snapshot()["state"].startswith("Hold")
+            os.kill(p.pid, signal.SIGINT)
+            assert p.wait(timeout=30) == 130, log5.read_text()[-2000:]
+        job = store.job(JOB)
+        assert job.state.value == "idle"
+        assert job.history()[-1]["reason"] == "abort: aborted by the operator (laser off) during cut"
+        events = [w for _, w in emulator.events[n_events:]]
+        assert events[0] == "hold" and "reset" in events
+        assert "resumed" not in log5.read_text()
+
+        # 6. rig abort while cutting: the same safe stop, from another console
+        log6 = tmp_path / "recut2.log"
+        with open(log6, "w") as out:
+            p = rig("resume", JOB, "--jobs", str(jobs), "--from", "cut", out=out)
+            wait_for(store, p, lambda j: j.state.value == "cutting" and acked(j) > 50,
+                     "the second re-cut", log6)
+            n_events = len(emulator.events)
+            done = subprocess.run([sys.executable, "-m", "rig.cli", "abort", JOB, "--jobs", str(jobs)], cwd=ROOT,
+                                  capture_output=True, text=True, timeout=60)
+            assert done.returncode == 0, done.stderr
+            assert "cutting -> idle" in done.stdout
+            assert p.wait(timeout=30) == 130
+        events = [w for _, w in emulator.events[n_events:]]
+        assert "hold" in events and "reset" in events[events.index("hold"):]
+        assert store.job(JOB).state.value == "idle"
     finally:
         emulator.close()
         if store is not None:
