@@ -498,7 +498,8 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
     if area_c / (h * h) > 250_000:
         raise InputError("so many strips make more crossings than anyone can weave",
                          hint="use fewer strips or a larger --width")
-    h_s, h_t, odd_periods = _even_spacing(np.asarray(cmap.periods, complex), h)
+    from .strips_genus import independent_periods
+    h_s, h_t, odd_periods = _even_spacing(independent_periods(cmap.periods), h)
     say(0.2, "tracing the leaves")
     t1 = time.perf_counter()
     g = genus_grid(V, F, uv, h_s, h_t, cmap.periods)
@@ -507,10 +508,7 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
     P, E, N, C = g["points"], g["east"], g["north"], g["cells"]
     if len(C) == 0:
         raise InputError("no strip crossing closes at this spacing", hint="ask for more strips")
-    cell_of = np.full(len(P), -1)
-    cell_of[C[:, 0]] = np.arange(len(C))
-    nxt = {"h": np.where(E[C[:, 0]] >= 0, cell_of[np.maximum(E[C[:, 0]], 0)], -1),
-           "v": np.where(N[C[:, 0]] >= 0, cell_of[np.maximum(N[C[:, 0]], 0)], -1)}
+    nxt = {"h": _next_by_side(C, (1, 2), (0, 3)), "v": _next_by_side(C, (3, 2), (0, 1))}
     raw = []
     counts = {}
     for fam, order in (("h", [0, 1, 2, 3]), ("v", [1, 2, 3, 0])):
@@ -536,13 +534,15 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
 
     # Start the weave from the parity of the cells' labels: its conflicts lie along the cut graph,
     # where the labels jump by an odd number, instead of wherever a breadth-first search closes.
-    lab = g["labels"][C[:, 0]]
+    lab = g["cell_label"]
     init = (lab[:, 0] + lab[:, 1]) % 2 == 0
     pieces, colour, conflicts, odd, report = _assemble(V, F, raw, centre_pts, len(C), say, timings, t1, ends,
                                                        init)
     frame = sp.StripFrame(0j, complex(h_s), 1j * h_t, False, False, (0.0, 0.0), (0.0, 0.0))
     closed_fam = {f: any(r[7] for r in raw if r[0] == f) for f in "hv"}
-    branch = len(P) - int((E >= 0).sum()) - int((N >= 0).sum()) + len(C)  # Euler count of the quads
+    n_cross = int(g["crossings"])
+    full = int((g["kind"] == 0).sum())
+    branch = n_cross - int((E >= 0).sum()) - int((N >= 0).sum()) + full  # Euler count of the closed cells
     report.update({
         "h": counts["h"], "v": counts["v"],
         "pieces": {"h": sum(s.family == "h" for s in pieces), "v": sum(s.family == "v" for s in pieces)},
@@ -550,7 +550,8 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
         "crossing_angle_deg": 90.0,
         "branching": {"zeros": int(len(zeros)),
                       # Cells the quads leave open: Euler characteristic minus what the quads count.
-                      "open_cells": int(_euler_of(cmap) - branch),
+                      "open_cells": int(_euler_of(cmap) - branch) if full == len(C) else None,
+                      "boundary_cells": int(len(C) - full),
                       "note": "strips end where the leaves fork around a zero; the pieces that meet at "
                               "zero k carry the join label h.Zk (v.Zk); the cell around each zero is left "
                               "open (its area is what coverage misses)"},
@@ -576,6 +577,19 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
     return StripSet(frame, None, None, cr, C, pieces, colour, report, V, F, None, centre_pts)
 
 
+def _round_axis(a, b, ratio: float = 0.1):
+    """Round periods in cell units; a period within ``ratio`` of an axis is put on it.
+
+    A period of ``(18.2, 0.8)`` cells rounded to ``(18, 1)`` makes the leaves along it spiral
+    through every strip before closing (one endless strip); ``(18, 0)`` closes them after one turn,
+    for a correction of 0.8 cells spread over 18.
+    """
+    ra, rb = np.round(a), np.round(b)
+    ra = np.where(np.abs(a) < ratio * np.abs(b), 0.0, ra)
+    rb = np.where(np.abs(b) < ratio * np.abs(a), 0.0, rb)
+    return ra, rb
+
+
 def _even_spacing(periods, h, spread: float = 0.1, steps: int = 41):
     """Spacings near ``h`` at which every period spans an even number of cells (a+b even).
 
@@ -595,7 +609,7 @@ def _even_spacing(periods, h, spread: float = 0.1, steps: int = 41):
     ht = h * f[None, :, None]
     a = periods.real[None, None] / hs
     b = periods.imag[None, None] / ht
-    ra, rb = np.round(a), np.round(b)
+    ra, rb = _round_axis(a, b)
     odd = (np.mod(ra + rb, 2) != 0).sum(axis=2)
     err = np.maximum(np.abs(a - ra), np.abs(b - rb)).max(axis=2)
     near = np.abs(np.log(f))[:, None] + np.abs(np.log(f))[None, :]
@@ -607,6 +621,18 @@ def _even_spacing(periods, h, spread: float = 0.1, steps: int = 41):
 def _euler_of(cmap):
     from .topology import mesh_topology
     return int(mesh_topology(cmap.V, cmap.F)["euler"])
+
+
+def _next_by_side(C, out_side, in_side):
+    """The cell across each cell's ``out_side`` (a pair of corner slots), -1 where there is none:
+    the cell whose ``in_side`` is the same two points."""
+    P = int(C.max()) + 1
+    key_in = C[:, in_side[0]] * P + C[:, in_side[1]]
+    key_out = C[:, out_side[0]] * P + C[:, out_side[1]]
+    order = np.argsort(key_in)
+    pos = np.clip(np.searchsorted(key_in[order], key_out), 0, len(C) - 1)
+    found = key_in[order][pos] == key_out
+    return np.where(found, order[pos], -1)
 
 
 def _chains(nxt):

@@ -196,8 +196,22 @@ def assembly_guide(strip_set, *, picture: str = "strips.png", pattern: str = "st
     ]
     weave = rep.get("weave", {})
     if weave.get("conflicts"):
-        lines += [f"Note: {', '.join(weave['odd_cycles'])} cross an odd number of strips, so the alternation "
-                  f"cannot close: {weave['resolution']}.", ""]
+        who = (f"{', '.join(weave['odd_cycles'])} cross an odd number of strips" if weave.get("odd_cycles")
+               else "some loops of the surface cross an odd number of strips")
+        lines += [f"Note: {who}, so the alternation cannot close everywhere: {weave['resolution']} "
+                  f"({weave['conflicts']} such places; the marks say which way each crossing goes).", ""]
+    branching = rep.get("branching")
+    if branching and branching.get("zeros"):
+        lines += [
+            "## Where strips fork",
+            "",
+            f"This surface has {branching['zeros']} points (the zeros of its holomorphic form) where the "
+            "strips of each family fork: a strip coming in meets two going on. Strips end there with a "
+            "fork label, `h.Z1`, `v.Z2`, ...: all the ends labelled `h.Z1` meet around the first fork, "
+            "where a small patch of the surface stays open between them. Weave the strips that end at "
+            "a fork last, fitting their ends around it.",
+            "",
+        ]
     lines += ["## Weaving order", "", "| step | strip | crossings in order (h strip: v over/under it) |", "|---|---|---|"]
     vs = by["v"]
     order = sorted(range(len(vs)), key=lambda i: _middle_out(rep["v"]).index(vs[i].index))

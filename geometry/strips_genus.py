@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 
 from .errors import InputError
 
-__all__ = ["genus_grid"]
+__all__ = ["genus_grid", "independent_periods"]
 
 
 def _halfedges(F, uv):
@@ -63,6 +63,25 @@ def _cotans(V, F):
     return cot
 
 
+def independent_periods(periods, reach: int = 2):
+    """Drop periods that are small integer combinations of the others (a Z-basis of the lattice
+    they span, if the dependences are small), keeping the order.
+
+    Rounding must respect the relations between periods, so only a basis is rounded.
+    """
+    P = [complex(p) for p in np.asarray(periods, complex).ravel() if abs(p) > 0]
+    basis = []
+    for p in P:
+        if basis:
+            k = len(basis)
+            grids = np.meshgrid(*([np.arange(-reach, reach + 1)] * k), indexing="ij")
+            N = np.stack([g.ravel() for g in grids], axis=1)
+            if np.min(np.abs(N @ np.asarray(basis) - p)) < 1e-6 * max(1.0, abs(p)):
+                continue
+        basis.append(p)
+    return np.asarray(basis, complex)
+
+
 def _consistent_rounding(T, periods, reach: int = 2):
     """Integer jumps for the cut translations ``T`` (in strip units), consistent around the cut.
 
@@ -70,14 +89,16 @@ def _consistent_rounding(T, periods, reach: int = 2):
     (rather than rounding each translation) keeps the jumps a cocycle, so the corrected coordinates
     exist. Combinations with coefficients up to ``reach`` are searched.
     """
-    P = np.asarray(periods, complex)
+    P = independent_periods(periods)
     k = len(P)
     grids = np.meshgrid(*([np.arange(-reach, reach + 1)] * k), indexing="ij")
     N = np.stack([g.ravel() for g in grids], axis=1)  # (c, k)
     vals = N @ P
     uniq, inv = np.unique(np.round(T.real, 6) + 1j * np.round(T.imag, 6), return_inverse=True)
     out = np.empty((len(uniq), 2))
-    Pr = np.round(P.real) + 1j * np.round(P.imag)
+    from .strip_set import _round_axis
+    ra, rb = _round_axis(P.real, P.imag)
+    Pr = ra + 1j * rb
     scale = max(1.0, float(np.abs(P).max()))
     for i, t in enumerate(uniq):
         d = np.abs(vals - t)
@@ -155,8 +176,11 @@ def genus_grid(V, F, uv, h_s, h_t, periods=None, *, max_steps: int = 4000):
     Returns
     -------
     dict with ``points (P, 3)``, ``east (P,)``, ``north (P,)`` (neighbour point ids, -1 none),
-    ``cells (C, 4)`` (point ids ``p, E p, N E p, N p``), ``labels (P, 2)`` (each crossing's integer
-    coordinates in the frame of a face holding it), ``theta (m, 3) complex`` (the rounded
+    ``cells (C, 4)`` (point ids ``p, E p, N E p, N p``, counter-clockwise), ``kind (C,)`` (0: a
+    closed cell of four crossings; 1-4: a cell cut by the boundary at its top, bottom, right, left,
+    two of its corners where cut lines reach the boundary), ``cell_label (C, 2)`` (the integer
+    coordinates of each cell's south-west corner in some face's frame), ``crossings`` (the points
+    past this index are boundary points), ``labels (crossings, 2)``, ``theta (m, 3) complex`` (the rounded
     coordinates), ``rounding`` (largest period change, in strip spacings), ``slope`` (largest slope
     of the correction).
     """
@@ -197,15 +221,17 @@ def genus_grid(V, F, uv, h_s, h_t, periods=None, *, max_steps: int = 4000):
     points = P3[first]
     ptree = cKDTree(points)
     G2 = np.stack([gi, gj], axis=1)
-    nbrs = {}
-    for name, d in (("east", np.array([1.0, 0.0])), ("north", np.array([0.0, 1.0]))):
+    nbrs, hits = {}, {}
+    for name, d in (("east", np.array([1.0, 0.0])), ("north", np.array([0.0, 1.0])),
+                    ("west", np.array([-1.0, 0.0])), ("south", np.array([0.0, -1.0]))):
         # Start each walk in a face the line enters (a crossing on an edge or a vertex is in
         # several faces; the walk must begin in one it goes into).
         inward = _bary(G2 + 1e-7 * d, X[f]).min(axis=1) >= -1e-12
         order = np.lexsort((~inward, group))
         pick = order[np.unique(group[order], return_index=True)[1]]
-        nbrs[name] = _walk(V, F, X, nbr, shift, opp, f[pick], G2[pick], d, ptree, diag, max_steps)
+        nbrs[name], hits[name] = _walk(V, F, X, nbr, shift, opp, f[pick], G2[pick], d, ptree, diag, max_steps)
     east, north = nbrs["east"], nbrs["north"]
+    labels = G2[first]
     p = np.arange(len(points))
     q = east
     s = north
@@ -216,8 +242,50 @@ def genus_grid(V, F, uv, h_s, h_t, periods=None, *, max_steps: int = 4000):
     cells = np.stack([p, q, r1, s], axis=1)[closes]
     distinct = np.array([len(set(c)) == 4 for c in cells.tolist()], bool) if len(cells) else np.zeros(0, bool)
     cells = cells[distinct]
+    cell_label = labels[cells[:, 0]]
+    kind = np.zeros(len(cells), np.int64)
+    # Cells cut by the boundary (a leaf of one family): two crossings and the two points where the
+    # other family's cut lines reach the boundary.
+    extra, partial, plabel, pkind = [], [], [], []
+    base = len(points)
+    hid = {}
+    nxt_id = base
+    for step in ("north", "south", "east", "west"):  # one point per walk that reached the boundary
+        ok_b = np.isfinite(hits[step][:, 0])
+        hid[step] = np.full(len(p), -1)
+        hid[step][ok_b] = nxt_id + np.arange(ok_b.sum())
+        nxt_id += int(ok_b.sum())
+        extra.append(hits[step][ok_b])
+    for kname, (walk, step, side) in {"top": ("east", "north", 1), "bottom": ("east", "south", 2),
+                                      "right": ("north", "east", 3), "left": ("north", "west", 4)}.items():
+        a = p[(nbrs[walk] >= 0) & (hid[step] >= 0)]
+        b = nbrs[walk][a]
+        a, b = a[hid[step][b] >= 0], b[hid[step][b] >= 0]
+        if len(a) == 0:
+            continue
+        ia, ib = hid[step][a], hid[step][b]
+        if kname == "top":
+            quad = np.stack([a, b, ib, ia], 1)
+            lab = labels[a]
+        elif kname == "bottom":
+            quad = np.stack([ia, ib, b, a], 1)
+            lab = labels[a] - [0, 1]
+        elif kname == "right":
+            quad = np.stack([a, ia, ib, b], 1)
+            lab = labels[a]
+        else:
+            quad = np.stack([ia, a, b, ib], 1)
+            lab = labels[a] - [1, 0]
+        partial.append(quad)
+        plabel.append(lab)
+        pkind.append(np.full(len(quad), side))
+    points = np.concatenate([points] + extra)
+    if partial:
+        cells = np.concatenate([cells] + partial)
+        cell_label = np.concatenate([cell_label] + plabel)
+        kind = np.concatenate([kind] + pkind)
     return {"points": points, "east": east, "north": north, "cells": cells, "theta": theta,
-            "labels": G2[first],
+            "labels": labels, "cell_label": cell_label, "kind": kind, "crossings": base,
             "rounding": rounding, "slope": slope}
 
 
@@ -243,8 +311,11 @@ def _bary(p, tri):
 
 
 def _walk(V, F, X, nbr, shift, opp, face, start, d, ptree, diag, max_steps):
-    """Follow the straight line ``start -> start + d`` (face frames) from every start; the point
-    id where each ends (-1: it left the surface across a boundary or got lost)."""
+    """Follow the straight line ``start -> start + d`` (face frames) from every start.
+
+    Returns the point id where each ends (-1: it left the surface across a boundary or got lost)
+    and, for walks that left across the boundary, the 3D point where they did (NaN otherwise).
+    """
     n = len(face)
     cur = face.copy()
     x0 = start.astype(float).copy()  # start and target in the current face's frame
@@ -252,6 +323,7 @@ def _walk(V, F, X, nbr, shift, opp, face, start, d, ptree, diag, max_steps):
     came = np.full(n, -1)  # the edge of the current face the walker came in through
     active = np.ones(n, bool)
     result = np.full(n, -1, np.int64)
+    hits = np.full((n, 3), np.nan)  # where a walk leaves the surface across its boundary
     sh = np.stack([shift.real, shift.imag], axis=-1)  # (m, 3, 2)
     for _ in range(max_steps):
         idx = np.nonzero(active)[0]
@@ -299,10 +371,16 @@ def _walk(V, F, X, nbr, shift, opp, face, start, d, ptree, diag, max_steps):
         k, best_c, best_s = k[~lost], best_c[~lost], best_s[~lost]
         g = nbr[cur[k], best_c]
         off = g < 0  # the boundary
+        if off.any():
+            ko = k[off]
+            xb = x0[ko] + best_s[off][:, None] * d
+            lb = np.clip(_bary(xb, X[cur[ko]]), 0, 1)
+            lb /= lb.sum(axis=1, keepdims=True)
+            hits[ko] = np.einsum("pc,pcd->pd", lb, V[F[cur[ko]]])
         active[k[off]] = False
         k, best_c, best_s, g = k[~off], best_c[~off], best_s[~off], g[~off]
         x0[k] += sh[cur[k], best_c]
         s_prev[k] = best_s
         came[k] = opp[cur[k], best_c] % 3
         cur[k] = g
-    return result
+    return result, hits

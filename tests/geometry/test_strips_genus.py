@@ -12,7 +12,8 @@ from geometry.conformal import conformal_map
 from geometry.mesh_io import read_mesh
 from geometry.strip_set import build_strips
 from geometry.strips_genus import genus_grid
-from tests.geometry.strip_maps import torus_map
+from geometry.quad_chains import quad_areas
+from tests.geometry.strip_maps import flat_annulus_map, torus_map
 
 MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
 
@@ -100,12 +101,37 @@ def test_genus_four_has_one_open_cell_per_zero():
     entry = json.loads((MESHES / "index.json").read_text())["fertility"]
     V, F = read_mesh(MESHES / entry["file"])
     cmap = conformal_map(V, F)
-    ss = build_strips(cmap, 16, 16)
-    rep = ss.report
-    assert rep["branching"]["open_cells"] == len(cmap.zero_vertices) == 6
-    # Floats (odd cycles) are reported and counted where they are.
-    floats = 0
-    for s in ss.strips:
-        seq = [c["over"] for c in s.crossings] + ([s.crossings[0]["over"]] if s.closed else [])
-        floats += sum(x == y for x, y in zip(seq[:-1], seq[1:]))
-    assert floats == rep["weave"]["conflicts"] <= 2 * rep["period_rounding"]["odd_periods"] * rep["crossings"] ** 0.5
+    even = []
+    for n in (16, 24):
+        ss = build_strips(cmap, n, n)
+        rep = ss.report
+        assert rep["branching"]["open_cells"] == len(cmap.zero_vertices) == 6
+        # Floats (where the alternation cannot close) are counted exactly where they are; with
+        # every period an even number of cells there are none.
+        floats = 0
+        for s in ss.strips:
+            seq = [c["over"] for c in s.crossings] + ([s.crossings[0]["over"]] if s.closed else [])
+            floats += sum(x == y for x, y in zip(seq[:-1], seq[1:]))
+        assert floats == rep["weave"]["conflicts"]
+        if rep["period_rounding"]["odd_periods"] == 0:
+            assert floats == 0
+            even.append(n)
+    assert even  # a spacing with all eight periods even was found for at least one count
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.37])
+def test_traced_grid_closes_cells_cut_by_the_boundary(offset):
+    # A flat annulus: its boundary circles are leaves (u = ln r, ln R). Where they fall between two
+    # cut lines, the cells there are closed by the points where the cut lines meet the boundary.
+    cmap = flat_annulus_map(1.0, 3.0, nu=120, nv=30)
+    h_s, h_t = np.log(3) / 7.5, 2 * np.pi / 24
+    g = genus_grid(cmap.V, cmap.F, cmap.uv + offset * h_s, h_s, h_t, cmap.periods)
+    kinds = np.bincount(g["kind"], minlength=5)
+    assert kinds[3] == 24  # one boundary cell per ring of cells at the outer circle
+    assert kinds[4] == (24 if offset else 0)  # and at the inner one, unless it is a cut line itself
+    Q = g["points"][g["cells"]]
+    area = quad_areas(Q).sum()
+    assert 0.97 * 8 * np.pi < area <= 8 * np.pi  # the annulus pi (3^2 - 1^2), less the chords
+    rho = np.linalg.norm(g["points"][g["crossings"]:, :2], axis=1)  # the boundary points
+    # On the boundary polygon (its chords sag 1e-3 inside the circles).
+    assert np.all(np.isclose(rho, 1.0, atol=2e-3) | np.isclose(rho, 3.0, atol=2e-3))
