@@ -17,7 +17,7 @@ from . import open3d_cloud as o3c
 from .cloud_filter import default_voxel, filter_view
 from .errors import InputError
 from .mesh_quality import triangle_quality
-from .reconstruct import poisson_depth, reconstruct_surface
+from .reconstruct import poisson_depth, poisson_surface, trim_surface
 from .registration import register_views
 from .topology import boundary_loops, check_mesh, mesh_topology, orient_faces
 
@@ -25,6 +25,8 @@ __all__ = ["merge_views", "DEFAULT_TARGET_VERTICES"]
 
 DEFAULT_TARGET_VERTICES = 30000
 NORMALS = "fit"
+#: closed=None closes the surface when trimming would drop more than this share of it in pieces.
+SPLIT_SHARE = 0.02
 
 
 def _view_name(cloud, i):
@@ -55,15 +57,17 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         Target edge length (mm) instead.
     closed : bool or None
         True: a closed surface (Poisson's own, untrimmed; every hole closed). False: open where the
-        views saw nothing (density trimmed), only small holes closed. None: trimmed, and closed
-        only if all that remains open are small holes.
+        views saw nothing (density trimmed), only small holes closed. None: trimmed, unless
+        trimming splits the seen surface into pieces (then closed); holes that remain are closed
+        if small.
     progress : callable, optional
         ``progress(fraction, message)``.
     voxel : float, optional
         Voxel edge (mm) for filtering, registration and merging; default from the point density
         (about 80,000 points per view), at most half the target edge.
     depth : int, optional
-        Poisson octree depth; default from the voxel (finest cells about 1.25 voxels), at most 9.
+        Poisson octree depth; default from the voxel and the target edge (finest cells the larger
+        of 1.25 voxels and 0.4 edges), at most 9.
     max_angle_deg, min_overlap, colored :
         Passed to :func:`geometry.registration.register_views`.
 
@@ -86,6 +90,7 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         pair), or a reconstruction that fails.
     """
     say = progress or (lambda fraction, message: None)
+    closed_asked = closed
     timings = {}
     clock = time.perf_counter()
     if edge is not None and target_vertices is not None:
@@ -140,9 +145,23 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     keep = np.linalg.norm(N, axis=1) > 0.5  # opposite normals in one voxel cancel: no orientation there
     P, N = P[keep], N[keep]
     if depth is None:
-        depth = poisson_depth(P, 1.25 * voxel, highest=9)
-    V, F, reconstruction = reconstruct_surface(P, N, depth=depth, trim=closed is not True,
-                                               max_distance=3.0 * voxel)
+        # Octree cells need not be finer than the samples (1.25 voxels) nor than a fraction of the
+        # target edge: a finer octree only costs time in Poisson and in the decimation after it.
+        edge_estimate = edge if edge is not None else meshlab.edge_for_vertices(
+            _area_estimate(P, 4.0 * voxel), target_vertices)
+        depth = poisson_depth(P, max(1.25 * voxel, edge_estimate / 2.5), highest=9)
+    V0, F0, density = poisson_surface(P, N, depth=depth)
+    reconstruction = {"depth": int(depth), "poisson_vertices": int(len(V0)), "poisson_faces": int(len(F0))}
+    V, F, trimmed = trim_surface(V0, F0, density, P, trim=closed is not True, max_distance=3.0 * voxel)
+    if closed is None and trimmed["removed_share"] > SPLIT_SHARE:
+        # Trimming split what the views saw into pieces (a ring seen from above loses the patch of
+        # its underside seen through the hole): an open mesh would drop seen surface and change
+        # the genus, so close it instead.
+        split = trimmed
+        V, F, trimmed = trim_surface(V0, F0, density, P, trim=False)
+        trimmed["closed_because_trimming_split"] = split
+        closed = True
+    reconstruction.update(trimmed)
     timings["reconstruct"] = time.perf_counter() - clock
 
     # 4. remesh and repair
@@ -185,6 +204,7 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         "quality": triangle_quality(V, F),
         "self_intersecting_faces": meshlab.self_intersections(V, F),
         "closed": topology["boundaries"] == 0,
+        "mode": {True: "closed", False: "open", None: "auto"}[closed_asked],
         "boundary_lengths": [int(len(loop)) for loop in boundary_loops(F)],
         "voxel_mm": voxel,
         "edge_mm": float(remesh_report["edge_mm"]),
@@ -195,6 +215,17 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     report["timings_s"]["total"] = round(sum(timings.values()), 3)
     say(1.0, "mesh done")
     return V, F, report
+
+
+def _area_estimate(P, cell):
+    """Surface area (mm^2) of a cloud from the cubes of edge ``cell`` it occupies.
+
+    A surface crosses on average 1.5 cubes per ``cell^2`` of its area (the mean of
+    ``|nx| + |ny| + |nz|`` over directions), whatever the sampling density, and overlapping views
+    do not count twice.
+    """
+    occupied = len(np.unique(np.floor(P / cell).astype(np.int64), axis=0))
+    return float(occupied * cell ** 2 / 1.5)
 
 
 def _finite(P):

@@ -16,14 +16,93 @@ from . import open3d_cloud as o3c
 from .errors import InputError
 from .topology import connected_components, remove_unreferenced
 
-__all__ = ["poisson_depth", "reconstruct_surface"]
+__all__ = ["poisson_depth", "poisson_surface", "trim_surface", "reconstruct_surface"]
 
 
 def poisson_depth(points, cell, *, scale=1.1, lowest=5, highest=10):
-    """The octree depth whose finest cells are at most ``cell`` mm wide for these points."""
+    """The octree depth whose finest cells are closest (within a factor sqrt 2) to ``cell`` mm."""
     extent = float(np.ptp(np.asarray(points), axis=0).max()) * scale
-    depth = int(np.ceil(np.log2(max(extent / cell, 2.0))))
+    depth = int(np.round(np.log2(max(extent / cell, 2.0))))
     return int(np.clip(depth, lowest, highest))
+
+
+def poisson_surface(points, normals, *, depth, threads=-1):
+    """Screened Poisson's closed surface and its per-vertex density.
+
+    Returns
+    -------
+    V : (v, 3) float64
+    F : (f, 3) int64
+    density : (v,) float64
+
+    Raises
+    ------
+    InputError
+        If there are too few points, or Poisson returns nothing.
+    """
+    points = np.asarray(points, dtype=np.float64)
+    normals = np.asarray(normals, dtype=np.float64)
+    if len(points) < 100:
+        raise InputError(f"only {len(points)} points to reconstruct a surface from",
+                         hint="the scan is nearly empty: check the views")
+    V, F, density = o3c.poisson(points, normals, depth=depth, threads=threads)
+    if len(F) == 0:
+        raise InputError("surface reconstruction failed: screened Poisson returned no surface",
+                         hint="the cloud may be too sparse or its normals inconsistent; re-scan, "
+                              "or try --closed")
+    return V, F, density
+
+
+def trim_surface(V, F, density, points, *, trim=True, density_offset=1.5, max_distance=None):
+    """Cut what no sample supports and keep the largest piece.
+
+    Parameters
+    ----------
+    V, F, density : Poisson's output.
+    points : (n, 3) float
+        The samples it was reconstructed from.
+    trim : bool
+        False keeps the whole closed surface (only small stray pieces go).
+    density_offset : float
+        Vertices with density below ``median - density_offset`` are cut. Measured on simulated
+        turntable scans: ``median - 1`` also cut 7% of the surface the views saw (sparse, grazing
+        regions have low density), ``median - 1.5`` under 1%.
+    max_distance : float, optional
+        Vertices farther than this (mm) from every sample are cut too (only with ``trim``).
+
+    Returns
+    -------
+    V : (k, 3) float64
+    F : (m, 3) int64
+    report : dict
+        ``trimmed_vertices``, ``removed_components``, ``removed_component_faces``,
+        ``removed_share`` (the share of the trimmed surface's faces in pieces other than the largest).
+
+    Raises
+    ------
+    InputError
+        If nothing is left.
+    """
+    drop = np.zeros(len(V), dtype=bool)
+    report = {}
+    if trim:
+        threshold = float(np.median(density) - density_offset)
+        drop |= density < threshold
+        report["density_threshold"] = threshold
+        if max_distance is not None:
+            drop |= o3c.nearest_distances(V, np.asarray(points, dtype=np.float64)) > max_distance
+    report["trimmed_vertices"] = int(drop.sum())
+    F = F[~drop[F].any(1)]
+    if len(F) == 0:
+        raise InputError("surface reconstruction failed: nothing is left after trimming the "
+                         "unsupported surface", hint="the views are too sparse; re-scan with more points")
+    count, labels = connected_components(F)
+    keep = labels == 0
+    report["removed_components"] = int(count - 1)
+    report["removed_component_faces"] = int((~keep).sum())
+    report["removed_share"] = float((~keep).mean())
+    V, F, _ = remove_unreferenced(V, F[keep])
+    return V, F, report
 
 
 def reconstruct_surface(points, normals, *, depth, trim=True, density_offset=1.5, max_distance=None,
@@ -38,53 +117,18 @@ def reconstruct_surface(points, normals, *, depth, trim=True, density_offset=1.5
         Outward unit normals.
     depth : int
         Poisson octree depth (see :func:`poisson_depth`).
-    trim : bool
-        Cut away the surface that no sample supports (open scans). False keeps Poisson's closed
-        surface (``--closed``).
-    density_offset : float
-        Vertices with density below ``median - density_offset`` are cut.
-    max_distance : float, optional
-        Vertices farther than this (mm) from every sample are cut too (only with ``trim``).
+    trim, density_offset, max_distance :
+        See :func:`trim_surface`.
 
     Returns
     -------
     V : (v, 3) float64
     F : (f, 3) int64
     report : dict
-        ``depth``, ``poisson_vertices``, ``trimmed_vertices``, ``removed_components``,
-        ``removed_component_faces``.
-
-    Raises
-    ------
-    InputError
-        If Poisson returns nothing, or nothing is left after trimming.
+        ``depth``, ``poisson_vertices``, ``poisson_faces`` and :func:`trim_surface`'s figures.
     """
-    points = np.asarray(points, dtype=np.float64)
-    normals = np.asarray(normals, dtype=np.float64)
-    if len(points) < 100:
-        raise InputError(f"only {len(points)} points to reconstruct a surface from",
-                         hint="the scan is nearly empty: check the views")
-    V, F, density = o3c.poisson(points, normals, depth=depth, threads=threads)
+    V, F, density = poisson_surface(points, normals, depth=depth, threads=threads)
     report = {"depth": int(depth), "poisson_vertices": int(len(V)), "poisson_faces": int(len(F))}
-    if len(F) == 0:
-        raise InputError("surface reconstruction failed: screened Poisson returned no surface",
-                         hint="the cloud may be too sparse or its normals inconsistent; re-scan, "
-                              "or try --closed")
-    drop = np.zeros(len(V), dtype=bool)
-    if trim:
-        threshold = float(np.median(density) - density_offset)
-        drop |= density < threshold
-        report["density_threshold"] = threshold
-        if max_distance is not None:
-            drop |= o3c.nearest_distances(V, points) > max_distance
-    report["trimmed_vertices"] = int(drop.sum())
-    F = F[~drop[F].any(1)]
-    if len(F) == 0:
-        raise InputError("surface reconstruction failed: nothing is left after trimming the "
-                         "unsupported surface", hint="the views are too sparse; re-scan with more points")
-    count, labels = connected_components(F)
-    keep = labels == 0
-    report["removed_components"] = int(count - 1)
-    report["removed_component_faces"] = int((~keep).sum())
-    V, F, _ = remove_unreferenced(V, F[keep])
-    return V, F, report
+    V, F, trimmed = trim_surface(V, F, density, points, trim=trim, density_offset=density_offset,
+                                 max_distance=max_distance)
+    return V, F, {**report, **trimmed}

@@ -3,7 +3,7 @@
 The truth is the scanned mesh itself: the merged mesh must lie on it (0.1 mm mean, 0.3 mm 95th
 percentile), cover what the views saw (98%), keep its genus, and have well-shaped triangles
 (99% with every angle at least 25 degrees). Views carry turntable angle errors up to 2 degrees
-and 0.03 mm depth noise. Sizes are small (320 x 320 rays per view, Poisson depth 7) to stay fast.
+and 0.03 mm depth noise. Sizes are small (320 x 320 rays per view, 5000 vertices) to stay fast.
 """
 from __future__ import annotations
 
@@ -30,7 +30,7 @@ def _merge_and_measure(mesh, *, seed, elevations, target_vertices=5000, closed=N
     views, seen = vs.scan(V, F, views=8, rng=np.random.default_rng(seed), elevations_deg=elevations,
                           angle_error_deg=2.0, noise=0.03, **RAYS)
     clouds, poses = _inputs(views)
-    Vm, Fm, report = merge_views(clouds, poses, target_vertices=target_vertices, depth=7, closed=closed)
+    Vm, Fm, report = merge_views(clouds, poses, target_vertices=target_vertices, closed=closed)
     d = vs.distances_to(V, F, vs.surface_samples(Vm, Fm))
     return {"V": Vm, "F": Fm, "report": report, "views": views, "truth": (V, F),
             "mean": d.mean(), "p95": np.percentile(d, 95),

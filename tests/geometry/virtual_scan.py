@@ -193,9 +193,10 @@ def write_job(job_dir, views):
         d = job_dir / "views" / f"{k:02d}"
         d.mkdir(parents=True, exist_ok=True)
         write_cloud(d / "cloud.ply", view["points"], view["normals"], view["colors"])
+        # the keys rig.scanning writes (the points are already in the turntable/object frame)
         (d / "pose.json").write_text(json.dumps({
-            "view": k, "turntable_angle_rad": float(view["angle"]),
-            "camera_position_mm": [float(x) for x in view["camera"]], "frame": "turntable"}))
+            "view": k, "angle_rad": float(view["angle"]), "angle_deg": float(np.degrees(view["angle"])),
+            "camera_center_obj": [float(x) for x in view["camera"]]}))
     return job_dir
 
 

@@ -1,0 +1,101 @@
+"""``rig mesh``: merge scanned views (or any point clouds) into one remeshed triangle mesh.
+
+    rig mesh JOB [--target-vertices N | --edge MM] [--closed | --open] [--json]
+    rig mesh --clouds a.ply b.ply ... --out mesh.ply [--poses poses.json] [same options]
+
+The first form reads ``JOB/views/*/cloud.ply`` and writes ``JOB/mesh.ply`` and ``JOB/mesh.json``;
+the second writes ``mesh.ply`` and ``mesh.json`` beside it.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+from geometry.errors import InputError
+
+from ._common import print_json, reporter
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "mesh", help="merge the views' point clouds into a mesh (filter, register, Poisson, remesh)",
+        description="Merge point clouds into one clean triangle mesh: outlier removal, turntable-prior "
+                    "ICP with a pose graph, screened Poisson trimmed where no view looked, isotropic "
+                    "remeshing and repair. Writes mesh.ply and mesh.json (topology, triangle quality, "
+                    "registration figures, timings).")
+    p.add_argument("job", nargs="?", metavar="JOB", help="job folder (or job id with --jobs) holding views/*/cloud.ply")
+    p.add_argument("--clouds", nargs="+", metavar="PLY", help="merge these point clouds instead of a job's views")
+    p.add_argument("--out", metavar="MESH.ply", help="output mesh for --clouds (mesh.json is written beside it)")
+    p.add_argument("--poses", metavar="JSON", help="for --clouds: a list of poses, one per cloud, each "
+                   "{\"transform\": 4x4 cloud-to-common frame, \"camera\": [x, y, z]} (default: "
+                   "the clouds are already roughly aligned)")
+    size = p.add_mutually_exclusive_group()
+    size.add_argument("--target-vertices", type=int, metavar="N", help="vertices of the mesh (default 30000)")
+    size.add_argument("--edge", type=float, metavar="MM", help="target edge length in mm instead")
+    shape = p.add_mutually_exclusive_group()
+    shape.add_argument("--closed", dest="closed", action="store_const", const=True,
+                       help="close the surface (fills what the views did not see)")
+    shape.add_argument("--open", dest="closed", action="store_const", const=False,
+                       help="leave unseen regions open; close only small holes")
+    p.add_argument("--jobs", metavar="DIR", help="jobs root, to name JOB by its id")
+    p.add_argument("--config", metavar="FILE", help="station configuration (to find the jobs root)")
+    p.add_argument("--json", action="store_true", help="print mesh.json's summary as JSON on standard output")
+    p.set_defaults(func=run, closed=None)
+
+
+def _job_dir(args) -> Path:
+    path = Path(args.job)
+    if path.is_dir():
+        return path
+    from ._common import open_job_arg
+
+    _, store, job = open_job_arg(args, args.job)
+    store.close()
+    return job.dir
+
+
+def run(args) -> int:
+    from rig import meshing
+
+    if args.clouds and args.job:
+        raise InputError("give either JOB or --clouds, not both")
+    if not args.clouds and not args.job:
+        raise InputError("nothing to merge", hint="rig mesh JOB, or rig mesh --clouds a.ply b.ply --out mesh.ply")
+    if args.target_vertices is not None and args.target_vertices < 100:
+        raise InputError(f"--target-vertices {args.target_vertices} is too few", hint="ask for at least 100")
+    if args.edge is not None and not args.edge > 0:
+        raise InputError(f"--edge must be a positive length in mm, not {args.edge}")
+    options = dict(target_vertices=args.target_vertices, edge=args.edge, closed=args.closed)
+    with reporter(args).stage("mesh") as progress:
+        if args.clouds:
+            if not args.out:
+                raise InputError("--clouds needs --out MESH.ply")
+            summary = meshing.mesh_clouds(args.clouds, args.out, poses_path=args.poses, progress=progress,
+                                          **options)
+        else:
+            if args.poses or args.out:
+                raise InputError("--poses and --out go with --clouds; a job writes JOB/mesh.ply")
+            summary = meshing.mesh_job(_job_dir(args), progress=progress, **options)
+    if args.json:
+        print_json(summary)
+    else:
+        print_summary(summary)
+    return 0
+
+
+def print_summary(summary: dict) -> None:
+    t, q, r = summary["topology"], summary["quality"], summary["registration"]
+    kind = "closed" if t["boundaries"] == 0 else f"open, {t['boundaries']} boundar{'y' if t['boundaries'] == 1 else 'ies'}"
+    print(f"mesh: {summary['mesh']}")
+    print(f"  {t['vertices']} vertices, {t['faces']} faces, genus {t['genus']}, euler {t['euler']} ({kind})")
+    print(f"  triangles: min angle {q['min_angle_deg']:.1f} deg, {100 * q['share_all_angles_25']:.2f}% with "
+          f"every angle >= 25 deg, {100 * q['share_obtuse']:.2f}% obtuse; edge {summary['edge_mm']:.2f} mm")
+    pairs = r["pairs"]
+    accepted = sum(1 for p in pairs if p["status"] == "accepted")
+    worst = max((c["angle_deg"] for c in r["corrections"]), default=0.0)
+    print(f"  registration: {accepted}/{len(pairs)} pairs accepted, RMSE {r['rmse_mm']:.3f} mm, "
+          f"largest pose correction {worst:.2f} deg")
+    for p in pairs:
+        if p["status"] != "accepted":
+            print(f"    views {p['source']:02d}-{p['target']:02d}: {p['status']} (overlap "
+                  f"{100 * p['overlap']:.0f}%, correction {p['correction_deg']:.1f} deg)")
+    print(f"  time: {summary['timings_s']['total']:.1f} s")

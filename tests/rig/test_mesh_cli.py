@@ -1,0 +1,164 @@
+"""``rig mesh``: a job's simulated views to mesh.ply / mesh.json, clouds from elsewhere, bad input."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from geometry.mesh_io import read_mesh, write_ply
+from geometry.open3d_cloud import write_cloud
+from geometry.topology import mesh_topology
+from rig.cli import main
+from tests.geometry import virtual_scan as vs
+
+SMALL = dict(width=200, height=200, f=400.0)
+
+
+@pytest.fixture(scope="module")
+def torus_job(tmp_path_factory):
+    V, F = vs.on_turntable(vs.torus())
+    views, _ = vs.scan(V, F, views=8, rng=np.random.default_rng(7), elevations_deg=(35.0, -35.0), **SMALL)
+    job = vs.write_job(tmp_path_factory.mktemp("jobs") / "torus", views)
+    return job, views, (V, F)
+
+
+def _run(argv, capsys):
+    code = main(argv)
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+@pytest.fixture(scope="module")
+def meshed(torus_job):
+    """``rig mesh JOB --json`` run once: (job, exit code, stdout, stderr)."""
+    import contextlib
+    import io
+
+    job, _, _ = torus_job
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["mesh", str(job), "--target-vertices", "3000", "--json"])
+    return job, code, out.getvalue(), err.getvalue()
+
+
+def test_mesh_job_writes_mesh_and_report(torus_job, meshed):
+    job, code, out, err = meshed
+    _, _, (V, F) = torus_job
+    assert code == 0, err
+    summary = json.loads(out)
+    Vm, Fm = read_mesh(job / "mesh.ply")
+    on_disk = json.loads((job / "mesh.json").read_text())
+    topo = mesh_topology(Vm, Fm)
+    for key in ("vertices", "faces", "boundaries", "euler", "genus"):
+        assert on_disk["topology"][key] == topo[key] == summary["topology"][key]
+    assert topo["genus"] == 1 and topo["boundaries"] == 0
+    assert abs(topo["vertices"] / 3000 - 1) < 0.1
+    assert on_disk["quality"]["share_all_angles_25"] >= 0.99
+    assert len(on_disk["registration"]["pairs"]) == 16
+    assert {"filter", "register", "reconstruct", "remesh", "total"} <= set(on_disk["timings_s"])
+    d = vs.distances_to(V, F, Vm)
+    assert d.mean() < 0.1
+    # the views are left as they were; no temporary files remain
+    assert sorted(p.name for p in job.iterdir()) == ["mesh.json", "mesh.ply", "views"]
+
+
+def test_merged_mesh_runs_through_foliate(meshed, capsys, tmp_path):
+    job, code, _, _ = meshed
+    assert code == 0
+    code, out, err = _run(["foliate", str(job / "mesh.ply"), "--out", str(tmp_path / "fol"), "--json"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["topology"]["genus"] == 1
+
+
+def test_human_summary(meshed, capsys):
+    from rig.commands.mesh import print_summary
+
+    job, _, out, _ = meshed
+    print_summary(dict(json.loads(out), mesh=str(job / "mesh.ply")))
+    text = capsys.readouterr().out
+    assert "genus 1" in text and "registration: 16/16 pairs accepted" in text and "mesh.ply" in text
+
+
+def test_clouds_with_poses(torus_job, capsys, tmp_path):
+    """Clouds from elsewhere, each in its own frame, with a poses file that brings them together."""
+    _, views, (V, F) = torus_job
+    rng = np.random.default_rng(3)
+    paths, poses = [], []
+    for k, view in enumerate(views):
+        # a made-up sensor frame per cloud: cloud = R (turntable points) + t, so pose = inverse
+        R = vs.rot_z(rng.uniform(-np.pi, np.pi))
+        t = rng.uniform(-50, 50, 3)
+        path = tmp_path / f"scan_{k}.ply"
+        write_cloud(path, view["points"] @ R.T + t, view["normals"] @ R.T, view["colors"])
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R.T, -R.T @ t
+        poses.append({"transform": T.tolist(), "camera": (R @ view["camera"] + t).tolist()})
+        paths.append(str(path))
+    (tmp_path / "poses.json").write_text(json.dumps(poses))
+    out_mesh = tmp_path / "out" / "merged.ply"
+    code, out, err = _run(["mesh", "--clouds", *paths, "--out", str(out_mesh), "--poses",
+                           str(tmp_path / "poses.json"), "--target-vertices", "2000", "--json"], capsys)
+    assert code == 0, err
+    Vm, Fm = read_mesh(out_mesh)
+    assert (out_mesh.with_suffix(".json")).is_file()
+    assert vs.distances_to(V, F, Vm).mean() < 0.1
+    assert mesh_topology(Vm, Fm)["genus"] == 1
+
+
+# --- bad input: clear errors, exit code 3, nothing written ----------------------------------
+
+def test_job_without_views(tmp_path, capsys):
+    code, out, err = _run(["mesh", str(tmp_path)], capsys)
+    assert code == 3
+    assert "no views to merge" in err and "Traceback" not in err
+    assert not (tmp_path / "mesh.ply").exists()
+
+
+def test_empty_cloud_names_the_view_and_keeps_the_job(torus_job, tmp_path, capsys):
+    job, _, _ = torus_job
+    copy = tmp_path / "job"
+    shutil.copytree(job / "views", copy / "views")
+    (copy / "mesh.ply").write_text("an earlier mesh")
+    write_ply(copy / "views" / "03" / "cloud.ply", np.zeros((0, 3)), np.zeros((0, 3), np.int64))
+    before = sorted(p.relative_to(copy) for p in copy.rglob("*"))
+    code, out, err = _run(["mesh", str(copy)], capsys)
+    assert code == 3
+    assert "03" in err and "holds no points" in err
+    assert sorted(p.relative_to(copy) for p in copy.rglob("*")) == before
+    assert (copy / "mesh.ply").read_text() == "an earlier mesh"
+
+
+def test_views_that_do_not_overlap_name_the_pair(torus_job, tmp_path, capsys):
+    job, views, _ = torus_job
+    # two views, the second pushed 300 mm away: nothing in common
+    far = dict(views[1], points=views[1]["points"] + [300.0, 0, 0], camera=views[1]["camera"] + [300.0, 0, 0])
+    vs.write_job(tmp_path / "job", [views[0], far])
+    code, out, err = _run(["mesh", str(tmp_path / "job")], capsys)
+    assert code == 3
+    assert "do not overlap" in err and "views 01 and 00" in err
+    assert not (tmp_path / "job" / "mesh.ply").exists()
+
+
+def test_unreadable_pose_json(torus_job, tmp_path, capsys):
+    job, _, _ = torus_job
+    copy = tmp_path / "job"
+    shutil.copytree(job / "views", copy / "views")
+    (copy / "views" / "02" / "pose.json").write_text("{not json")
+    code, out, err = _run(["mesh", str(copy)], capsys)
+    assert code == 3 and "pose.json" in err and "not valid JSON" in err
+
+
+def test_option_errors(tmp_path, capsys):
+    assert _run(["mesh"], capsys)[0] == 3
+    code, _, err = _run(["mesh", "--clouds", str(tmp_path / "a.ply")], capsys)
+    assert code == 3 and "--out" in err
+    code, _, err = _run(["mesh", "--clouds", str(tmp_path / "missing.ply"), "--out", str(tmp_path / "m.ply")],
+                        capsys)
+    assert code == 3 and "not found" in err
+    code, _, err = _run(["mesh", str(tmp_path), "--target-vertices", "10"], capsys)
+    assert code == 3 and "too few" in err
+    with pytest.raises(SystemExit):  # argparse: both sizes at once is a usage error
+        main(["mesh", str(tmp_path), "--edge", "1", "--target-vertices", "1000"])
