@@ -141,6 +141,45 @@ def graycode_maps(images, projector_size, *, full_scale=None) -> PhaseMaps:
                "sequence": f"Gray code ({layout.n_images} images, OpenCV layout)"})
 
 
+class RecordingCamera:
+    """A camera that also writes every frame it captures as ``folder/frame_NNNN.png`` (16-bit PNG
+    for 16-bit cameras), in capture order: a recording that ``rig scan --captures`` replays."""
+
+    def __init__(self, camera, folder):
+        self.camera = camera
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.count = 0
+
+    @property
+    def size(self) -> tuple:
+        return self.camera.size
+
+    @property
+    def full_scale(self):
+        return getattr(self.camera, "full_scale", None)
+
+    @property
+    def turntable(self):
+        return getattr(self.camera, "turntable", None)
+
+    def set_exposure(self, exposure_ms: float) -> None:
+        self.camera.set_exposure(exposure_ms)
+
+    def capture(self):
+        import cv2
+
+        frame = self.camera.capture()
+        with atomic_path(self.folder / f"frame_{self.count:04d}.png") as tmp:
+            if not cv2.imwrite(str(tmp), frame):
+                raise DeviceError(f"could not write {tmp.name}", path=self.folder)
+        self.count += 1
+        return frame
+
+    def close(self) -> None:
+        self.camera.close()
+
+
 def _unpack_devices(devices):
     if isinstance(devices, dict):
         return devices.get("camera"), devices.get("projector"), devices.get("turntable")
@@ -199,7 +238,7 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
              progress=None, devices=None, steps: int = 4, rows: bool = False, gamma="auto",
              exposures=None, camera_scale: float | None = None, fit_mm: float | None = None,
              optics=None, turntable_error_deg: float = 0.0, save_maps: bool = True, config_path=None,
-             settle_s: float = 0.15, patterns: str = "phase") -> dict:
+             settle_s: float = 0.15, patterns: str = "phase", save_captures=None) -> dict:
     """Scan an object on the turntable into per-view point clouds.
 
     Parameters
@@ -245,6 +284,9 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         With ``sim``: standard deviation of the turntable's positioning error.
     save_maps : bool
         Write ``maps.npz`` for each view.
+    save_captures : str or os.PathLike, optional
+        Also write every captured frame, in order, as ``save_captures/frame_NNNN.png`` (replay them
+        with ``rig scan --captures 'DIR/frame_%04d.png'``).
     patterns : {"phase", "graycode"}
         Multi-frequency phase shifting (accurate), or OpenCV's complementary Gray code (whole
         projector pixels; for comparison with other tools and their datasets).
@@ -312,6 +354,8 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
                 d.close()
             raise DeviceError(f"{views} views need a turntable, and none was given",
                               hint="let the station hand in its turntable (devices=...), or scan one view")
+    if save_captures is not None:
+        camera = RecordingCamera(camera, save_captures)
     try:
         if tuple(camera.size) != tuple(rig.camera.size):
             raise InputError(f"the camera gives {camera.size[0]}x{camera.size[1]} images but the calibration is for "

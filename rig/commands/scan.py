@@ -33,6 +33,10 @@ def register(subparsers) -> None:
                    help="calibration.json (default: with --sim the simulator's truth; otherwise the "
                         "station configuration's [calibration] file)")
     p.add_argument("--config", metavar="FILE", help="station configuration (real devices)")
+    p.add_argument("--captures", metavar="PATTERN",
+                   help="decode a recorded capture instead of using devices: an image-sequence pattern such as "
+                        "'DIR/frame_%%04d.png' (needs --calibration)")
+    p.add_argument("--save-captures", metavar="DIR", help="also write every captured frame into DIR, in order")
     p.add_argument("--settle", type=float, default=0.15, metavar="S",
                    help="real projector: seconds to wait after each pattern before capturing (default 0.15)")
     p.add_argument("--patterns", choices=("phase", "graycode"), default="phase",
@@ -76,6 +80,10 @@ def run(args) -> int:
     if (out / "scan.json").exists() and not args.force:
         raise InputError("this job already has a scan", path=out / "scan.json",
                          hint="use another --out folder, or --force to replace it")
+    if args.captures and args.sim:
+        raise InputError("--captures replays a recording: leave out --sim")
+    if args.captures and not args.calibration:
+        raise InputError("--captures needs --calibration FILE (the rig the recording was made with)")
     if args.sim and not args.object:
         raise InputError("--sim needs --object MESH (a mesh file in mm, or sample:ring)")
     if args.camera_scale is not None and not 0.05 <= args.camera_scale <= 1:
@@ -96,6 +104,14 @@ def run(args) -> int:
         if not Path(calibration).is_file():
             raise InputError("calibration file not found", path=calibration,
                              hint="run `rig calibrate`, or give --calibration FILE")
+    devices = None
+    if args.captures:
+        from rig.backends.opencv_camera import OpenCVCamera
+        from rig.backends.replay import ReplayProjector, ReplayTurntable
+        from rig.scanning import load_rig
+
+        rig = load_rig(calibration)
+        devices = (OpenCVCamera(args.captures), ReplayProjector(rig.projector.size), ReplayTurntable())
     out.parent.mkdir(parents=True, exist_ok=True)
     # Scan into a temporary folder beside the job and move the result in only when it is complete,
     # so a failed or interrupted scan never leaves half a scan in the job.
@@ -107,7 +123,8 @@ def run(args) -> int:
                                rows=args.rows, gamma=gamma, exposures=_exposures(args.exposures),
                                camera_scale=args.camera_scale, fit_mm=args.fit,
                                turntable_error_deg=args.turntable_error, save_maps=not args.no_maps,
-                               config_path=args.config, settle_s=args.settle, patterns=args.patterns)
+                               config_path=args.config, settle_s=args.settle, patterns=args.patterns,
+                               devices=devices, save_captures=args.save_captures)
         out.mkdir(parents=True, exist_ok=True)
         if (out / "views").exists():
             shutil.rmtree(out / "views")
@@ -115,6 +132,9 @@ def run(args) -> int:
         (tmp / "scan.json").replace(out / "scan.json")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+        if devices is not None:
+            for device in devices:
+                device.close()
     if args.json:
         print_json(summary)
     else:

@@ -114,7 +114,13 @@ def _pygame_projector(monkeypatch):
     return p, lambda: p.screen_pixels()[..., 0]
 
 
-PROJECTORS = {"sim": _sim_projector, "pygame-dummy": _pygame_projector}
+def _replay_projector(monkeypatch):
+    from rig.backends.replay import ReplayProjector
+
+    return ReplayProjector((W, H)), None  # shows nothing: a recording is being replayed
+
+
+PROJECTORS = {"sim": _sim_projector, "pygame-dummy": _pygame_projector, "replay": _replay_projector}
 
 
 @pytest.fixture(params=list(PROJECTORS))
@@ -133,11 +139,13 @@ def test_projector_contract(projector):
     p.show(img)
     if name == "pygame-dummy":
         assert time.perf_counter() - t0 >= 0.05  # the settle delay
-    assert np.array_equal(shown(), img)
+    if shown is not None:
+        assert np.array_equal(shown(), img)
     rgb = np.zeros((H, W, 3), np.uint8)
     rgb[..., :] = 200
     p.show(rgb)
-    assert np.all(shown() == 200)
+    if shown is not None:
+        assert np.all(shown() == 200)
     with pytest.raises(InputError, match="projector image has shape"):
         p.show(np.zeros((H + 1, W), np.uint8))
     with pytest.raises(InputError, match="uint8"):
@@ -162,9 +170,11 @@ def test_pygame_projector_fullscreen_and_bad_display(monkeypatch):
 
 
 def test_turntable_contract():
+    from rig.backends.replay import ReplayTurntable
     from sim.turntable_sim import SimTurntable
 
-    for table in (SimTurntable(), SimTurntable(angle_error_rad=0.01, rng=np.random.default_rng(2))):
+    for table in (SimTurntable(), SimTurntable(angle_error_rad=0.01, rng=np.random.default_rng(2)),
+                  ReplayTurntable()):
         assert isinstance(table, Turntable)
         table.move_to(1.25)
         assert table.angle == 1.25

@@ -256,3 +256,29 @@ def test_graycode_scan_for_interoperability(tmp_path, capsys):
     assert 0.05 < summary["truth_rms_mm"] < 0.4
     with pytest.raises(InputError, match="exposure fusion"):
         scan_job(tmp_path / "x", "sample:vase", views=1, patterns="graycode", exposures=[5, 20])
+
+
+def test_recorded_capture_replays_to_the_same_clouds(tmp_path, capsys):
+    from rig.calibration import calibration_document, save_calibration
+
+    rig = default_rig().scaled(0.15)
+    cal = save_calibration(tmp_path / "calibration.json", calibration_document(
+        camera=rig.camera, projector=rig.projector, R_proj_from_cam=rig.R_proj_from_cam,
+        t_proj_from_cam=rig.t_proj_from_cam, turntable_axis_point_cam=rig.turntable_axis_point_cam,
+        turntable_axis_dir_cam=rig.turntable_axis_dir_cam, rms={}))
+    rec = tmp_path / "recording"
+    assert main(["scan", "--sim", "--object", "sample:ring", "--views", "2", "--calibration", str(cal),
+                 "--out", str(tmp_path / "a"), "--save-captures", str(rec)]) == 0
+    capsys.readouterr()
+    assert len(list(rec.glob("frame_*.png"))) == 9 + 2 * 12  # gamma frames, then 12 per view
+    assert main(["scan", "--captures", str(rec / "frame_%04d.png"), "--calibration", str(cal), "--views", "2",
+                 "--out", str(tmp_path / "b"), "--json"]) == 0
+    replay = json.loads(capsys.readouterr().out)
+    assert not replay["sim"] and replay["gamma_measured"]
+    for k in range(2):
+        Pa, Na, _ = _read_cloud(tmp_path / "a" / "views" / f"{k:02d}" / "cloud.ply")
+        Pb, Nb, _ = _read_cloud(tmp_path / "b" / "views" / f"{k:02d}" / "cloud.ply")
+        assert np.array_equal(Pa, Pb) and np.array_equal(Na, Nb)
+    assert main(["scan", "--captures", str(rec / "frame_%04d.png"), "--views", "2",
+                 "--out", str(tmp_path / "c")]) == 3
+    assert "--calibration" in capsys.readouterr().err
