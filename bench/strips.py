@@ -37,6 +37,8 @@ def _meshes():
     from tests.geometry.meshes import torus
     V, F = torus(3.0, 1.0, n_vertices=80_000)
     yield "torus_80k", V, F, None
+    V, F = read_mesh(MESHES / index["eight"]["file"])  # genus 2: traced leaves, forks at the zeros
+    yield "eight", V, F, None
 
 
 def main(argv=None):
@@ -67,6 +69,7 @@ def main(argv=None):
             "build_strips_stages_s": rep["timings_s"], "write_strips_s": round(t_stage, 3),
             "write_strips_stages_s": summary["timings_s"],
             "quads": rep["quads"], "crossings": rep["crossings"],
+            "strips": {"h": rep["h"], "v": rep["v"]},
             "distance_to_mesh_rel_max": round(rep["distance_to_mesh_mm"]["max_rel_diagonal"], 5),
             "coverage": {k: round(v, 4) for k, v in rep["coverage"].items()},
             "out": str(out),

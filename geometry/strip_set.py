@@ -3,6 +3,11 @@
 ``build_strips`` chains the steps: strip frame and cut-line levels (:mod:`geometry.strips`), the
 crossings and the shared quads (:mod:`geometry.quad_chains`), unfolding (:mod:`geometry.flatten`),
 over/under and crossing marks (:mod:`geometry.weave`), and the measurements the report gives.
+Maps with up to two periods (quad, annulus, punctured sphere, torus) use the period-adapted frame,
+where every leaf closes or ends at the boundary and the cut lines are placed for even widths; maps
+with more (higher genus, bordered via the double cover) go through :mod:`geometry.strips_genus`:
+evenly spaced cut lines with the periods rounded, leaves traced across the cut, strips that fork
+at the zeros.
 Lengths are in the units of ``cmap.V`` (millimetres once the stage has scaled the model).
 """
 from __future__ import annotations

@@ -124,8 +124,8 @@ def strip_frame(cmap: ConformalMap) -> StripFrame:
     Raises
     ------
     InputError
-        For maps with more than two periods (higher genus): their leaves do not close, and strips
-        there need leaf tracing through the zeros, which this module does not do.
+        For maps with more than two periods (higher genus): no frame makes their leaves close;
+        :func:`geometry.strip_set.build_strips` sends those to :mod:`geometry.strips_genus`.
     """
     periods = np.asarray(cmap.periods, dtype=complex).ravel()
     periods = periods[np.abs(periods) > 1e-12 * max(1.0, float(np.abs(cmap.uv).max()))]
