@@ -222,8 +222,9 @@ class Grbl:
     def open(self) -> "Grbl":
         """Open the port, wait for the welcome line (sending a soft reset if none comes)."""
         try:
-            self._serial = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05,
-                                                 write_timeout=2.0)
+            # pyserial's rfc2217 client does not support a write timeout (NotImplementedError)
+            extra = {} if self.url.startswith("rfc2217://") else {"write_timeout": 2.0}
+            self._serial = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05, **extra)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise DeviceError(f"cannot open the controller port {self.url}: {exc}",
                               hint="check the cable and the --port URL (a device path, socket://HOST:PORT "

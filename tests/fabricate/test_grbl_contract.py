@@ -1,7 +1,8 @@
 """One contract suite for the GRBL streamer, run against every backend.
 
-Backends: the emulator over ``socket://`` and over a pseudo-terminal (both through pyserial, as a
-USB controller would be), and real hardware when ``--hardware-port URL`` is given. On hardware the
+Backends: the emulator over ``socket://``, over a pseudo-terminal (as a USB controller would be)
+and over ``rfc2217://`` (a telnet serial server in front of the pseudo-terminal), all through
+pyserial, and real hardware when ``--hardware-port URL`` is given. On hardware the
 jobs are small relative moves with the laser off (M5 S0) that end where they started.
 
 Checks that need the emulator's inside view (its execution log, RX-buffer overflow counter) run
@@ -10,14 +11,20 @@ only there; every emulator test fails if the RX buffer ever overflowed or an EEP
 from __future__ import annotations
 
 import dataclasses
+import socket
 import threading
 import time
 
 import pytest
+import serial
+import serial.rfc2217
 
 from fabricate.grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError, clean_line, parse_status
 from geometry.errors import DeviceError
 from sim.grbl_emulator import GrblEmulator
+
+# pyserial 3.5's rfc2217 client calls Thread.setDaemon/setName
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning:serial.rfc2217")
 
 
 @dataclasses.dataclass
@@ -35,27 +42,109 @@ def _emulator(kind, **kw):
     return emu, url
 
 
-@pytest.fixture(params=["socket", "pty", "hardware"])
+class _NoModemLines:
+    """A pseudo-terminal has no modem lines (TIOCMGET fails): report them low, ignore setting them."""
+
+    cts = dsr = ri = cd = False
+
+    def __init__(self, port):
+        object.__setattr__(self, "_port", port)
+
+    def __getattr__(self, name):
+        return getattr(self._port, name)
+
+    def __setattr__(self, name, value):
+        if name not in ("dtr", "rts", "break_condition"):
+            setattr(self._port, name, value)
+
+
+class Rfc2217Bridge:
+    """An RFC 2217 (telnet serial) server on 127.0.0.1 in front of a serial device, for one client."""
+
+    def __init__(self, device: str):
+        self.device = device
+        self._listener = socket.socket()
+        self._listener.bind(("127.0.0.1", 0))
+        self._listener.listen(1)
+        self._listener.settimeout(0.05)
+        self.url = f"rfc2217://127.0.0.1:{self._listener.getsockname()[1]}"
+        self._stop = threading.Event()
+        self._conn = self._port = self._manager = None
+        self._threads = [threading.Thread(target=self._serve, daemon=True)]
+        self._threads[0].start()
+
+    def write(self, data):  # the port manager's telnet replies
+        self._conn.sendall(data)
+
+    def _serve(self):
+        while not self._stop.is_set():
+            try:
+                conn, _ = self._listener.accept()
+            except socket.timeout:
+                continue
+            conn.settimeout(0.05)
+            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # no Nagle delay on each "ok"
+            self._conn = conn
+            self._port = serial.serial_for_url(self.device, baudrate=115200, timeout=0.02)
+            self._manager = serial.rfc2217.PortManager(_NoModemLines(self._port), self)
+            pump = threading.Thread(target=self._to_client, daemon=True)
+            self._threads.append(pump)
+            pump.start()
+            while not self._stop.is_set():
+                try:
+                    data = conn.recv(1024)
+                except socket.timeout:
+                    continue
+                except OSError:
+                    return
+                if not data:
+                    return
+                self._port.write(b"".join(self._manager.filter(data)))
+            return
+
+    def _to_client(self):
+        while not self._stop.is_set():
+            try:
+                data = self._port.read(self._port.in_waiting or 1)
+                if data:
+                    self._conn.sendall(b"".join(self._manager.escape(data)))
+            except (OSError, serial.SerialException):
+                return
+
+    def close(self):
+        self._stop.set()
+        for thread in self._threads:
+            thread.join(2)
+        for handle in (self._conn, self._listener, self._port):
+            if handle is not None:
+                handle.close()
+
+
+@pytest.fixture(params=["socket", "pty", "rfc2217", "hardware"])
 def backend(request, hardware_port):
     if request.param == "hardware":
         if not hardware_port:
             pytest.skip("real hardware only with --hardware-port URL")
         yield Backend("hardware", hardware_port, None)
         return
-    emu, url = _emulator(request.param)
+    emu, url = _emulator("pty" if request.param == "rfc2217" else request.param)
+    bridge = Rfc2217Bridge(url) if request.param == "rfc2217" else None
     try:
-        yield Backend(request.param, url, emu)
+        yield Backend(request.param, bridge.url if bridge else url, emu)
         snap = emu.snapshot()
         assert snap["rx_overflows"] == 0, "the streamer overflowed GRBL's RX buffer"
         assert snap["eeprom_dropped"] == 0, "bytes were sent while GRBL was writing EEPROM"
         assert snap["max_rx_used"] <= 128
     finally:
+        if bridge is not None:
+            bridge.close()
         emu.close()
 
 
 @pytest.fixture
 def grbl(backend):
-    g = Grbl(backend.url, welcome_timeout=1.0 if backend.emu else 3.0)
+    # rfc2217's open purges the input, so its welcome is lost and the soft-reset fallback greets us
+    g = Grbl(backend.url, welcome_timeout=0.5 if backend.emu else 3.0)
     g.open()
     try:
         yield g
