@@ -27,6 +27,7 @@ from .materials import Material
 from .planner import Machine, plan_blocks
 
 MAX_LINE = 80
+_TWO_OPT_SWEEPS = 2      # full 2-opt sweeps per operation (most of the gain comes in the first)
 
 
 def _fmt(v: float) -> str:
@@ -91,7 +92,7 @@ class _Item:
         return _Item([np.vstack([R, R[:1]])], closed=True)
 
 
-def order_items(items, start, *, time_budget_s: float = 1.0):
+def order_items(items, start, *, time_budget_s: float = 0.5):
     """Order items for short travel: nearest neighbour, then 2-opt (segment reversals)."""
     if not items:
         return [], np.asarray(start, float)
@@ -135,8 +136,10 @@ def _two_opt(tour, start, budget):
     order = np.arange(m)
     flipped = np.zeros(m, bool)
     improved = True
-    while improved and time.perf_counter() - t0 < budget:
+    sweeps = 0
+    while improved and sweeps < _TWO_OPT_SWEEPS and time.perf_counter() - t0 < budget:
         improved = False
+        sweeps += 1
         for i in range(m - 1):
             pe = start if i == 0 else ext[i - 1]
             js = np.arange(i + 1, m)

@@ -29,6 +29,7 @@ MAX_LINE = 80
 ALLOWED_G = {0, 1, 17, 21, 90, 94}
 ALLOWED_M = {4, 5}
 _WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
+_LINE = re.compile(r"(?:\s*[A-Za-z]\s*[-+]?(?:\d+\.?\d*|\.\d+))+\s*")
 _OP = re.compile(r";\s*op:\s*(\w+)")
 
 
@@ -62,12 +63,11 @@ def _parse(text: str):
         if not code:
             yield n, raw, {}
             continue
-        words = []
-        rest = _WORD.sub(lambda m: words.append((m.group(1).upper(), float(m.group(2)))) or "", code)
-        if rest.strip():
-            yield n, raw, f"cannot read {rest.strip()!r}"
+        if not _LINE.fullmatch(code):
+            rest = _WORD.sub("", code).strip()
+            yield n, raw, f"cannot read {rest!r}"
             continue
-        yield n, raw, words
+        yield n, raw, [(a.upper(), float(b)) for a, b in _WORD.findall(code)]
 
 
 def parse_moves(text: str) -> dict:

@@ -32,8 +32,8 @@ from shapely.ops import split as shapely_split
 from geometry.errors import InputError
 
 _EPS = 1e-6
-_COMPACT_TRIES = 4
-_TILTS = (0.0, 3.0, -3.0, 8.0, -8.0)  # degrees off the part's long axis tried in free rotation  # candidate rotations slid into contact per part and sheet
+_COMPACT_TRIES = 4   # candidate rotations slid into contact per part and sheet
+_TILTS = (0.0, 3.0, -3.0, 8.0, -8.0)  # degrees off the part's long axis tried in free rotation
 
 
 # --------------------------------------------------------------------------------------------------
@@ -231,6 +231,7 @@ class _Sheet:
     grown_edges: list = field(default_factory=list)  # (k, 4) edges of placed polygons grown by spacing
     area: float = 0.0
     top: float = 0.0
+    failed: list = field(default_factory=list)    # (length, width) of parts that found no room
 
     def edges(self) -> np.ndarray:
         return np.concatenate(self.grown_edges) if self.grown_edges else np.zeros((0, 4))
@@ -326,7 +327,8 @@ def _make_kernels(poly: Polygon, angles, spacing, res) -> list:
 
 
 def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
-                  rotation_step_deg=None, resolution_mm=None, progress=None) -> Nesting:
+                  rotation_step_deg=None, resolution_mm=None, neighbours=None, order="given",
+                  progress=None) -> Nesting:
     """Place closed outlines on as few sheets as possible.
 
     Parameters
@@ -344,6 +346,13 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         rotation.
     resolution_mm : float, optional
         Raster cell of the search. Default: about 100,000 cells per sheet.
+    neighbours : dict, optional
+        ``{i: [(j, angle_deg), ...]}``: part ``i`` lies beside part ``j`` on the surface, and turning
+        it by ``angle_deg`` relative to ``j`` lines their shared edge up as it was there. Once ``j``
+        is placed, ``i`` is also tried at that rotation, so neighbouring strips of one family stack
+        inside each other (what a person laying out strips by hand does).
+    order : {"given", "area"}
+        Place the parts in the order given (keeps neighbours together), or largest first.
     progress : callable, optional
         ``progress(fraction, message)``.
 
@@ -374,7 +383,11 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
             int(math.floor((W - 2 * margin + 2 * spacing) / res)))
 
     polys = [_as_polygon(o, f"outline {i}") for i, o in enumerate(outlines)]
-    order = sorted(range(len(polys)), key=lambda i: -polys[i].area)
+    if order not in ("given", "area"):
+        raise ValueError(f"order must be 'given' or 'area', not {order!r}")
+    order = (list(range(len(polys))) if order == "given"
+             else sorted(range(len(polys)), key=lambda i: -polys[i].area))
+    neighbours = neighbours or {}
     sheets: list[_Sheet] = []
     placements: dict[int, Placement] = {}
 
@@ -385,14 +398,27 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
             raise InputError(f"part {i} ({_dims(poly)}) does not fit a {W:g} x {H:g} mm sheet "
                              f"inside a {margin:g} mm margin in any allowed rotation",
                              hint="use a larger sheet, a smaller margin, or split the strip")
+        if not rotation_step_deg:
+            hinted = [placements[j].angle_deg + rel for j, rel in neighbours.get(i, [])
+                      if j in placements]
+            hinted = [a for a in np.mod(hinted, 360.0)
+                      if _hull_angles_fitting(np.asarray(poly.convex_hull.exterior.coords),
+                                              inner, np.array([a]))[0] >= 0]
+            angles = [float(a) for a in hinted] + angles
         kernels = _make_kernels(poly, angles, spacing, res)
         placed = None
+        dims = _dims_of(poly)
         for sh in sheets:
             if sh.area + poly.area > inner[0] * inner[1]:
+                continue
+            # a sheet where a part no longer and no wider found no room is taken to be full for
+            # this one too (a shortcut of the search only: every placement is still checked)
+            if any(dims[0] >= f[0] - 1e-9 and dims[1] >= f[1] - 1e-9 for f in sh.failed):
                 continue
             placed = _place_on(sh, poly, kernels, g0, res, margin, spacing, W, H)
             if placed:
                 break
+            sh.failed.append(dims)
         if placed is None:
             sh = _Sheet(len(sheets), np.zeros(grid, np.float32))
             sheets.append(sh)
@@ -413,6 +439,13 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         used_height=tuple(min(H, s.top + margin) for s in sheets),
         timings_s={"nest": time.perf_counter() - t_start},
     )
+
+
+def _dims_of(poly) -> tuple:
+    """(length, width) of the minimum-area rectangle."""
+    rect = np.asarray(poly.minimum_rotated_rectangle.exterior.coords)[:4]
+    a, b = np.hypot(*(rect[1] - rect[0])), np.hypot(*(rect[2] - rect[1]))
+    return (float(max(a, b)), float(min(a, b)))
 
 
 def _dims(poly) -> str:
@@ -732,3 +765,58 @@ def _split_one(strip, poly, sheet, margin, rotation_step_deg):
                        "piece_of": strip["id"], "outline2d": P.tolist(), "crossings": own,
                        "joins": list(strip.get("joins", [])) + joins})
     return pieces
+
+
+# --------------------------------------------------------------------------------------------------
+# neighbours on the surface
+# --------------------------------------------------------------------------------------------------
+def surface_neighbours(strips, *, tolerance=1e-6) -> dict:
+    """Which strips (pieces) of one family share an edge on the surface, and how they line up.
+
+    Two strips of a family are neighbours when at least three corners of their quads coincide in
+    3D (``quads3d``). The same corners in each strip's flattened frame (``quads2d``) give, by a
+    least-squares rigid fit, the rotation that turns one strip to meet the other as on the surface.
+
+    Returns
+    -------
+    dict
+        ``{i: [(j, angle_deg), ...]}`` in the form :func:`nest_outlines` takes.
+    """
+    corners = []
+    for s in strips:
+        q3 = np.asarray(s.get("quads3d") or [], float).reshape(-1, 3)
+        q2 = np.asarray(s.get("quads2d") or [], float).reshape(-1, 2)
+        if len(q3) != len(q2) or not len(q3):
+            corners.append(None)
+            continue
+        corners.append((q3, q2))
+    pts = [c[0] for c in corners if c is not None]
+    if not pts:
+        return {}
+    allp = np.concatenate(pts)
+    diag = float(np.linalg.norm(np.ptp(allp, axis=0))) or 1.0
+    tol = tolerance * diag + 1e-9
+    from scipy.spatial import cKDTree
+    out: dict[int, list] = {}
+    trees = [cKDTree(c[0]) if c is not None else None for c in corners]
+    for i, ci in enumerate(corners):
+        if ci is None:
+            continue
+        for j, cj in enumerate(corners):
+            if j == i or cj is None or strips[j].get("family") != strips[i].get("family"):
+                continue
+            d, k = trees[j].query(ci[0], distance_upper_bound=tol)
+            hit = np.isfinite(d)
+            if hit.sum() < 3:
+                continue
+            A = ci[1][hit]            # the shared corners in i's flat frame
+            B = cj[1][k[hit]]         # and in j's
+            A0, B0 = A - A.mean(0), B - B.mean(0)
+            if np.linalg.norm(A0) < 1e-9:
+                continue
+            # rotation taking i's frame to j's: angle of sum(conj(a) b) in complex form
+            za = A0[:, 0] + 1j * A0[:, 1]
+            zb = B0[:, 0] + 1j * B0[:, 1]
+            rel = float(np.degrees(np.angle(np.sum(np.conj(za) * zb))))
+            out.setdefault(i, []).append((j, rel))
+    return out

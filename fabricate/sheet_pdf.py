@@ -134,6 +134,10 @@ def _page_content(arts, sheet, plan, col, row, title) -> bytes:
     ops += ["q", f"{_n(ox)} {_n(oy)} {_n(cw)} {_n(ch)} re W n",
             f"1 0 0 1 {_n(ox - x0)} {_n(oy - y0)} cm", "0.2 w", "0.6 G",
             f"0 0 {_n(W)} {_n(H)} re S"]
+    # only the strips that reach into this tile (the clip hides the rest anyway)
+    arts = [a for a in arts
+            if a.outline[:, 0].max() >= x0 and a.outline[:, 0].min() <= x0 + cw
+            and a.outline[:, 1].max() >= y0 and a.outline[:, 1].min() <= y0 + ch]
     for op in ("engrave", "score", "cut"):
         r, g, b = RGB[op]
         ops.append(f"{r} {g} {b} RG")
