@@ -153,7 +153,7 @@ def strip_counts(frame, dens_t, dens_s, strips=None, strips_v=None, width=None):
     return n_h, n_v
 
 
-def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize: bool = True,
+def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize="mean",
                  tolerance: float | None = 0.004, max_sub: int = 12, progress=None) -> StripSet:
     """Cut a conformally mapped mesh into two woven families of flattened strips.
 
@@ -165,8 +165,11 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         Number of h (v) strips. See :func:`strip_counts`.
     width : float, optional
         Target strip width, used for the counts not given.
-    equalize : bool
-        Space the cut lines for even physical widths (default) instead of even conformal steps.
+    equalize : {"mean", "max", False}
+        How the cut lines are spaced: ``"mean"`` (default) gives the strips even mean widths;
+        ``"max"`` even greatest widths (narrower strips where the conformal map stretches most, so
+        the quads stay closer to the surface, at the price of a wider spread of mean widths);
+        False the paper's even conformal steps.
     tolerance : float or None
         Cut crossing cells into quads short enough along the strip that each quad's chord stays
         within about this fraction of the bounding-box diagonal from the surface (estimated from the
@@ -182,6 +185,10 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     strip_set : StripSet
     """
     say = progress or (lambda f, m: None)
+    if equalize is True:
+        equalize = "mean"
+    if equalize not in ("mean", "max", False, None):
+        raise InputError(f"equalize must be 'mean', 'max' or False, got {equalize!r}")
     t0 = time.perf_counter()
     timings = {}
     V = np.asarray(cmap.V, float)
@@ -203,7 +210,12 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     for fam, axis, n, (lo, hi), per, dens in (("h", 1, n_h, frame.t_range, frame.periodic_t, dens_t),
                                              ("v", 0, n_v, frame.s_range, frame.periodic_s, dens_s)):
         uniform = sp.place_levels(lo, hi, n, per)
-        chosen = sp.place_levels(lo, hi, n, per, *dens) if equalize else uniform
+        if equalize == "max":
+            chosen = sp.place_levels(lo, hi, n, per, *sp.width_density(V, F, st, frame, axis, bins, power=np.inf))
+        elif equalize:
+            chosen = sp.place_levels(lo, hi, n, per, *dens)
+        else:
+            chosen = uniform
         wu = sp.estimated_widths(uniform, per, hi - lo, *dens)
         wc = sp.estimated_widths(chosen, per, hi - lo, *dens)
         levels[fam] = chosen
@@ -255,7 +267,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         "pieces": {"h": sum(s.family == "h" for s in pieces), "v": sum(s.family == "v" for s in pieces)},
         "closed": {"h": bool(frame.periodic_s), "v": bool(frame.periodic_t)},
         "crossing_angle_deg": frame.crossing_angle_deg,
-        "width_spread": {**width_spread, "equalized": bool(equalize),
+        "width_spread": {**width_spread, "equalized": equalize if equalize else False,
                          "note": "max/min of the strips' mean widths, estimated from the conformal factor, "
                                  "for evenly spaced conformal levels and for the levels used"},
         "weave": {"conflicts": len(conflicts), "odd_cycles": [raw[i][0] + str(raw[i][1]) for i in odd],

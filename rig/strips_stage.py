@@ -42,7 +42,7 @@ def scaled_to_size(cmap: ConformalMap, size):
 
 
 def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, width=None, size=None,
-                 progress=None) -> dict:
+                 progress=None, equalize="mean") -> dict:
     """Cut the surface into two woven strip families and write them to ``out_dir``.
 
     Parameters
@@ -57,6 +57,9 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
         Scale the model so its longest bounding-box side is this many mm first.
     progress : callable, optional
         ``progress(fraction, message)``.
+    equalize : {"mean", "max", False}
+        Cut-line spacing: even mean widths (default), even greatest widths (quads nearer the
+        surface), or the paper's even conformal steps; see :func:`geometry.strip_set.build_strips`.
 
     Returns
     -------
@@ -70,7 +73,7 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cmap, factor = scaled_to_size(cmap, size)
-    ss = build_strips(cmap, strips, strips_v, width=width,
+    ss = build_strips(cmap, strips, strips_v, width=width, equalize=equalize,
                       progress=lambda f, m: say(0.7 * f, m))
     timings = dict(ss.report["timings_s"])
     t1 = time.perf_counter()

@@ -73,6 +73,14 @@ def test_sophie_with_its_corners(sophie):
     assert np.linalg.norm(P - sophie.V[sophie.corners], axis=1).max() < 1e-6 * diag
 
 
+def test_sophie_even_greatest_widths_stay_within_one_percent(sophie):
+    # Spacing the cut lines for even greatest widths narrows the strips where the map stretches
+    # (the nose), which keeps the quads within 1% of the diagonal at 24 strips per family.
+    ss = build_strips(sophie, 24, 24, equalize="max")
+    assert ss.report["distance_to_mesh_mm"]["max"] < 1e-2 * _diag(sophie)
+    _check_woven(ss)
+
+
 def test_sophie_with_40_strips_stays_within_one_percent(sophie):
     ss = build_strips(sophie, 40, 40)
     assert ss.report["distance_to_mesh_mm"]["max"] < 1e-2 * _diag(sophie)
