@@ -167,7 +167,8 @@ def gamma_patterns(projector_size, levels=GAMMA_LEVELS) -> np.ndarray:
     return np.stack([np.full((h, w), v, np.uint8) for v in levels])
 
 
-def fit_gamma(images, levels=GAMMA_LEVELS, *, full_scale: float | None = None, min_contrast: float | None = None) -> float:
+def fit_gamma(images, levels=GAMMA_LEVELS, *, full_scale: float | None = None,
+              min_contrast: float | None = None) -> float:
     """Projector gamma from captures of :func:`gamma_patterns`.
 
     Per pixel, ``(I(v) - I(0)) / (I(255) - I(0)) = (v / 255)^gamma`` whatever the albedo and the
@@ -192,7 +193,8 @@ def fit_gamma(images, levels=GAMMA_LEVELS, *, full_scale: float | None = None, m
     if stack.ndim != 3 or len(stack) != len(levels):
         raise InputError(f"gamma measurement needs {len(levels)} grey images, got an array of shape {stack.shape}")
     if full_scale is None:
-        full_scale = float(np.iinfo(np.asarray(images).dtype).max) if np.issubdtype(np.asarray(images).dtype, np.integer) else np.inf
+        dtype = np.asarray(images).dtype
+        full_scale = float(np.iinfo(dtype).max) if np.issubdtype(dtype, np.integer) else np.inf
     if min_contrast is None:
         min_contrast = 0.2 * (full_scale if np.isfinite(full_scale) else stack.max())
     black, white = stack[0], stack[1]

@@ -180,7 +180,8 @@ def _fit_periodic_error(phi, err, n_steps, harmonics=1):
 def _eval_periodic(phi, coef, n_steps):
     out = np.zeros(phi.shape, np.float32)
     for j, m in enumerate(range(1, len(coef) // 2 + 1)):
-        out += np.float32(coef[2 * j]) * np.cos(m * n_steps * phi) + np.float32(coef[2 * j + 1]) * np.sin(m * n_steps * phi)
+        arg = m * n_steps * phi
+        out += np.float32(coef[2 * j]) * np.cos(arg) + np.float32(coef[2 * j + 1]) * np.sin(arg)
     return out
 
 
@@ -276,7 +277,10 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
         M = np.stack([np.ones_like(a_s), a_s], axis=1)
         (a0, b0), *_ = np.linalg.lstsq(M, v_s, rcond=None)
         if a0 < 0 or b0 < 0:  # keep the model physical
-            a0, b0 = (max(float(np.mean(v_s)), 0.0), 0.0) if b0 < 0 else (0.0, float(np.sum(v_s * a_s) / np.sum(a_s * a_s)))
+            if b0 < 0:
+                a0, b0 = max(float(np.mean(v_s)), 0.0), 0.0
+            else:
+                a0, b0 = 0.0, float(np.sum(v_s * a_s) / np.sum(a_s * a_s))
         noise_sigma = float(np.sqrt(np.mean(v_s)))
         phase_var_px = (2.0 / N) * v_s / (Bf_c[sel].astype(np.float64) ** 2)
         phase_noise = float(np.sqrt(np.mean(phase_var_px)))
@@ -295,7 +299,9 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
 
     valid = full(valid_c, False, bool)
     column = full(np.where(valid_c, core["coords"]["columns"], np.nan), np.nan, np.float64)
-    row = full(np.where(valid_c, core["coords"]["rows"], np.nan), np.nan, np.float64) if "rows" in core["coords"] else None
+    row = None
+    if "rows" in core["coords"]:
+        row = full(np.where(valid_c, core["coords"]["rows"], np.nan), np.nan, np.float64)
     mean = np.zeros(h * w, np.float32)
     mean[keep] = mean_c
     if n_kept < h * w:  # texture of the unlit pixels: the mean of the coarsest column level is enough

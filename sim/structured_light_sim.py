@@ -239,7 +239,8 @@ class StructuredLightSim:
         if pattern.shape != (ph, pw):
             raise InputError(f"projector image is {pattern.shape[::-1]} (w, h), the projector is {pw}x{ph}")
         scale = 255.0 if pattern.dtype == np.uint8 else 1.0
-        light = (np.clip(pattern.astype(np.float32) / np.float32(scale), 0, 1)) ** np.float32(self.optics.projector_gamma)
+        value = np.clip(pattern.astype(np.float32) / np.float32(scale), 0, 1)
+        light = value ** np.float32(self.optics.projector_gamma)
         if self.optics.projector_blur_px > 0:
             import cv2
             light = cv2.GaussianBlur(light, (0, 0), self.optics.projector_blur_px, borderType=cv2.BORDER_REPLICATE)

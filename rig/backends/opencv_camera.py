@@ -44,7 +44,8 @@ class OpenCVCamera:
         self._cap = cv2.VideoCapture(source)
         if not self._cap.isOpened():
             raise DeviceError(f"cannot open camera {source!r}",
-                              hint="check [devices] camera: a device index, a video file or a pattern like frame_%03d.png")
+                              hint="check [devices] camera: a device index, a video file or a pattern "
+                                   "like frame_%03d.png")
         if size is not None and self.live:
             self._cap.set(cv2.CAP_PROP_FRAME_WIDTH, int(size[0]))
             self._cap.set(cv2.CAP_PROP_FRAME_HEIGHT, int(size[1]))
@@ -67,7 +68,8 @@ class OpenCVCamera:
             raise DeviceError(f"camera {self.source!r} is closed")
         ok, frame = self._cap.read()
         if not ok or frame is None:
-            what = "the camera delivered no frame" if self.live else "no more frames (end of the video or image sequence)"
+            what = ("the camera delivered no frame" if self.live
+                    else "no more frames (end of the video or image sequence)")
             raise DeviceError(f"camera {self.source!r}: {what}")
         if frame.ndim == 3:
             frame = self._cv2.cvtColor(frame, self._cv2.COLOR_BGR2GRAY)

@@ -53,7 +53,8 @@ class PygameProjector:
             self._screen = pygame.display.set_mode(self._size, flags, display=int(display))
         except pygame.error as exc:
             pygame.display.quit()
-            raise DeviceError(f"cannot open a {self._size[0]}x{self._size[1]} window on display {display}: {exc}") from None
+            raise DeviceError(f"cannot open a {self._size[0]}x{self._size[1]} window on display {display}: "
+                              f"{exc}") from None
         actual = tuple(self._screen.get_size())
         if actual != self._size:
             pygame.display.quit()

@@ -31,7 +31,8 @@ def _sim_camera(tmp_path):
     V, F = sample_object("dome")
     proj = SimProjector(rig.projector.size)
     proj.show(np.full((rig.projector.height, rig.projector.width), 255, np.uint8))
-    return SimCamera(StructuredLightSim(V, F, rig, SimOptics()), proj, SimTurntable(), rng=np.random.default_rng(1)), None
+    world = StructuredLightSim(V, F, rig, SimOptics())
+    return SimCamera(world, proj, SimTurntable(), rng=np.random.default_rng(1)), None
 
 
 def _sequence_camera(tmp_path):
