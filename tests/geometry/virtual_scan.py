@@ -42,12 +42,16 @@ def rot_z(angle):
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
 
 
-def torus(R=28.0, r=11.0, tilt=np.radians(35), nu=160, nv=64):
-    """A torus of revolution (genus 1) tilted off the turntable axis, so turning it changes it."""
+def torus(R=28.0, r=11.0, tilt=np.radians(35), nu=160, nv=64, bump=0.12):
+    """A torus (genus 1) tilted off the turntable axis, so turning it changes it.
+
+    With ``bump=0`` it is an exact torus of revolution: turning it about its own axis maps it onto
+    itself, the case where ICP slides.
+    """
     u, v = np.meshgrid(np.linspace(0, 2 * np.pi, nu, endpoint=False),
                        np.linspace(0, 2 * np.pi, nv, endpoint=False), indexing="ij")
     # a gentle bump breaks the torus's own symmetry, so registration has something to hold on to
-    rr = r * (1 + 0.12 * np.cos(3 * u) * np.sin(v))
+    rr = r * (1 + bump * np.cos(3 * u) * np.sin(v))
     V = np.stack([(R + rr * np.cos(v)) * np.cos(u), (R + rr * np.cos(v)) * np.sin(u), rr * np.sin(v)], -1)
     V = V.reshape(-1, 3) @ _rot_x(tilt).T
     return V, _grid_faces(nu, nv).astype(np.int64)
