@@ -338,6 +338,8 @@ class Station:
         options = dict(params.get("scan_options") or {})
         if calibration is None and params.get("camera_scale", 1.0) != 1.0:
             options["camera_scale"] = float(params["camera_scale"])  # a calibration brings its own size
+        if not params.get("sim", True):
+            options["config_path"] = self.config.path  # the real devices of this station
         with self._staging(job, "scan") as (tmp, promoted):
             summary = scanning.scan_job(tmp, params["object"], views=params["views"],
                                         calibration=calibration, sim=params.get("sim", True),
