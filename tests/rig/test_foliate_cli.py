@@ -181,3 +181,18 @@ def test_indices_refer_to_the_input_file(tmp_path, capsys):
     zv = np.array(report["zero_vertices"])
     assert (zv >= 5).all()
     np.testing.assert_allclose(np.concatenate([pad, Vg])[zv], report["zero_points"])
+
+
+def test_sphere_with_and_without_punctures(tmp_path, capsys):
+    V, F = meshes.icosphere(3)
+    write_ply(tmp_path / "s.ply", V, F)
+    code, out, err = _run(["foliate", str(tmp_path / "s.ply"), "--out", str(tmp_path / "a"), "--json"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["case"] == "sphere" and report["punctures_auto"]
+    p, q = report["punctures"]
+    assert V[p] @ V[q] < -0.9 and report["modulus"] > 0
+    code, out, err = _run(["foliate", str(tmp_path / "s.ply"), "--out", str(tmp_path / "b"),
+                           "--punctures", "0,3", "--json"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["punctures"] == [0, 3]
