@@ -707,6 +707,7 @@ def _split_one(strip, poly, sheet, margin, rotation_step_deg):
     crossings = list(strip.get("crossings", []))
     pending = [(poly, [])]   # (polygon, joins made by cuts)
     room = max(5.0, 0.01 * max(sheet))   # a cut piece fits with this much to spare
+    taken = {str(j["label"] if isinstance(j, dict) else j) for j in strip.get("joins", [])}
     done = []
     n_join = 0
     while pending:
@@ -739,6 +740,8 @@ def _split_one(strip, poly, sheet, margin, rotation_step_deg):
                 hint="use a larger sheet, or more strips (shorter crossings spacing)")
         keep, rest, mid, seg = best
         n_join += 1
+        while f"{label}.J{n_join}" in taken:     # the strip may carry seams J0, J1 already
+            n_join += 1
         join = {"label": f"{label}.J{n_join}", "at2d": [float(mid[0]), float(mid[1])],
                 "across": [list(map(float, seg.coords[0])), list(map(float, seg.coords[-1]))]}
         # an earlier cut stays with the side whose outline still runs along it
@@ -761,9 +764,13 @@ def _split_one(strip, poly, sheet, margin, rotation_step_deg):
         zone = piece.buffer(1e-6)
         own = [dict(c) for c in crossings if c.get("at2d") is not None and zone.contains(Point(c["at2d"]))]
         suffix = letters[k] if k < len(letters) else f"_{k}"
+        # the strip's own joins: one placed at an end goes with the piece holding that end
+        inherited = [j for j in strip.get("joins", [])
+                     if not (isinstance(j, dict) and j.get("at2d") is not None)
+                     or piece.distance(Point(j["at2d"])) < 0.5]
         pieces.append({**strip, "id": f"{strip['id']}{suffix}", "label": f"{label}{suffix}",
                        "piece_of": strip["id"], "outline2d": P.tolist(), "crossings": own,
-                       "joins": list(strip.get("joins", [])) + joins})
+                       "joins": inherited + joins})
     return pieces
 
 

@@ -136,3 +136,44 @@ def test_too_long_strip_without_crossings_is_a_clear_error():
     strip["crossings"] = []
     with pytest.raises(InputError, match="h9"):
         split_strips([strip], sheet=(600.0, 400.0), margin=5.0)
+
+
+def test_split_keeps_existing_seam_labels_apart_and_on_their_piece():
+    strip = wavy_strip(1000.0, 20.0, 8.0, 400.0, sid="h1", pitch=25.0, closed=True)
+    strip["joins"] = [{"label": "h1.J1", "end": "start", "at2d": [0.0, 0.0],
+                       "across": [[0.0, -10.0], [0.0, 10.0]]},
+                      {"label": "h1.J1", "end": "end", "at2d": strip["quads2d"][-1][1],
+                       "across": [strip["quads2d"][-1][1], strip["quads2d"][-1][2]]}]
+    pieces = split_strips([strip], sheet=(600.0, 400.0), margin=5.0)
+    assert len(pieces) == 2
+    for p in pieces:
+        labels = [j["label"] for j in p["joins"]]
+        # the seam stays on the piece holding that end; the new cut gets a fresh label
+        assert labels.count("h1.J1") == 1 and "h1.J2" in labels
+        for j in p["joins"]:
+            assert Polygon(p["outline2d"]).distance(Point(j["at2d"])) < 0.5
+
+
+def test_surface_neighbours_recover_the_relative_rotation():
+    from fabricate.nesting import surface_neighbours
+
+    # two strips side by side on a plane (z = 0); the second is stored turned by 30 degrees
+    a = wavy_strip(200.0, 10.0, 0.0, 400.0, sid="h0")
+    b = wavy_strip(200.0, 10.0, 0.0, 400.0, sid="h1")
+    shift = np.array([0.0, 10.0])
+    b["quads3d"] = [[[x, y + 10.0, 0.0] for x, y in q] for q in b["quads2d"]]
+    ang = np.radians(30.0)
+    R = np.array([[np.cos(ang), -np.sin(ang)], [np.sin(ang), np.cos(ang)]])
+    b["quads2d"] = [[list(R @ (np.array(p) + shift)) for p in q] for q in b["quads2d"]]
+    c = wavy_strip(200.0, 10.0, 0.0, 400.0, sid="v0", family="v")   # other family: ignored
+    nb = surface_neighbours([a, b, c])
+    assert set(nb) == {0, 1}
+    (j, rel), = nb[1]
+    assert j == 0 and rel == pytest.approx(-30.0, abs=1e-6)
+    (j, rel), = nb[0]
+    assert j == 1 and rel == pytest.approx(30.0, abs=1e-6)
+    # and used as a hint the second strip is tried turned back into line with the first
+    outlines = [a["outline2d"], (np.asarray(b["outline2d"]) + shift) @ R.T]
+    nest = nest_outlines(outlines, sheet=(300.0, 100.0), margin=5.0, spacing=2.0, neighbours=nb)
+    _assert_valid(outlines, nest)
+    assert nest.sheet_count == 1
