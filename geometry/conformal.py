@@ -41,7 +41,7 @@ from .harmonic import (closed_residual, coclosed_residual, dirichlet_harmonic, h
 from .holomorphic import (choose_form, conjugate_matrix, conjugation_residual, form_geometry,
                           form_zeros)
 from .laplacian import cross
-from .sparse_solve import backend
+from .sparse_solve import backend, factor_seconds
 from .topology import boundary_loops, prepare_mesh, remove_unreferenced
 
 __all__ = ["conformal_map", "classify", "auto_corners", "auto_punctures"]
@@ -99,6 +99,7 @@ def conformal_map(V, F, corners=None, punctures=None) -> ConformalMap:
         For meshes that are not connected orientable manifolds, or bad corners/punctures.
     """
     clock = _Clock()
+    factor0 = factor_seconds()
     V = np.asarray(V, dtype=np.float64)
     F = np.asarray(F, dtype=np.int64)
     F, topo = prepare_mesh(V, F)
@@ -136,6 +137,8 @@ def conformal_map(V, F, corners=None, punctures=None) -> ConformalMap:
     info["topology"] = topo
     info["solver"] = backend()
     info["timings_s"] = {k: round(v, 4) for k, v in clock.t.items()}
+    # the sparse Cholesky factorizations, part of "holomorphic": the floor of the method
+    info["timings_s"]["factor"] = round(factor_seconds() - factor0, 4)
     if len(input_vertex) != len(new_index) or not np.array_equal(input_vertex, np.arange(len(input_vertex))):
         info["input_vertex"] = input_vertex
     return ConformalMap(case=case, info=info, **result)

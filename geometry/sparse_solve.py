@@ -7,11 +7,19 @@ with a symmetric ordering (``MMD_AT_PLUS_A``), which keeps the fill of a Laplaci
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 import scipy.sparse as sp
 
-__all__ = ["factorize", "Factor", "backend", "METIS_FROM"]
+__all__ = ["factorize", "Factor", "backend", "factor_seconds", "METIS_FROM"]
+
+_FACTOR_SECONDS = [0.0]
+
+
+def factor_seconds() -> float:
+    """Seconds spent factorizing in this process so far (for per-stage timing reports)."""
+    return _FACTOR_SECONDS[0]
 
 #: Matrix size from which CHOLMOD is told to order by METIS instead of its default (AMD).
 METIS_FROM = 200_000
@@ -39,6 +47,7 @@ class Factor:
     """A factorization of an SPD matrix ``A``; :meth:`solve` takes ``(n,)`` or ``(n, k)`` right sides."""
 
     def __init__(self, A, method: str | None = None):
+        t0 = time.perf_counter()
         A = sp.csc_matrix(A, dtype=np.float64)
         self.shape = A.shape
         self.method = method or backend()
@@ -53,6 +62,8 @@ class Factor:
                            options={"SymmetricMode": True})
         else:
             raise ValueError(f"unknown method {method!r}")
+        self.seconds = time.perf_counter() - t0
+        _FACTOR_SECONDS[0] += self.seconds
 
     def solve(self, b):
         """Solve ``A x = b``; ``b`` is ``(n,)`` or ``(n, k)``, real or complex."""
