@@ -420,11 +420,15 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
                        f"{_clock(elapsed)} elapsed" + (f", ~{_clock(remaining)} left" if remaining is not None else ""))
 
             if station is not None:
-                station.extraction(True)
                 inputs = station.read_inputs()
                 if not inputs.safe:
                     raise SafetyStop(f"cannot start the cut: {inputs.reason}",
                                      hint="close the lid and release the emergency stop")
+                if not inputs.chiller_ok:
+                    # reported, not enforced: diode lasers have no chiller and leave the input unwired
+                    log.warning("the chiller does not report OK")
+                    summary.setdefault("warnings", []).append("chiller not OK at the start of a sheet")
+                station.extraction(True)
                 station.set_laser_enable(True)
                 watcher.arm()
             try:

@@ -22,6 +22,23 @@ from sim.grbl_emulator import GrblEmulator
 from sim.modbus_station import ModbusStationEmulator
 
 
+@pytest.fixture(autouse=True)
+def nothing_left_running():
+    """Every thread, socket and descriptor a test opens is closed when it ends."""
+    threads = set(threading.enumerate())
+    fds = set(os.listdir("/proc/self/fd"))
+    yield
+    deadline = time.monotonic() + 3.0
+    while True:
+        extra_threads = [t.name for t in threading.enumerate() if t not in threads and t.is_alive()]
+        extra_fds = set(os.listdir("/proc/self/fd")) - fds
+        if not extra_threads and not extra_fds or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert not extra_threads, f"threads left running: {extra_threads}"
+    assert not extra_fds, f"descriptors left open: {sorted(extra_fds)}"
+
+
 @pytest.fixture
 def station():
     st = ModbusStationEmulator(time_scale=20.0)
@@ -399,3 +416,34 @@ def test_rig_cut_without_io_warns_that_no_interlock_is_watched(tmp_path, control
     assert main(["cut", str(tmp_path / "a.gcode"), "--port", controller.url]) == 0
     assert "no interlock is watched" in capsys.readouterr().err
     assert main(["cut", str(tmp_path / "missing.gcode"), "--port", controller.url]) == 3
+
+
+def test_a_stop_event_aborts_safely_and_an_open_lid_blocks_the_start(tmp_path, controller, station):
+    write_job(tmp_path / "a.gcode", 300)
+    stop = threading.Event()
+    thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "a.gcode"], port=controller.url,
+                                 io=station.address, stop=stop)
+    assert _wait(lambda: len(controller.executed_lines("motion")) > 20, 10)
+    stop.set()
+    thread.join(15)
+    assert isinstance(out.get("error"), SafetyStop)
+    assert controller.snapshot()["state"] == "Idle" and controller.snapshot()["planner"] == 0
+    station.open_lid()
+    n = len(controller.executed_lines())
+    with pytest.raises(SafetyStop, match="lid open"):
+        cut_files([tmp_path / "a.gcode"], port=controller.url, io=station.address)
+    assert len(controller.executed_lines()) == n and not station.coil("laser_enable")
+
+
+def test_a_rejected_line_stops_the_cut_with_its_line_and_file(tmp_path, controller, station):
+    lines = write_job(tmp_path / "a.gcode", 200)
+    lines.insert(30, "G5 X1")  # file line 31
+    (tmp_path / "a.gcode").write_text("\n".join(lines) + "\n")
+    from fabricate.grbl import GrblJobError
+    with pytest.raises(GrblJobError) as info:
+        cut_files([tmp_path / "a.gcode"], port=controller.url, io=station.address)
+    assert info.value.line_no == 31 and info.value.path.endswith("a.gcode")
+    assert "Unsupported command" in str(info.value)
+    executed = controller.executed_lines("motion")
+    assert len(executed) < 200  # stopped: the rest of the file never ran
+    assert controller.snapshot()["planner"] == 0 and not station.coil("laser_enable")
