@@ -5,7 +5,8 @@
 1. The issue's real-capture layout, simulated: camera 1280 x 1024, projector 1024 x 768, a 9 x 7
    corner chessboard of 15 mm squares, five hand-held poses, OpenCV's Gray code (42 images per pose)
    written to disk as ``capture_N/graycode_NN.png``. Timed: ``calibrate_captures`` on those folders
-   (reading the PNGs, decoding, corners, local homographies, calibration), target under 15 s.
+   (reading the PNGs, decoding, corners, local homographies, calibration), target under 15 s; and
+   the reference implementation's method (:func:`reference_method`) on the same files.
    (The issue's own real captures are not on this machine; the reference Moreno-Taubin
    implementation reached 0.311 px stereo RMS on them.)
 2. The default rig (camera 1280 x 1024, projector 1280 x 800), five free poses and five turntable
@@ -49,6 +50,65 @@ def issue_rig() -> RigGeometry:
                        r.turntable_axis_point_cam, r.turntable_axis_dir_cam)
 
 
+def reference_method(capture_dirs, projector_size, board: Board, camera_rig: RigGeometry) -> dict:
+    """The reference Python implementation's method, re-implemented for comparison on the same files.
+
+    As that implementation does it: plain ``findChessboardCorners`` on the white frame (no sub-pixel
+    refinement), a ``2 ceil(w / 180) + 1`` pixel window, OpenCV's thresholds (black 40, white 5),
+    corners with fewer than ``ceil(w / 180)^2`` decoded pixels silently skipped, one least-squares
+    homography per corner (no outlier rejection), ``calibrateCamera`` for each device, then
+    ``stereoCalibrate`` with its default flags (intrinsics fixed). Decoding uses our vectorised
+    decoder, which gives exactly what its per-pixel ``getProjPixel`` loop gives.
+    """
+    import math
+
+    import cv2
+
+    from rig.calibrating import list_capture_images
+    from rig.graycode import GrayCodeLayout, decode_graycode
+
+    lay = GrayCodeLayout(*projector_size)
+    objp = board.object_points().astype(np.float32)
+    cam_obj, cam_pts, pro_obj, pro_pts, cam_pts2 = [], [], [], [], []
+    skipped = 0
+    t0 = time.perf_counter()
+    for d in capture_dirs:
+        imgs = np.stack([cv2.imread(str(f), cv2.IMREAD_GRAYSCALE) for f in list_capture_images(d)])
+        white, black = imgs[lay.white_index], imgs[lay.black_index]
+        h, w = white.shape
+        half = int(math.ceil(w / 180))
+        ok, corners = cv2.findChessboardCorners(white, board.corners)
+        if not ok:
+            continue
+        corners = corners.reshape(-1, 2)
+        maps = decode_graycode(imgs, projector_size, white_threshold=5, black_threshold=40)
+        po, pp, cc = [], [], []
+        for c, o in zip(corners, objp):
+            x0, y0 = int(round(c[0])) - half, int(round(c[1])) - half
+            win = maps.valid[y0:y0 + 2 * half + 1, x0:x0 + 2 * half + 1]
+            yy, xx = np.nonzero(win)
+            if len(xx) < half ** 2:
+                skipped += 1
+                continue
+            src = np.stack([xx + x0, yy + y0], 1).astype(np.float64)
+            dst = np.stack([maps.column[yy + y0, xx + x0], maps.row[yy + y0, xx + x0]], 1).astype(np.float64)
+            H, _ = cv2.findHomography(src, dst)
+            q = H @ np.array([c[0], c[1], 1.0])
+            po.append(o); pp.append(q[:2] / q[2]); cc.append(c)
+        cam_obj.append(objp); cam_pts.append(corners.astype(np.float32))
+        pro_obj.append(np.float32(po)); pro_pts.append(np.float32(pp)); cam_pts2.append(np.float32(cc))
+    cam_size = camera_rig.camera.size
+    rms_c, Kc, dc, _, _ = cv2.calibrateCamera(cam_obj, cam_pts, cam_size, None, None)
+    rms_p, Kp, dp, _, _ = cv2.calibrateCamera(pro_obj, pro_pts, tuple(projector_size), None, None)
+    rms_s, Kc, dc, Kp, dp, R, T, _, _ = cv2.stereoCalibrate(pro_obj, cam_pts2, pro_pts, Kc, dc, Kp, dp, cam_size)
+    seconds = time.perf_counter() - t0
+    summary = {"camera": PinholeModel(Kc, dc.ravel(), cam_size).to_json(),
+               "projector": PinholeModel(Kp, dp.ravel(), tuple(projector_size)).to_json(),
+               "R_proj_from_cam": R, "t_proj_from_cam": T.ravel()}
+    return {"seconds": round(seconds, 2), "camera_rms": rms_c, "projector_rms": rms_p, "stereo_rms": rms_s,
+            "corners_skipped": skipped, "truth_errors": truth_errors(summary, camera_rig)}
+
+
 def bench_layout(seed: int) -> dict:
     rig = issue_rig()
     board = Board("chessboard", (9, 7), 15.0)
@@ -57,13 +117,15 @@ def bench_layout(seed: int) -> dict:
         sim = simulate_calibration_captures(rig, board, rng=np.random.default_rng(seed), out_dir=tmp,
                                             turntable_angles_deg=())
         t_render = time.perf_counter() - t0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = calibrate_captures(str(Path(tmp) / "capture_*"), sequence="opencv-graycode",
                                  projector_size=(1024, 768), board="chessboard", board_corners=(9, 7),
                                  square=15.0, out_path=Path(tmp) / "calibration.json")
-        t_cal = time.perf_counter() - t0
+        t_cal, c_cal = time.perf_counter() - t0, time.process_time() - c0
+        reference = reference_method(sim["capture_dirs"], (1024, 768), board, rig)
     return {"poses": out["poses"], "images_per_pose": len(sim["views"][0]["images"]),
-            "render_s": round(t_render, 2), "calibrate_s": round(t_cal, 2), "target_s": 15.0,
+            "render_s": round(t_render, 2), "calibrate_s": round(t_cal, 2), "calibrate_cpu_s": round(c_cal, 2),
+            "target_s": 15.0, "reference_method": reference,
             "timings_s": out["timings_s"], "camera_rms": out["camera_rms"], "projector_rms": out["projector_rms"],
             "stereo_rms": out["stereo_rms"], "truth_errors": truth_errors(out, rig)}
 
@@ -204,6 +266,14 @@ def main() -> None:
           f"calibrate_captures {lay['calibrate_s']:.2f} s (target < 15 s); render {lay['render_s']:.1f} s")
     print(f"  RMS camera {lay['camera_rms']:.3f} px, projector {lay['projector_rms']:.3f} px, "
           f"stereo {lay['stereo_rms']:.3f} px (reference on the real captures: 0.316 / 0.203 / 0.311)")
+    ref = lay["reference_method"]
+    print(f"  the reference's method on the same files: RMS camera {ref['camera_rms']:.3f}, projector "
+          f"{ref['projector_rms']:.3f}, stereo {ref['stereo_rms']:.3f} px, {ref['corners_skipped']} corners skipped")
+    for name, e in (("ours", lay["truth_errors"]), ("reference", ref["truth_errors"])):
+        print(f"  {name:9s} vs truth: focal cam {100 * e['camera']['fx_rel']:+.3f}%, proj "
+              f"{100 * e['projector']['fx_rel']:+.3f}%; principal point cam ({e['camera']['cx_px']:+.2f}, "
+              f"{e['camera']['cy_px']:+.2f}) px, proj ({e['projector']['cx_px']:+.2f}, {e['projector']['cy_px']:+.2f}) px; "
+              f"projector pose {e['projector_translation_mm']:.3f} mm, {e['projector_rotation_deg']:.4f} deg")
     full = report["default_rig_with_turntable"]
     print(f"default rig, {full['poses']} poses with turntable: RMS camera {full['camera_rms']:.3f}, projector "
           f"{full['projector_rms']:.3f}, stereo {full['stereo_rms']:.3f} px")

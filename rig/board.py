@@ -250,8 +250,12 @@ def detect_board(image, board: Board, *, refine: bool = True) -> BoardDetection 
 
 def _detect_chessboard(gray, board: Board, refine: bool):
     cols, rows = board.corners
-    flags = cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE | cv2.CALIB_CB_ACCURACY
-    found, corners = cv2.findChessboardCornersSB(gray, (cols, rows), flags=flags)
+    # The sector-based detector; CALIB_CB_ACCURACY (upsampled refinement) is left out: it takes
+    # four times as long and cornerSubPix below gives the same accuracy on rendered boards.
+    found, corners = cv2.findChessboardCornersSB(gray, (cols, rows), flags=cv2.CALIB_CB_NORMALIZE_IMAGE)
+    if not found:
+        found, corners = cv2.findChessboardCornersSB(
+            gray, (cols, rows), flags=cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE)
     sb = bool(found)
     if not found:  # the classic detector copes with some blur and glare that SB does not
         found, corners = cv2.findChessboardCorners(

@@ -165,11 +165,27 @@ def local_homography_corners(cam_corners, column, row, valid, *, half_window: in
             dst = np.stack([column[y0:y1, x0:x1][ok], row[y0:y1, x0:x1][ok]], axis=1).astype(np.float64)
             # Centre on the corner: better conditioning, and the corner maps through H at the origin.
             src_c = src - (cx, cy)
-            H, mask = cv2.findHomography(src_c, dst, cv2.RANSAC, thr, maxIters=500, confidence=0.999)
-            if H is None:
-                reasons[k] = "no homography fits the decoded pixels around it"
-                continue
-            inl = mask.ravel().astype(bool)
+            # Least squares, trimmed twice, first: when what remains agrees with it to the threshold
+            # and it kept nearly every pixel, RANSAC would find the same inliers, only slower.
+            inl = np.ones(len(src), bool)
+            for _ in range(3):
+                H = cv2.findHomography(src_c[inl], dst[inl], 0)[0] if inl.sum() >= 4 else None
+                if H is None:
+                    inl = None
+                    break
+                r = np.abs(cv2.perspectiveTransform(src_c.reshape(-1, 1, 2), H).reshape(-1, 2) - dst).max(axis=1)
+                new_inl = r <= thr
+                if np.array_equal(new_inl, inl):
+                    break
+                inl = new_inl
+            if inl is not None and not (np.array_equal(r <= thr, inl) and inl.mean() >= 0.9):
+                inl = None
+            if inl is None:
+                H, mask = cv2.findHomography(src_c, dst, cv2.RANSAC, thr, maxIters=500, confidence=0.999)
+                if H is None:
+                    reasons[k] = "no homography fits the decoded pixels around it"
+                    continue
+                inl = mask.ravel().astype(bool)
             if inl.sum() < min_points:
                 reasons[k] = f"only {int(inl.sum())} of {count} decoded pixels agree on a homography"
                 continue
@@ -259,9 +275,13 @@ def read_capture(folder, n_expected: int, what: str) -> np.ndarray:
         raise InputError(f"{len(files)} images, but the {what} has {n_expected}", path=folder,
                          hint="each capture folder holds one board pose's images in sequence order"
                               " (sorted by name)")
+    # PNG decoding releases the GIL: two threads read twice as fast on this 2-core machine.
+    from concurrent.futures import ThreadPoolExecutor
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        decoded = list(pool.map(lambda f: cv2.imread(str(f), cv2.IMREAD_UNCHANGED), files))
     images = []
-    for f in files:
-        img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
+    for f, img in zip(files, decoded):
         if img is None:
             raise InputError("cannot read this image", path=f, hint="is it a complete PNG/TIFF/BMP/JPEG file?")
         if img.ndim == 3:
