@@ -447,3 +447,26 @@ def test_a_rejected_line_stops_the_cut_with_its_line_and_file(tmp_path, controll
     executed = controller.executed_lines("motion")
     assert len(executed) < 200  # stopped: the rest of the file never ran
     assert controller.snapshot()["planner"] == 0 and not station.coil("laser_enable")
+
+
+def test_losing_the_station_mid_cut_holds_the_job(tmp_path, controller):
+    station = ModbusStationEmulator()
+    station.start()
+    write_job(tmp_path / "a.gcode", 400)
+    control = JobControl()
+    messages = []
+    thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "a.gcode"], port=controller.url,
+                                 io=station.address, control=control, progress=lambda f, m: messages.append(m))
+    try:
+        assert _wait(lambda: len(controller.executed_lines("motion")) > 20, 10)
+        station.close()  # the I/O module loses power
+        assert _wait(lambda: controller.snapshot()["state"] == "Hold:0", 5.0)
+        assert any(m.startswith("held: station I/O not answering") for m in messages)
+        control.resume()  # refused: the interlocks cannot be read
+        time.sleep(0.3)
+        assert controller.snapshot()["state"] == "Hold:0"
+    finally:
+        control.abort()
+        thread.join(20)
+        station.close()
+    assert isinstance(out.get("error"), SafetyStop)
