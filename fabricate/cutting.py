@@ -32,7 +32,7 @@ import signal
 import threading
 import time
 from pathlib import Path
-from typing import Callable, Iterable
+from typing import Callable
 
 from geometry.errors import DeviceError, InputError, LeafweaveError, SafetyStop
 
