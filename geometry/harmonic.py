@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .cut_graph import MeshEdges
-from .laplacian import cotan_weights, incidence
+from .laplacian import cotan_weights, incidence, laplacian
 from .sparse_solve import Factor, factorize
 
 __all__ = ["MeshOperators", "mesh_operators", "harmonic_forms", "dirichlet_harmonic",
@@ -51,7 +51,7 @@ def mesh_operators(V, F, me: MeshEdges) -> MeshOperators:
     n = len(V)
     w = cotan_weights(V, F, me.E, me.FE)
     d0 = incidence(me.E, n)
-    L = (d0.T @ sp.diags(w) @ d0).tocsc()
+    L = laplacian(V, F, me.E, me.FE, w)  # = d0^T W d0, assembled directly
     return MeshOperators(n=n, w=w, d0=d0, L=L)
 
 
