@@ -157,3 +157,8 @@ def test_graycode_and_phase_decoders_agree_on_the_projector_column(ring_sim):
     # gives the sub-pixel position inside it: within one column everywhere, within half mostly.
     assert np.max(np.abs(diff)) <= 1.0
     assert np.mean(np.abs(diff) <= 0.5) > 0.95
+    # and exactly the same column wherever the phase is not within 3 sigma of a column boundary
+    u, std = maps.column[both], maps.coord_std[both]
+    clear = 0.5 - np.abs(u - np.round(u)) > 3 * std
+    assert clear.mean() > 0.5
+    assert np.array_equal(np.round(u[clear]).astype(int), gray.column[both][clear])
