@@ -133,6 +133,8 @@ def test_scan_accuracy_against_ground_truth(ring_sim, scale):
     assert abs(maps.phase_noise / theory - 1) < 0.2
     measured = np.sqrt(np.mean(col_err ** 2)) * 2 * np.pi / seq.column_periods[-1]
     assert abs(measured / theory - 1) < 0.2
+    # the per-pixel predicted standard deviation is honest: errors / predicted ~ N(0, 1)
+    assert abs(np.std(col_err / maps.coord_std[v]) - 1) < 0.1
     cloud, P = triangulate(maps, sim.rig, return_map=True)
     good = np.isfinite(P[..., 2])
     assert good.sum() > 0.95 * v.sum()
