@@ -22,13 +22,14 @@ from .artwork import strip_artwork, transform_art
 from .gcode import sheet_gcode
 from .gcode_check import check_gcode
 from .materials import get_material
-from .nesting import check_nesting, nest_outlines, split_strips
+from .nesting import check_nesting, nest_best, split_strips
 from .planner import Machine
 from .sheet_dxf import write_sheet_dxf
 from .sheet_pdf import write_sheets_pdf
 from .sheet_png import write_sheet_png
 from .sheet_svg import write_sheet_svg
 
+_TRY_BOTH_ORDERS = 60     # up to this many parts both placing orders are tried
 _SHEET_FILE = re.compile(r"^sheet_(\d{2,})\.(svg|dxf|png|gcode)$")
 
 
@@ -190,9 +191,12 @@ def layout_job(strips_json, out_dir, *, sheet=(600.0, 400.0), margin=5.0, spacin
 
     t = time.perf_counter()
     outlines = [a.outline for a in arts]
-    nesting = nest_outlines(outlines, sheet=(W, H), margin=margin, spacing=spacing,
-                            rotation_step_deg=rotation_step_deg,
-                            progress=(lambda f, m: _progress(progress, 0.1 + 0.5 * f, m)))
+    # Two placing orders (the file's, which keeps neighbouring strips together, and largest first)
+    # when there are few enough parts for the second run to be cheap; the better nesting is kept.
+    orders = ("given", "area") if len(outlines) <= _TRY_BOTH_ORDERS else ("area",)
+    nesting = nest_best(outlines, orders=orders, sheet=(W, H), margin=margin, spacing=spacing,
+                        rotation_step_deg=rotation_step_deg,
+                        progress=(lambda f, m: _progress(progress, 0.1 + 0.5 * f, m)))
     problems = check_nesting(outlines, nesting)
     if problems:  # a bug, not a user's mistake: never write a layout that fails its own check
         raise AssertionError("nesting failed its exact check: " + "; ".join(problems[:5]))

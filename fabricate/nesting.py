@@ -8,10 +8,13 @@ The search runs on a raster, the guarantee comes from exact geometry:
    *conservatively* (every cell it touches is set) and correlated with the raster of the parts already
    on the sheet (``cv2.matchTemplate``): a zero means no overlap at that offset, and the template's
    valid region keeps the part inside the margin.
-2. Of the free offsets the one with the lowest top edge wins, then the leftmost ("gravity" packing:
-   similar curved strips stack inside each other like spoons).
-3. The part then slides exactly, down and left in turn, against the other parts grown by the spacing
-   (a translational ray cast between polygons), which wins back what the raster cells cost.
+2. Per rotation the lowest free offset (then the leftmost) is a candidate; the best few candidates
+   slide exactly, down and left in turn, against the other parts grown by the spacing (a
+   translational ray cast between polygons), which wins back what the raster cells cost; the one
+   whose centre of gravity ends lowest wins ("lowest gravity centre" packing: similar curved
+   strips stack inside each other like spoons).
+3. Parts go on the first sheet with room (first fit); a sheet where a part no larger found no room
+   is skipped.
 4. Every final placement is checked with shapely: inside the margin, at least ``spacing`` from every
    other part. A placement that fails the check is never kept.
 
@@ -257,9 +260,8 @@ def _slide_distance(P: np.ndarray, edges: np.ndarray, axis: int) -> float:
         return math.inf
     o = 1 - axis
     Pe = np.hstack([P, np.roll(P, -1, axis=0)])
-    # Only P's vertices and edges on its leading side (lower along -axis) can touch first; the
-    # leading half is where the along coordinate is below the polygon's middle of that span, taken
-    # loosely as every edge whose outward side faces the motion (either orientation handled).
+    # Only P's edges facing the motion (outward normal against it) and their vertices can touch
+    # first; the rest of P trails behind them.
     d = Pe[:, 2:] - Pe[:, :2]
     # outward normal of a counter-clockwise ring is (dy, -dx); its component along the axis
     normal_along = -d[:, 0] if axis == 1 else d[:, 1]
@@ -439,6 +441,21 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         used_height=tuple(min(H, s.top + margin) for s in sheets),
         timings_s={"nest": time.perf_counter() - t_start},
     )
+
+
+def nest_best(outlines, *, orders=("given", "area"), **kw) -> Nesting:
+    """:func:`nest_outlines` once per placing order; the nesting with fewest sheets, then the
+    highest utilisation, wins (ties: the first order). Keyword arguments go to nest_outlines."""
+    best = None
+    progress = kw.pop("progress", None)
+    for k, order in enumerate(orders):
+        each = None if progress is None else (
+            lambda f, m, k=k: progress((k + f) / len(orders), f"{m} ({order} order)"))
+        n = nest_outlines(outlines, order=order, progress=each, **kw)
+        key = (n.sheet_count, -round(n.utilisation()["overall"], 6))
+        if best is None or key < best[0]:
+            best = (key, n)
+    return best[1]
 
 
 def _dims_of(poly) -> tuple:

@@ -177,3 +177,18 @@ def test_surface_neighbours_recover_the_relative_rotation():
     nest = nest_outlines(outlines, sheet=(300.0, 100.0), margin=5.0, spacing=2.0, neighbours=nb)
     _assert_valid(outlines, nest)
     assert nest.sheet_count == 1
+
+
+def test_nest_best_keeps_the_better_order():
+    from fabricate.nesting import nest_best
+
+    rng = np.random.default_rng(3)
+    strips = woven_set(10, rng=rng, max_len=400)
+    outlines = [s["outline2d"] for s in strips]
+    runs = [nest_outlines(outlines, order=o) for o in ("given", "area")]
+    seen = []
+    best = nest_best(outlines, progress=lambda f, m: seen.append(f))
+    _assert_valid(outlines, best)
+    key = min((n.sheet_count, -round(n.utilisation()["overall"], 6)) for n in runs)
+    assert (best.sheet_count, -round(best.utilisation()["overall"], 6)) == key
+    assert seen == sorted(seen) and seen[-1] == pytest.approx(1.0)
