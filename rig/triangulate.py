@@ -234,13 +234,18 @@ def _ray_midpoints(rig: RigGeometry, rays_cam, columns, rows):
     return X, gap, (s > 0) & (q > 0)
 
 
-def _neighbours(rows, cols, shape):
+def _neighbours(rows, cols):
     """Indices (into the point list, -1 where none) of the right, left, down and up neighbours of
-    points at pixels ``(rows, cols)`` of an image of ``shape``."""
-    h, w = shape
+    points at pixels ``(rows, cols)``; works inside the bounding box of the points only."""
+    if len(rows) == 0:
+        empty = np.zeros(0, np.int64)
+        return empty, empty, empty, empty
+    r0, c0 = rows.min(), cols.min()
+    h, w = rows.max() - r0 + 1, cols.max() - c0 + 1
     grid = np.full((h + 2, w + 2), -1, np.int32)  # padded: every neighbour lookup stays in range
-    grid[rows + 1, cols + 1] = np.arange(len(rows))
-    pos = (rows + 1) * (w + 2) + (cols + 1)
+    rr, cc = rows - r0 + 1, cols - c0 + 1
+    grid[rr, cc] = np.arange(len(rows), dtype=np.int32)
+    pos = rr * (w + 2) + cc
     flat = grid.ravel()
     return flat[pos + 1], flat[pos - 1], flat[pos + w + 2], flat[pos - w - 2]
 
@@ -351,7 +356,7 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     nan = np.full(1, np.nan, np.float32)
     X = [np.concatenate([x, nan]) for x in X]  # the extra entry answers the neighbour index -1
     rr, cc = np.divmod(idx, w)
-    right, left, down, up = _neighbours(rr, cc, (h, w))
+    right, left, down, up = _neighbours(rr, cc)
     keep = np.ones(len(idx), bool)
     if min_neighbours > 0:
         z = X[2]
