@@ -179,7 +179,11 @@ def layout_job(strips_json, out_dir, *, sheet=(600.0, 400.0), margin=5.0, spacin
     elif machine.bed[0] < W - 1e-9 or machine.bed[1] < H - 1e-9:
         raise InputError(f"the sheet {W:g} x {H:g} mm is larger than the bed "
                          f"{machine.bed[0]:g} x {machine.bed[1]:g} mm")
-    job = job_name or strips_json.resolve().parent.name or "leafweave"
+    # the job's name: the folder holding strips.json, or the one above a stage folder
+    folder = strips_json.resolve().parent
+    if folder.name in ("foliate", "strips") and folder.parent.name:
+        folder = folder.parent
+    job = job_name or folder.name or "leafweave"
 
     t = time.perf_counter()
     strips = read_strips(strips_json)
