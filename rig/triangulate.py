@@ -9,7 +9,9 @@ and the row is used to reject points whose decoded row disagrees with where the 
 (``method="plane"``); ``method="ray"`` takes the midpoint of the camera and projector rays instead.
 
 Outliers rejected: non-converged or behind-the-device solutions, points whose decoded row disagrees,
-and points with too few neighbours at a similar depth (flying pixels at silhouettes, isolated noise).
+points with too few neighbours at a similar depth (isolated noise) and points on the border of the
+decoded region or next to a depth step (flying pixels: a pixel straddling a silhouette, a shadow
+border or a step mixes both sides).
 """
 from __future__ import annotations
 
@@ -280,7 +282,7 @@ def _normals(X, right, left, down, up):
 
 def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max_row_error: float = 2.0,
                 max_ray_gap: float = 1.0, jump_pixels: float = 12.0, min_neighbours: int = 2,
-                return_map: bool = False):
+                reject_edges: bool = True, return_map: bool = False):
     """Points from decoded maps.
 
     Parameters
@@ -301,6 +303,11 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
         (``z / f`` mm each).
     min_neighbours : int
         Fewest supporting 4-neighbours a point needs (0 keeps everything).
+    reject_edges : bool
+        Also reject points whose 4-neighbours are not all decoded and at a similar depth: on a
+        silhouette, a shadow border or a depth step a real pixel integrates both sides and
+        triangulates between them (a "flying pixel"). Costs a one-pixel band along the borders of
+        the decoded region. Needs ``min_neighbours > 0``.
     return_map : bool
         Also return the organised ``(h, w, 3)`` point map (NaN where rejected).
 
@@ -363,8 +370,13 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
         zs = z[:-1]
         tol = np.float32(jump_pixels / cam.K[0, 0]) * zs
         with np.errstate(invalid="ignore"):
-            support = sum((np.abs(z[nb] - zs) <= tol).astype(np.int8) for nb in (right, left, down, up))
-        lonely = support < min_neighbours
+            gaps = [np.abs(z[nb] - zs) for nb in (right, left, down, up)]  # NaN where no neighbour
+            support = sum((g <= tol).astype(np.int8) for g in gaps)
+            lonely = support < min_neighbours
+            if reject_edges:
+                # A pixel on the edge of the decoded region (silhouette, shadow border) or next to a
+                # depth step integrates two different things and triangulates between them.
+                lonely |= sum((~(g <= tol)).astype(np.int8) for g in gaps) > 0
         rejected["outliers"] = int(lonely.sum())
         for x in X:
             x[:-1][lonely] = np.nan

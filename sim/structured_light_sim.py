@@ -52,6 +52,10 @@ class SimOptics:
         Output bit depth: 8 gives uint8 images, 10 to 16 give uint16.
     reference_distance : float
         Distance (mm) from the projector at which ``signal_electrons`` holds.
+    supersample : int
+        Each camera pixel integrates ``supersample^2`` rays over its area (1: the ray through its
+        centre only). Above 1, pixels on a silhouette mix the object and the background, and
+        pixels on a depth step mix two depths, as real pixels do (flying pixels).
     """
 
     projector_gamma: float = 2.2
@@ -62,6 +66,11 @@ class SimOptics:
     read_noise_e: float = 12.0
     bits: int = 8
     reference_distance: float = 440.0
+    supersample: int = 1
+
+    def __post_init__(self):
+        if int(self.supersample) != self.supersample or self.supersample < 1:
+            raise InputError(f"supersample must be a whole number >= 1, got {self.supersample}")
 
     @property
     def max_value(self) -> int:
@@ -106,6 +115,10 @@ class ViewTruth:
         Where the hit projects in the projector, pixels.
     albedo, shading : float64
         Albedo and the projector's geometric factor ``cos(theta_p) (r_ref / r_p)^2`` (0 where unlit).
+    subsamples : tuple of dict
+        With supersampling: per sub-pixel ray, ``lit_idx`` (pixel indices lit), ``uv`` (their
+        projector coordinates), ``weight`` (albedo times shading there) and ``ambient`` (albedo of
+        every pixel's hit, 0 where the ray misses). The other fields describe the centre ray.
     """
 
     angle: float
@@ -118,6 +131,7 @@ class ViewTruth:
     proj_uv: np.ndarray
     albedo: np.ndarray
     shading: np.ndarray
+    subsamples: tuple = ()
 
 
 def _vertex_normals(V, F):
@@ -165,21 +179,16 @@ class StructuredLightSim:
         t = R_ct @ self.T_tt_obj[:3, 3] + t_ct
         return R, t
 
-    def truth(self, angle: float) -> ViewTruth:
-        """Ground truth at a turntable angle (cached: the last two angles are kept)."""
-        key = round(float(angle), 12)
-        if key in self._cache:
-            return self._cache[key]
-        cam, proj = self.rig.camera, self.rig.projector
-        w, h = cam.size
+    def _trace(self, angle: float, d_cam: np.ndarray) -> dict:
+        """Trace camera rays ``d_cam`` (n, 3), camera frame, to the object and towards the projector."""
+        proj = self.rig.projector
         R, t = self.cam_from_object(angle)
         # Rays in the object frame: origin = camera centre, directions rotated.
         o_obj = -R.T @ t
-        d_cam = cam.pixel_rays.reshape(-1, 3)
         d_obj = d_cam @ R  # R^T d for each row
         s, fid, bary = self._scene.cast(o_obj[None, :], d_obj)
         hit = fid >= 0
-        n_pix = w * h
+        n_pix = len(d_cam)
         P_obj = np.full((n_pix, 3), np.nan)
         P_obj[hit] = o_obj + s[hit, None] * d_obj[hit]
         P_cam = np.full((n_pix, 3), np.nan)
@@ -219,11 +228,35 @@ class StructuredLightSim:
             alb[hit] = np.clip(self.albedo(P_obj[hit]), 0, 1)
         else:
             alb[hit] = float(self.albedo)
-        depth = np.where(hit, P_cam[:, 2], np.inf)
-        view = ViewTruth(angle=float(angle), hit=hit.reshape(h, w), lit=lit.reshape(h, w),
-                         points_cam=P_cam.reshape(h, w, 3), points_obj=P_obj.reshape(h, w, 3),
-                         depth=depth.reshape(h, w), normals_cam=N_cam.reshape(h, w, 3),
-                         proj_uv=uv.reshape(h, w, 2), albedo=alb.reshape(h, w), shading=shading.reshape(h, w))
+        return {"hit": hit, "lit": lit, "P_obj": P_obj, "P_cam": P_cam, "N_cam": N_cam, "uv": uv,
+                "shading": shading, "albedo": alb}
+
+    def truth(self, angle: float) -> ViewTruth:
+        """Ground truth at a turntable angle (cached: the last two angles are kept)."""
+        key = round(float(angle), 12)
+        if key in self._cache:
+            return self._cache[key]
+        cam = self.rig.camera
+        w, h = cam.size
+        c = self._trace(angle, cam.pixel_rays.reshape(-1, 3))
+        subsamples = []
+        k = int(self.optics.supersample)
+        if k > 1:
+            jj, ii = np.meshgrid(np.arange(w, dtype=float), np.arange(h, dtype=float))
+            for dy in (np.arange(k) + 0.5) / k - 0.5:
+                for dx in (np.arange(k) + 0.5) / k - 0.5:
+                    px = np.stack([jj.ravel() + dx, ii.ravel() + dy], axis=1)
+                    sub = self._trace(angle, cam.rays(px))
+                    idx = np.flatnonzero(sub["lit"])
+                    subsamples.append({"lit_idx": idx, "uv": sub["uv"][idx],
+                                       "weight": (sub["shading"][idx] * sub["albedo"][idx]).astype(np.float32),
+                                       "ambient": np.where(sub["hit"], sub["albedo"], 0.0).astype(np.float32)})
+        depth = np.where(c["hit"], c["P_cam"][:, 2], np.inf)
+        view = ViewTruth(angle=float(angle), hit=c["hit"].reshape(h, w), lit=c["lit"].reshape(h, w),
+                         points_cam=c["P_cam"].reshape(h, w, 3), points_obj=c["P_obj"].reshape(h, w, 3),
+                         depth=depth.reshape(h, w), normals_cam=c["N_cam"].reshape(h, w, 3),
+                         proj_uv=c["uv"].reshape(h, w, 2), albedo=c["albedo"].reshape(h, w),
+                         shading=c["shading"].reshape(h, w), subsamples=tuple(subsamples))
         if len(self._cache) >= 2:
             self._cache.pop(next(iter(self._cache)))
         self._cache[key] = view
@@ -265,14 +298,24 @@ class StructuredLightSim:
         """Noise-free camera image (output units, float32, not clipped) for a projector image."""
         view = self.truth(angle)
         h, w = view.hit.shape
-        idx = np.flatnonzero(view.lit.ravel())
-        irr = np.zeros(h * w, np.float32)
-        if idx.size:
-            irr[idx] = self._sample(self.projector_light(pattern), view.proj_uv.reshape(-1, 2)[idx]) * \
-                view.shading.ravel()[idx].astype(np.float32)
-        hitf = view.hit.ravel()
-        irr[hitf] += np.float32(self.optics.ambient)
-        e = irr * view.albedo.ravel().astype(np.float32) * np.float32(self.optics.signal_electrons * exposure)
+        light = self.projector_light(pattern)
+        amb = np.float32(self.optics.ambient)
+        if view.subsamples:
+            e = np.zeros(h * w, np.float32)
+            for sub in view.subsamples:
+                e += amb * sub["ambient"]
+                if sub["lit_idx"].size:
+                    e[sub["lit_idx"]] += self._sample(light, sub["uv"]) * sub["weight"]
+            e /= np.float32(len(view.subsamples))
+        else:
+            idx = np.flatnonzero(view.lit.ravel())
+            irr = np.zeros(h * w, np.float32)
+            if idx.size:
+                irr[idx] = self._sample(light, view.proj_uv.reshape(-1, 2)[idx]) * \
+                    view.shading.ravel()[idx].astype(np.float32)
+            irr[view.hit.ravel()] += amb
+            e = irr * view.albedo.ravel().astype(np.float32)
+        e *= np.float32(self.optics.signal_electrons * exposure)
         return (e * np.float32(self.optics.gain)).reshape(h, w)
 
     def render(self, pattern: np.ndarray, angle: float, *, exposure: float = 1.0, rng=None) -> np.ndarray:

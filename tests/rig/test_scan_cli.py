@@ -53,13 +53,14 @@ def test_rig_scan_sim_writes_clouds_in_the_mesh_frame(tmp_path, capsys):
         assert 0 < view["valid_fraction"] < 1 and view["phase_noise_rad"] > 0
         assert set(view["timings_s"]) == {"capture", "decode", "triangulate", "write"}
         clouds.append(P)
-    # six views cover most of the ring (all but the parts facing the table)
+    # six views cover most of the ring (all but the parts facing the table; at this low resolution
+    # the one-pixel border the triangulator drops against flying pixels is over a millimetre wide)
     from scipy.spatial import cKDTree
 
     rng = np.random.default_rng(0)
     samples = V[rng.choice(len(V), 4000, replace=False)]
     dist, _ = cKDTree(np.concatenate(clouds)).query(samples)
-    assert np.mean(dist < 2.0) > 0.75
+    assert np.mean(dist < 2.0) > 0.7
     assert not list(tmp_path.glob(".job.scan-*"))  # the staging folder is gone
 
 

@@ -164,3 +164,26 @@ def test_graycode_and_phase_decoders_agree_on_the_projector_column(ring_sim):
     clear = 0.5 - np.abs(u - np.round(u)) > 3 * std
     assert clear.mean() > 0.5
     assert np.array_equal(np.round(u[clear]).astype(int), gray.column[both][clear])
+
+
+def test_pixel_integration_makes_flying_pixels_that_the_triangulator_rejects():
+    """With each pixel integrating 3 x 3 rays, pixels on silhouettes and shadow borders mix two
+    things and triangulate off the surface; rejecting the border of the decoded region removes them."""
+    rig = default_rig().scaled(0.3)
+    V, F = sample_object("ring")
+    sim = StructuredLightSim(V, F, rig, SimOptics(supersample=3))
+    seq = PhaseShiftSequence(rig.projector.size, gamma=2.2)
+    maps = decode_phase(sim.render_sequence(phase_patterns(seq), 0.6, rng=np.random.default_rng(0)), seq)
+    truth = sim.truth(0.6)
+    assert len(truth.subsamples) == 9
+
+    def errors(**kwargs):
+        _, P = triangulate(maps, rig, return_map=True, **kwargs)
+        good = np.isfinite(P[..., 2]) & truth.hit  # compared with the ray through the pixel centre
+        return np.linalg.norm(P[good] - truth.points_cam[good], axis=1)
+
+    raw = errors(min_neighbours=0)
+    assert np.sum(raw > 1.0) >= 10  # flying pixels, a millimetre or more off
+    kept = errors()
+    assert np.sum(kept > 1.0) == 0 and np.sqrt(np.mean(kept ** 2)) < 0.05
+    assert len(kept) > 0.95 * len(raw)
