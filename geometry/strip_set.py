@@ -153,8 +153,9 @@ def strip_counts(frame, dens_t, dens_s, strips=None, strips_v=None, width=None):
     return n_h, n_v
 
 
-def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize="mean",
-                 tolerance: float | None = 0.004, max_sub: int = 12, progress=None) -> StripSet:
+def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize="sag",
+                 sag: float = 0.012, tolerance: float | None = 0.004, max_sub: int = 12,
+                 progress=None) -> StripSet:
     """Cut a conformally mapped mesh into two woven families of flattened strips.
 
     Parameters
@@ -165,11 +166,20 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         Number of h (v) strips. See :func:`strip_counts`.
     width : float, optional
         Target strip width, used for the counts not given.
-    equalize : {"mean", "max", False}
-        How the cut lines are spaced: ``"mean"`` (default) gives the strips even mean widths;
+    equalize : {"sag", "mean", "max", False}
+        How the cut lines are spaced: ``"sag"`` (default) gives the strips even mean widths except
+        where the surface bends so much across a strip that its flat quads would stand more than
+        ``sag`` off it: there the strips are narrower (:func:`geometry.strips.capped_density`; the
+        report's ``sag_limit`` says how many strips the tolerance needs and where it narrowed them);
+        ``"mean"`` even mean widths whatever the curvature;
         ``"max"`` even greatest widths (narrower strips where the conformal map stretches most, so
         the quads stay closer to the surface, at the price of a wider spread of mean widths);
         False the paper's even conformal steps.
+    sag : float
+        For ``equalize="sag"``: the greatest estimated distance of a strip's quads from the surface
+        across the strip, as a fraction of the bounding-box diagonal. The estimate (curvature across
+        the strip times width squared over 8) is conservative: 0.012 measured 0.75% on the Sophie
+        face at 24 strips per family. When the count cannot meet it, the sag is spread evenly.
     tolerance : float or None
         Cut crossing cells into quads short enough along the strip that each quad's chord stays
         within about this fraction of the bounding-box diagonal from the surface (estimated from the
@@ -187,8 +197,10 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     say = progress or (lambda f, m: None)
     if equalize is True:
         equalize = "mean"
-    if equalize not in ("mean", "max", False, None):
-        raise InputError(f"equalize must be 'mean', 'max' or False, got {equalize!r}")
+    if equalize not in ("sag", "mean", "max", False, None):
+        raise InputError(f"equalize must be 'sag', 'mean', 'max' or False, got {equalize!r}")
+    if equalize == "sag" and not (sag is not None and sag > 0):
+        raise InputError(f"sag must be a positive fraction of the diagonal, got {sag!r}")
     t0 = time.perf_counter()
     timings = {}
     V = np.asarray(cmap.V, float)
@@ -207,10 +219,16 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     tol = None if tolerance is None else float(tolerance) * diag
     kappa = sp.face_curvature(V, F) if tol else None
+    sag_info = {}
     for fam, axis, n, (lo, hi), per, dens in (("h", 1, n_h, frame.t_range, frame.periodic_t, dens_t),
                                              ("v", 0, n_v, frame.s_range, frame.periodic_s, dens_s)):
         uniform = sp.place_levels(lo, hi, n, per)
-        if equalize == "max":
+        if equalize == "sag":
+            edges, rho = sp.sag_density(V, F, st, frame, axis, float(sag) * diag, bins)
+            d, needed, capped = sp.capped_density(n, edges, dens[1], rho)
+            chosen = sp.place_levels(lo, hi, n, per, edges, d)
+            sag_info[fam] = {"strips_needed": round(needed, 1), "narrowed_fraction": round(capped, 3)}
+        elif equalize == "max":
             chosen = sp.place_levels(lo, hi, n, per, *sp.width_density(V, F, st, frame, axis, bins, power=np.inf))
         elif equalize:
             chosen = sp.place_levels(lo, hi, n, per, *dens)
@@ -270,6 +288,12 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         "width_spread": {**width_spread, "equalized": equalize if equalize else False,
                          "note": "max/min of the strips' mean widths, estimated from the conformal factor, "
                                  "for evenly spaced conformal levels and for the levels used"},
+        **({"sag_limit": {**sag_info, "tolerance_rel_diagonal": float(sag),
+                          "note": "even mean widths except where the surface bends so much across a strip "
+                                  "that it must be narrower to stay within the tolerance (estimated from "
+                                  "the curvature across the strips); strips_needed: the fewest strips that "
+                                  "keep every strip within it; narrowed_fraction: the share of the family's "
+                                  "range where the strips were narrowed"}} if sag_info else {}),
         "weave": {"conflicts": len(conflicts), "odd_cycles": [raw[i][0] + str(raw[i][1]) for i in odd],
                   "resolution": ("none needed" if not conflicts else
                                  "each odd loop passes over (or under) two crossings in a row at its seam, "

@@ -38,7 +38,8 @@ from .conformal_result import ConformalMap
 from .errors import InputError
 
 __all__ = ["StripFrame", "strip_frame", "st_coordinates", "width_density", "place_levels",
-           "estimated_widths", "reduce_lattice", "face_curvature"]
+           "estimated_widths", "reduce_lattice", "face_curvature", "across_curvature", "sag_density",
+           "capped_density"]
 
 
 @dataclass(frozen=True)
@@ -346,3 +347,154 @@ def face_curvature(V, F):
         kv = np.bincount(F.ravel(), np.repeat(k, 3), minlength=len(V)) / np.maximum(count, 1)
         k = kv[F].mean(axis=1)
     return k
+
+
+def _vertex_normals(V, F):
+    fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    fi = F.ravel()
+    vn = np.stack([np.bincount(fi, np.repeat(fn[:, d], 3), minlength=len(V)) for d in range(3)], axis=1)
+    return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
+
+
+def across_curvature(V, F, st, axis: int, smooth: int = 2):
+    """Normal curvature across one family's leaves and the gradient of its coordinate, per face.
+
+    A strip is a chain of flat quads spanning its width, so it can follow the surface along its
+    length but not across it: where the surface bends across the strip by the normal curvature
+    ``k`` in that direction, a strip of physical width ``w`` stands ``k w**2 / 8`` off it.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    st : (m, 3, 2) float
+        From :func:`st_coordinates`.
+    axis : int
+        1 for the h family (across its leaves is the gradient of ``t``), 0 for the v family.
+    smooth : int
+        Passes of averaging over the neighbouring faces (scan noise should not decide).
+
+    Returns
+    -------
+    k : (m,) float
+        ``|II(u, u)|`` for ``u`` the unit gradient of the coordinate (1 / length).
+    grad : (m,) float
+        ``|grad coordinate|`` (coordinate units per length): a band of coordinate height ``dt`` is
+        ``dt / grad`` wide.
+    """
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    vn = _vertex_normals(V, F)
+    e1 = V[F[:, 1]] - V[F[:, 0]]
+    e2 = V[F[:, 2]] - V[F[:, 0]]
+    c = st[:, :, axis]
+    d1, d2 = c[:, 1] - c[:, 0], c[:, 2] - c[:, 0]
+    g11, g12, g22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+    det = np.maximum(g11 * g22 - g12 ** 2, 1e-300)
+    a = (g22 * d1 - g12 * d2) / det
+    b = (g11 * d2 - g12 * d1) / det
+    g = a[:, None] * e1 + b[:, None] * e2
+    grad = np.linalg.norm(g, axis=1)
+    u = g / np.maximum(grad, 1e-300)[:, None]
+    # The shape operator of each face, fitted to the change of the vertex normals along its three
+    # edges (least squares, symmetric), as a 3D tensor so neighbouring faces can be averaged: the
+    # tensor averages out the noise of a jittered mesh where |k| would only accumulate it.
+    n = np.cross(e1, e2)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    t1 = e1 / np.maximum(np.linalg.norm(e1, axis=1, keepdims=True), 1e-300)
+    t2 = np.cross(n, t1)
+    A = np.zeros((len(F), 3, 3))
+    rhs = np.zeros((len(F), 3))
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        E = V[F[:, j]] - V[F[:, i]]
+        D = vn[F[:, j]] - vn[F[:, i]]
+        x, y = (E * t1).sum(1), (E * t2).sum(1)
+        p, q = (D * t1).sum(1), (D * t2).sum(1)
+        # rows (x, y, 0) . (s11, s12, s22) = p and (0, x, y) . (...) = q
+        for row, r in ((np.stack([x, y, 0 * x], 1), p), (np.stack([0 * x, x, y], 1), q)):
+            A += row[:, :, None] * row[:, None, :]
+            rhs += row * r[:, None]
+    A += 1e-12 * np.trace(A, axis1=1, axis2=2)[:, None, None] * np.eye(3)
+    s11, s12, s22 = np.linalg.solve(A, rhs[:, :, None])[:, :, 0].T
+    S = (s11[:, None, None] * t1[:, :, None] * t1[:, None, :]
+         + s12[:, None, None] * (t1[:, :, None] * t2[:, None, :] + t2[:, :, None] * t1[:, None, :])
+         + s22[:, None, None] * t2[:, :, None] * t2[:, None, :]).reshape(-1, 9)
+    count = np.bincount(F.ravel(), minlength=len(V)).astype(float)
+    for _ in range(smooth):
+        Sv = np.stack([np.bincount(F.ravel(), np.repeat(S[:, d], 3), minlength=len(V)) for d in range(9)], 1)
+        S = (Sv / np.maximum(count, 1)[:, None])[F].mean(axis=1)
+    k = np.abs(np.einsum("fi,fij,fj->f", u, S.reshape(-1, 3, 3), u))
+    return k, grad
+
+
+def sag_density(V, F, st, frame: StripFrame, axis: int, tol: float, bins: int = 256):
+    """Strips per unit of one coordinate needed so no strip stands more than ``tol`` off the surface.
+
+    A strip between levels ``t`` and ``t + dt`` is ``dt / grad`` wide; across it the surface bends
+    by ``k`` (:func:`across_curvature`), so its quads sag by ``k dt**2 / (8 grad**2)``. The band
+    at ``t`` needs ``dt <= sqrt(8 tol / M(t))`` with ``M(t)`` the largest ``k / grad**2`` along its
+    leaf: a density of ``sqrt(M / (8 tol))`` strips per unit. It is widened by a running maximum
+    over half a strip, since a strip takes the worst of the band it spans.
+
+    Returns
+    -------
+    edges : (bins + 1,) float
+    rho : (bins,) float
+        Strips per unit coordinate; its integral is the fewest strips that keep the sag within
+        ``tol`` (estimated).
+    """
+    periodic = frame.periodic_t if axis == 1 else frame.periodic_s
+    lo, hi = frame.t_range if axis == 1 else frame.s_range
+    k, grad = across_curvature(V, F, st, axis)
+    c = st[:, :, axis].mean(axis=1)
+    if periodic:
+        c = np.mod(c - lo, hi - lo) + lo
+    idx = np.clip(((c - lo) / (hi - lo) * bins).astype(np.int64), 0, bins - 1)
+    M = np.zeros(bins)
+    np.maximum.at(M, idx, k / np.maximum(grad, 1e-300) ** 2)
+    rho = np.sqrt(M / (8.0 * tol))
+    # A strip spans 1 / rho; spread each bin's need over half that on either side.
+    reach = np.ceil(0.5 * bins / np.maximum(rho * (hi - lo), 1e-300))
+    i = np.arange(bins)
+    dist = np.abs(i[:, None] - i[None, :])
+    if periodic:
+        dist = np.minimum(dist, bins - dist)
+    out = np.where(dist <= reach[:, None], rho[:, None], 0.0).max(axis=0)
+    return np.linspace(lo, hi, bins + 1), out
+
+
+def capped_density(n: int, edges, w, rho, reach: float = 0.8):
+    """The level density that evens out mean widths where the sag allows it.
+
+    ``max(c * w, rho)`` with ``c`` chosen so the density integrates to ``n`` strips: strips keep even
+    mean widths (density proportional to the width density ``w``, as :func:`place_levels` uses it)
+    except where the surface bends so much across them that they must be narrower (``rho``, from
+    :func:`sag_density`). When ``rho`` alone needs more than ``n`` strips, the tolerance
+    cannot be met: ``rho`` is scaled down to need ``reach * n`` (a tolerance larger by
+    ``(needed / (reach n))**2``), so the worst bands are narrowed most and the rest keeps even widths.
+
+    Returns
+    -------
+    density : (bins,) float
+    needed : float
+        The integral of ``rho`` as given: the fewest strips that keep the sag within its tolerance.
+    capped : float
+        Fraction of the coordinate's range where ``rho`` decides.
+    """
+    dx = np.diff(edges)
+    needed = float(np.sum(rho * dx))
+    if needed > n:
+        # The tolerance cannot be met: relax it (rho scales as 1 / sqrt(tolerance)) until the
+        # narrowed strips take ``reach`` of the count, so the sag still goes where it is worst
+        # without starving the rest of the surface.
+        rho = rho * (reach * n / needed)
+    W = float(np.sum(w * dx))
+    lo_c, hi_c = 0.0, n / max(W, 1e-300)
+    for _ in range(60):
+        mid = 0.5 * (lo_c + hi_c)
+        if np.sum(np.maximum(mid * w, rho) * dx) > n:
+            hi_c = mid
+        else:
+            lo_c = mid
+    d = np.maximum(lo_c * w, rho)
+    return d, needed, float(np.sum(dx[rho > lo_c * w]) / np.sum(dx))

@@ -17,7 +17,45 @@ from geometry.files import atomic_path, atomic_write_json, atomic_write_text
 from geometry.strip_set import build_strips
 from geometry.strips_export import assembly_guide, strips_json, strips_svg
 
-__all__ = ["write_strips", "scaled_to_size"]
+__all__ = ["write_strips", "scaled_to_size", "strip_options", "DEFAULT_STRIPS"]
+
+# Strips per family when only ``--size`` is given: the number the issue's checks use (24 per
+# family keeps the quads within 1% of the diagonal on a face scan; see geometry.strip_set).
+DEFAULT_STRIPS = 24
+
+
+def strip_options(strips=None, strips_v=None, width=None, size=None) -> dict:
+    """Check the strip options before any work and settle the counts.
+
+    Call it before the conformal map (it needs no mesh): a bad value is refused at once instead of
+    after minutes of work. ``--size`` alone (no ``--strips``, no ``--width``) asks for strips at a
+    physical size: it gets :data:`DEFAULT_STRIPS` per family (with ``--strips-v`` as well, only the
+    h strips get the default).
+
+    Returns
+    -------
+    options : dict
+        ``{"strips", "strips_v", "width", "size", "default_count"}`` for :func:`write_strips`.
+
+    Raises
+    ------
+    InputError
+        For a count below 1 or a width or size that is not positive, or when neither a count,
+        a width nor a size is given.
+    """
+    for name, value in (("--strips", strips), ("--strips-v", strips_v)):
+        if value is not None and not (int(value) == value and int(value) >= 1):
+            raise InputError(f"{name} must be a whole number of at least 1, got {value}",
+                             hint=f"use {name} 24, for example")
+    for name, value in (("--width", width), ("--size", size)):
+        if value is not None and not (np.isfinite(value) and value > 0):
+            raise InputError(f"{name} must be a positive number of millimetres, got {value}")
+    default = strips is None and width is None
+    if default and size is None:
+        raise InputError("give the number of strips or a strip width", hint="use --strips N or --width MM")
+    return {"strips": DEFAULT_STRIPS if default else strips,
+            "strips_v": (DEFAULT_STRIPS if strips_v is None else strips_v) if default else strips_v,
+            "width": width, "size": size, "default_count": default}
 
 
 def scaled_to_size(cmap: ConformalMap, size):
@@ -42,7 +80,7 @@ def scaled_to_size(cmap: ConformalMap, size):
 
 
 def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, width=None, size=None,
-                 progress=None, equalize="mean") -> dict:
+                 progress=None, equalize="sag") -> dict:
     """Cut the surface into two woven strip families and write them to ``out_dir``.
 
     Parameters
@@ -51,15 +89,18 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     out_dir : str or os.PathLike
     strips, strips_v : int, optional
         Number of h (v) strips; without ``strips_v`` the v strips get the h strips' mean width.
+        With neither a count nor ``width`` but a ``size``: :data:`DEFAULT_STRIPS` per family
+        (see :func:`strip_options`).
     width : float, optional
         Target strip width in mm, for the counts not given.
     size : float, optional
         Scale the model so its longest bounding-box side is this many mm first.
     progress : callable, optional
         ``progress(fraction, message)``.
-    equalize : {"mean", "max", False}
-        Cut-line spacing: even mean widths (default), even greatest widths (quads nearer the
-        surface), or the paper's even conformal steps; see :func:`geometry.strip_set.build_strips`.
+    equalize : {"sag", "mean", "max", False}
+        Cut-line spacing: even mean widths except where the surface bends too much across a strip
+        (default), even mean widths, even greatest widths, or the paper's even conformal steps;
+        see :func:`geometry.strip_set.build_strips`.
 
     Returns
     -------
@@ -70,6 +111,8 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     """
     say = progress or (lambda f, m: None)
     t0 = time.perf_counter()
+    opts = strip_options(strips, strips_v, width, size)
+    strips, strips_v = opts["strips"], opts["strips_v"]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cmap, factor = scaled_to_size(cmap, size)
@@ -94,6 +137,9 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     timings["stage_total"] = time.perf_counter() - t0
     summary = {k: v for k, v in ss.report.items() if k != "timings_s"}
     summary["scale"] = factor
+    if opts["default_count"]:
+        summary["default_count"] = (f"{DEFAULT_STRIPS} strips per family: --size was given without "
+                                    "--strips or --width")
     summary["files"] = ["strips.json", "strips.svg", "strips.png", "assembly.md"]
     summary["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     say(1.0, "strips written")

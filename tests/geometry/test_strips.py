@@ -237,3 +237,52 @@ def test_crossings_outside_a_ragged_boundary_are_snapped_onto_it():
     assert np.abs(top_row - truth).max() < 0.02  # near where the top crossings belong
     assert 0.97 <= ss.report["coverage"]["h"] <= 1.03
     _check_crossings_agree(ss, 0.01)
+
+
+def test_sag_density_on_a_cylinder_needs_narrow_strips_only_across_the_bend():
+    from geometry import strips as sp
+    cmap, radius = bent_rectangle_map(2.0, 1.0, nu=80, nv=40)
+    frame = sp.strip_frame(cmap)
+    st = sp.st_coordinates(cmap, frame)
+    tol = 1e-3
+    # s runs around the bend (across the v strips), t along the cylinder's axis (across the h strips).
+    k, grad = sp.across_curvature(cmap.V, cmap.F, st, axis=0, smooth=0)
+    # From vertex normals on this triangulation: within 10% (an overestimate, the safe side).
+    assert np.median(k) == pytest.approx(1 / radius, rel=0.1)
+    assert np.median(grad) == pytest.approx(1.0, rel=1e-3)
+    edges, rho = sp.sag_density(cmap.V, cmap.F, st, frame, 0, tol, bins=64)
+    # A strip of width w on a cylinder of radius r stands w^2 / (8 r) off it: w <= sqrt(8 r tol).
+    expected = 2.0 / np.sqrt(8 * radius * tol)
+    assert expected <= float(np.sum(rho * np.diff(edges))) <= 1.25 * expected
+    edges, rho = sp.sag_density(cmap.V, cmap.F, st, frame, 1, tol, bins=64)
+    assert float(np.sum(rho * np.diff(edges))) < 0.3 * expected  # straight across the h strips (vertex normals at the curved ends)
+
+
+def test_capped_density_evens_widths_except_where_the_sag_decides():
+    from geometry import strips as sp
+    edges = np.linspace(0.0, 1.0, 101)
+    w = np.ones(100)
+    rho = np.where(np.arange(100) < 10, 30.0, 0.0)
+    d, needed, capped = sp.capped_density(10, edges, w, rho)
+    assert needed == pytest.approx(3.0) and capped == pytest.approx(0.1)
+    assert np.allclose(d[:10], 30.0) and np.allclose(d[10:], 7.0 / 0.9, rtol=1e-6)
+    assert float(np.sum(d * np.diff(edges))) == pytest.approx(10.0, rel=1e-6)
+    # Two strips cannot meet the tolerance (three are needed): the sag need is scaled to 80% of
+    # the count and the rest spread evenly.
+    d, needed, capped = sp.capped_density(2, edges, w, rho)
+    assert needed == pytest.approx(3.0)
+    assert np.allclose(d[:10], 30.0 * 1.6 / 3.0) and np.allclose(d[10:], 0.4 / 0.9, rtol=1e-6)
+
+
+def test_uniform_bend_keeps_even_widths_and_reports_the_strips_it_needs():
+    # The rectangle bent around a cylinder of radius 0.4 (5 rad): the curvature across the v strips
+    # is the same everywhere, so the sag limit narrows none of them more than another.
+    cmap, radius = bent_rectangle_map(2.0, 1.0, nu=120, nv=30, radius=0.4)
+    diag = float(np.linalg.norm(np.ptp(cmap.V, axis=0)))
+    rep = build_strips(cmap, 4, 6, sag=0.01).report
+    assert rep["width_spread"]["v"]["placed"] < 1.01 and rep["width_spread"]["h"]["placed"] < 1.01
+    lim = rep["sag_limit"]
+    # w^2 / (8 r) <= 0.01 diag over the 2 units around the bend: 2 / sqrt(8 r 0.01 diag) strips.
+    expected = 2 / np.sqrt(8 * radius * 0.01 * diag)
+    assert expected <= lim["v"]["strips_needed"] <= 1.25 * expected
+    assert lim["h"]["strips_needed"] < 0.3 * lim["v"]["strips_needed"]

@@ -62,15 +62,30 @@ def test_sophie_with_its_corners(sophie):
     d = rep["distance_to_mesh_mm"]
     diag = _diag(sophie)
     assert d["mean"] < 1e-3 * diag and d["p99"] < 1e-2 * diag
-    # Even widths: the placed cut lines even out the strips' mean widths that equal conformal steps
-    # leave 1.7 to 1.9 apart.
+    # The issue's check: the quad surface within 1% of the diagonal at 24 strips per family. The
+    # strips over the nose are narrowed (their flat quads would sag 1.7% of the diagonal at even
+    # mean widths); where the surface allows it the widths stay even.
+    assert d["max"] < 1e-2 * diag
+    lim = rep["sag_limit"]
     for fam in "hv":
         assert rep["width_spread"][fam]["conformal_steps"] > 1.5
-        assert rep["width_spread"][fam]["placed"] < 1.01
+        assert lim[fam]["strips_needed"] <= 24 and 0 < lim[fam]["narrowed_fraction"] < 1
     assert rep["flatten_error_max"] < 1e-9 and rep["flatten_diagonal_error_max"] < 0.2
     # The rectangle's corners are the corners of the outermost crossings.
     P = ss.crossings.points[ss.crossings.pid[[0, -1, -1, 0], [0, 0, -1, -1]]]
     assert np.linalg.norm(P - sophie.V[sophie.corners], axis=1).max() < 1e-6 * diag
+
+
+def test_sophie_even_mean_widths(sophie):
+    # Even widths: cut lines placed by the mean width even out the strips that equal conformal
+    # steps leave 1.7 to 1.9 apart (whatever the curvature: the nose's strips then sag more).
+    ss = build_strips(sophie, 24, 24, equalize="mean")
+    rep = ss.report
+    for fam in "hv":
+        assert rep["width_spread"][fam]["conformal_steps"] > 1.5
+        assert rep["width_spread"][fam]["placed"] < 1.01
+    assert 0.97 <= rep["coverage"]["h"] <= 1.03 and 0.97 <= rep["coverage"]["v"] <= 1.03
+    _check_woven(ss)
 
 
 def test_sophie_even_greatest_widths_stay_within_one_percent(sophie):
@@ -100,6 +115,17 @@ def test_kitten_closed_loops(kitten):
     diag = _diag(kitten)
     assert d["mean"] < 2e-3 * diag and d["p99"] < 1.5e-2 * diag
     assert 0.93 <= rep["coverage"]["h"] <= 1.03 and 0.95 <= rep["coverage"]["v"] <= 1.03
+    # Strips narrowed where the surface bends most across them (the tolerance cannot be met at 24
+    # per family: the estimate asks for far more h strips).
+    assert rep["sag_limit"]["h"]["strips_needed"] > 24
+
+
+@pytest.mark.xfail(strict=True, reason="not reached: at 24 strips per family the Kitten's flat quads "
+                   "span up to 11% of the diagonal across a strip and stand up to 3% off the surface")
+def test_kitten_within_one_percent_at_24_strips(kitten):
+    rep = build_strips(kitten, 24, 24).report
+    assert rep["distance_to_mesh_mm"]["max"] < 1e-2 * _diag(kitten)
+    assert 0.97 <= rep["coverage"]["h"] <= 1.03 and 0.97 <= rep["coverage"]["v"] <= 1.03
 
 
 def test_sophie_annulus_closed_around_and_open_across():

@@ -91,3 +91,20 @@ def test_stage_rejects_bad_arguments(tmp_path):
     with pytest.raises(InputError):
         write_strips(cmap, tmp_path)
     assert not (tmp_path / "strips.json").exists()
+
+
+def test_size_alone_gets_the_default_count(tmp_path):
+    # `rig foliate MESH --size MM` without --strips or --width: strips at that size, 24 per family.
+    from rig.strips_stage import DEFAULT_STRIPS, strip_options
+    cmap = torus_map(nu=60, nv=24)
+    rep = write_strips(cmap, tmp_path, size=120.0)
+    assert (rep["h"], rep["v"]) == (DEFAULT_STRIPS, DEFAULT_STRIPS)
+    assert "--size" in rep["default_count"]
+    assert (tmp_path / "strips.json").exists()
+    # Checked before any work: what the console can call before the conformal map.
+    assert strip_options(size=50.0)["strips"] == DEFAULT_STRIPS
+    assert strip_options(strips=8, size=50.0) == {"strips": 8, "strips_v": None, "width": None, "size": 50.0,
+                                                  "default_count": False}
+    for bad in ({}, {"strips_v": 4}, {"strips": 0}, {"size": -1.0}, {"width": float("nan")}):
+        with pytest.raises(InputError):
+            strip_options(**bad)
