@@ -96,11 +96,13 @@ def resume_point(row: dict, lines, *, kept_running: bool, blocks: int = PLANNER_
     if sent <= 0:
         return 0, "nothing of it was sent yet"
     if not kept_running:
-        i = max(numbers.index(acked) - blocks + 1, 0) if acked in numbers else 0
+        # up to `blocks` acknowledged lines waited in the planner, and one more was moving
+        i = max(numbers.index(acked) - blocks, 0) if acked in numbers else 0
         start = numbers[i]
         return start, (f"the cut stopped with the controller held or reset, so it did not run its buffer: "
                        f"lines after {start - 1} are not known to have run ({acked} acknowledged, up to "
-                       f"{blocks} of them still in the planner); lines {start}..{acked} may run twice")
+                       f"{blocks} of them still in the planner and one moving); lines {start}..{acked} "
+                       "may run twice")
     return sent, (f"lines up to {sent - 1} were sent whole before the interruption and a controller runs "
                   f"what it has buffered; line {sent} was in flight (recorded just before it was written; "
                   f"{acked} acknowledged), so it may run twice and no line is skipped")

@@ -15,7 +15,7 @@ from rig.cli import main
 
 pytestmark = pytest.mark.slow
 
-SMALL = ["--views", "3", "--camera-scale", "0.5", "--target-vertices", "2000", "--strips", "6",
+SMALL = ["--views", "4", "--camera-scale", "0.5", "--target-vertices", "2000", "--strips", "6",
          "--strips-v", "6", "--sim-time-scale", "200", "--name", "small"]
 
 
@@ -28,7 +28,7 @@ def test_small_demo_end_to_end(tmp_path, capsys):
     assert [s["stage"] for s in summary["stages"]] == ["calibrate", "scan", "mesh", "foliate", "layout", "cut"]
     assert all(s["this_run"] == "ran" and s["seconds"] > 0 for s in summary["stages"])
     job = out / "small"
-    for rel in ("calibration.json", "scan.json", "views/00/cloud.ply", "views/02/cloud.ply", "mesh.ply",
+    for rel in ("calibration.json", "scan.json", "views/00/cloud.ply", "views/03/cloud.ply", "mesh.ply",
                 "mesh.json", "foliate/strips.json", "foliate/report.json", "foliate/conformal.obj",
                 "foliate/strips.svg", "sheets/sheets.pdf", "sheets/sheet_01.gcode", "sheets/sheet_01.svg",
                 "sheets/sheet_01.dxf", "cut.json"):

@@ -59,6 +59,32 @@ def acked(job):
     return progress[0]["last_acked"] if progress else 0
 
 
+def resumed_from(executed, texts, *, max_repeat):
+    """Check a controller log against the program: a first run, a way back, the rest of the program.
+
+    ``executed``: the emulator's log; lines a reset discarded before they moved (or, for a modal
+    line waiting for the planner to empty, before it was applied) do not count.
+    Returns ``(a, r, between)``: the first run executed ``texts[:a]``, the resumed run executed
+    ``texts[r:]`` with ``a - max_repeat <= r <= a`` (nothing skipped, at most ``max_repeat`` lines
+    twice), and ``between`` are the lines in between, none of which burned.
+    """
+    ran = [e for e in executed if e.kind in ("modal", "dwell", "motion") and e.t_start is not None]
+    a = 0
+    while a < min(len(ran), len(texts)) and ran[a].text == texts[a]:
+        a += 1
+    rest = ran[a:]
+    for r in range(max(a - max_repeat, 0), a + 1):  # the longest tail that matches
+        tail = texts[r:]
+        if len(rest) >= len(tail) and [e.text for e in rest[len(rest) - len(tail):]] == tail:
+            between = rest[:len(rest) - len(tail)]
+            for e in between:  # the way back to the resume point never burns
+                if e.kind == "motion":
+                    assert e.rapid and e.laser[0] == "M5", (e.text, e.laser)
+            return a, r, between
+    pytest.fail(f"after line {a} the log does not continue the program within {max_repeat} lines: "
+                f"{[e.text for e in rest[:10]]}")
+
+
 def kill(proc):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
@@ -84,7 +110,7 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
         log1 = tmp_path / "run.log"
         with open(log1, "w") as out:
             p = rig("run", "--object", str(obj), "--sim", "--jobs", str(jobs), "--name", JOB, "--port", url,
-                    "--views", "3", "--camera-scale", "0.4", "--no-calibrate", "--target-vertices", "2000",
+                    "--views", "4", "--camera-scale", "0.4", "--no-calibrate", "--target-vertices", "2000",
                     "--closed", "--strips", "6", "--strips-v", "6", out=out)
             while not (jobs / "jobs.sqlite").exists():
                 assert p.poll() is None, log1.read_text()
@@ -144,26 +170,10 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
         program = [(f, n, t) for f in files for n, t in read_gcode(f)["lines"]]
         texts = [t for _, _, t in program]
         emulator.wait_idle(timeout=30)
-        executed = [e for e in emulator.executed_lines() if e.kind in ("motion", "modal", "dwell")]
-        ran = [e.text for e in executed]
-        a = 0
-        while a < min(len(ran), len(texts)) and ran[a] == texts[a]:
-            a += 1
+        a, resumed, between = resumed_from(emulator.executed_lines(), texts, max_repeat=1)
         assert 0 < a < len(texts), "the first run should have stopped part-way"
-        rest = ran[a:]
-        resumed = None
-        for r in (a - 1, a):  # the line in flight may run again; none may be skipped
-            tail = texts[r:]
-            if len(rest) >= len(tail) and rest[len(rest) - len(tail):] == tail:
-                resumed = r
-                preamble = executed[a:len(ran) - len(tail)]
-                break
-        assert resumed is not None, f"after line {a}, the log does not continue the program: {rest[:8]}"
-        assert len(preamble) <= 8
-        assert any(e.kind == "motion" for e in preamble)  # it moves back to where the line starts
-        for e in preamble:  # and that way back never burns
-            if e.kind == "motion":
-                assert e.rapid and e.laser[0] == "M5", (e.text, e.laser)
+        assert 0 < len(between) <= 8
+        assert any(e.kind == "motion" for e in between)  # it moves back to where the line starts
         _, number, _ = program[resumed]
         assert f"from line {number}" in text4, text4[-2000:]
         assert emulator.rx_overflows == 0
@@ -194,6 +204,7 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
 
         # 6. rig abort while cutting: the same safe stop, from another console
         log6 = tmp_path / "recut2.log"
+        n_exec6 = len(emulator.executed)
         with open(log6, "w") as out:
             p = rig("resume", JOB, "--jobs", str(jobs), "--from", "cut", out=out)
             wait_for(store, p, lambda j: j.state.value == "cutting" and acked(j) > 50,
@@ -207,6 +218,20 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
         events = [w for _, w in emulator.events[n_events:]]
         assert "hold" in events and "reset" in events[events.index("hold"):]
         assert store.job(JOB).state.value == "idle"
+
+        # 7. resume after the abort: the reset flushed the planner, so it resumes before the lines
+        # still queued there; the log again shows nothing skipped
+        log7 = tmp_path / "after_abort.log"
+        with open(log7, "w") as out:
+            p = rig("resume", JOB, "--jobs", str(jobs), out=out)
+            assert p.wait(timeout=300) == 0, log7.read_text()[-3000:]
+        assert "held or reset" in log7.read_text()
+        emulator.wait_idle(timeout=30)
+        assert store.job(JOB).state.value == "done"
+        program_first_file = [t for f, _, t in program if f == files[0]]
+        # at most the planner's 15 blocks, the RX buffer's lines and the oks in flight run twice
+        a, r, _ = resumed_from(emulator.executed_lines()[n_exec6:], texts, max_repeat=40)
+        assert 0 < a < len(program_first_file) and r <= a
     finally:
         emulator.close()
         if store is not None:
