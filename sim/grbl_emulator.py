@@ -394,9 +394,10 @@ class GrblEmulator:
             except OSError:
                 data = b""
             if data == b"":
+                # The host closed the port (or died): what it wrote before still arrives and runs,
+                # as on a real controller; only replies to nobody are dropped.
                 self._conn.close()
                 self._conn = None
-                self._inbound.clear()
                 self._out_queue.clear()
             elif data:
                 self._receive(data, now)
@@ -409,24 +410,24 @@ class GrblEmulator:
         poller.register(self._pty_master, select.POLLIN)
         events = poller.poll(0)
         hung_up = any(ev & select.POLLHUP for _, ev in events)
+        if self._pty_connected and any(ev & select.POLLIN for _, ev in events):
+            # read before noticing a hang-up: bytes the host wrote before closing still arrive
+            try:
+                data = os.read(self._pty_master, 4096)
+            except OSError:  # EAGAIN, or EIO once the other side is gone
+                data = b""
+            if data:
+                self._receive(data, now)
+                return
         if hung_up and self._pty_connected:
             self._pty_connected = False
-            self._inbound.clear()
             self._out_queue.clear()
         elif not hung_up and not self._pty_connected:
             self._pty_connected = True
             self._on_connect()
-        if self._pty_connected and any(ev & select.POLLIN for _, ev in events):
-            try:
-                data = os.read(self._pty_master, 4096)
-            except BlockingIOError:
-                data = b""
-            except OSError:
-                data = b""
-            if data:
-                self._receive(data, now)
 
     def _disconnect(self):
+        """The cable is cut: bytes still on the wire are lost with it."""
         if self._conn is not None:
             self._conn.close()
             self._conn = None
@@ -587,6 +588,9 @@ class GrblEmulator:
             if block.record.t_start is not None and block.record.t_end is None:
                 block.record.t_end = time.monotonic()
         self._planner = []
+        # Lines parsed but never started (queued blocks, a line waiting for a sync) did not execute:
+        # they leave the execution log.
+        self.executed = [e for e in self.executed if e.t_start is not None]
         self._pending = None
         self._hold = None
         self._dwell_until = None

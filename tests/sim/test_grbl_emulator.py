@@ -248,3 +248,38 @@ def test_laser_mode_power_follows_speed_and_is_off_in_a_hold(link):
     report = status(ser)
     assert report.startswith("<Hold:0|") and "|FS:0,0" in report  # stopped: laser off
     assert emu.snapshot()["laser"] == 0.0
+
+
+@pytest.mark.parametrize("transport", ["socket", "pty"])
+def test_lines_written_before_the_host_goes_away_still_run(transport):
+    """A host that dies (or closes the port) right after writing: the controller runs what it got."""
+    emu = GrblEmulator(time_scale=20.0, settings={32: 1})
+    url = emu.start_socket() if transport == "socket" else emu.start_pty()
+    try:
+        ser = serial.serial_for_url(url, baudrate=115200, timeout=0.5)
+        assert read_until(ser, lambda l: l.startswith("Grbl"))
+        job = [b"G91F3000", b"M4S100"] + [b"G1X%d" % (k % 3 + 1) for k in range(10)] + [b"M5"]
+        ser.write(b"".join(line + b"\n" for line in job))
+        ser.close()  # at once: nothing was answered yet
+        assert _wait_for(lambda: len(emu.executed_lines()) == len(job) and emu.snapshot()["state"] == "Idle", 5)
+        assert [e.text.encode() for e in emu.executed_lines()] == job
+    finally:
+        emu.close()
+
+
+def test_a_reset_drops_lines_that_never_started_from_the_log(link):
+    emu, ser = link
+    ser.write(b"G91F60\n" + b"G1X1\n" * 5 + b"M4S100\n")  # 1 mm/s: one move starts; M4 waits (sync)
+    time.sleep(0.2)
+    ser.write(b"\x18")
+    assert read_until(ser, lambda l: l.startswith("Grbl"))
+    assert [e.text for e in emu.executed_lines()] == ["G91F60", "G1X1"]
+
+
+def _wait_for(predicate, timeout):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.01)
+    return False
