@@ -32,13 +32,15 @@ from tests.fabricate.strip_fixtures import strips_document, woven_set  # noqa: E
 def _run(strips_json, out, repeat):
     best = None
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         summary = layout_job(strips_json, out, sheet=(600.0, 400.0), margin=5.0, spacing=3.0)
-        wall = time.perf_counter() - t
+        wall, cpu = time.perf_counter() - t, time.process_time() - c
         if best is None or wall < best[0]:
-            best = (wall, summary)
-    wall, s = best
-    return {"wall_s": round(wall, 2), "timings_s": s["timings_s"], "strips": s["strips"],
+            best = (wall, cpu, summary)
+    wall, cpu, s = best
+    # CPU time of this process: on a shared machine it says more than the wall clock
+    return {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2), "timings_s": s["timings_s"],
+            "strips": s["strips"],
             "pieces": s["pieces"], "sheets": s["sheet_count"], "utilisation": s["utilisation"],
             "utilisation_full_sheets": s["utilisation_full_sheets"],
             "per_sheet": [x["utilisation"] for x in s["sheets"]],
@@ -68,7 +70,7 @@ def main(argv=None):
         ok = "under" if r["wall_s"] < 10.0 else "OVER"
         print(f"{name}: {r['strips']} strips ({r['pieces']} pieces) -> {r['sheets']} sheets, "
               f"utilisation {r['utilisation']:.1%} (full sheets {r['utilisation_full_sheets']:.1%}), "
-              f"{r['wall_s']:.2f} s ({ok} the 10 s target)")
+              f"{r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU ({ok} the 10 s target in wall time)")
         print("   ", json.dumps(r["timings_s"]))
     return 0
 

@@ -19,6 +19,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import shapely
 from shapely.geometry import LineString, Point, Polygon
 from shapely.ops import unary_union
 
@@ -72,15 +73,23 @@ def _reading_direction(u) -> np.ndarray:
 class _Placer:
     def __init__(self, poly: Polygon):
         self.room = poly.buffer(-INSET)
+        shapely.prepare(self.room)
         self.taken = []
+        self.bounds = np.zeros((0, 4))
 
     def free(self, box: Polygon) -> bool:
         if not self.room.contains(box):
             return False
-        return not any(box.intersects(t) for t in self.taken)
+        if not self.taken:
+            return True
+        x0, y0, x1, y1 = box.bounds
+        b = self.bounds
+        near = np.flatnonzero((b[:, 0] <= x1) & (b[:, 2] >= x0) & (b[:, 1] <= y1) & (b[:, 3] >= y0))
+        return not any(box.intersects(self.taken[i]) for i in near)
 
     def take(self, geom):
         self.taken.append(geom)
+        self.bounds = np.vstack([self.bounds, geom.bounds])
 
     def place(self, text, centers, u, heights):
         """First (center, height) of the candidates where the text's box is free; strokes or None.
@@ -103,15 +112,15 @@ class _Placer:
 def _centreline(strip: dict, poly: Polygon) -> np.ndarray:
     """Points along the strip's middle, in order: quad centres if given, else crossings."""
     quads = strip.get("quads2d") or []
-    pts = []
-    for q in quads:
-        Q = np.asarray(q, float)
-        if Q.shape == (4, 2) and np.isfinite(Q).all():
-            c = Q.mean(0)
-            if poly.contains(Point(c)):
-                pts.append(c)
-    if len(pts) >= 2:
-        return np.array(pts)
+    try:
+        Q = np.asarray(quads, float)
+    except (TypeError, ValueError):
+        Q = np.zeros((0,))
+    if Q.ndim == 3 and Q.shape[1:] == (4, 2) and np.isfinite(Q).all():
+        C = Q.mean(axis=1)
+        C = C[shapely.contains_xy(poly, C[:, 0], C[:, 1])]   # a piece keeps only its own quads
+        if len(C) >= 2:
+            return C
     cr = [np.asarray(c["at2d"], float) for c in strip.get("crossings", []) if c.get("at2d") is not None]
     cr = [c for c in cr if poly.buffer(1e-6).contains(Point(c))]
     if len(cr) >= 2:
@@ -142,6 +151,22 @@ def _ends(poly: Polygon, line: np.ndarray):
     return out
 
 
+def _tangent_function(poly: Polygon, line: np.ndarray):
+    """Direction along the strip at a point: from the ordered centre line when there is one (quad
+    centres: cheap and exact enough), else from the outline around the point."""
+    if len(line) < 3:
+        return lambda p: _local_tangent(poly, p)
+    n = len(line)
+
+    def tangent(p):
+        k = int(np.argmin(np.hypot(*(line - np.asarray(p, float)).T)))
+        d = line[min(k + 1, n - 1)] - line[max(k - 1, 0)]
+        norm = float(np.hypot(*d))
+        return d / norm if norm > 1e-12 else _local_tangent(poly, p)
+
+    return tangent
+
+
 def strip_artwork(strip: dict) -> StripArt:
     """The cut, score and engrave geometry of one strip (or piece) from ``strips.json``."""
     P = np.asarray(strip["outline2d"], float)
@@ -153,6 +178,8 @@ def strip_artwork(strip: dict) -> StripArt:
     art = StripArt(key=str(strip["id"]), label=label, outline=P)
     placer = _Placer(poly)
     zone = poly.buffer(1e-6)
+    line = _centreline(strip, poly)
+    tangent_at = _tangent_function(poly, line)
 
     # crossings: the mark first (it has a fixed place), then the partner's label beside it
     marks = []
@@ -161,7 +188,7 @@ def strip_artwork(strip: dict) -> StripArt:
         if at is None or not zone.contains(Point(at)):
             continue
         at = np.asarray(at, float)
-        u = _local_tangent(poly, at)
+        u = tangent_at(at)
         seg = cross_section(poly, at, u)
         if seg is None:
             continue
@@ -178,7 +205,6 @@ def strip_artwork(strip: dict) -> StripArt:
         placer.take(LineString([s0, s1]).buffer(0.3))
         marks.append((at, u, width, str(c.get("with", "?"))))
 
-    line = _centreline(strip, poly)
     # joins: at the cut they name (dict with at2d), or at the strip's ends (plain labels)
     joins = list(strip.get("joins", []))
     plain = [j for j in joins if isinstance(j, str)] + [
@@ -191,7 +217,7 @@ def strip_artwork(strip: dict) -> StripArt:
                 d = np.subtract(*np.asarray(j["across"], float)[::-1])
                 u = np.array([-d[1], d[0]]) / max(np.linalg.norm(d), 1e-12)
             else:
-                u = _local_tangent(poly, at)
+                u = tangent_at(at)
             # inward: the side of the cut where the strip is
             u = u if poly.contains(Point(at + u * 1.0)) else -u
             placed_joins.append((str(j["label"]), at, u))
@@ -228,7 +254,7 @@ def strip_artwork(strip: dict) -> StripArt:
     else:
         centers = list(line)
     for c in centers[:40]:
-        u = _reading_direction(_local_tangent(poly, c))
+        u = _reading_direction(tangent_at(c))
         seg = cross_section(poly, c, u)
         width = float(seg.length) if seg is not None else 10.0
         h = float(np.clip(0.45 * width, 1.5, 8.0))

@@ -35,8 +35,8 @@ from shapely.ops import split as shapely_split
 from geometry.errors import InputError
 
 _EPS = 1e-6
-_COMPACT_TRIES = 4   # candidate rotations slid into contact per part and sheet
-_TILTS = (0.0, 3.0, -3.0, 8.0, -8.0)  # degrees off the part's long axis tried in free rotation
+_COMPACT_TRIES = 3   # candidate rotations slid into contact per part and sheet
+_TILTS = (0.0, 4.0, -4.0)  # degrees off the part's long axis tried in free rotation
 
 
 # --------------------------------------------------------------------------------------------------
@@ -347,7 +347,7 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         Only rotations by multiples of this step (e.g. 90 for grained material). Default: free
         rotation.
     resolution_mm : float, optional
-        Raster cell of the search. Default: about 100,000 cells per sheet.
+        Raster cell of the search. Default: about 60,000 cells per sheet (2 mm on 600 x 400).
     neighbours : dict, optional
         ``{i: [(j, angle_deg), ...]}``: part ``i`` lies beside part ``j`` on the surface, and turning
         it by ``angle_deg`` relative to ``j`` lines their shared edge up as it was there. Once ``j``
@@ -377,7 +377,7 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
     if spacing < 0 or margin < 0:
         raise InputError("margin and spacing must not be negative")
     inner = (W - 2 * margin, H - 2 * margin)
-    res = float(resolution_mm) if resolution_mm else max(0.5, math.sqrt(W * H / 1.0e5))
+    res = float(resolution_mm) if resolution_mm else max(0.5, math.sqrt(W * H / 6.0e4))
     # The raster covers the inner area grown by the spacing: a part grown by the spacing then fits
     # the template's valid region exactly when the part itself fits inside the margin.
     g0 = np.array([margin - spacing, margin - spacing])
