@@ -315,10 +315,12 @@ def disk_cut(V, F, me: MeshEdges, tc: TreeCotree | None = None) -> DiskCut:
     nontree = np.flatnonzero(~tc.in_cotree & ~tc.in_tree)  # generators and boundary edges off T
     term = np.bincount(E[nontree].reshape(-1), minlength=n).astype(np.int64)
     # Boundary loops count once each: a loop entirely of tree edges still needs joining.
-    from .topology import boundary_loops
+    if me.boundary.any():
+        from .topology import boundary_loops
 
-    for loop in boundary_loops(F):
-        term[loop[0]] += 1
+        counts = np.where(me.boundary, 1, 2)
+        for loop in boundary_loops(F, edge_topo=(E, me.FE, counts)):
+            term[loop[0]] += 1
     total = term.sum()
     sub = term.copy()
     for verts in reversed(tree_levels(tc.vparent)[1:]):

@@ -13,7 +13,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from .cut_graph import MeshEdges
-from .laplacian import cross, face_geometry, face_gradients
+from .laplacian import cross, face_gradients
 
 __all__ = ["FormGeometry", "form_geometry", "conjugate_matrix", "choose_form", "form_zeros",
            "conjugation_residual", "uniformity"]
@@ -62,8 +62,7 @@ class FormGeometry:
 
 def form_geometry(V, F, me: MeshEdges, omega) -> FormGeometry:
     """Face gradients of the forms ``omega (e, k)``."""
-    area, normal = face_geometry(V, F)
-    G = face_gradients(V, F, me.FE, me.S, omega)
+    G, area, normal = face_gradients(V, F, me.FE, me.S, omega, return_geometry=True)
     if G.ndim == 2:
         G = G[:, :, None]
     return FormGeometry(G, area, normal)

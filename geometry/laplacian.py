@@ -81,7 +81,7 @@ def edge_signs(F, E, FE):
     return np.where(F == E[FE, 0], 1.0, -1.0)
 
 
-def face_gradients(V, F, FE, S, omega):
+def face_gradients(V, F, FE, S, omega, *, return_geometry=False):
     """Constant vector field of a closed 1-form on each face.
 
     Parameters
@@ -93,12 +93,17 @@ def face_gradients(V, F, FE, S, omega):
         :func:`edge_signs`.
     omega : (e,) or (e, k) float
         Edge values of one or ``k`` forms.
+    return_geometry : bool
+        Also return the face areas and unit normals (as :func:`face_geometry`), computed on
+        the way.
 
     Returns
     -------
     G : (m, 3) or (m, 3, k) float
         The gradient ``g`` in each face with ``g . (p_j - p_i) = omega(i -> j)`` on its sides
         (least squares over the three sides, exact when the form is closed).
+    area, normal : (m,), (m, 3) float
+        Only with ``return_geometry``.
     """
     omega = np.asarray(omega, dtype=np.float64)
     single = omega.ndim == 1
@@ -116,4 +121,8 @@ def face_gradients(V, F, FE, S, omega):
     d02 = -omega[FE[:, 2]] * S[:, 2, None]  # side 2 runs 2 -> 0
     G = b1[:, :, None] * d01[:, None, :]
     G += b2[:, :, None] * d02[:, None, :]
-    return G[:, :, 0] if single else G
+    G = G[:, :, 0] if single else G
+    if not return_geometry:
+        return G
+    root = np.sqrt(a2)
+    return G, 0.5 * root[:, 0], n / np.maximum(root, 1e-300)
