@@ -131,6 +131,14 @@ def choose_form(fg: FormGeometry, Lam, P=None, faces=None, rng=None):
     P = np.eye(k) if P is None else P
     faces = np.arange(len(fg.area)) if faces is None else faces
     r = P.shape[1]
+    if r > 40:
+        # The r^4 tensor would not fit: take the most uniform single basis form.
+        scores = []
+        for j in range(r):
+            g, gs = fg.G[faces] @ P[:, j], fg.G[faces] @ (Lam @ P[:, j])
+            scores.append(uniformity(np.sum(g * g, 1) + np.sum(gs * gs, 1), fg.area[faces]))
+        j = int(np.argmin(scores))
+        return P[:, j] / np.linalg.norm(P[:, j]), float(scores[j])
     a_all = fg.area[faces]
     A = a_all.sum()
     # sum_f a (y^T Q_f y)^2 = z^T T z with z = y (x) y and T = sum_f a vec(Q_f) vec(Q_f)^T:
