@@ -2,10 +2,17 @@
 
 For each of ``views`` turntable angles ``2 pi k / views``, the job folder gets::
 
-    views/NN/cloud.ply   points (mm) with normals and grey colour, in the object's frame
-    views/NN/maps.npz    decoded maps: column (and row), valid, mean, modulation, quality
-    views/NN/pose.json   the turntable pose used to bring the points into the object's frame
-    scan.json            per-view figures (valid fraction, phase noise, unwrap failures, timings)
+    views/NN/cloud.ply   points (mm) with normals (facing the camera) and grey colour, object frame
+    views/NN/maps.npz    decoded maps (h, w): column (and row) in projector pixels, NaN where not
+                         valid; valid; mean (texture); modulation; quality (modulation / noise)
+    views/NN/pose.json   the pose used: angle_rad, angle_deg, R_obj_from_cam, t_obj_from_cam
+                         (X_obj = R X_cam + t), R_cam_from_turntable, t_cam_from_turntable,
+                         T_turntable_from_object (4x4), camera_center_obj, projector_center_obj
+    scan.json            the summary this function returns: per view ("views": points,
+                         valid_fraction, phase_noise_rad, noise_sigma, unwrap_failures (pixels whose
+                         frequency levels disagreed; masked out), saturated_pixels, rejected points by
+                         reason, timings_s, and with the simulator truth_rms_mm), plus the sequence,
+                         the measured gamma, totals and timings_s
 
 The object's frame is the turntable frame (:mod:`rig.camera_model`). With the simulator it is the
 object mesh's own coordinates (times ``object_scale`` when the mesh is fitted to a size), so a
