@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from shapely.geometry import Polygon
 
 from geometry.errors import InputError
 from geometry.files import atomic_write_json, atomic_write_text
@@ -84,6 +85,10 @@ def read_strips(path) -> list:
         area = 0.5 * float(np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1]))
         if abs(area) < 1e-9:
             raise InputError(f'{where}: "outline2d" encloses no area', path=path)
+        if not Polygon(P).is_valid:
+            raise InputError(f'{where}: "outline2d" crosses itself', path=path,
+                             hint="the strip's flattening overlaps itself: re-run `rig foliate` "
+                                  "with more or narrower strips")
         crossings = s.get("crossings", [])
         if not isinstance(crossings, list):
             raise InputError(f'{where}: "crossings" must be a list', path=path)
