@@ -263,7 +263,8 @@ def main() -> None:
         return
     lay = report["layout_five_poses"]
     print(f"five poses, {lay['images_per_pose']} images each (1280x1024 camera, 1024x768 projector): "
-          f"calibrate_captures {lay['calibrate_s']:.2f} s (target < 15 s); render {lay['render_s']:.1f} s")
+          f"calibrate_captures {lay['calibrate_s']:.2f} s wall, {lay['calibrate_cpu_s']:.2f} s CPU (target < 15 s); "
+          f"render {lay['render_s']:.1f} s")
     print(f"  RMS camera {lay['camera_rms']:.3f} px, projector {lay['projector_rms']:.3f} px, "
           f"stereo {lay['stereo_rms']:.3f} px (reference on the real captures: 0.316 / 0.203 / 0.311)")
     ref = lay["reference_method"]

@@ -31,6 +31,7 @@ joint adjustment (``cv2.stereoCalibrate``'s definition).
 """
 from __future__ import annotations
 
+import dataclasses
 import glob as _glob
 import json
 import logging
@@ -618,6 +619,13 @@ def calibrate_observations(poses, board: Board, camera_size, projector_size, *, 
                          hint="too few decoded pixels around the corners: check focus, exposure and that "
                               "the projector lights the whole board")
     poses = usable
+    warnings = []
+    for g in sorted({p.group for p in poses if p.group is not None}):
+        members = [p for p in poses if p.group == g]
+        if len(members) < 2:
+            warnings.append(f"only one usable turntable view ({members[0].name}): no turntable axis; "
+                            "it is used as a free pose")
+            poses = [dataclasses.replace(p, group=None) if p.group == g else p for p in poses]
     # 1. Camera alone (every corner of every pose).
     report(0.55, "calibrating the camera")
     cam_rms, Kc, dc, rv_c, tv_c, keep_c, rej_c = _calibrate_device(
@@ -689,6 +697,7 @@ def calibrate_observations(poses, board: Board, camera_size, projector_size, *, 
         "corners_used": {"camera": int(cam_err.size), "projector": int(proj_err.size)},
         "poses": [],
         "turntable": None,
+        "warnings": warnings,
     }
     for i, p in enumerate(poses):
         entry = {"name": p.name, "corners": int(len(p.ids)), "projector_corners": int(p.proj_ok.sum()),
@@ -775,7 +784,7 @@ def summary(result: dict, observations, problems, out_path, timings) -> dict:
         "projector_rms": result["rms"]["projector"],
         "stereo_rms": result["rms"]["stereo"],
         "poses": len(result["poses"]),
-        "poses_skipped": problems,
+        "poses_skipped": problems + result.get("warnings", []),
         "corners": result["corners_used"]["camera"],
         "projector_corners": result["corners_used"]["projector"],
         "corners_without_projector": sum(len(o.skipped) for o in observations),

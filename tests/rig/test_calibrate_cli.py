@@ -192,3 +192,13 @@ def test_twelve_bit_captures(captures, tmp_path):
                                  board="chessboard", board_corners=(9, 7), square=15.0)
     assert summary["poses"] == 5 and summary["projector_corners"] >= 5 * 60
     assert summary["stereo_rms"] < 0.2
+
+
+def test_single_turntable_view_is_a_free_pose(captures, tmp_path, capsys):
+    root, _ = captures
+    out = tmp_path / "c.json"
+    code = main(_args(root, out, "--turntable-captures", str(root / "turntable_01"), "--json"))
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "only one usable turntable view" in captured.err
+    assert json.loads(captured.out)["poses"] == 6
