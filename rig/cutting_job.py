@@ -96,16 +96,39 @@ def resume_point(row: dict, lines, *, kept_running: bool, blocks: int = PLANNER_
     if sent <= 0:
         return 0, "nothing of it was sent yet"
     if not kept_running:
-        # up to `blocks` acknowledged lines waited in the planner, and one more was moving
-        i = max(numbers.index(acked) - blocks, 0) if acked in numbers else 0
-        start = numbers[i]
+        start = _first_unsure(lines, acked, blocks)
         return start, (f"the cut stopped with the controller held or reset, so it did not run its buffer: "
-                       f"lines after {start - 1} are not known to have run ({acked} acknowledged, up to "
-                       f"{blocks} of them still in the planner and one moving); lines {start}..{acked} "
-                       "may run twice")
+                       f"lines after {start - 1} are not known to have run ({acked} acknowledged; up to "
+                       f"{blocks} motion blocks were still in the planner and one moving); lines "
+                       f"{start}..{acked} may run twice")
     return sent, (f"lines up to {sent - 1} were sent whole before the interruption and a controller runs "
                   f"what it has buffered; line {sent} was in flight (recorded just before it was written; "
                   f"{acked} acknowledged), so it may run twice and no line is skipped")
+
+
+_SYNC = re.compile(r"(?:^|[^0-9.])(?:M0?[2345]|M30|G0?4)(?![0-9])")
+_MOTION = re.compile(r"[XYZ][-+.0-9]")
+
+
+def _first_unsure(lines, acked: int, blocks: int) -> int:
+    """The first line that may not have run when the controller was stopped with ``acked`` the last
+    line it acknowledged: ``blocks`` motion lines back (the planner, plus the block moving), or
+    just after the last laser-state change or dwell, for which GRBL empties its planner first."""
+    numbers = [n for n, _ in lines]
+    if acked not in numbers:
+        return numbers[0]
+    i = numbers.index(acked)
+    motions = 0
+    while i >= 0:
+        text = lines[i][1]
+        if _SYNC.search(text):
+            return numbers[i + 1] if i + 1 < len(numbers) else numbers[i]
+        if _MOTION.search(text):
+            motions += 1
+            if motions > blocks:
+                return numbers[i]
+        i -= 1
+    return numbers[0]
 
 
 def drain_wait(row: dict, lines, *, blocks: int = PLANNER_BLOCKS, now: float | None = None) -> float:
