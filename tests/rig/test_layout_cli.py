@@ -69,7 +69,7 @@ def test_missing_strips_json(tmp_path, capsys):
      '{"id": "h0", "outline2d": [[0,0],[9,0],[9,9]]}]}', "appears twice"),
     ('{"strips": [{"id": "h0", "outline2d": [[0,0],[9,0],[9,9]], "crossings": [{"with": "v1"}]}]}',
      "at2d"),
-    ('{"strips": [{"id": "h0", "outline2d": [[0,0],[9,9],[9,0],[0,9]]}]}', "crosses itself"),
+    ('{"strips": [{"id": "h0", "outline2d": [[0,0],[10,0],[0,10],[12,10]]}]}', "crosses itself"),
 ])
 def test_malformed_strips_json(tmp_path, capsys, content, message):
     (tmp_path / "strips.json").write_text(content)
