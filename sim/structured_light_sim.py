@@ -189,47 +189,45 @@ class StructuredLightSim:
         s, fid, bary = self._scene.cast(o_obj[None, :], d_obj)
         hit = fid >= 0
         n_pix = len(d_cam)
-        P_obj = np.full((n_pix, 3), np.nan)
-        P_obj[hit] = o_obj + s[hit, None] * d_obj[hit]
-        P_cam = np.full((n_pix, 3), np.nan)
-        P_cam[hit] = P_obj[hit] @ R.T + t
-        # Shading normals in the object frame, turned to face the camera.
-        Fh = self.F[fid[hit]]
-        b1, b2 = bary[hit, 0:1], bary[hit, 1:2]
+        hi = np.flatnonzero(hit)
+        # everything below works on the hits only, then is scattered into full arrays once
+        dh = d_obj[hi]
+        Ph = o_obj + s[hi, None] * dh
+        Pc = Ph @ R.T + t
+        Fh = self.F[fid[hi]]
+        b1, b2 = bary[hi, 0:1], bary[hi, 1:2]
         n_obj = (1 - b1 - b2) * self._vn[Fh[:, 0]] + b1 * self._vn[Fh[:, 1]] + b2 * self._vn[Fh[:, 2]]
         n_obj /= np.linalg.norm(n_obj, axis=1, keepdims=True)
-        flip = np.einsum("ij,ij->i", n_obj, d_obj[hit]) > 0
-        n_obj[flip] *= -1
-        N_cam = np.full((n_pix, 3), np.nan)
-        N_cam[hit] = n_obj @ R.T
+        n_obj[np.einsum("ij,ij->i", n_obj, dh) > 0] *= -1  # shading normals face the camera
         # Projector: where each hit lands, whether it faces the projector, shadow rays.
         C_p_obj = R.T @ (self.rig.projector_center_cam - t)
-        to_p = C_p_obj - P_obj[hit]
+        to_p = C_p_obj - Ph
         r_p = np.linalg.norm(to_p, axis=1)
         l_dir = to_p / r_p[:, None]
         cos_p = np.einsum("ij,ij->i", n_obj, l_dir)
-        uv = np.full((n_pix, 2), np.nan)
-        uv[hit] = proj.project(self.rig.cam_to_proj(P_cam[hit]))
+        uvh = proj.project(self.rig.cam_to_proj(Pc))
         pw, ph = proj.size
-        inside = (uv[hit, 0] >= -0.5) & (uv[hit, 0] <= pw - 0.5) & (uv[hit, 1] >= -0.5) & (uv[hit, 1] <= ph - 0.5)
+        inside = (uvh[:, 0] >= -0.5) & (uvh[:, 0] <= pw - 0.5) & (uvh[:, 1] >= -0.5) & (uvh[:, 1] <= ph - 0.5)
         lit_h = (cos_p > 1e-3) & inside
         cand = np.flatnonzero(lit_h)
         if cand.size:
             eps = 1e-3
-            origins = P_obj[hit][cand] + eps * l_dir[cand]
-            blocked = self._scene.occluded(origins, l_dir[cand], r_p[cand] - 2 * eps)
+            blocked = self._scene.occluded(Ph[cand] + eps * l_dir[cand], l_dir[cand], r_p[cand] - 2 * eps)
             lit_h[cand[blocked]] = False
-        lit = np.zeros(n_pix, bool)
-        lit[hit] = lit_h
-        shading = np.zeros(n_pix)
-        shading[hit] = np.where(lit_h, cos_p * (self.optics.reference_distance / r_p) ** 2, 0.0)
-        alb = np.zeros(n_pix)
         if callable(self.albedo):
-            alb[hit] = np.clip(self.albedo(P_obj[hit]), 0, 1)
+            alb_h = np.clip(self.albedo(Ph), 0, 1)
         else:
-            alb[hit] = float(self.albedo)
-        return {"hit": hit, "lit": lit, "P_obj": P_obj, "P_cam": P_cam, "N_cam": N_cam, "uv": uv,
-                "shading": shading, "albedo": alb}
+            alb_h = np.full(len(hi), float(self.albedo))
+
+        def full(values, fill, width=None):
+            out = np.full((n_pix,) if width is None else (n_pix, width), fill, dtype=np.asarray(values).dtype)
+            out[hi] = values
+            return out
+
+        return {"hit": hit, "lit": full(lit_h, False), "P_obj": full(Ph, np.nan, 3), "P_cam": full(Pc, np.nan, 3),
+                "N_cam": full(n_obj @ R.T, np.nan, 3), "uv": full(uvh, np.nan, 2),
+                "shading": full(np.where(lit_h, cos_p * (self.optics.reference_distance / r_p) ** 2, 0.0), 0.0),
+                "albedo": full(alb_h.astype(float), 0.0)}
 
     def truth(self, angle: float) -> ViewTruth:
         """Ground truth at a turntable angle (cached: the last two angles are kept)."""
