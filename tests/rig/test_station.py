@@ -147,3 +147,45 @@ def test_interrupt_aborts_to_idle(station):
         st.run(job)
     assert job.state is State.IDLE
     assert job.history()[-1]["reason"] == "abort: operator interrupted scan"
+
+
+class FakeTerminal:
+    """A text stream that says it is a terminal (rich then draws bars on it)."""
+
+    def __init__(self):
+        import io
+
+        self.buffer = io.StringIO()
+
+    def write(self, text):
+        return self.buffer.write(text)
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return True
+
+
+def test_progress_bars_only_on_a_terminal_and_never_with_json():
+    import io
+
+    from rig.progress import ProgressReporter
+
+    term = FakeTerminal()
+    rep = ProgressReporter(None, stream=term)
+    assert rep.enabled
+    with rep.stage("scan") as progress:
+        progress(0.5, "view 2 of 4")
+    rep.message("scan: done")
+    out = term.buffer.getvalue()
+    assert "scan" in out and "100%" in out and "scan: done" in out
+    plain = io.StringIO()
+    rep = ProgressReporter(None, stream=plain)
+    assert not rep.enabled
+    with rep.stage("mesh") as progress:
+        progress(0.5, "remeshing")
+    rep.message("mesh: done")
+    assert plain.getvalue() == "mesh: done\n"  # no bar codes in a log file
+    quiet = ProgressReporter(False, stream=FakeTerminal())  # --json
+    assert not quiet.enabled
