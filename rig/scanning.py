@@ -245,7 +245,8 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
              progress=None, devices=None, steps: int = 4, rows: bool = False, gamma="auto",
              exposures=None, camera_scale: float | None = None, fit_mm: float | None = None,
              optics=None, turntable_error_deg: float = 0.0, save_maps: bool = True, config_path=None,
-             settle_s: float = 0.15, patterns: str = "phase", save_captures=None) -> dict:
+             settle_s: float = 0.15, patterns: str = "phase", save_captures=None,
+             triangulation: str = "plane") -> dict:
     """Scan an object on the turntable into per-view point clouds.
 
     Parameters
@@ -294,6 +295,9 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
     save_captures : str or os.PathLike, optional
         Also write every captured frame, in order, as ``save_captures/frame_NNNN.png`` (replay them
         with ``rig scan --captures 'DIR/frame_%04d.png'``).
+    triangulation : {"plane", "ray"}
+        Camera ray against the projector column's surface (default; decoded rows, if any, only
+        check each point), or the midpoint of the camera and projector rays (needs ``rows``).
     patterns : {"phase", "graycode"}
         Multi-frequency phase shifting (accurate), or OpenCV's complementary Gray code (whole
         projector pixels; for comparison with other tools and their datasets).
@@ -315,6 +319,10 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         raise InputError(f"exposures must be positive milliseconds, got {exposures}")
     if patterns not in ("phase", "graycode"):
         raise InputError(f"patterns must be 'phase' or 'graycode', got {patterns!r}")
+    if triangulation not in ("plane", "ray"):
+        raise InputError(f"triangulation must be 'plane' or 'ray', got {triangulation!r}")
+    if triangulation == "ray" and not rows and patterns == "phase":
+        raise InputError("triangulating by rays needs rows", hint="add rows=True (--rows)")
     if patterns == "graycode" and len(exposures) > 1:
         raise InputError("exposure fusion is for phase shifting; scan Gray code at one exposure")
 
@@ -394,7 +402,7 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
             angle = 2 * math.pi * k / views
             summaries.append(_scan_view(job_dir, k, angle, views, camera, projector, turntable, rig,
                                         sequence if patterns == "phase" else None, images, exposures, T_tt_obj,
-                                        sim_world, save_maps, progress))
+                                        sim_world, save_maps, progress, triangulation))
     finally:
         for d in owned:
             d.close()
@@ -408,6 +416,7 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         "units": "mm",
         "frame": "object (turntable frame; with --sim the object mesh's coordinates times object_scale)",
         "patterns": patterns,
+        "triangulation": triangulation,
         "sequence": sequence.to_json() if patterns == "phase" else {"graycode": "OpenCV GrayCodePattern layout"},
         "images_per_view": len(images) * len(exposures),
         "gamma": sequence.gamma,
@@ -432,7 +441,7 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
 
 
 def _scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequence, patterns, exposures,
-               T_tt_obj, sim_world, save_maps, progress):
+               T_tt_obj, sim_world, save_maps, progress, triangulation="plane"):
     from geometry.mesh_io import write_ply
 
     base = k / views
@@ -468,7 +477,7 @@ def _scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequ
     progress(base + step * 0.8, f"view {k + 1}/{views}: decoded")
 
     t0 = time.perf_counter()
-    cloud_cam = triangulate(maps, rig)
+    cloud_cam = triangulate(maps, rig, method=triangulation)
     R_ct, t_ct = rig.cam_from_turntable(angle)
     # object frame: X_obj = T_obj_tt (R_ct^T (X_cam - t_ct))
     R_tt_obj, t_tt_obj = T_tt_obj[:3, :3], T_tt_obj[:3, 3]

@@ -43,6 +43,8 @@ def register(subparsers) -> None:
                    help="phase shifting (default) or OpenCV's Gray code (whole projector pixels)")
     p.add_argument("--steps", type=int, default=4, metavar="N", help="phase steps per frequency (>= 3, default 4)")
     p.add_argument("--rows", action="store_true", help="also capture rows (a consistency check per point)")
+    p.add_argument("--triangulation", choices=("plane", "ray"), default="plane",
+                   help="camera ray against the projector column (default) or midpoint of both rays (--rows)")
     p.add_argument("--gamma", default="auto",
                    help="projector gamma to pre-correct the patterns for, or 'auto' to measure it first (default)")
     p.add_argument("--exposures", metavar="MS[,MS...]",
@@ -124,7 +126,8 @@ def run(args) -> int:
                                camera_scale=args.camera_scale, fit_mm=args.fit,
                                turntable_error_deg=args.turntable_error, save_maps=not args.no_maps,
                                config_path=args.config, settle_s=args.settle, patterns=args.patterns,
-                               devices=devices, save_captures=args.save_captures)
+                               devices=devices, save_captures=args.save_captures,
+                               triangulation=args.triangulation)
         out.mkdir(parents=True, exist_ok=True)
         if (out / "views").exists():
             shutil.rmtree(out / "views")

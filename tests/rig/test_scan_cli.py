@@ -178,6 +178,12 @@ def test_scan_with_rows_checks_every_point(tmp_path):
     maps = np.load(tmp_path / "job" / "views" / "00" / "maps.npz")
     assert "row" in maps and np.isfinite(maps["row"][maps["valid"]]).all()
     assert summary["truth_rms_mm"] < 0.06
+    rays = scan_job(tmp_path / "rays", "sample:vase", views=1, camera_scale=0.2, rows=True, triangulation="ray",
+                    rng=np.random.default_rng(2), save_maps=False)
+    # the rows carry little depth (nearly along the epipolar lines) and add their noise: still close
+    assert rays["views"][0]["points"] > 2000 and rays["truth_rms_mm"] < 0.1
+    with pytest.raises(InputError, match="needs rows"):
+        scan_job(tmp_path / "x", "sample:vase", views=1, triangulation="ray")
 
 
 def test_real_devices_from_the_station_configuration(tmp_path, monkeypatch, capsys):
