@@ -31,7 +31,7 @@ def mermaid(*, fault_edges: bool = False) -> str:
             lines.append(f"    {source.value} --> {target.value}: {label}")
     lines.append(f"    {State.DONE.value} --> [*]")
     if not fault_edges:
-        lines.append(f"    note right of {State.FAULT.value}: reachable from every state, "
+        lines.append(f"    note right of {State.FAULT.value} : reachable from every state, "
                      "left only by reset")
     return "\n".join(lines) + "\n"
 
