@@ -6,6 +6,8 @@ genus-1 mesh, both tessellated tori of revolution with jittered vertices and ran
 Targets on a 2-core machine: holomorphic form under 0.5 s, 2 s and 60 s, within 8 GB.
 
 Each case runs in its own process so its peak resident memory (``ru_maxrss``) is its own.
+Wall-clock seconds on a shared machine grow with its load (printed); ``cpu_holomorphic`` is the
+process CPU time of the same stage, which the load inflates much less.
 
     .venv/bin/python bench/foliate.py                  # all cases
     .venv/bin/python bench/foliate.py --case sophie --repeat 3
@@ -73,9 +75,11 @@ def run_case(name, repeat):
         t = time.perf_counter()
         cm = conformal_map(V, F, corners=corners)
         wall = time.perf_counter() - t
-        runs.append({**cm.info["timings_s"], "total": round(wall, 4)})
+        runs.append({**cm.info["timings_s"], "total": round(wall, 4),
+                     "cpu_holomorphic": cm.info["cpu_s"]["holomorphic"]})
     best = min(runs, key=lambda r: r["holomorphic"])
     out = {"case": name, "vertices": int(len(V)), "faces": int(len(F)), "solver": backend(),
+           "load_average": os.getloadavg()[0],
            "load_s": round(load, 3), "stages_s": best, "runs": len(runs),
            "holomorphic_all_s": [r["holomorphic"] for r in runs],
            "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
@@ -115,7 +119,8 @@ def main(argv=None):
         print(f"{name:9s} {res['vertices']:>9,d} vertices  holomorphic {st['holomorphic']:7.3f} s "
               f"(target {res['target_s']} s{paper}: {ok})  "
               + "  ".join(f"{k} {v:.3f}" for k, v in st.items() if k != "holomorphic")
-              + f"  peak {res['peak_rss_mb']:.0f} MB  solver {res['solver']}", flush=True)
+              + f"  peak {res['peak_rss_mb']:.0f} MB  solver {res['solver']}  load {res['load_average']:.1f}",
+              flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
     return 0

@@ -60,14 +60,20 @@ def classify(topology: dict) -> str:
 
 
 class _Clock:
+    """Wall-clock and process CPU seconds per stage (CPU time is what a shared machine's load
+    does not inflate)."""
+
     def __init__(self):
         self.t = {}
+        self.cpu = {}
         self._t0 = time.perf_counter()
+        self._c0 = time.process_time()
 
     def lap(self, name):
-        now = time.perf_counter()
+        now, cnow = time.perf_counter(), time.process_time()
         self.t[name] = self.t.get(name, 0.0) + (now - self._t0)
-        self._t0 = now
+        self.cpu[name] = self.cpu.get(name, 0.0) + (cnow - self._c0)
+        self._t0, self._c0 = now, cnow
 
 
 def conformal_map(V, F, corners=None, punctures=None) -> ConformalMap:
@@ -137,6 +143,7 @@ def conformal_map(V, F, corners=None, punctures=None) -> ConformalMap:
     info["topology"] = topo
     info["solver"] = backend()
     info["timings_s"] = {k: round(v, 4) for k, v in clock.t.items()}
+    info["cpu_s"] = {k: round(v, 4) for k, v in clock.cpu.items()}
     # the sparse Cholesky factorizations, part of "holomorphic": the floor of the method
     info["timings_s"]["factor"] = round(factor_seconds() - factor0, 4)
     if len(input_vertex) != len(new_index) or not np.array_equal(input_vertex, np.arange(len(input_vertex))):
