@@ -23,6 +23,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import logging
 import os
 import re
 import sqlite3
@@ -33,6 +34,8 @@ from pathlib import Path
 from geometry.errors import InputError, JobStateError
 
 from .state_machine import State, StateMachine
+
+log = logging.getLogger(__name__)
 
 DB_NAME = "jobs.sqlite"
 SCHEMA_VERSION = 1
@@ -301,6 +304,8 @@ class Job:
                         transition.reason, transition.at))
             db.execute("UPDATE jobs SET state=?, updated=? WHERE id=?",
                        (transition.target.value, transition.at, self.id))
+        log.info("job %s: %s -> %s (%s)", self.id, transition.source.value, transition.target.value,
+                 transition.reason)
         return transition
 
     def history(self) -> list[dict]:

@@ -128,3 +128,12 @@ def test_claim_refuses_a_live_owner_and_ignores_a_dead_one(tmp_path):
         assert job.owner() is None
     finally:
         child.kill()
+
+
+def test_every_transition_is_logged_with_its_reason(tmp_path, caplog):
+    import logging
+
+    job = JobStore(tmp_path).create("g")
+    with caplog.at_level(logging.INFO, logger="rig.jobstore"):
+        job.move(State.SCANNING, "operator pressed start")
+    assert "job g: idle -> scanning (operator pressed start)" in caplog.text
