@@ -330,9 +330,10 @@ def test_alarm_stops_the_job_with_grbl_message(kind):
     try:
         with Grbl(url, welcome_timeout=1.0) as g:
             g.handshake()
-            threading.Timer(0.3, emu.trigger_alarm, args=(1,)).start()
+            # a limit switch trips once 100 lines are in (deterministic, whatever the machine's load)
+            trip = lambda n: emu.trigger_alarm(1) if n == 100 else None
             with pytest.raises(GrblAlarm) as info:
-                g.stream(square_job(200))
+                g.stream(square_job(200), on_ack=trip)
             assert info.value.code == 1 and "Hard limit" in str(info.value)
     finally:
         emu.close()
@@ -342,15 +343,19 @@ def test_alarm_stops_the_job_with_grbl_message(kind):
 def test_lost_connection_records_last_acknowledged_line(kind):
     emu, url = _emulator(kind, time_scale=5.0)
     try:
-        g = Grbl(url, welcome_timeout=1.0).open()
-        g.handshake()
-        acked = []
-        threading.Timer(0.4, emu.drop_connection).start()
-        with pytest.raises(ConnectionLost) as info:
-            g.stream(square_job(300), on_ack=acked.append)
-        assert acked and info.value.last_acked == acked[-1]
-        assert "lost the connection" in str(info.value) and f"line {acked[-1]}" in str(info.value)
-        g.close()
+        with Grbl(url, welcome_timeout=1.0) as g:
+            g.handshake()
+            acked = []
+
+            def on_ack(n):
+                acked.append(n)
+                if n == 200:
+                    emu.drop_connection()  # the cable is pulled mid-job
+
+            with pytest.raises(ConnectionLost) as info:
+                g.stream(square_job(300), on_ack=on_ack)
+            assert acked[-1] >= 200 and info.value.last_acked == acked[-1]
+            assert "lost the connection" in str(info.value) and f"line {acked[-1]}" in str(info.value)
     finally:
         emu.close()
 
