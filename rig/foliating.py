@@ -211,6 +211,7 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
         timings["strips"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t_start
     report["timings_s"] = {k: round(float(v), 4) for k, v in timings.items()}
+    report["cpu_s"] = info.get("cpu_s", {})  # process CPU seconds of the conformal stages
     atomic_write_json(out_dir / "report.json", report)
     progress(1.0, "done")
     return report
