@@ -272,10 +272,18 @@ def _slide_distance(P: np.ndarray, edges: np.ndarray, axis: int) -> float:
     Pe = Pe[facing]
     best = math.inf
     for verts, segs, sign in ((Pv, edges, 1.0), (edges[:, :2], Pe, -1.0)):
-        a1, b1 = segs[None, :, o], segs[None, :, 2 + o]        # across coordinate of segment ends
-        c1, c2 = segs[None, :, axis], segs[None, :, 2 + axis]  # along coordinate of segment ends
-        v_o = verts[:, None, o]
-        v_a = verts[:, None, axis]
+        if not len(verts) or not len(segs):
+            continue
+        # only (vertex, segment) pairs whose across coordinates can overlap: bucket both
+        vi, si = _overlap_pairs(verts[:, o], np.minimum(segs[:, o], segs[:, 2 + o]),
+                                np.maximum(segs[:, o], segs[:, 2 + o]))
+        if not len(vi):
+            continue
+        sg = segs[si]
+        a1, b1 = sg[:, o], sg[:, 2 + o]          # across coordinate of segment ends
+        c1, c2 = sg[:, axis], sg[:, 2 + axis]    # along coordinate of segment ends
+        v_o = verts[vi, o]
+        v_a = verts[vi, axis]
         lo, hi = np.minimum(a1, b1), np.maximum(a1, b1)
         span = b1 - a1
         inside = (v_o >= lo) & (v_o <= hi) & (np.abs(span) > 1e-12)
@@ -289,6 +297,25 @@ def _slide_distance(P: np.ndarray, edges: np.ndarray, axis: int) -> float:
         if gap.size:
             best = min(best, float(gap.min()))
     return max(best, 0.0)
+
+
+def _overlap_pairs(v, lo, hi, bin_mm: float = 4.0):
+    """Index pairs (i, j) with ``lo[j] <= v[i] <= hi[j]`` possible: both sides bucketed by bins."""
+    b0 = np.floor(lo / bin_mm).astype(np.int64)
+    b1 = np.floor(hi / bin_mm).astype(np.int64)
+    counts = b1 - b0 + 1
+    total = int(counts.sum())
+    seg = np.repeat(np.arange(len(lo)), counts)
+    first = np.repeat(np.cumsum(counts) - counts, counts)
+    bins = np.repeat(b0, counts) + (np.arange(total) - first)
+    order = np.argsort(bins, kind="stable")
+    bins, seg = bins[order], seg[order]
+    vb = np.floor(v / bin_mm).astype(np.int64)
+    start = np.searchsorted(bins, vb, "left")
+    n = np.searchsorted(bins, vb, "right") - start
+    vi = np.repeat(np.arange(len(v)), n)
+    offs = np.arange(int(n.sum())) - np.repeat(np.cumsum(n) - n, n)
+    return vi, seg[np.repeat(start, n) + offs]
 
 
 # --------------------------------------------------------------------------------------------------
