@@ -64,20 +64,21 @@ class PointCloud:
 def _column_and_slope(proj, Y, dY):
     """Distorted projector column ``u`` of projector-frame points ``Y = (X, Y, Z)`` (three (n,)
     arrays), its derivative along ``dY`` (three (n,) arrays), and the distorted normalised ``y`` (for
-    the row). Analytic for the 5-term model (k1, k2, p1, p2, k3); others by a finite difference."""
-    K = proj.K
-    k = np.zeros(12)
-    k[:proj.dist.size] = proj.dist
+    the row). Analytic for the 5-term model (k1, k2, p1, p2, k3); others by a finite difference.
+    Constants are Python floats so that float32 input stays float32 (NumPy 2 promotion rules)."""
+    K = [[float(v) for v in row] for row in proj.K]
+    k = [0.0] * 12
+    k[:proj.dist.size] = [float(v) for v in proj.dist]
     iz = 1.0 / Y[2]
     x = Y[0] * iz
     y = Y[1] * iz
-    if np.any(k[5:]):
+    if any(k[5:]):
         xd = proj.distort_normalized(np.stack([x, y], 1))
-        u = K[0, 0] * xd[:, 0] + K[0, 1] * xd[:, 1] + K[0, 2]
+        u = K[0][0] * xd[:, 0] + K[0][1] * xd[:, 1] + K[0][2]
         h = 1e-3
         Y2 = [a + h * b for a, b in zip(Y, dY)]
         xd2 = proj.distort_normalized(np.stack([Y2[0] / Y2[2], Y2[1] / Y2[2]], 1))
-        u2 = K[0, 0] * xd2[:, 0] + K[0, 1] * xd2[:, 1] + K[0, 2]
+        u2 = K[0][0] * xd2[:, 0] + K[0][1] * xd2[:, 1] + K[0][2]
         return u, (u2 - u) / h, xd[:, 1]
     k1, k2, p1, p2, k3 = k[:5]
     xx, yy, xy = x * x, y * y, x * y
@@ -89,11 +90,11 @@ def _column_and_slope(proj, Y, dY):
     dx = (dY[0] - x * dY[2]) * iz
     dy = (dY[1] - y * dY[2]) * iz
     dxd = (rad + 2 * xx * rad_r + 2 * p1 * y + 6 * p2 * x) * dx + cross * dy
-    if K[0, 1]:
+    if K[0][1]:
         yd = y * rad + p1 * (r2 + 2 * yy) + 2 * p2 * xy
         dyd = cross * dx + (rad + 2 * yy * rad_r + 6 * p1 * y + 2 * p2 * x) * dy
-        return K[0, 0] * xd + K[0, 1] * yd + K[0, 2], K[0, 0] * dxd + K[0, 1] * dyd, yd
-    return K[0, 0] * xd + K[0, 2], K[0, 0] * dxd, (y, rad, xy, r2, yy)
+        return K[0][0] * xd + K[0][1] * yd + K[0][2], K[0][0] * dxd + K[0][1] * dyd, yd
+    return K[0][0] * xd + K[0][2], K[0][0] * dxd, None
 
 
 def _row_of(proj, Y):
