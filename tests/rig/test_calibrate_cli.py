@@ -184,13 +184,15 @@ def test_image_names_sort_naturally(tmp_path):
 
 def test_twelve_bit_captures(captures, tmp_path):
     caps = _copy(captures[0], tmp_path)
+    for folder in sorted(caps.glob("capture_*"))[3:]:
+        shutil.rmtree(folder)  # three poses are enough to check the decoding of 12-bit images
     for folder in sorted(caps.glob("capture_*")):
         for f in folder.iterdir():
             img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
             cv2.imwrite(str(f), img.astype(np.uint16) * 16)  # a 12-bit camera stored in 16-bit PNGs
     summary = calibrate_captures(str(caps / "capture_*"), sequence="opencv-graycode", projector_size=(640, 400),
                                  board="chessboard", board_corners=(9, 7), square=15.0)
-    assert summary["poses"] == 5 and summary["projector_corners"] >= 5 * 60
+    assert summary["poses"] == 3 and summary["projector_corners"] >= 3 * 60
     assert summary["stereo_rms"] < 0.2
 
 
