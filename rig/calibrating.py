@@ -705,8 +705,12 @@ def calibrate_observations(poses, board: Board, camera_size, projector_size, *, 
                  "projector_rms": float(np.sqrt(np.mean(ep[i] ** 2))) if ep[i].size else None,
                  "median_support": int(np.median(p.support[p.proj_ok])) if p.proj_ok.any() else 0}
         if p.group is not None:
+            # Fitted angles are relative to the group's first view; with commanded angles, give them
+            # the same origin.
+            first = poses[adj.first_of_group[p.group]]
+            origin = float(np.degrees(first.angle)) if first.angle is not None else 0.0
             entry["turntable_group"] = int(p.group)
-            entry["turntable_angle_deg"] = float(np.degrees(u["angles"][i]))
+            entry["turntable_angle_deg"] = origin + float(np.degrees(u["angles"][i]))
             if p.angle is not None:
                 entry["commanded_angle_deg"] = float(np.degrees(p.angle))
         result["poses"].append(entry)

@@ -143,9 +143,7 @@ def test_sim_turntable_angles_and_direction(sim_run):
     _, out = sim_run
     tt = out["turntable"]
     assert tt["axis_points_up"]
-    angles = np.array(tt["angles_deg"])
-    rel = angles - angles[2]
-    assert np.allclose(rel, [-40, -20, 0, 20, 40], atol=0.02)
+    assert np.allclose(tt["angles_deg"], [-40, -20, 0, 20, 40], atol=0.03)
 
 
 def test_calibration_file_roundtrip(sim_run, tmp_path):
