@@ -168,9 +168,12 @@ def test_phase_sequence_captures(tmp_path):
 
 def test_cli_sim(tmp_path, capsys):
     out = tmp_path / "sim.json"
-    assert main(["calibrate", "--sim", "--camera-scale", "0.3", "--seed", "3", "--out", str(out), "--json"]) == 0
+    assert main(["calibrate", "--sim", "--camera-scale", "0.3", "--seed", "3", "--out", str(out), "--json",
+                 "--write-captures", str(tmp_path / "caps")]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["poses"] == 10 and summary["truth_errors"]["turntable_axis_deg"] < 0.1
+    assert len(list((tmp_path / "caps" / "turntable_04").glob("graycode_*.png"))) == 44
+    assert np.allclose(summary["turntable"]["angles_deg"], [-40, -20, 0, 20, 40], atol=0.1)
     assert load_calibration(out).camera.size == (384, 307)
 
 
