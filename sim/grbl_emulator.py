@@ -153,14 +153,19 @@ class GrblEmulator:
         ``$N`` settings that differ from GRBL's defaults, e.g. ``{32: 1}`` for laser mode.
     reset_on_connect : bool
         Reset and send the welcome line when a client opens the port (an Arduino's DTR reset).
+    rx_buffer_size, planner_blocks : int
+        GRBL 1.1 on an Uno: 128 and 15 (a 32-bit port such as grblHAL: 1024 and 100).
     """
 
     def __init__(self, *, time_scale: float = 1.0, latency_s: float = 0.0, baud: int | None = 115200,
-                 settings: dict | None = None, reset_on_connect: bool = True):
+                 settings: dict | None = None, reset_on_connect: bool = True,
+                 rx_buffer_size: int = RX_BUFFER_SIZE, planner_blocks: int = PLANNER_BLOCKS):
         self.time_scale = float(time_scale)
         self.latency_s = float(latency_s)
         self.byte_rate = None if baud is None else baud / 10.0
         self.reset_on_connect = reset_on_connect
+        self.rx_buffer_size = rx_buffer_size
+        self.planner_blocks = planner_blocks
         self.settings = dict(DEFAULT_SETTINGS)
         self.settings.update(settings or {})
         self.url: str | None = None
@@ -513,7 +518,7 @@ class GrblEmulator:
                 pass  # overrides, jog cancel, safety door: accepted and ignored here
             elif now < self._eeprom_busy_until:
                 self.eeprom_dropped += 1
-            elif len(self._rx) >= RX_BUFFER_SIZE:
+            elif len(self._rx) >= self.rx_buffer_size:
                 self.rx_overflows += 1
             else:
                 self._rx.append(byte)
@@ -808,7 +813,7 @@ class GrblEmulator:
             self._dwell_until = None
             pend["record"].t_end = time.monotonic()
         blocks = pend.get("blocks", [])
-        while blocks and len(self._planner) < PLANNER_BLOCKS:
+        while blocks and len(self._planner) < self.planner_blocks:
             self._queue_block(blocks.pop(0))
         if blocks:
             return False
@@ -858,7 +863,7 @@ class GrblEmulator:
                 self._send(f"${key}={int(value)}" if key in _INTEGER_SETTINGS else f"${key}={value:.3f}")
         elif line == "$I":
             self._send(f"[VER:{VERSION}.20190825:]")
-            self._send(f"[OPT:V,{PLANNER_BLOCKS},{RX_BUFFER_SIZE}]")
+            self._send(f"[OPT:V,{self.planner_blocks},{self.rx_buffer_size}]")
         elif line == "$G":
             g = self._gc
             self._send(f"[GC:G{g['motion']} G54 G{g['plane']} G{21 if g['mm'] else 20} "
@@ -1101,7 +1106,7 @@ class GrblEmulator:
         label = "MPos" if int(self.settings[10]) & 1 else "WPos"
         fields.append(f"{label}:{pos[0]:.3f},{pos[1]:.3f},{pos[2]:.3f}")
         if int(self.settings[10]) & 2:
-            fields.append(f"Bf:{PLANNER_BLOCKS - len(self._planner)},{RX_BUFFER_SIZE - len(self._rx)}")
+            fields.append(f"Bf:{self.planner_blocks - len(self._planner)},{self.rx_buffer_size - len(self._rx)}")
         speed = self._current_speed() * 60.0
         fields.append(f"FS:{speed:.0f},{self._laser_power():.0f}")
         if self._reports % (10 if self._state == "Run" else 30) == 0:

@@ -360,6 +360,22 @@ def test_lost_connection_records_last_acknowledged_line(kind):
         emu.close()
 
 
+def test_buffer_sizes_come_from_the_controller_not_from_constants():
+    """A controller with a 1024-byte RX buffer and 100 planner blocks (a 32-bit GRBL port)."""
+    emu = GrblEmulator(time_scale=50.0, settings={32: 1}, rx_buffer_size=1024, planner_blocks=100)
+    url = emu.start_socket()
+    try:
+        with Grbl(url, welcome_timeout=0.5) as g:
+            info = g.handshake()
+            assert (info["rx_buffer_size"], info["planner_blocks"]) == (1024, 100)
+            g.stream(square_job(100))
+            g.wait_idle(30)
+        snap = emu.snapshot()
+        assert 512 < snap["max_rx_used"] <= 1024 and snap["rx_overflows"] == 0
+    finally:
+        emu.close()
+
+
 def test_port_without_reset_gets_a_soft_reset_for_its_welcome():
     emu, url = _emulator("socket", reset_on_connect=False)
     try:
