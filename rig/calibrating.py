@@ -792,6 +792,8 @@ def summary(result: dict, observations, problems, out_path, timings) -> dict:
         "corners": result["corners_used"]["camera"],
         "projector_corners": result["corners_used"]["projector"],
         "corners_without_projector": sum(len(o.skipped) for o in observations),
+        "corner_warnings": [f"{o.name}: {len(o.skipped)} of {len(o.ids)} corners could not be carried to the "
+                            f"projector ({o.skipped[0]})" for o in observations if o.skipped],
         "rejected_corners": result["rejected"],
         "camera": result["camera"].to_json(),
         "projector": result["projector"].to_json(),

@@ -127,7 +127,7 @@ def run(args) -> int:
     if args.export:
         export_filestorage(read_calibration(out), args.export)
         summary["export"] = str(args.export)
-    for problem in summary.get("poses_skipped", []):
+    for problem in summary.get("poses_skipped", []) + summary.get("corner_warnings", []):
         print(f"rig calibrate: warning: {problem}", file=sys.stderr)
     if summary.get("turntable") is None:
         print("rig calibrate: warning: no turntable views, so no turntable axis; `rig scan` needs one "

@@ -207,3 +207,20 @@ def test_single_turntable_view_is_a_free_pose(captures, tmp_path, capsys):
     assert code == 0, captured.err
     assert "only one usable turntable view" in captured.err
     assert json.loads(captured.out)["poses"] == 6
+
+
+def test_corners_without_support_are_reported(captures, tmp_path, capsys):
+    caps = _copy(captures[0], tmp_path)
+    # Shadow the left half of one pose's board: its corners there get no decoded pixels.
+    for f in sorted((caps / "capture_02").iterdir())[:-2]:
+        img = cv2.imread(str(f), cv2.IMREAD_UNCHANGED)
+        shadowed = img.copy()
+        shadowed[:, :320] = 40
+        cv2.imwrite(str(f), shadowed)
+    code = main(_args(caps, tmp_path / "c.json", "--json"))
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    summary = json.loads(captured.out)
+    assert summary["corners_without_projector"] > 0
+    assert "capture_02" in captured.err and "could not be carried to the projector" in captured.err
+    assert "decoded pixels" in captured.err
