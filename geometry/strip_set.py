@@ -220,11 +220,12 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     tol = None if tolerance is None else float(tolerance) * diag
     kappa = sp.face_curvature(V, F) if tol else None
     sag_info = {}
+    shape = sp.shape_operator(V, F) if equalize == "sag" else None
     for fam, axis, n, (lo, hi), per, dens in (("h", 1, n_h, frame.t_range, frame.periodic_t, dens_t),
                                              ("v", 0, n_v, frame.s_range, frame.periodic_s, dens_s)):
         uniform = sp.place_levels(lo, hi, n, per)
         if equalize == "sag":
-            edges, rho = sp.sag_density(V, F, st, frame, axis, float(sag) * diag, bins)
+            edges, rho = sp.sag_density(V, F, st, frame, axis, float(sag) * diag, bins, S=shape)
             d, needed, capped = sp.capped_density(n, edges, dens[1], rho)
             chosen = sp.place_levels(lo, hi, n, per, edges, d)
             sag_info[fam] = {"strips_needed": round(needed, 1), "narrowed_fraction": round(capped, 3)}

@@ -38,7 +38,8 @@ from .conformal_result import ConformalMap
 from .errors import InputError
 
 __all__ = ["StripFrame", "strip_frame", "st_coordinates", "width_density", "place_levels",
-           "estimated_widths", "reduce_lattice", "face_curvature", "across_curvature", "sag_density",
+           "estimated_widths", "reduce_lattice", "face_curvature", "shape_operator", "across_curvature",
+           "sag_density",
            "capped_density"]
 
 
@@ -356,7 +357,49 @@ def _vertex_normals(V, F):
     return vn / np.maximum(np.linalg.norm(vn, axis=1, keepdims=True), 1e-300)
 
 
-def across_curvature(V, F, st, axis: int, smooth: int = 2):
+def shape_operator(V, F, smooth: int = 2):
+    """The shape operator of each face as a 3D tensor, ``(m, 3, 3)`` (1 / length).
+
+    Fitted (least squares, symmetric) to the change of the area-weighted vertex normals along the
+    face's three edges, then averaged over the neighbouring faces ``smooth`` times: averaging the
+    tensor cancels the noise of a jittered or scanned mesh, where averaging ``|k|`` would only
+    accumulate it. ``u @ S @ u`` is the normal curvature in the unit tangent direction ``u``.
+    """
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    vn = _vertex_normals(V, F)
+    e1 = V[F[:, 1]] - V[F[:, 0]]
+    e2 = V[F[:, 2]] - V[F[:, 0]]
+    n = np.cross(e1, e2)
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
+    t1 = e1 / np.maximum(np.linalg.norm(e1, axis=1, keepdims=True), 1e-300)
+    t2 = np.cross(n, t1)
+    sxx = sxy = syy = sxp = syp = sxq = syq = 0.0
+    for i, j in ((0, 1), (1, 2), (2, 0)):
+        E = V[F[:, j]] - V[F[:, i]]
+        D = vn[F[:, j]] - vn[F[:, i]]
+        x, y = (E * t1).sum(1), (E * t2).sum(1)
+        p, q = (D * t1).sum(1), (D * t2).sum(1)
+        sxx, sxy, syy = sxx + x * x, sxy + x * y, syy + y * y
+        sxp, syp, sxq, syq = sxp + x * p, syp + y * p, sxq + x * q, syq + y * q
+    # Normal equations of S (x, y) = (p, q), S = [[s11, s12], [s12, s22]], over the three edges.
+    A = np.zeros((len(F), 3, 3))
+    A[:, 0, 0], A[:, 0, 1], A[:, 1, 0] = sxx, sxy, sxy
+    A[:, 1, 1], A[:, 1, 2], A[:, 2, 1], A[:, 2, 2] = sxx + syy, sxy, sxy, syy
+    A += 1e-12 * (sxx + syy)[:, None, None] * np.eye(3)
+    rhs = np.stack([sxp, syp + sxq, syq], axis=1)
+    s11, s12, s22 = np.linalg.solve(A, rhs[:, :, None])[:, :, 0].T
+    B = np.stack([t1, t2], axis=1)  # (m, 2, 3)
+    S2 = np.stack([np.stack([s11, s12], 1), np.stack([s12, s22], 1)], 1)
+    S = np.matmul(np.matmul(B.transpose(0, 2, 1), S2), B).reshape(-1, 9)
+    count = np.maximum(np.bincount(F.ravel(), minlength=len(V)).astype(float), 1)
+    for _ in range(smooth):
+        Sv = np.stack([np.bincount(F.ravel(), np.repeat(S[:, d], 3), minlength=len(V)) for d in range(9)], 1)
+        S = (Sv / count[:, None])[F].mean(axis=1)
+    return S.reshape(-1, 3, 3)
+
+
+def across_curvature(V, F, st, axis: int, smooth: int = 2, S=None):
     """Normal curvature across one family's leaves and the gradient of its coordinate, per face.
 
     A strip is a chain of flat quads spanning its width, so it can follow the surface along its
@@ -372,7 +415,9 @@ def across_curvature(V, F, st, axis: int, smooth: int = 2):
     axis : int
         1 for the h family (across its leaves is the gradient of ``t``), 0 for the v family.
     smooth : int
-        Passes of averaging over the neighbouring faces (scan noise should not decide).
+        Passes of averaging (see :func:`shape_operator`).
+    S : (m, 3, 3) float, optional
+        :func:`shape_operator` of the mesh, if already computed (then ``smooth`` is not used).
 
     Returns
     -------
@@ -384,7 +429,6 @@ def across_curvature(V, F, st, axis: int, smooth: int = 2):
     """
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64)
-    vn = _vertex_normals(V, F)
     e1 = V[F[:, 1]] - V[F[:, 0]]
     e2 = V[F[:, 2]] - V[F[:, 0]]
     c = st[:, :, axis]
@@ -396,38 +440,13 @@ def across_curvature(V, F, st, axis: int, smooth: int = 2):
     g = a[:, None] * e1 + b[:, None] * e2
     grad = np.linalg.norm(g, axis=1)
     u = g / np.maximum(grad, 1e-300)[:, None]
-    # The shape operator of each face, fitted to the change of the vertex normals along its three
-    # edges (least squares, symmetric), as a 3D tensor so neighbouring faces can be averaged: the
-    # tensor averages out the noise of a jittered mesh where |k| would only accumulate it.
-    n = np.cross(e1, e2)
-    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-300)
-    t1 = e1 / np.maximum(np.linalg.norm(e1, axis=1, keepdims=True), 1e-300)
-    t2 = np.cross(n, t1)
-    A = np.zeros((len(F), 3, 3))
-    rhs = np.zeros((len(F), 3))
-    for i, j in ((0, 1), (1, 2), (2, 0)):
-        E = V[F[:, j]] - V[F[:, i]]
-        D = vn[F[:, j]] - vn[F[:, i]]
-        x, y = (E * t1).sum(1), (E * t2).sum(1)
-        p, q = (D * t1).sum(1), (D * t2).sum(1)
-        # rows (x, y, 0) . (s11, s12, s22) = p and (0, x, y) . (...) = q
-        for row, r in ((np.stack([x, y, 0 * x], 1), p), (np.stack([0 * x, x, y], 1), q)):
-            A += row[:, :, None] * row[:, None, :]
-            rhs += row * r[:, None]
-    A += 1e-12 * np.trace(A, axis1=1, axis2=2)[:, None, None] * np.eye(3)
-    s11, s12, s22 = np.linalg.solve(A, rhs[:, :, None])[:, :, 0].T
-    S = (s11[:, None, None] * t1[:, :, None] * t1[:, None, :]
-         + s12[:, None, None] * (t1[:, :, None] * t2[:, None, :] + t2[:, :, None] * t1[:, None, :])
-         + s22[:, None, None] * t2[:, :, None] * t2[:, None, :]).reshape(-1, 9)
-    count = np.bincount(F.ravel(), minlength=len(V)).astype(float)
-    for _ in range(smooth):
-        Sv = np.stack([np.bincount(F.ravel(), np.repeat(S[:, d], 3), minlength=len(V)) for d in range(9)], 1)
-        S = (Sv / np.maximum(count, 1)[:, None])[F].mean(axis=1)
-    k = np.abs(np.einsum("fi,fij,fj->f", u, S.reshape(-1, 3, 3), u))
+    if S is None:
+        S = shape_operator(V, F, smooth)
+    k = np.abs((np.matmul(S, u[:, :, None])[:, :, 0] * u).sum(axis=1))
     return k, grad
 
 
-def sag_density(V, F, st, frame: StripFrame, axis: int, tol: float, bins: int = 256):
+def sag_density(V, F, st, frame: StripFrame, axis: int, tol: float, bins: int = 256, S=None):
     """Strips per unit of one coordinate needed so no strip stands more than ``tol`` off the surface.
 
     A strip between levels ``t`` and ``t + dt`` is ``dt / grad`` wide; across it the surface bends
@@ -435,6 +454,8 @@ def sag_density(V, F, st, frame: StripFrame, axis: int, tol: float, bins: int = 
     at ``t`` needs ``dt <= sqrt(8 tol / M(t))`` with ``M(t)`` the largest ``k / grad**2`` along its
     leaf: a density of ``sqrt(M / (8 tol))`` strips per unit. It is widened by a running maximum
     over half a strip, since a strip takes the worst of the band it spans.
+
+    ``S``: :func:`shape_operator` of the mesh, if already computed.
 
     Returns
     -------
@@ -445,7 +466,7 @@ def sag_density(V, F, st, frame: StripFrame, axis: int, tol: float, bins: int = 
     """
     periodic = frame.periodic_t if axis == 1 else frame.periodic_s
     lo, hi = frame.t_range if axis == 1 else frame.s_range
-    k, grad = across_curvature(V, F, st, axis)
+    k, grad = across_curvature(V, F, st, axis, S=S)
     c = st[:, :, axis].mean(axis=1)
     if periodic:
         c = np.mod(c - lo, hi - lo) + lo
