@@ -145,20 +145,25 @@ def drain_wait(row: dict, lines, *, blocks: int = PLANNER_BLOCKS, now: float | N
 
 
 @contextlib.contextmanager
-def _sim_devices(params: dict):
-    """The GRBL and Modbus station emulators for a simulated cut without ``--port``."""
-    from sim.grbl_emulator import GrblEmulator
+def _sim_devices(params: dict, *, grbl: bool):
+    """Emulators for a simulated cut: the Modbus station always, GRBL unless a port was given."""
     from sim.modbus_station import ModbusStationEmulator
 
-    emulator = GrblEmulator(time_scale=float(params.get("sim_time_scale", 50.0)),
-                            settings={30: 1000, 32: 1, 130: 600.0, 131: 400.0})
     station = ModbusStationEmulator()
+    emulator = None
     try:
-        port = emulator.start_socket()
         io = station.start()
-        yield port, io, emulator
+        port = None
+        if grbl:
+            from sim.grbl_emulator import GrblEmulator
+
+            emulator = GrblEmulator(time_scale=float(params.get("sim_time_scale", 50.0)),
+                                    settings={30: 1000, 32: 1, 130: 600.0, 131: 400.0})
+            port = emulator.start_socket()
+        yield port, io
     finally:
-        emulator.close()
+        if emulator is not None:
+            emulator.close()
         station.close()
 
 
@@ -209,15 +214,16 @@ def cut_job(job, params: dict, config=None, *, progress=None, say=print, interru
 
     with contextlib.ExitStack() as stack:
         port, io = params.get("port"), params.get("io")
-        if port is None and params.get("sim", True):
-            port, io, _ = stack.enter_context(_sim_devices(params))
-            summary["simulated"] = True
+        if params.get("sim", True) and (port is None or io is None):
+            sim_port, sim_io = stack.enter_context(_sim_devices(params, grbl=port is None))
+            port, io = port or sim_port, io or sim_io
+            summary["simulated"] = sim_port is not None
         elif port is None:
             port = config.devices.grbl_port if config is not None else None
             io = io or (config.devices.modbus_host if config is not None else None)
         if io is None:
             say("warning: no station I/O: no interlock is watched during this cut")
-        summary["port"] = port
+        summary["port"], summary["io"] = port, io
         stack.enter_context(sigint_pauses(control))
         stack.enter_context(_sigterm_aborts(control))
         for rel, program in programs.items():
