@@ -216,7 +216,9 @@ class Station:
             if state in (State.IDLE, State.READY_TO_CUT):
                 self._finish(job, params)
             return results
-        if state in (State.READY_TO_CUT, State.DONE):
+        if state is State.READY_TO_CUT and first == "cut":
+            pass  # straight on to cutting
+        elif state in (State.READY_TO_CUT, State.DONE):
             job.move(State.IDLE, f"re-run from {first}")
         elif state is not State.IDLE:
             raise JobStateError(f"job {job.id} is {state.value}; it cannot start {first}")
@@ -231,7 +233,8 @@ class Station:
                     job.move(State.READY_TO_CUT, "sheets made")
                 elif job.state is State.IDLE:
                     job.move(State.READY_TO_CUT, "sheets on disk, their checksums match")
-                job.move(State.CUTTING, "cutting the sheets")
+                job.move(State.CUTTING, "cutting the sheets" if first_why == "not run yet" or first != "cut"
+                         else f"cutting the sheets: {first_why}")
             elif job.state is State.IDLE:
                 how = "run" if first_why == "not run yet" else f"run again: {first_why}"
                 job.move(STAGE_STATE[stage], f"{stage}: {how}")

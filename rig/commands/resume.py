@@ -30,7 +30,10 @@ def register(subparsers) -> None:
     g.add_argument("--sheet", metavar="PRESET")
     g.add_argument("--material", metavar="NAME")
     g.add_argument("--port", metavar="URL", help="GRBL controller to cut on (if it moved)")
-    g.add_argument("--no-cut", action="store_true", help="stop at ready_to_cut")
+    cut = g.add_mutually_exclusive_group()
+    cut.add_argument("--cut", dest="cut", action="store_const", const=True,
+                     help="cut a job that was run with --no-cut")
+    cut.add_argument("--no-cut", dest="cut", action="store_const", const=False, help="stop at ready_to_cut")
     add_station_options(p, sim=False)
     p.set_defaults(func=run)
 
@@ -43,7 +46,7 @@ def run(args) -> int:
     config, store, job = open_job_arg(args, args.job)
     changes = {"views": args.views, "strips": args.strips, "strips_v": args.strips_v,
                "width_mm": args.width, "size_mm": args.size, "target_vertices": args.target_vertices,
-               "port": args.port, "cut": False if args.no_cut else None}
+               "port": args.port, "cut": args.cut}
     if args.sheet:
         sheet = config.sheet(args.sheet)
         changes.update(sheet=sheet.size, margin=sheet.margin, spacing=sheet.spacing)

@@ -52,6 +52,11 @@ class CountingStation(Station):
     def _stage_layout(self, job, params, progress):
         return self._fake(job, "layout", "sheets", params)
 
+    def _stage_cut(self, job, params, progress):
+        self.calls.append("cut")
+        (job.dir / "cut.json").write_text("{}")
+        return {}, ["cut.json"]
+
 
 @pytest.fixture
 def station(tmp_path):
@@ -189,3 +194,25 @@ def test_progress_bars_only_on_a_terminal_and_never_with_json():
     assert plain.getvalue() == "mesh: done\n"  # no bar codes in a log file
     quiet = ProgressReporter(False, stream=FakeTerminal())  # --json
     assert not quiet.enabled
+
+
+def test_no_cut_then_cut_later(station):
+    st, params = station
+    job = st.new_job(params, "r")  # the fixture's jobs have cut=False
+    st.run(job)
+    assert job.state is State.READY_TO_CUT and "cut" not in st.calls
+    st.calls.clear()
+    st.run(job, changes={"cut": True})
+    assert st.calls == ["cut"] and job.state is State.DONE
+    assert [(h["from"], h["to"]) for h in job.history()][-2:] == [("ready_to_cut", "cutting"), ("cutting", "done")]
+    st.calls.clear()
+    st.run(job)
+    assert st.calls == [] and job.state is State.DONE
+
+
+def test_paper_jobs_end_done_without_a_cut(station):
+    st, params = station
+    job = st.new_job(dict(params, paper="a4", cut=True), "s")
+    st.run(job)
+    assert "cut" not in st.calls and job.state is State.DONE
+    assert job.history()[-1]["reason"] == "no cutting asked: sheets are for paper"
