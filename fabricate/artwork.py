@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import shapely
 from shapely.geometry import LineString, Point, Polygon
-from shapely.ops import unary_union
 
 from .nesting import _local_tangent, cross_section
 from .single_line_font import text_polylines, text_width
@@ -294,7 +293,3 @@ def transform_art(art: StripArt, matrix) -> StripArt:
                     engraves=[[f(s) for s in group] for group in art.engraves],
                     skipped=list(art.skipped))
 
-
-def union_of_outlines(arts) -> Polygon:
-    """Union of the cut outlines (for tests and previews)."""
-    return unary_union([Polygon(a.outline) for a in arts])
