@@ -18,7 +18,7 @@ from ._common import add_station_options, open_job_arg, print_json
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("abort", help="stop a job (a cut: feed hold, laser off); rig resume continues it",
-                              description=__doc__.split("\n\n")[0])
+                              description='Stop a job: a cut stops safely (feed hold, laser off, reset); its artifacts stay and `rig resume JOB` continues it.')
     p.add_argument("job", metavar="JOB", help="job id or job folder")
     p.add_argument("--timeout", type=float, default=30.0, metavar="S",
                    help="seconds to wait for the working process to stop (default 30)")

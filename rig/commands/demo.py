@@ -21,7 +21,7 @@ DEMO = {"sample": "ring", "views": 6, "strips": 10, "strips_v": 10, "target_vert
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("demo", help="simulated capture-to-cut on a built-in sample object",
-                              description=__doc__.split("\n\n")[0])
+                              description='The whole simulated capture-to-cut on a sample object built in code; leaves every artifact, pictures and a summary.')
     p.add_argument("--out", metavar="DIR", default="demo_out", help="jobs root of the demo (default: demo_out)")
     p.add_argument("--sample", default=DEMO["sample"], help="sample object (ring, vase, dome)")
     p.add_argument("--config", metavar="FILE", help="station configuration (devices are simulated anyway)")

@@ -17,7 +17,7 @@ from ._common import add_station_options, open_job_arg, print_json, reporter
 
 def register(subparsers) -> None:
     p = subparsers.add_parser("resume", help="finish a job (after a crash, abort or fault); redo nothing done",
-                              description=__doc__.split("\n\n")[0])
+                              description='Finish a job (after a crash, an abort or a fault); redo no stage that is complete. A cut resumes inside its G-code and says from which line and why.')
     p.add_argument("job", metavar="JOB", help="job id or job folder")
     p.add_argument("--from", dest="from_stage", choices=STAGES, help="re-run from this stage")
     g = p.add_argument_group("changed job options (with --from, or they re-run the stages they affect)")
