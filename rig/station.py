@@ -94,6 +94,10 @@ def job_params(config: StationConfig, *, object_path, sim: bool = True, **overri
     params.update(object=str(object_path), object_sha256=_sha256(object_path), sim=bool(sim))
     if not sim and params["calibration"] is None:
         params["calibration"] = str(config.calibration_file)
+    if not sim and not Path(params["calibration"]).is_file():
+        raise InputError("calibration file not found", path=params["calibration"],
+                         hint=f"run `rig calibrate ... --out FILE` and name it in [calibration] file of "
+                              f"{config.path}, or use --sim")
     if params["sim_calibration"] not in ("calibrate", "truth"):
         raise InputError(f"sim_calibration must be 'calibrate' or 'truth', not {params['sim_calibration']!r}")
     return params
