@@ -173,7 +173,7 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     else:
         edge_guess = float(edge)
     if closed is True:
-        max_hole_edges = 10 ** 9
+        max_hole_edges = 1_000_000  # every hole (pymeshlab takes a C int)
     else:
         max_hole_edges = max(12, int(0.05 * diagonal / edge_guess))
     V, F, remesh_report = meshlab.remesh(V, F, edge=edge, target_vertices=target_vertices,

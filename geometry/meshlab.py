@@ -3,10 +3,10 @@
 pymeshlab renamed its filters in 2022.2 and is pinned at 2025.7; every call goes through here.
 The recipe follows what was measured on scans (shared notes): raw Poisson output is unfit for
 cotangent maps, so remove small pieces, repair non-manifold edges by removing faces ('Split
-Vertices' blew a torus up fivefold), decimate to about twice the target, remesh isotropically with
-the crease angle at 180 degrees (the default 30 freezes scan noise as creases), repair again,
-flip edges toward Delaunay, and close small holes last (cheap once the mesh is small; the hole
-filler is slow on a million faces even when there is nothing to close).
+Vertices' blew a torus up fivefold), decimate toward the target, close small holes (cheap once
+the mesh is small; the hole filler is slow on a million faces even when there is nothing to
+close), remesh isotropically with the crease angle at 180 degrees (the default 30 freezes scan
+noise as creases), repair again, straighten open borders, and flip edges toward Delaunay.
 
 Meshes are ``V : (n, 3) float64`` and ``F : (m, 3) int64`` in and out.
 """
@@ -90,7 +90,7 @@ def _isotropic(ms, edge, iterations, max_surface_distance, selected=False):
         collapseflag=True, swapflag=True, smoothflag=True, reprojectflag=True)
 
 
-def remesh(V, F, *, edge=None, target_vertices=None, iterations=12, max_hole_edges=None,
+def remesh(V, F, *, edge=None, target_vertices=None, iterations=8, max_hole_edges=None,
            max_surface_distance=None, decimate=True):
     """Repair and isotropically remesh a reconstructed surface.
 
@@ -111,7 +111,7 @@ def remesh(V, F, *, edge=None, target_vertices=None, iterations=12, max_hole_edg
     max_surface_distance : float, optional
         How far (mm) a remeshing step may move the surface; default a quarter of the edge.
     decimate : bool
-        Decimate (quadric edge collapse, topology kept) to about twice the target face count first.
+        Decimate (quadric edge collapse, topology kept) to 1.3 times the target face count first.
 
     Returns
     -------
@@ -131,25 +131,31 @@ def remesh(V, F, *, edge=None, target_vertices=None, iterations=12, max_hole_edg
         edge = edge_for_vertices(area, target_vertices)
     edge = float(edge)
     target_faces = int(area / (np.sqrt(3.0) / 4.0 * edge ** 2))
-    if decimate and ms.current_mesh().face_number() > 3 * target_faces:
-        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=2 * target_faces, qualitythr=0.5,
+    # Decimating close to the target first is cheaper than letting the remesher collapse a fine
+    # mesh: on a 245k-face Poisson surface to 50k vertices, 1.3x and 8 iterations took 12 s of CPU
+    # against 16 s for 2x and 12 iterations, at the same triangle quality.
+    if decimate and ms.current_mesh().face_number() > 1.5 * target_faces:
+        ms.meshing_decimation_quadric_edge_collapse(targetfacenum=int(1.3 * target_faces), qualitythr=0.5,
                                                     preserveboundary=True, boundaryweight=2.0,
                                                     preservenormal=True, preservetopology=True,
                                                     optimalplacement=True, planarquadric=True,
                                                     autoclean=True)
     surface = edge / 4.0 if max_surface_distance is None else float(max_surface_distance)
+    # small holes are closed before remeshing, so that the remesher evens out the filler's fans
+    report["closed_holes"] = _close_small_holes(ms, max_hole_edges)
     _isotropic(ms, edge, iterations, surface)
     if target_vertices is not None:
         got = ms.current_mesh().vertex_number()
         corrected = edge * np.sqrt(got / target_vertices)
-        if abs(corrected / edge - 1) > 0.02:  # correct once, as the shared notes advise
+        if abs(got / target_vertices - 1) > 0.05:  # correct once, as the shared notes advise
             edge = float(corrected)
             _isotropic(ms, edge, max(iterations // 2, 4), surface)
     report["edge_mm"] = edge
     _clean(ms)
-    report["smoothed_border"] = _smooth_border(ms, edge, surface, iterations)
     report["removed_components"] += _keep_largest(ms)
-    report["closed_holes"] = _close_small_holes(ms, edge, max_hole_edges, surface)
+    report["smoothed_border"] = _smooth_border(ms, edge, surface, iterations)
+    # repairs can leave a pinhole or two (a removed non-manifold fan): fill those, nothing larger
+    report["closed_holes"] += _close_small_holes(ms, min(max_hole_edges or 0, 8))
     _clean(ms)
     report["removed_components"] += _keep_largest(ms)
     # Delaunay flips leave the surface where it is and remove most negative cotangent weights
@@ -165,32 +171,30 @@ def _smooth_border(ms, edge, surface, iterations):
     Where density trimming cut the surface its border zigzags through Poisson's fine triangles;
     the remesher keeps border vertices on that zigzag and leaves slivers along it. Smoothing the
     border polyline by itself (MeshLab's Laplacian with ``boundary``: border vertices move only
-    along the border) and remeshing again removes them.
+    along the border) and remeshing a band along it removes them.
     """
     if ms.get_topological_measures()["boundary_edges"] == 0:
         return False
     ms.set_selection_none()
     ms.compute_selection_from_mesh_border()
     ms.apply_coord_laplacian_smoothing(stepsmoothnum=3, boundary=True, cotangentweight=False, selected=True)
+    for _ in range(3):
+        ms.apply_selection_dilatation()
+    _isotropic(ms, edge, max(iterations // 2, 4), surface, selected=True)
     ms.set_selection_none()
-    _isotropic(ms, edge, max(iterations // 2, 4), surface)
     _clean(ms)
     return True
 
 
-def _close_small_holes(ms, edge, max_hole_edges, surface):
-    if not max_hole_edges:
+def _close_small_holes(ms, max_hole_edges):
+    """Close holes bounded by at most ``max_hole_edges`` edges; return how many were closed."""
+    if not max_hole_edges or ms.get_topological_measures()["boundary_edges"] == 0:
         return 0
     V, F = _arrays(ms)
-    loops = boundary_loops(F)
-    small = [loop for loop in loops if len(loop) <= max_hole_edges]
+    small = [loop for loop in boundary_loops(F) if len(loop) <= max_hole_edges]
     if not small:
         return 0
     ms.set_selection_none()
-    ms.meshing_close_holes(maxholesize=int(max_hole_edges) + 1, selected=False, newfaceselected=True,
+    ms.meshing_close_holes(maxholesize=int(max_hole_edges) + 1, selected=False, newfaceselected=False,
                            selfintersection=True, refinehole=False)
-    # the filler makes fans; remesh just the patches (and their rim) to the same edge length
-    ms.apply_selection_dilatation()
-    _isotropic(ms, edge, 6, surface, selected=True)
-    ms.set_selection_none()
     return len(small)

@@ -11,6 +11,7 @@ out as tiny closed "bubbles"; keeping the largest component removes them.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from . import open3d_cloud as o3c
 from .errors import InputError
@@ -53,7 +54,7 @@ def poisson_surface(points, normals, *, depth, threads=-1):
     return V, F, density
 
 
-def trim_surface(V, F, density, points, *, trim=True, density_offset=1.5, max_distance=None):
+def trim_surface(V, F, density, points, *, trim=True, density_offset=1.5, max_distance=None, gap_rings=4):
     """Cut what no sample supports and keep the largest piece.
 
     Parameters
@@ -69,6 +70,11 @@ def trim_surface(V, F, density, points, *, trim=True, density_offset=1.5, max_di
         regions have low density), ``median - 1.5`` under 1%.
     max_distance : float, optional
         Vertices farther than this (mm) from every sample are cut too (only with ``trim``).
+    gap_rings : int
+        The kept region is closed morphologically (grown, then shrunk, by this many rings of
+        vertices): narrow unseen bands (a crease no camera looked into) stay bridged instead of
+        cutting the seen surface into pieces, and notches in the border are filled, while large
+        unseen regions stay open.
 
     Returns
     -------
@@ -91,6 +97,8 @@ def trim_surface(V, F, density, points, *, trim=True, density_offset=1.5, max_di
         report["density_threshold"] = threshold
         if max_distance is not None:
             drop |= o3c.nearest_distances(V, np.asarray(points, dtype=np.float64)) > max_distance
+        if gap_rings and drop.any():
+            drop = ~_close_mask(~drop, F, gap_rings)
     report["trimmed_vertices"] = int(drop.sum())
     F = F[~drop[F].any(1)]
     if len(F) == 0:
@@ -103,6 +111,20 @@ def trim_surface(V, F, density, points, *, trim=True, density_offset=1.5, max_di
     report["removed_share"] = float((~keep).mean())
     V, F, _ = remove_unreferenced(V, F[keep])
     return V, F, report
+
+
+def _close_mask(keep, F, rings):
+    """Morphological closing of a vertex mask on the mesh graph: dilate ``rings`` times, then erode."""
+    n = len(keep)
+    E = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    A = sp.coo_matrix((np.ones(2 * len(E)), (np.r_[E[:, 0], E[:, 1]], np.r_[E[:, 1], E[:, 0]])),
+                      shape=(n, n)).tocsr()
+    grown = keep.copy()
+    for _ in range(rings):
+        grown |= (A @ grown.astype(np.float64)) > 0
+    for _ in range(rings):
+        grown &= ~((A @ (~grown).astype(np.float64)) > 0)
+    return grown | keep
 
 
 def reconstruct_surface(points, normals, *, depth, trim=True, density_offset=1.5, max_distance=None,
