@@ -26,8 +26,10 @@ What it reproduces, because the streamer's correctness depends on it:
 - a log of every executed line (:attr:`executed`) with wall-clock start and end times, the laser
   state and the path, so tests can check nothing was lost, duplicated, reordered, or run while held.
 
-Simplifications: a feed hold stops within the block executing when it arrives (the real planner
-may decelerate across a block boundary); no homing, limits, probing, overrides or jogging.
+A feed hold decelerates at the executing block's acceleration along the queued path, crossing into
+the next blocks if the stop needs the room (as GRBL does); those blocks start during ``Hold:1``.
+Simplifications: one acceleration for the whole stop; no homing, limits, probing, overrides or
+jogging.
 
 It is reached at ``socket://127.0.0.1:PORT`` (:meth:`GrblEmulator.start_socket`) or through a
 pseudo-terminal (:meth:`GrblEmulator.start_pty`, whose :attr:`url` is the slave device path), so the
@@ -271,10 +273,14 @@ class GrblEmulator:
                 "position": tuple(self._machine_position()),
             }
 
-    def executed_lines(self, kind: str | None = None) -> list[ExecutedLine]:
-        """A copy of the execution log, optionally only lines of one kind."""
+    def executed_lines(self, kind: str | None = None, *, queued: bool = False) -> list[ExecutedLine]:
+        """A copy of the execution log: the lines that have started, optionally of one kind only.
+
+        ``queued=True`` adds the lines parsed and queued that have not started yet (``t_start`` None).
+        """
         with self._lock:
-            return [dataclasses.replace(e) for e in self.executed if kind is None or e.kind == kind]
+            return [dataclasses.replace(e) for e in self.executed
+                    if (kind is None or e.kind == kind) and (queued or e.t_start is not None)]
 
     def trigger_alarm(self, code: int = 1):
         """Raise ``ALARM:code`` as a tripped limit switch would: motion stops dead, buffers flushed."""
@@ -541,12 +547,20 @@ class GrblEmulator:
                 self._state, self._hold = "Hold", {"t_done": m, "complete": True}
                 return
             s, v = _distance_at(m - block.t0, block.v0, block.v1, block.accel, block.profile)
-            # decelerate at the block's acceleration; stop at its end at the latest (simplification)
-            s_stop = min(s + v * v / (2.0 * block.accel), block.length)
-            t_stop = 2.0 * (s_stop - s) / v if v > 1e-9 else 0.0
+            # Decelerate at the executing block's acceleration along the queued path; like GRBL the
+            # head may cross into the next blocks while it slows down (the planner guarantees it can
+            # stop before the end of the queue).
+            a = block.accel
+            distance = v * v / (2.0 * a)
+            queued = sum(b.length for b in self._planner) - s
+            if distance > queued:  # cannot happen with a consistent plan; stop at the end of the queue
+                distance = queued
+                a = v * v / (2.0 * distance) if distance > 1e-12 else a
+            t_stop = v / a if v > 1e-9 else 0.0
             self._state = "Hold"
-            self._hold = {"t_done": m + t_stop, "complete": False, "block": block, "s_stop": s_stop,
-                          "t_h": m, "s_h": s, "v_h": v, "decel": v / t_stop if t_stop > 0 else 0.0}
+            # base: where the current block starts, measured along the path from the hold point
+            self._hold = {"t_done": m + t_stop, "complete": False, "t_h": m, "v_h": v, "decel": a,
+                          "distance": distance, "base": -s}
         elif self._state == "Idle":
             self._state, self._hold = "Hold", {"t_done": self._mnow(), "complete": True}
 
@@ -609,10 +623,10 @@ class GrblEmulator:
         b = self._planner[0]
         m = self._mnow()
         hold = self._hold
-        if hold and not hold["complete"] and hold.get("block") is b:
+        if hold and not hold["complete"]:
             t = min(m, hold["t_done"]) - hold["t_h"]
             v = max(hold["v_h"] - hold["decel"] * t, 0.0)
-            return b, min(hold["s_h"] + (hold["v_h"] + v) * t / 2.0, b.length), v
+            return b, min(max(self._hold_distance(m) - hold["base"], 0.0), b.length), v
         if self._state != "Run":
             return None
         s, v = _distance_at(m - b.t0, b.v0, b.v1, b.accel, b.profile)
@@ -656,19 +670,53 @@ class GrblEmulator:
             block.record.t_start = self._wall(t0)
             block.record.start = tuple(block.start)
 
+    def _hold_distance(self, m: float) -> float:
+        """Distance travelled since the feed hold began, at machine time ``m``."""
+        hold = self._hold
+        t = min(max(m - hold["t_h"], 0.0), hold["t_done"] - hold["t_h"])
+        return min(hold["v_h"] * t - 0.5 * hold["decel"] * t * t, hold["distance"])
+
+    def _hold_time_at(self, x: float) -> float:
+        """Machine time at which the decelerating head has travelled ``x`` since the hold."""
+        hold = self._hold
+        v, a = hold["v_h"], hold["decel"]
+        return hold["t_h"] + (v - math.sqrt(max(v * v - 2.0 * a * x, 0.0))) / a
+
     def _advance(self, m: float):
         """Run the machine up to machine time ``m``: finish blocks, complete holds."""
-        if self._hold and not self._hold["complete"] and m >= self._hold["t_done"]:
-            hold = self._hold
-            block = hold["block"]
-            hold["complete"] = True
-            # the held block keeps its unfinished part; it restarts from rest on resume
-            stop = [block.start[i] + block.unit[i] * hold["s_stop"] for i in range(3)]
-            block.length = max(block.length - hold["s_stop"], 0.0)
-            block.start = tuple(stop)
-            self._pos = stop
-            block.t0 = None
-            self._event("hold complete")
+        hold = self._hold
+        if hold and not hold["complete"]:
+            # blocks the decelerating head runs past before it stops
+            while len(self._planner) > 1:
+                block = self._planner[0]
+                end = hold["base"] + block.length
+                if end >= hold["distance"] - 1e-12:
+                    break
+                t_cross = self._hold_time_at(end)
+                if t_cross > m:
+                    break
+                self._planner.pop(0)
+                self._pos = list(block.end)
+                if block.last_of_line:
+                    block.record.t_end = self._wall(t_cross)
+                    block.record.end = tuple(block.end)
+                hold["base"] = end
+                nxt = self._planner[0]
+                nxt.t0 = t_cross  # moving (slowing down), so it counts as started
+                if nxt.record.t_start is None:
+                    nxt.record.t_start = self._wall(t_cross)
+                    nxt.record.start = tuple(nxt.start)
+            if m >= hold["t_done"]:
+                block = self._planner[0]
+                hold["complete"] = True
+                # the held block keeps its unfinished part; it restarts from rest on resume
+                s_stop = min(max(hold["distance"] - hold["base"], 0.0), block.length)
+                stop = [block.start[i] + block.unit[i] * s_stop for i in range(3)]
+                block.length = max(block.length - s_stop, 0.0)
+                block.start = tuple(stop)
+                self._pos = stop
+                block.t0 = None
+                self._event("hold complete")
         if self._state != "Run":
             return
         while self._planner:
@@ -699,7 +747,7 @@ class GrblEmulator:
         if not blocks:
             return
         n = len(blocks)
-        executing = blocks[0].t0 is not None
+        executing = blocks[0].t0 is not None and self._state == "Run"
         exit_v = 0.0
         for i in range(n - 1, 0, -1):
             b = blocks[i]

@@ -265,8 +265,8 @@ def test_lid_opened_mid_job_holds_within_100ms_and_resumes_losing_nothing(tmp_pa
     assert _wait(lambda: any(e == "hold" and t >= t_open for t, e in controller.events), 1.0)
     t_hold = next(t for t, e in controller.events if e == "hold" and t >= t_open)
     assert t_hold - t_open <= 0.100
-    laser_off = [t for t, v in station.coil_changes("laser_enable", t_open) if not v]
-    assert laser_off and laser_off[0] - t_open <= 0.100
+    laser_off = lambda: [t for t, v in station.coil_changes("laser_enable", t_open) if not v]
+    assert _wait(lambda: laser_off(), 1.0) and laser_off()[0] - t_open <= 0.100
     time.sleep(0.6)
     control.resume()  # the operator presses resume with the lid still open: refused
     time.sleep(0.3)
@@ -279,9 +279,12 @@ def test_lid_opened_mid_job_holds_within_100ms_and_resumes_losing_nothing(tmp_pa
     thread.join(30)
     assert "error" not in out, out.get("error")
     t_resume = next(t for t, e in controller.events if e == "resume")
+    t_stopped = next(t for t, e in controller.events if e == "hold complete" and t >= t_hold)
+    assert t_stopped - t_hold < 0.05  # 20 mm/s at 1000 mm/s^2 stops in 20 ms (machine), 4 ms here
     assert t_resume >= t_close
-    # no line began executing between the hold and the resume
-    started_while_held = [e for e in controller.executed_lines("motion") if t_hold < e.t_start < t_resume]
+    # no line began executing once the head had stopped, until the resume (while it slowed down it
+    # may run into the next queued segment, as GRBL does)
+    started_while_held = [e for e in controller.executed_lines("motion") if t_stopped < e.t_start < t_resume]
     assert started_while_held == []
     assert [e.text for e in controller.executed_lines()] == sent_lines(lines)
     assert out["result"]["interlock_trips"] == [{"reason": "lid open"}]
@@ -461,7 +464,7 @@ def test_losing_the_station_mid_cut_holds_the_job(tmp_path, controller):
         assert _wait(lambda: len(controller.executed_lines("motion")) > 20, 10)
         station.close()  # the I/O module loses power
         assert _wait(lambda: controller.snapshot()["state"] == "Hold:0", 5.0)
-        assert any(m.startswith("held: station I/O not answering") for m in messages)
+        assert _wait(lambda: any(m.startswith("held: station I/O not answering") for m in messages), 2.0)
         control.resume()  # refused: the interlocks cannot be read
         time.sleep(0.3)
         assert controller.snapshot()["state"] == "Hold:0"

@@ -283,3 +283,26 @@ def _wait_for(predicate, timeout):
             return True
         time.sleep(0.01)
     return False
+
+
+@pytest.mark.parametrize("link", [{"time_scale": 1.0, "settings": {32: 1, 10: 3, 120: 200.0, 121: 200.0}}],
+                         indirect=True)
+def test_a_hold_at_speed_stops_after_v2_over_2a_running_into_the_next_blocks(link):
+    emu, ser = link
+    ser.write(b"G91\nG1X1F3000\n" + b"G1X1\n" * 22)  # 23 collinear 1 mm blocks, 124 bytes
+    assert _wait_for(lambda: len(emu.executed_lines("motion")) >= 8, 2)
+    ser.write(b"!")
+    assert _wait_for(lambda: emu.snapshot()["state"] == "Hold:0", 2)
+    t_first = emu.executed_lines("motion")[0].t_start
+    t_hold = next(t for t, e in emu.events if e == "hold")
+    a, v = 200.0, 50.0  # 50 mm/s is reached after v^2 / 2a = 6.25 mm
+    t = t_hold - t_first
+    x_hold = 0.5 * a * t * t if t < v / a else v * v / (2 * a) + v * (t - v / a)
+    assert x_hold > 6.25  # cruising when the hold came
+    x_stop = emu.snapshot()["position"][0]
+    assert x_stop == pytest.approx(x_hold + v * v / (2 * a), abs=0.05)
+    crossed = [e for e in emu.executed_lines("motion") if e.t_start > t_hold]
+    assert len(crossed) >= 5  # the stop ran on through blocks queued after the one executing
+    ser.write(b"~")
+    assert emu.wait_idle(3) or _wait_for(lambda: emu.snapshot()["state"] == "Idle", 3)
+    assert emu.snapshot()["position"][0] == pytest.approx(23.0, abs=1e-6)
