@@ -312,7 +312,8 @@ def _assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=
     """Unfold, split, weave, mark and measure strip chains.
 
     ``raw``: per chain ``(family, index, quads3d, quad -> cell, cells, centre quad per cell, first
-    quad per cell, closed)``; ``centre_pts``: the mark point of every cell; ``ends``: optional
+    quad per cell, closed[, forced folds: (n,) int8, -1 free, 1 along 0-2, 0 along 1-3])``;
+    ``centre_pts``: the mark point of every cell; ``ends``: optional
     callable ``ends(family, index, q3_first_rung, q3_last_rung) -> (start_label, end_label)`` for
     joins at the ends of open chains (branches at zeros).
     """
@@ -322,6 +323,9 @@ def _assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=
     # Fold diagonals of every quad of both families at once (one batch of distance queries).
     sizes = [len(r[2]) for r in raw]
     folds = np.split(qc.fold_diagonal(np.concatenate([r[2] for r in raw]), surface), np.cumsum(sizes)[:-1])
+    # An optional ninth entry fixes some folds (a fork's cap folds along its line to the zero).
+    folds = [d if len(r) < 9 or r[8] is None else np.where(r[8] >= 0, r[8] == 1, d) for r, d in zip(raw, folds)]
+    raw = [r[:8] for r in raw]
     for (fam, idx, Q3, quad_cell, cells, mid, starts, closed), d02 in zip(raw, folds):
         Q2 = fl.flatten_chain(Q3, d02)
         e_side, e_all = fl.flatten_error(Q3, Q2)
@@ -561,6 +565,7 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
             raw.append((fam, i, P[C[cells][:, order]], cells, cells, np.arange(n), np.arange(n), cl))
     centre_pts = P[C].mean(axis=1)
     zeros = V[np.asarray(cmap.zero_vertices, np.int64)] if len(cmap.zero_vertices) else np.zeros((0, 3))
+    raw, capped = _cap_forks(raw, C, g["kind"], P, zeros)
 
     def ends(fam, idx, first_rung, last_rung):
         # An open chain on a closed surface ends where the leaves fork: at the zero nearest its end.
@@ -594,9 +599,12 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
                       # Cells the quads leave open: Euler characteristic minus what the quads count.
                       "open_cells": int(_euler_of(cmap) - branch) if full == len(C) else None,
                       "boundary_cells": int(len(C) - full),
+                      "capped": int(capped),
                       "note": "strips end where the leaves fork around a zero; the pieces that meet at "
-                              "zero k carry the join label h.Zk (v.Zk); the cell around each zero is left "
-                              "open (its area is what coverage misses)"},
+                              "zero k carry the join label h.Zk (v.Zk). The cell around a zero does not "
+                              "close: 'capped' of them are closed by the forking strips' end quads, "
+                              "fanned from the zero (each family covers the cell by itself); the "
+                              "others are left open (their area is what coverage misses)"},
         "period_rounding": {"largest_change_spacings": round(g["rounding"], 4),
                             # strip widths per strip width the leaves turn by (99th percentile)
                             "correction_slope_p99": round(float(g["slope"] * h * np.sqrt(area_p / area_c)), 4),
@@ -617,6 +625,130 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
     cr = qc.Crossings(P, np.arange(len(P))[:, None], np.full(len(P), -1), np.zeros((len(P), 3)),
                       np.zeros(len(P), bool))
     return StripSet(frame, None, None, cr, C, pieces, colour, report, V, F, None, centre_pts)
+
+
+def _open_loops(C):
+    """Loops of points around the holes the closed cells leave (each in the cells' direction).
+
+    ``C : (c, 4)`` counter-clockwise cells. An edge used by one cell only bounds a hole; following
+    those edges head to tail gives each hole's boundary. Points where the walk would branch (two
+    holes touching) end the walk: such a loop is returned open and is not capped.
+    """
+    a = C.ravel()
+    b = np.roll(C, -1, axis=1).ravel()
+    P = int(C.max()) + 1
+    key = np.minimum(a, b) * P + np.maximum(a, b)
+    _, inv, cnt = np.unique(key, return_inverse=True, return_counts=True)
+    once = cnt[inv] == 1
+    nxt = {}
+    branching = set()
+    for x, y in zip(a[once].tolist(), b[once].tolist()):
+        if x in nxt:
+            branching.add(x)
+        nxt[x] = y
+    loops, seen = [], set()
+    for start in nxt:
+        if start in seen:
+            continue
+        loop, x = [], start
+        while x in nxt and x not in seen:
+            seen.add(x)
+            loop.append(x)
+            x = nxt[x]
+        if x == start and not branching.intersection(loop):
+            loops.append(loop)
+    return loops
+
+
+def _cap_forks(raw, C, kind, P, zeros):
+    """Close the hole the quads leave around each zero with the fork's caps.
+
+    Around a zero of the form the cell does not close: the closed cells leave a polygon of
+    crossings (8 for a simple zero) whose sides are, in turn, the end rungs of h and of v strips.
+    Fan it from the zero: triangle ``i`` joins side ``i`` and the zero. Each family takes every
+    triangle once: a strip ending at side ``i`` gets triangle ``i`` and the next one (a side of
+    the other family), as one quad folded along the line to the zero, added to its chain. So each
+    family covers the hole by itself, the caps' corners are crossings and the zero (points of the
+    surface), and the strips that fork there meet at the zero.
+
+    Parameters
+    ----------
+    raw : list
+        Chains as :func:`_assemble` takes them; their quads are ``P[C[cells]]`` (h: corners in cell
+        order, v: rotated by one).
+    C : (c, 4) int
+        All cells (point ids); ``kind == 0`` marks the closed ones (the others are cut by a boundary).
+    P : (p, 3) float
+    zeros : (z, 3) float
+
+    Returns
+    -------
+    raw : list
+        The chains with their caps.
+    capped : int
+        Holes closed: loops around a zero whose sides alternate between the two families.
+    """
+    if len(zeros) == 0 or len(C) == 0:
+        return raw, 0
+    loops = _open_loops(C[kind == 0])
+    rot = {"h": [0, 1, 2, 3], "v": [1, 2, 3, 0]}
+    owner = {}  # frozenset rung -> (chain, at_end, bottom id, top id)
+    for r, (fam, idx, Q3, quad_cell, cells, mid, starts, closed) in enumerate(raw):
+        if closed or len(cells) == 0:
+            continue
+        first = C[cells[0]][rot[fam]]
+        last = C[cells[-1]][rot[fam]]
+        owner[frozenset((int(first[0]), int(first[3])))] = (r, False, int(first[0]), int(first[3]))
+        owner[frozenset((int(last[1]), int(last[2])))] = (r, True, int(last[1]), int(last[2]))
+    caps = {}  # chain -> {"start": quad, "end": quad}
+    done = 0
+    for loop in loops:
+        k = len(loop)
+        centre = P[loop].mean(axis=0)
+        dz = np.linalg.norm(zeros - centre, axis=1)
+        z = int(np.argmin(dz))
+        side_len = float(np.mean(np.linalg.norm(P[loop] - P[np.roll(loop, -1)], axis=1)))
+        if dz[z] > 2 * side_len or k < 4 or k % 2:
+            continue  # not a fork's hole (a boundary, or a hole this rule does not fan)
+        sides = [owner.get(frozenset((loop[i], loop[(i + 1) % k]))) for i in range(k)]
+        if any(x is None for x in sides):
+            continue
+        fams = [raw[x[0]][0] for x in sides]
+        if any(fams[i] == fams[(i + 1) % k] for i in range(k)):
+            continue
+        Z = zeros[z]
+        for i, (r, at_end, bottom, top) in enumerate(sides):
+            Li, Li1, Li2 = (P[loop[(i + d) % k]] for d in range(3))
+            forward = (bottom, top) == (loop[i], loop[(i + 1) % k])
+            if at_end:  # corners 0, 3 on the strip's last rung (bottom, top)
+                quad = np.array([Li, Z, Li2, Li1]) if forward else np.array([Li1, Li2, Z, Li])
+                d02 = not forward
+            else:  # corners 1, 2 on its first rung
+                quad = np.array([Z, Li, Li1, Li2]) if forward else np.array([Li2, Li1, Li, Z])
+                d02 = forward
+            caps.setdefault(r, {})["end" if at_end else "start"] = (quad, d02)
+        done += 1
+    if not caps:
+        return raw, 0
+    out = []
+    for r, item in enumerate(raw):
+        if r not in caps:
+            out.append(item + (None,))
+            continue
+        fam, idx, Q3, quad_cell, cells, mid, starts, closed = item
+        c = caps[r]
+        folds = np.full(len(Q3), -1, np.int8)  # -1: choose the fold; 0/1: the cap's fold
+        if "start" in c:
+            Q3 = np.concatenate([c["start"][0][None], Q3])
+            quad_cell = np.concatenate([quad_cell[:1], quad_cell])
+            mid, starts = mid + 1, starts + 1
+            folds = np.concatenate([[int(c["start"][1])], folds])
+        if "end" in c:
+            Q3 = np.concatenate([Q3, c["end"][0][None]])
+            quad_cell = np.concatenate([quad_cell, quad_cell[-1:]])
+            folds = np.concatenate([folds, [int(c["end"][1])]])
+        out.append((fam, idx, Q3, quad_cell, cells, mid, starts, closed, folds))
+    return out, done
 
 
 def _round_axis(a, b, ratio: float = 0.1):

@@ -82,6 +82,9 @@ def test_genus_two_strips_fork_at_the_two_zeros(eight):
     for s in open_:
         assert [j["end"] for j in s.joins] == ["start", "end"]
         for j, rung in zip(s.joins, (s.quads3d[0][[0, 3]], s.quads3d[-1][[1, 2]])):
+            if ".J" in j["label"]:  # a cut where the flattening would overlap itself: its two ends
+                assert j["label"].split(".J")[0] == f"{s.family}{s.index}"
+                continue
             fam, z = j["label"].split(".Z")
             assert fam == s.family
             k = int(z) - 1
@@ -92,6 +95,18 @@ def test_genus_two_strips_fork_at_the_two_zeros(eight):
     assert all(labels.count(x) >= 2 for x in labels)
     assert rep["flatten_error_max"] < 1e-9
     assert rep["coverage"]["h"] > 0.85
+    # The hole around each zero is closed by the forking strips' caps: nothing of the surface is
+    # left far from the quads of either family.
+    assert rep["branching"]["capped"] == 2
+    assert rep["coverage"]["h"] > 0.95 and rep["coverage"]["v"] > 0.95
+    from geometry.quad_chains import MeshDistance, quad_triangles
+    centroids = eight.V[eight.F].mean(axis=1)
+    for fam in "hv":
+        T = np.concatenate([quad_triangles(s.quads3d, s.diag02).reshape(-1, 3, 3)
+                            for s in ss.strips if s.family == fam])
+        far = MeshDistance(T.reshape(-1, 3), np.arange(3 * len(T)).reshape(-1, 3), k=16)(centroids)
+        cell = float(np.median(np.linalg.norm(T[:, 1] - T[:, 0], axis=1)))
+        assert far.max() < 0.4 * cell  # a hole of one cell leaves points half a cell away
     assert rep["distance_to_mesh_mm"]["mean"] < 5e-3 * np.linalg.norm(np.ptp(eight.V, axis=0))
 
 
