@@ -138,14 +138,19 @@ class JobStore:
     Parameters
     ----------
     root : str or os.PathLike
-        The jobs root. Created with its database when missing.
+        The jobs root. Created with its database when missing, if ``create``.
+    create : bool
+        False for commands that only look at jobs: a missing jobs root is then an InputError.
     """
 
-    def __init__(self, root):
+    def __init__(self, root, *, create: bool = True):
         self.root = Path(root).resolve()
         if self.root.exists() and not self.root.is_dir():
             raise InputError("the jobs root is not a folder", path=self.root,
                              hint="give --jobs a folder (it is created when missing)")
+        if not create and not (self.root / DB_NAME).is_file():
+            raise InputError("no jobs here (no jobs.sqlite)", path=self.root,
+                             hint="give --jobs the jobs folder of `rig run` or `rig demo` (demo: demo_out)")
         self.root.mkdir(parents=True, exist_ok=True)
         self.db_path = self.root / DB_NAME
         self._lock = threading.RLock()
@@ -243,13 +248,13 @@ def open_job(spec: str, jobs_root=None) -> tuple[JobStore, "Job"]:
     Returns the store (close it when done) and the job.
     """
     if jobs_root is not None and (Path(jobs_root) / DB_NAME).is_file() and _JOB_ID.match(spec):
-        store = JobStore(jobs_root)
+        store = JobStore(jobs_root, create=False)
         if store.query("SELECT 1 FROM jobs WHERE id=?", (spec,)):
             return store, store.job(spec)
         store.close()
     path = Path(spec).resolve()
     if path.is_dir() and (path.parent / DB_NAME).is_file():
-        store = JobStore(path.parent)
+        store = JobStore(path.parent, create=False)
         return store, store.job(path.name)
     where = f" in {jobs_root}" if jobs_root is not None else ""
     raise InputError(f"no job {spec!r}{where}",

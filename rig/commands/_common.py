@@ -29,9 +29,10 @@ def jobs_root(args, config: StationConfig) -> Path:
     return Path(args.jobs) if getattr(args, "jobs", None) else config.jobs_root
 
 
-def open_store(args) -> tuple[StationConfig, JobStore]:
+def open_store(args, *, create: bool = True) -> tuple[StationConfig, JobStore]:
+    """The configuration and the job store; ``create=False`` for commands that only look."""
     config = station_config(args)
-    return config, JobStore(jobs_root(args, config))
+    return config, JobStore(jobs_root(args, config), create=create)
 
 
 def open_job_arg(args, spec: str):

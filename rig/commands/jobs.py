@@ -14,7 +14,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    _, store = open_store(args)
+    _, store = open_store(args, create=False)
     rows = []
     for job in store.jobs():
         status = job.status()

@@ -22,7 +22,7 @@ def run(args) -> int:
     if args.job:
         _, store, job = open_job_arg(args, args.job)
     else:
-        _, store = open_store(args)
+        _, store = open_store(args, create=False)
         job = store.latest()
         if job is None:
             raise InputError("there are no jobs yet", path=store.root, hint="start one with `rig run` or `rig demo`")

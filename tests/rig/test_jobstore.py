@@ -137,3 +137,9 @@ def test_every_transition_is_logged_with_its_reason(tmp_path, caplog):
     with caplog.at_level(logging.INFO, logger="rig.jobstore"):
         job.move(State.SCANNING, "operator pressed start")
     assert "job g: idle -> scanning (operator pressed start)" in caplog.text
+
+
+def test_looking_never_creates_a_jobs_folder(tmp_path):
+    with pytest.raises(InputError, match="no jobs here"):
+        JobStore(tmp_path / "nowhere", create=False)
+    assert not (tmp_path / "nowhere").exists()
