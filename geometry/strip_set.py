@@ -206,7 +206,13 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     V = np.asarray(cmap.V, float)
     F = np.asarray(cmap.F, np.int64)
     periods = np.asarray(cmap.periods, complex).ravel()
-    if np.sum(np.abs(periods) > 1e-12 * max(1.0, float(np.abs(cmap.uv).max()))) > 2:
+    periods = periods[np.abs(periods) > 1e-12 * max(1.0, float(np.abs(cmap.uv).max()))]
+    # Two periods make a lattice (a torus) only when they are independent; two along one line
+    # (a bordered surface whose boundaries are all leaves, e.g. a pair of pants) have no frame in
+    # which both families close: trace those like higher genus.
+    collinear = len(periods) == 2 and abs((np.conj(periods[0]) * periods[1]).imag) < (
+        1e-6 * abs(periods[0]) * abs(periods[1]))
+    if len(periods) > 2 or collinear or cmap.case in ("higher_genus", "bordered"):
         return _build_genus_strips(cmap, strips, strips_v, width, say, t0)
     frame = sp.strip_frame(cmap)
     st = sp.st_coordinates(cmap, frame)

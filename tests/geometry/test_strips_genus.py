@@ -150,3 +150,18 @@ def test_traced_grid_closes_cells_cut_by_the_boundary(offset):
     rho = np.linalg.norm(g["points"][g["crossings"]:, :2], axis=1)  # the boundary points
     # On the boundary polygon (its chords sag 1e-3 inside the circles).
     assert np.all(np.isclose(rho, 1.0, atol=2e-3) | np.isclose(rho, 3.0, atol=2e-3))
+
+
+def test_pair_of_pants_is_traced_not_framed():
+    # A pair of pants maps with two periods along one line (its boundaries are all leaves): no
+    # frame closes both families, so its strips are traced like higher genus (this used to ask
+    # the frame for billions of crossings).
+    from tests.geometry import meshes
+    V, F = meshes.holed_plate()
+    cmap = conformal_map(V, F)
+    P = np.asarray(cmap.periods)
+    assert cmap.case == "bordered" and abs((np.conj(P[0]) * P[1]).imag) < 1e-6 * abs(P[0] * P[1])
+    rep = build_strips(cmap, 16, 16).report
+    assert rep["branching"]["boundary_cells"] > 0
+    assert 0.9 < rep["coverage"]["h"] < 1.03 and 0.9 < rep["coverage"]["v"] < 1.03
+    assert rep["distance_to_mesh_mm"]["max_rel_diagonal"] < 0.01
