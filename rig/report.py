@@ -5,6 +5,7 @@
 """
 from __future__ import annotations
 
+import os
 import sys
 
 from .jobstore import STAGES, Job
@@ -32,7 +33,7 @@ def job_summary(job: Job, results=None, pictures=None) -> dict:
         record = job.stage(stage)
         if record is None:
             continue
-        made = [{"path": str(job.dir / rel), "what": what}
+        made = [{"path": str(job.dir / rel), "what": _describe(job.dir, rel, what)}
                 for rel, what in STAGE_OUTPUTS[stage] if (job.dir / rel).exists()]
         stages.append({
             "stage": stage,
@@ -40,6 +41,7 @@ def job_summary(job: Job, results=None, pictures=None) -> dict:
             "this_run": ran.get(stage, "not run"),
             "seconds": record["seconds"],
             "made": made,
+            "figures": figures(stage, record["summary"] or {}),
             "timings_s": (record["summary"] or {}).get("timings_s"),
         })
     total = sum(s["seconds"] or 0.0 for s in stages if s["this_run"] == "ran")
@@ -56,21 +58,61 @@ def job_summary(job: Job, results=None, pictures=None) -> dict:
     }
 
 
+def figures(stage: str, summary: dict) -> str:
+    """One line of the figures a person checks first, from a stage's summary ('' if none)."""
+    g = summary.get
+    try:
+        if stage == "calibrate" and g("stereo_rms") is not None:
+            return f"stereo RMS {g('stereo_rms'):.3f} px, {g('poses')} poses"
+        if stage == "scan" and g("points_total"):
+            text = f"{g('points_total'):,} points in {len(g('views') or [])} views"
+            if g("truth_rms_mm") is not None:
+                text += f", {g('truth_rms_mm'):.3f} mm RMS from the truth"
+            return text
+        if stage == "mesh" and g("topology"):
+            t = g("topology")
+            return f"{t['vertices']:,} vertices, genus {t['genus']}, {t['boundaries']} boundaries"
+        if stage == "foliate" and g("strips"):
+            st = g("strips")
+            return f"{g('case')}: {st['h']} + {st['v']} strips, {st['length_mm'] / 1000:.1f} m, {st['crossings']} crossings"
+        if stage == "layout" and g("sheet_count"):
+            return (f"{g('sheet_count')} sheet(s), utilisation {100 * g('utilisation'):.0f}%, "
+                    f"cut estimate {g('estimated_s') / 60:.1f} min")
+        if stage == "cut" and g("sheets") is not None:
+            lines = sum(s.get("lines", 0) for s in g("sheets"))
+            resumed = g("resumed") or []
+            return f"{lines:,} lines streamed" + (f", resumed at line {resumed[0]['line']}" if resumed else "")
+    except (KeyError, TypeError, ValueError):
+        return ""  # a stage's summary changed shape: the figures are a courtesy, not a contract
+    return ""
+
+
+def _describe(job_dir, rel: str, what: str) -> str:
+    if rel == "views":
+        return f"{len(list((job_dir / 'views').glob('*/cloud.ply')))} views: decoded maps, point clouds, poses"
+    if rel == "sheets":
+        n = len(list((job_dir / "sheets").glob("sheet_*.gcode")))
+        return f"{n} sheet{'s' * (n != 1)}: SVG, DXF, PNG, G-code each; sheets.pdf to print"
+    return what
+
+
 def print_summary(summary: dict, file=None) -> None:
     """Print ``summary`` as tables (stages, pictures) for a person."""
     from rich.console import Console
     from rich.table import Table
 
-    console = Console(file=file or sys.stdout, soft_wrap=False, width=max(100, Console().width))
+    console = Console(file=file or sys.stdout, soft_wrap=False, width=max(150, Console().width))
     table = Table(title=f"job {summary['job']}: {summary['state']}", title_justify="left")
     table.add_column("stage")
     table.add_column("this run")
     table.add_column("seconds", justify="right")
+    table.add_column("figures")
     table.add_column("made")
     for s in summary["stages"]:
-        made = "\n".join(f"{_short(m['path'], summary['dir'])}  ({m['what']})" for m in s["made"]) or "-"
+        made = "\n".join(_short(m["path"], summary["dir"]) + ("/" if os.path.isdir(m["path"]) else "")
+                         for m in s["made"]) or "-"
         seconds = "-" if s["seconds"] is None else f"{s['seconds']:.1f}"
-        table.add_row(s["stage"], s["this_run"], seconds, made)
+        table.add_row(s["stage"], s["this_run"], seconds, s.get("figures") or "", made)
     console.print(table)
     if summary["cut"]:
         cut = Table(title="G-code streamed", title_justify="left")
