@@ -148,3 +148,39 @@ def test_matches_a_block_by_block_planner_on_random_paths():
         got = plan_blocks(P, feed, rapid=rapid, sync_before=sync, machine=machine).total_s
         want = _reference(P, feed, machine, rapid=rapid, sync=sync)
         assert got == pytest.approx(want, rel=1e-9), trial
+
+
+def test_estimate_agrees_with_the_grbl_emulator_within_five_percent(tmp_path):
+    """A laser sheet streamed through the real streamer to the GRBL emulator (its own planner,
+    run in scaled real time): the machine time it takes is what the header's estimate says."""
+    from fabricate.artwork import strip_artwork, transform_art
+    from fabricate.cutting import cut_files
+    from fabricate.gcode import sheet_gcode
+    from fabricate.materials import get_material
+    from fabricate.nesting import nest_outlines
+    from sim.grbl_emulator import GrblEmulator
+    from tests.fabricate.strip_fixtures import wavy_strip
+
+    strips = [wavy_strip(150.0, 15.0, 4.0, 200.0, sid=f"h{i}", pitch=15.0) for i in range(2)]
+    arts = [strip_artwork(s) for s in strips]
+    nest = nest_outlines([a.outline for a in arts], sheet=(600.0, 400.0))
+    placed = [transform_art(arts[p.index], p.matrix()) for p in nest.placements]
+    machine = Machine(bed=(600.0, 400.0))
+    text, summary = sheet_gcode(placed, get_material("card"), machine=machine)
+    path = tmp_path / "sheet.gcode"
+    path.write_text(text)
+    scale = 20.0
+    settings = {32: 1, 30: 1000, 110: 6000.0, 111: 6000.0, 120: 1000.0, 121: 1000.0, 11: 0.01,
+                130: 600.0, 131: 400.0}
+    emu = GrblEmulator(time_scale=scale, settings=settings, baud=None)
+    try:
+        url = emu.start_socket()
+        cut_files([path], port=url)
+        moves = [e for e in emu.executed if e.kind == "motion" and e.t_start is not None]
+        machine_s = (max(e.t_end for e in moves) - min(e.t_start for e in moves)) * scale
+        starved = emu.starvations
+    finally:
+        emu.close()
+    if starved:
+        pytest.skip(f"the emulator's planner starved {starved} times (machine too busy to stream)")
+    assert machine_s == pytest.approx(summary["estimated_s"], rel=0.05)
