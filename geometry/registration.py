@@ -9,8 +9,8 @@ keeps the pose; elsewhere the points decide. A coloured-ICP polish is optional. 
 result is also gated: a correction larger than a turntable can plausibly be off by is rejected.
 The accepted pairs form a pose graph (neighbours, the ring's closing pair and second neighbours as
 loop closures) weighted by point-to-plane information matrices, together with the turntable poses
-as weak edges to view 0, and Open3D's global optimisation solves it with view 0 fixed: the
-turntable's zero defines the frame.
+as weak edges to a fixed node that stands for the turntable frame, and Open3D's global
+optimisation solves it: the result sits where the turntable's angles agree best.
 
 Transforms ``T : (4, 4)`` map column vectors: ``pose[i]`` maps view ``i``'s cloud frame to the
 common (turntable) frame.
@@ -90,7 +90,7 @@ def register_views(views, priors, *, voxel, max_angle_deg=6.0, max_shift=None, m
     Returns
     -------
     poses : (k, 4, 4) float64
-        Registered poses, view frame to turntable frame (view 0 keeps its prior).
+        Registered poses, view frame to turntable frame.
     report : dict
         ``"pairs"`` (per pair: source, target, loop_closure, overlap, fitness and rmse_mm
         (point-to-plane) after pairwise ICP, final_fitness and final_rmse_mm at the optimised
@@ -148,13 +148,16 @@ def register_views(views, priors, *, voxel, max_angle_deg=6.0, max_shift=None, m
         del row["information"]
         rows.append(row)
     _check_connected(k, rows, min_overlap)
-    # The turntable poses enter the graph as well, as edges to the fixed view 0 with a turntable's
-    # uncertainty: they hold the directions pairwise ICP cannot see and barely pull elsewhere.
-    for i in range(1, k):
-        edges.append({"source": i, "target": 0, "transform": np.eye(4), "information": view_prior,
+    # The turntable poses enter the graph as well, as edges from every view to an extra, fixed
+    # node: the turntable frame itself, with a turntable's uncertainty. They hold the directions
+    # pairwise ICP cannot see, barely pull elsewhere, and fix the frame where the turntable's
+    # angles agree best (anchoring it to view 0 would hand view 0's own angle error to every view).
+    for i in range(k):
+        edges.append({"source": i, "target": k, "transform": np.eye(4), "information": view_prior,
                       "uncertain": False})
-    graph, _ = o3c.optimize_pose_graph(np.stack([np.eye(4)] * k), edges, max_distance=fine_distance,
-                                       reference=0)
+    graph, _ = o3c.optimize_pose_graph(np.stack([np.eye(4)] * (k + 1)), edges, max_distance=fine_distance,
+                                       reference=k)
+    graph = graph[:k]
     poses = np.einsum("kij,kjl->kil", graph, priors)
     # The honest figure: how well each pair fits at the final poses.
     for row in rows:

@@ -31,6 +31,7 @@ def _merge_and_measure(mesh, *, seed, elevations, target_vertices=5000, closed=N
                           angle_error_deg=2.0, noise=0.03, **RAYS)
     clouds, poses = _inputs(views)
     Vm, Fm, report = merge_views(clouds, poses, target_vertices=target_vertices, closed=closed)
+    V, F = vs.in_gauge((V, F), views)  # no data fixes one overall turn about the turntable axis
     d = vs.distances_to(V, F, vs.surface_samples(Vm, Fm))
     return {"V": Vm, "F": Fm, "report": report, "views": views, "truth": (V, F),
             "mean": d.mean(), "p95": np.percentile(d, 95),
@@ -92,10 +93,11 @@ def test_unseen_underside_stays_open(blob_scan):
 
 def test_registration_recovers_the_turntable_errors(torus_scan):
     corrections = torus_scan["report"]["registration"]["corrections"]
-    errors = [abs(np.degrees(v["angle_error"])) for v in torus_scan["views"]]
-    assert max(errors) > 1.0  # the test means something
+    errors = np.degrees([v["angle_error"] for v in torus_scan["views"]])
+    assert np.ptp(errors) > 2.0  # the test means something
     for c, e in zip(corrections, errors):
-        assert abs(c["angle_deg"] - e) < 0.1, (c, e)
+        # each view turned back by its own error, up to the overall turn (the mean error)
+        assert c["about_z_deg"] == pytest.approx(errors.mean() - e, abs=0.05), (c, e)
 
 
 def test_vertex_count_is_near_the_target(torus_scan, eight_scan):

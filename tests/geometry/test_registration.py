@@ -48,6 +48,10 @@ def _surface_error(views, poses, mesh):
             for v, T in zip(views, poses)]
 
 
+def _surface_error_in_gauge(views, poses, mesh, scans):
+    return _surface_error(views, poses, vs.in_gauge(mesh, scans))
+
+
 def test_rotation_angle():
     T = np.eye(4)
     T[:3, :3] = vs.rot_z(0.3)
@@ -67,7 +71,7 @@ def test_turntable_errors_are_corrected_on_a_surface_of_revolution(ring_views):
     priors = np.stack([np.eye(4)] * len(views))
     poses, report = register_views(views, priors, voxel=VOXEL)
     before = _surface_error(views, priors, mesh)
-    after = _surface_error(views, poses, mesh)
+    after = _surface_error_in_gauge(views, poses, mesh, scans)
     assert max(before) > 0.2  # errors up to 2 degrees put points off the surface
     # (rotations about the torus's own axis are invisible, so compare with the surface, not the
     # true poses) down to the noise: 0.03 mm along the ray, averaged in voxels

@@ -4,7 +4,10 @@ The ground truth is the mesh itself. Each view casts a pinhole camera's rays at 
 camera position around the turntable axis (z), keeps hits that are not grazing, adds depth noise
 along the ray and a few outliers, and then stores the points the way the scanner does: in the
 turntable frame as the scanner *believes* it to be, i.e. rotated by that view's turntable angle
-error about the z axis. View 0 defines the frame (its error is zero).
+error about the z axis. Every view has its own error, view 0 too, as in the project's simulator.
+No data can tell one overall turn of the object about the turntable axis: registration puts the
+result where the turntable's angles agree best, i.e. turned by the mean error. :func:`gauge`
+gives that turn, so tests compare with the truth turned by it.
 
 Ray casting uses Open3D's RaycastingScene directly: this is test code, and the package's own ray
 caster belongs to the structured-light stage.
@@ -135,7 +138,7 @@ def scan(V, F, *, views=8, rng, noise=0.03, angle_error_deg=2.0, outliers=0.002,
     noise : float
         Standard deviation of the depth noise along each ray (mm).
     angle_error_deg : float
-        Each view's turntable angle error is uniform in [-a, a] degrees (view 0's is 0).
+        Each view's turntable angle error is uniform in [-a, a] degrees.
 
     Returns
     -------
@@ -153,7 +156,6 @@ def scan(V, F, *, views=8, rng, noise=0.03, angle_error_deg=2.0, outliers=0.002,
     cams, angles, target = camera_positions(views, distance=distance, elevations_deg=elevations_deg,
                                             target=target)
     errors = rng.uniform(-1, 1, views) * np.radians(angle_error_deg)
-    errors[0] = 0.0
     seen = np.zeros(len(F), dtype=bool)
     out = []
     for k in range(views):
@@ -187,6 +189,21 @@ def scan(V, F, *, views=8, rng, noise=0.03, angle_error_deg=2.0, outliers=0.002,
         out.append({"points": P @ Rerr.T, "normals": n @ Rerr.T, "colors": C,
                     "camera": Rerr @ cams[k], "angle": angles[k] + errors[k], "angle_error": errors[k]})
     return out, seen
+
+
+def gauge(views):
+    """The turn about z (3 x 3) that registration leaves: the mean of the views' angle errors.
+
+    A stored view is ``Rz(e_k) p``; the prior edges pull each correction ``Rz(c - e_k)`` toward the
+    identity, so ``c`` is the mean error and the merged points are ``Rz(c) p``.
+    """
+    return rot_z(float(np.mean([v["angle_error"] for v in views])))
+
+
+def in_gauge(mesh, views):
+    """The true mesh turned by :func:`gauge`: what a perfect merge of ``views`` returns."""
+    V, F = mesh
+    return V @ gauge(views).T, F
 
 
 def write_job(job_dir, views):

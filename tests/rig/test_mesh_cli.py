@@ -45,7 +45,8 @@ def meshed(torus_job):
 
 def test_mesh_job_writes_mesh_and_report(torus_job, meshed):
     job, code, out, err = meshed
-    _, _, (V, F) = torus_job
+    _, views, truth = torus_job
+    V, F = vs.in_gauge(truth, views)
     assert code == 0, err
     summary = json.loads(out)
     Vm, Fm = read_mesh(job / "mesh.ply")
@@ -84,7 +85,8 @@ def test_human_summary(meshed, capsys):
 
 def test_clouds_with_poses(torus_job, capsys, tmp_path):
     """Clouds from elsewhere, each in its own frame, with a poses file that brings them together."""
-    _, views, (V, F) = torus_job
+    _, views, truth = torus_job
+    V, F = vs.in_gauge(truth, views)
     rng = np.random.default_rng(3)
     paths, poses = [], []
     for k, view in enumerate(views):
@@ -162,3 +164,32 @@ def test_option_errors(tmp_path, capsys):
     assert code == 3 and "too few" in err
     with pytest.raises(SystemExit):  # argparse: both sizes at once is a usage error
         main(["mesh", str(tmp_path), "--edge", "1", "--target-vertices", "1000"])
+
+
+# --- the project's own structured-light simulator ---------------------------------------------
+
+def test_scan_of_the_simulated_ring_merges_closed_with_its_genus(tmp_path, capsys):
+    """rig scan's files as they come (phase-shifting simulator, turntable errors of 2 degrees rms,
+    every view its own), merged with --closed: genus 1, on the surface where the views saw it."""
+    from geometry.open3d_cloud import nearest_distances, read_cloud
+    from rig.scanning import scan_job
+    from sim.samples import sample_object
+
+    job = tmp_path / "ring"
+    scan_job(job, "sample:ring", views=8, sim=True, rng=np.random.default_rng(1), camera_scale=0.35,
+             turntable_error_deg=2.0, save_maps=False)
+    code, out, err = _run(["mesh", str(job), "--closed", "--target-vertices", "3000", "--json"], capsys)
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["topology"]["genus"] == 1 and summary["topology"]["boundaries"] == 0
+    assert summary["quality"]["share_all_angles_25"] >= 0.99
+    V, F = sample_object("ring")
+    Vm, Fm = read_mesh(job / "mesh.ply")
+    P = np.concatenate([read_cloud(p)["points"] for p in sorted(job.glob("views/*/cloud.ply"))])
+    S = vs.surface_samples(Vm, Fm)
+    S = S[nearest_distances(S, P) < 1.0]  # the part the views saw (--closed invents the rest)
+    # no data fixes the overall turn about the turntable axis (every view's angle is off): compare
+    # after the best such turn, searched on a 0.1 degree grid
+    turns = np.radians(np.arange(-2.0, 2.01, 0.1))
+    d = min((vs.distances_to(V @ vs.rot_z(a).T, F, S) for a in turns), key=np.mean)
+    assert d.mean() <= 0.1 and np.percentile(d, 95) <= 0.3, (d.mean(), np.percentile(d, 95))
