@@ -285,6 +285,14 @@ class Station:
             job.move(State.FAULT, f"{stage} failed: {exc.message}")
             raise
         except Exception as exc:
+            if _ABORTED.is_set():
+                # the abort's exception surfaced as another one (it hit an import or C code)
+                from .cutting_job import OperatorAbort
+
+                job.stage_failed(stage, f"rig abort during {stage}")
+                if job.state in WORKING_STATES:
+                    job.move(State.IDLE, f"abort: rig abort during {stage}")
+                raise OperatorAbort("rig abort during") from exc
             job.stage_failed(stage, f"internal error: {exc!r}")
             job.move(State.FAULT, f"{stage} failed with an internal error: {exc!r}")
             raise
@@ -390,6 +398,9 @@ class Station:
         return _jsonable(summary), ["cut.json"]
 
 
+_ABORTED = threading.Event()  # set by the SIGTERM handler of `rig abort`
+
+
 def _sigterm_raises():
     """``rig abort`` sends SIGTERM: make it an :class:`OperatorAbort` in the main thread (the cut
     stage replaces this with a safe stop of the laser while it streams). Returns the old handler."""
@@ -399,6 +410,7 @@ def _sigterm_raises():
     def handler(signum, frame):
         from .cutting_job import OperatorAbort
 
+        _ABORTED.set()
         raise OperatorAbort("rig abort during")
 
     return signal.signal(signal.SIGTERM, handler)

@@ -123,6 +123,21 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
         assert job.state.value == "scanning" and job.stage("scan")["status"] == "running"
         assert job.artifacts("scan") == {} and not (job.dir / "views").exists()
 
+        # 1b. resume, then `rig abort` while it scans: the stage stops, the job goes to idle
+        log1b = tmp_path / "resume0.log"
+        with open(log1b, "w") as out:
+            p = rig("resume", JOB, "--jobs", str(jobs), out=out)
+            wait_for(store, p, lambda j: j.state.value == "scanning" and j.owner() is not None
+                     and (j.dir / ".stage-scan" / "views" / "00" / "cloud.ply").exists(), "scanning", log1b)
+            done = subprocess.run([sys.executable, "-m", "rig.cli", "abort", JOB, "--jobs", str(jobs)], cwd=ROOT,
+                                  capture_output=True, text=True, timeout=60)
+            assert done.returncode == 0, done.stderr
+            assert p.wait(timeout=30) == 130, log1b.read_text()[-3000:]
+        job = store.job(JOB)
+        assert job.state.value == "idle" and job.history()[-1]["reason"] == "abort: rig abort during scan"
+        assert job.stage("scan")["status"] == "failed" and job.artifacts("scan") == {}
+        assert ("scanning", "fault") in [(h["from"], h["to"]) for h in job.history()]  # the SIGKILL of step 1
+
         # 2. resume, killed while foliating
         log2 = tmp_path / "resume1.log"
         with open(log2, "w") as out:
