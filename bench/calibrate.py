@@ -244,24 +244,46 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--skip-scan", action="store_true", help="leave out the scan comparison")
+    ap.add_argument("--skip-layout", action="store_true", help="leave out the five-pose layout benchmark")
+    ap.add_argument("--board", choices=("chessboard", "charuco"), default="chessboard",
+                    help="board of the default-rig calibration (default chessboard)")
+    ap.add_argument("--sequence", choices=("opencv-graycode", "phase"), default="opencv-graycode",
+                    help="sequence of the default-rig calibration (default opencv-graycode)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     report = {}
-    report["layout_five_poses"] = bench_layout(args.seed)
+    if not args.skip_layout:
+        report["layout_five_poses"] = bench_layout(args.seed)
     with tempfile.TemporaryDirectory(prefix="calib-full-") as tmp:
         path = Path(tmp) / "calibration.json"
         t0 = time.perf_counter()
-        full = calibrate_sim(path, rng=np.random.default_rng(args.seed + 1))
+        full = calibrate_sim(path, rng=np.random.default_rng(args.seed + 1), sequence=args.sequence,
+                             board=Board(args.board, (9, 7), 15.0))
         report["default_rig_with_turntable"] = {
-            "seconds": round(time.perf_counter() - t0, 2), "timings_s": full["timings_s"], "poses": full["poses"],
-            "camera_rms": full["camera_rms"], "projector_rms": full["projector_rms"], "stereo_rms": full["stereo_rms"],
+            "board": args.board, "sequence": args.sequence, "seconds": round(time.perf_counter() - t0, 2),
+            "timings_s": full["timings_s"], "poses": full["poses"], "camera_rms": full["camera_rms"],
+            "projector_rms": full["projector_rms"], "stereo_rms": full["stereo_rms"],
             "truth_errors": full["truth_errors"], "checks": check_accuracy(full["truth_errors"])}
         if not args.skip_scan:
             report["scan_with_recovered_calibration"] = bench_scan(path, args.seed)
     if args.json:
         print(json.dumps(report, indent=2))
         return
-    lay = report["layout_five_poses"]
+    lay = report.get("layout_five_poses")
+    if lay:
+        _print_layout(lay)
+    full = report["default_rig_with_turntable"]
+    print(f"default rig ({full['board']}, {full['sequence']}), {full['poses']} poses with turntable: RMS camera "
+          f"{full['camera_rms']:.3f}, projector {full['projector_rms']:.3f}, stereo {full['stereo_rms']:.3f} px")
+    for k, v in full["truth_errors"].items():
+        print(f"  {k}: {v}")
+    for k, ok in full["checks"].items():
+        print(f"  [{'ok' if ok else 'FAIL'}] {k}")
+    if "scan_with_recovered_calibration" in report:
+        _print_scan(report["scan_with_recovered_calibration"])
+
+
+def _print_layout(lay: dict) -> None:
     print(f"five poses, {lay['images_per_pose']} images each (1280x1024 camera, 1024x768 projector): "
           f"calibrate_captures {lay['calibrate_s']:.2f} s wall, {lay['calibrate_cpu_s']:.2f} s CPU (target < 15 s); "
           f"render {lay['render_s']:.1f} s")
@@ -275,26 +297,20 @@ def main() -> None:
               f"{100 * e['projector']['fx_rel']:+.3f}%; principal point cam ({e['camera']['cx_px']:+.2f}, "
               f"{e['camera']['cy_px']:+.2f}) px, proj ({e['projector']['cx_px']:+.2f}, {e['projector']['cy_px']:+.2f}) px; "
               f"projector pose {e['projector_translation_mm']:.3f} mm, {e['projector_rotation_deg']:.4f} deg")
-    full = report["default_rig_with_turntable"]
-    print(f"default rig, {full['poses']} poses with turntable: RMS camera {full['camera_rms']:.3f}, projector "
-          f"{full['projector_rms']:.3f}, stereo {full['stereo_rms']:.3f} px")
-    for k, v in full["truth_errors"].items():
-        print(f"  {k}: {v}")
-    for k, ok in full["checks"].items():
-        print(f"  [{'ok' if ok else 'FAIL'}] {k}")
-    if "scan_with_recovered_calibration" in report:
-        s = report["scan_with_recovered_calibration"]
-        for name in ("truth", "recovered"):
-            print(f"  scan with {name} calibration: camera-frame RMS {s[name]['camera_frame_rms_mm']:.4f} mm, "
-                  f"object-frame RMS to the surface {s[name]['object_frame_rms_mm']:.4f} mm")
-        pp = s["per_pixel"]
-        print(f"  per pixel ({pp['points']} points): truth {pp['truth_rms_mm']:.4f} mm, recovered "
-              f"{pp['recovered_rms_mm']:.4f} mm, recovered after the best rigid frame alignment "
-              f"{pp['recovered_aligned_rms_mm']:.4f} mm (frame {pp['frame_rotation_deg']:.4f} deg, "
-              f"{pp['frame_translation_mm']:.3f} mm)")
-        print(f"  [{'ok' if s['within_10_percent'] else 'FAIL'}] scan with the recovered calibration within 10% "
-              f"of the truth's (object frame ratio {s['object_frame_rms_mm_ratio']:.3f}, per-pixel aligned ratio "
-              f"{s['per_pixel_aligned_ratio']:.3f}; camera frame unaligned {s['camera_frame_rms_mm_ratio']:.3f})")
+
+
+def _print_scan(s: dict) -> None:
+    for name in ("truth", "recovered"):
+        print(f"  scan with {name} calibration: camera-frame RMS {s[name]['camera_frame_rms_mm']:.4f} mm, "
+              f"object-frame RMS to the surface {s[name]['object_frame_rms_mm']:.4f} mm")
+    pp = s["per_pixel"]
+    print(f"  per pixel ({pp['points']} points): truth {pp['truth_rms_mm']:.4f} mm, recovered "
+          f"{pp['recovered_rms_mm']:.4f} mm, recovered after the best rigid frame alignment "
+          f"{pp['recovered_aligned_rms_mm']:.4f} mm (frame {pp['frame_rotation_deg']:.4f} deg, "
+          f"{pp['frame_translation_mm']:.3f} mm)")
+    print(f"  [{'ok' if s['within_10_percent'] else 'FAIL'}] scan with the recovered calibration within 10% "
+          f"of the truth's (object frame ratio {s['object_frame_rms_mm_ratio']:.3f}, per-pixel aligned ratio "
+          f"{s['per_pixel_aligned_ratio']:.3f}; camera frame unaligned {s['camera_frame_rms_mm_ratio']:.3f})")
 
 
 if __name__ == "__main__":

@@ -158,17 +158,23 @@ class BoardSim:
             albedo = np.where(on_plate, printed_albedo, look.backing)
         else:
             image, px_per_mm = self._texture
-            mx = ((x - x0) * px_per_mm - 0.5).astype(np.float32)
-            my = ((y - y0) * px_per_mm - 0.5).astype(np.float32)
+            mx = (x - x0) * px_per_mm - 0.5
+            my = (y - y0) * px_per_mm - 0.5
             tex = look.black + (look.white - look.black) * (image.astype(np.float32) / 255.0)
-            # Pixel area: pre-filter the texture to the median footprint of a camera pixel (a box of
-            # that width has the variance of a Gaussian with sigma = width / sqrt(12)).
-            footprint = np.nanmedian(np.hypot(*np.gradient(mx)))
-            if np.isfinite(footprint) and footprint > 0.5:
-                tex = cv2.GaussianBlur(tex, (0, 0), float(footprint) / np.sqrt(12.0))
-            sampled = cv2.remap(tex, np.nan_to_num(mx, nan=-1e6), np.nan_to_num(my, nan=-1e6),
-                                cv2.INTER_LINEAR,
-                                borderMode=cv2.BORDER_CONSTANT, borderValue=float(look.white))
+            # Pixel area: average 4 x 4 samples spread over each pixel's footprint on the board (the
+            # local Jacobian of the texture coordinates over the image places them).
+            dmx_dv, dmx_du = np.gradient(np.nan_to_num(mx))
+            dmy_dv, dmy_du = np.gradient(np.nan_to_num(my))
+            mx, my = np.nan_to_num(mx, nan=-1e6), np.nan_to_num(my, nan=-1e6)
+            offsets = (np.arange(4) + 0.5) / 4 - 0.5
+            sampled = np.zeros(x.shape, np.float32)
+            for a in offsets:
+                for b in offsets:
+                    sx = (mx + a * dmx_du + b * dmx_dv).astype(np.float32)
+                    sy = (my + a * dmy_du + b * dmy_dv).astype(np.float32)
+                    sampled += cv2.remap(tex, sx, sy, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                                         borderValue=float(look.white))
+            sampled /= offsets.size ** 2
             albedo = np.where(on_plate, np.where(printed, sampled, look.white), look.backing)
         return np.where(np.isfinite(x), albedo, 0.0).astype(np.float64)
 

@@ -55,7 +55,7 @@ def test_charuco_ids_match_opencv_board():
     assert np.abs(det.corners - expected).max() < 0.05
 
 
-@pytest.mark.parametrize("kind, bound", [("chessboard", 0.1), ("charuco", 0.2)])
+@pytest.mark.parametrize("kind, bound", [("chessboard", 0.08), ("charuco", 0.1)])
 def test_detection_accuracy_on_rendered_board(kind, bound):
     rig = default_rig().scaled(0.5)
     board = Board(kind, (9, 7), 15.0)
