@@ -479,12 +479,6 @@ class Job:
             db.execute("UPDATE gcode SET done=1, last_acked=lines, last_sent=MAX(last_sent, lines) "
                        "WHERE job=? AND file=?", (self.id, file))
 
-    def set_progress(self, file: str, *, last_sent: int, last_acked: int) -> None:
-        """Overwrite the progress of ``file`` (used when a resume starts a file again from a line)."""
-        with self.store.transaction() as db:
-            db.execute("UPDATE gcode SET last_sent=?, last_acked=?, done=0 WHERE job=? AND file=?",
-                       (last_sent, last_acked, self.id, file))
-
     def gcode_progress(self) -> list[dict]:
         rows = self.store.query("SELECT * FROM gcode WHERE job=? ORDER BY position", (self.id,))
         return [{"file": r["file"], "lines": r["lines"], "last_sent": r["last_sent"],
