@@ -53,6 +53,7 @@ def flatten_quads_local(Q, diag02=None):
 
     n = len(Q)
     Z = np.zeros((n, 4), complex)
+    np_err = np.seterr(over="ignore", invalid="ignore")  # tip quads are laid apart below
     Z[:, 3] = 1j * L(0, 3)
     # Fold 0-2: triangles (p0, p2, p3) then (p0, p1, p2).
     z2 = _place_right(Z[:, 0], Z[:, 3], L(0, 2), L(3, 2))
@@ -62,6 +63,17 @@ def flatten_quads_local(Q, diag02=None):
     w2 = _place_right(w1, Z[:, 3], L(1, 2), L(3, 2))
     Z[:, 1] = np.where(diag02, z1, w1)
     Z[:, 2] = np.where(diag02, z2, w2)
+    # A quad whose first rung is a point (the tip of a strip that starts in a triangle, e.g. a cap
+    # at a zero) has no rung to lay on the y axis: it is the triangle (p0, p1, p2), laid with p2 up
+    # the y axis and p1 to the right of it.
+    size = np.maximum(np.maximum(L(0, 1), L(0, 2)), 1e-300)
+    tip = L(0, 3) <= 1e-12 * size
+    if tip.any():
+        t2 = 1j * L(0, 2)[tip]
+        Z[tip, 2] = t2
+        Z[tip, 1] = _place_right(np.zeros(int(tip.sum()), complex), t2, L(0, 1)[tip], L(2, 1)[tip])
+        Z[tip, 3] = 0
+    np.seterr(**np_err)
     return Z
 
 
@@ -103,11 +115,14 @@ def flatten_error(Q3, Q2):
         carries the quad's nonplanarity).
     """
     pairs = [(0, 1), (1, 2), (2, 3), (3, 0), (0, 2), (1, 3)]
+    l3 = [np.linalg.norm(Q3[:, i] - Q3[:, j], axis=1) for i, j in pairs]
+    # An edge of length zero (a quad that is a triangle, at a strip's tip) is measured against
+    # the quad's size: rounding leaves it 1e-15 long, which is no error of the unfolding.
+    floor = 1e-9 * np.maximum(np.max(l3, axis=0), 1e-300)
     errs = []
-    for i, j in pairs:
-        l3 = np.linalg.norm(Q3[:, i] - Q3[:, j], axis=1)
+    for (i, j), a in zip(pairs, l3):
         l2 = np.linalg.norm(Q2[:, i] - Q2[:, j], axis=1)
-        errs.append(np.abs(l2 - l3) / np.maximum(l3, 1e-300))
+        errs.append(np.abs(l2 - a) / np.maximum(a, floor))
     errs = np.stack(errs, axis=1)
     return errs[:, :4].max(axis=1), errs.max(axis=1)
 

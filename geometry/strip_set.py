@@ -672,8 +672,9 @@ def _cap_forks(raw, C, kind, P, zeros):
     Around a zero of the form the cell does not close: the closed cells leave a polygon of
     crossings (8 for a simple zero) whose sides are, in turn, the end rungs of h and of v strips.
     Fan it from the zero: triangle ``i`` joins side ``i`` and the zero. Each family takes every
-    triangle once: a strip ending at side ``i`` gets triangle ``i`` and the next one (a side of
-    the other family), as one quad folded along the line to the zero, added to its chain. So each
+    triangle once: a strip ending at side ``i`` gets triangle ``i`` and those of the other
+    family's sides that follow it around the loop (usually one), as quads folded along the lines
+    to the zero (the last one a triangle when the count is odd), added to its chain. So each
     family covers the hole by itself, the caps' corners are crossings and the zero (points of the
     surface), and the strips that fork there meet at the zero.
 
@@ -692,7 +693,7 @@ def _cap_forks(raw, C, kind, P, zeros):
     raw : list
         The chains with their caps.
     capped : int
-        Holes closed: loops around a zero whose sides alternate between the two families.
+        Holes closed: loops around a zero whose every side is the end of a strip.
     """
     if len(zeros) == 0 or len(C) == 0:
         return raw, 0
@@ -714,25 +715,42 @@ def _cap_forks(raw, C, kind, P, zeros):
         dz = np.linalg.norm(zeros - centre, axis=1)
         z = int(np.argmin(dz))
         side_len = float(np.mean(np.linalg.norm(P[loop] - P[np.roll(loop, -1)], axis=1)))
-        if dz[z] > 2 * side_len or k < 4 or k % 2:
-            continue  # not a fork's hole (a boundary, or a hole this rule does not fan)
+        reach = float(np.linalg.norm(P[loop] - zeros[z], axis=1).max())
+        if dz[z] > 2 * side_len or reach > 4 * side_len or not 4 <= k <= 16:
+            continue  # not a fork's hole (a boundary, or a hole around a hole of the surface)
         sides = [owner.get(frozenset((loop[i], loop[(i + 1) % k]))) for i in range(k)]
         if any(x is None for x in sides):
             continue
         fams = [raw[x[0]][0] for x in sides]
-        if any(fams[i] == fams[(i + 1) % k] for i in range(k)):
+        if len(set(fams)) < 2:
             continue
         Z = zeros[z]
         for i, (r, at_end, bottom, top) in enumerate(sides):
-            Li, Li1, Li2 = (P[loop[(i + d) % k]] for d in range(3))
-            forward = (bottom, top) == (loop[i], loop[(i + 1) % k])
-            if at_end:  # corners 0, 3 on the strip's last rung (bottom, top)
-                quad = np.array([Li, Z, Li2, Li1]) if forward else np.array([Li1, Li2, Z, Li])
-                d02 = not forward
-            else:  # corners 1, 2 on its first rung
-                quad = np.array([Z, Li, Li1, Li2]) if forward else np.array([Li2, Li1, Li, Z])
-                d02 = forward
-            caps.setdefault(r, {})["end" if at_end else "start"] = (quad, d02)
+            # The fan triangles this strip takes: its own, then those of the other family's sides
+            # that follow it around the loop (up to the next side of its own family).
+            run = 0
+            while fams[(i + 1 + run) % k] != fams[i]:
+                run += 1
+            X = [P[loop[(i + 2 + j) % k]] for j in range(run)]
+            if at_end:
+                a_id, b_id = bottom, top
+            else:  # built as the end of the chain turned half round, then turned back
+                a_id, b_id = top, bottom
+            forward = b_id == loop[(i + 1) % k]  # the fan goes on past the rung's top corner
+            A, B = P[a_id], P[b_id]
+            quads = []
+            if forward:
+                quads.append([A, Z, X[0] if X else Z, B])
+                quads += [[Z, Z, X[j + 1], X[j]] for j in range(run - 1)]
+            else:
+                quads.append([A, X[0] if X else Z, Z, B])
+                quads += [[X[j], X[j + 1], Z, Z] for j in range(run - 1)]
+            quads = np.asarray(quads, float)
+            d02 = np.full(len(quads), not forward)
+            if not at_end:
+                quads = quads[::-1][:, [2, 3, 0, 1]]
+                d02 = d02[::-1]
+            caps.setdefault(r, {})["end" if at_end else "start"] = (quads, d02)
         done += 1
     if not caps:
         return raw, 0
@@ -745,14 +763,16 @@ def _cap_forks(raw, C, kind, P, zeros):
         c = caps[r]
         folds = np.full(len(Q3), -1, np.int8)  # -1: choose the fold; 0/1: the cap's fold
         if "start" in c:
-            Q3 = np.concatenate([c["start"][0][None], Q3])
-            quad_cell = np.concatenate([quad_cell[:1], quad_cell])
-            mid, starts = mid + 1, starts + 1
-            folds = np.concatenate([[int(c["start"][1])], folds])
+            q, d = c["start"]
+            Q3 = np.concatenate([q, Q3])
+            quad_cell = np.concatenate([np.repeat(quad_cell[:1], len(q)), quad_cell])
+            mid, starts = mid + len(q), starts + len(q)
+            folds = np.concatenate([d.astype(np.int8), folds])
         if "end" in c:
-            Q3 = np.concatenate([Q3, c["end"][0][None]])
-            quad_cell = np.concatenate([quad_cell, quad_cell[-1:]])
-            folds = np.concatenate([folds, [int(c["end"][1])]])
+            q, d = c["end"]
+            Q3 = np.concatenate([Q3, q])
+            quad_cell = np.concatenate([quad_cell, np.repeat(quad_cell[-1:], len(q))])
+            folds = np.concatenate([folds, d.astype(np.int8)])
         out.append((fam, idx, Q3, quad_cell, cells, mid, starts, closed, folds))
     return out, done
 

@@ -95,3 +95,16 @@ def test_a_strip_that_winds_over_itself_is_split_into_simple_pieces():
                                        np.stack([3 * np.cos(ang), 3 * np.sin(ang)], 1)], axis=1))
     assert len(split_overlapping(ring, clearance=0.02)) == 1
     assert split_overlapping(ring[:30], clearance=0.02) == []
+
+
+def test_a_strip_starting_in_a_point_flattens_exactly():
+    # A cap at a zero starts in a triangle: its first rung is a point (p0 = p3).
+    rng = np.random.default_rng(3)
+    tip = rng.normal(size=3)
+    Q = np.array([[tip, tip + [1.0, 0.2, 0.1], tip + [0.9, 1.1, 0.3], tip],
+                  [tip + [1.0, 0.2, 0.1], tip + [2.0, 0.1, 0.4], tip + [2.1, 1.0, 0.2], tip + [0.9, 1.1, 0.3]]])
+    Q2 = flatten_chain(Q, np.array([True, False]))
+    sides, _ = flatten_error(Q, Q2)
+    assert np.isfinite(Q2).all() and sides.max() < 1e-12
+    assert np.allclose(Q2[0, 0], Q2[0, 3]) and np.allclose(Q2[0, [1, 2]], Q2[1, [0, 3]])
+    assert Polygon(strip_outline(Q2)).is_valid

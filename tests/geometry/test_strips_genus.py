@@ -121,6 +121,11 @@ def test_genus_four_has_one_open_cell_per_zero():
         ss = build_strips(cmap, n, n)
         rep = ss.report
         assert rep["branching"]["open_cells"] == len(cmap.zero_vertices) == 6
+        # Every open cell is closed by the caps of the strips forking there, flattened exactly.
+        assert rep["branching"]["capped"] == 6
+        assert rep["flatten_error_max"] < 1e-6
+        for s in ss.strips:
+            assert Polygon(s.outline2d).is_valid
         # Floats (where the alternation cannot close) are counted exactly where they are; with
         # every period an even number of cells there are none.
         floats = 0
