@@ -154,7 +154,7 @@ def strip_counts(frame, dens_t, dens_s, strips=None, strips_v=None, width=None):
 
 
 def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize="sag",
-                 sag: float = 0.012, tolerance: float | None = 0.004, max_sub: int = 12,
+                 sag: float = 0.01, tolerance: float | None = 0.004, max_sub: int = 12,
                  progress=None) -> StripSet:
     """Cut a conformally mapped mesh into two woven families of flattened strips.
 
@@ -178,8 +178,10 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     sag : float
         For ``equalize="sag"``: the greatest estimated distance of a strip's quads from the surface
         across the strip, as a fraction of the bounding-box diagonal. The estimate (curvature across
-        the strip times width squared over 8) is conservative: 0.012 measured 0.75% on the Sophie
-        face at 24 strips per family. When the count cannot meet it, the sag is spread evenly.
+        the strip times width squared over 8) leaves out the sag along the strip: 0.01 measured
+        0.69% on the Sophie face at 24 strips per family and 0.78% at 40. When the count cannot
+        meet it (``sag_limit.strips_needed`` above the count), the strips are narrowed where the
+        surface bends most, with 80% of the count, and the rest keep even widths.
     tolerance : float or None
         Cut crossing cells into quads short enough along the strip that each quad's chord stays
         within about this fraction of the bounding-box diagonal from the surface (estimated from the

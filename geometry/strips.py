@@ -27,6 +27,12 @@ Level spacing: equal conformal steps give strips of unequal physical width, beca
 scales lengths by its conformal factor ``exp(lambda)``. :func:`place_levels` spaces the cut lines by the
 *mean physical width* of the band between them instead: the density ``w(t) = (area of the band at t)
 / (length of its leaf * dt)`` is integrated across the family and split into equal parts.
+
+Even widths are not always possible: a strip is a chain of flat quads spanning its width, so where
+the surface bends across it (the tip of a nose, a neck) a strip of width ``w`` stands ``k w**2 / 8``
+off the surface. :func:`sag_density` gives the density of cut lines that keeps every strip within a
+tolerance, and :func:`capped_density` the mean-width density raised to it where it is needed: even
+widths wherever the surface allows them, narrower strips where it bends.
 """
 from __future__ import annotations
 
