@@ -214,6 +214,7 @@ def cut_job(job, params: dict, config=None, *, progress=None, say=print, interru
 
     with contextlib.ExitStack() as stack:
         port, io = params.get("port"), params.get("io")
+        port = None if port == "sim" else port  # `--port sim`: the emulator, as without --port
         if params.get("sim", True) and (port is None or io is None):
             sim_port, sim_io = stack.enter_context(_sim_devices(params, grbl=port is None))
             port, io = port or sim_port, io or sim_io

@@ -29,7 +29,7 @@ def register(subparsers) -> None:
     g.add_argument("--target-vertices", type=int, metavar="N")
     g.add_argument("--sheet", metavar="PRESET")
     g.add_argument("--material", metavar="NAME")
-    g.add_argument("--port", metavar="URL", help="GRBL controller to cut on (if it moved)")
+    g.add_argument("--port", metavar="URL", help="GRBL controller to cut on (if it moved; 'sim': the emulator)")
     cut = g.add_mutually_exclusive_group()
     cut.add_argument("--cut", dest="cut", action="store_const", const=True,
                      help="cut a job that was run with --no-cut")

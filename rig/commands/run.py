@@ -24,7 +24,7 @@ def add_job_options(parser) -> None:
     g.add_argument("--paper", choices=("a4", "letter"), help="print the sheets on paper: no laser cut")
     g.add_argument("--no-cut", action="store_true", help="stop at ready_to_cut (cut later with rig resume)")
     g.add_argument("--port", metavar="URL", help="GRBL controller (pyserial URL); with --sim and no "
-                   "--port an emulator is started")
+                   "--port (or --port sim) an emulator is started")
     g.add_argument("--check", action="store_true", help="run the G-code in GRBL's check mode ($C) first")
     g.add_argument("--seed", type=int, help="random seed of the simulators")
     g.add_argument("--camera-scale", type=float, metavar="F",
