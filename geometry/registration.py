@@ -208,7 +208,7 @@ def _step(xi):
 
 
 def prior_icp(source, target, *, max_distance, tukey, prior_info, tree=None, init=None, max_iteration=30,
-              max_points=20000):
+              max_points=8000):
     """Symmetric point-to-plane ICP with a Tukey kernel and a pull toward the starting pose.
 
     Both clouds are in one frame (the turntable's); the result is the correction ``delta`` that
@@ -255,7 +255,7 @@ def prior_icp(source, target, *, max_distance, tukey, prior_info, tree=None, ini
     for iteration in range(int(max_iteration) + 1):
         p = P @ delta[:3, :3].T + delta[:3, 3]
         n_p = NP @ delta[:3, :3].T
-        d, j = tree.query(p, k=1, distance_upper_bound=max_distance, workers=-1)
+        d, j = tree.query(p, k=1, distance_upper_bound=max_distance)
         ok = np.isfinite(d)
         fitness = float(ok.mean())
         p, n_p, q, n_q = p[ok], n_p[ok], Q[j[ok]], NQ[j[ok]]
@@ -277,7 +277,7 @@ def prior_icp(source, target, *, max_distance, tukey, prior_info, tree=None, ini
         g = (J.T @ (w * r)) / sigma2
         step = -np.linalg.solve(H + prior_info, g + prior_info @ xi)
         delta = _step(step) @ delta
-        if np.linalg.norm(step[:3]) < 1e-8 and np.linalg.norm(step[3:]) < 1e-6:
+        if np.linalg.norm(step[:3]) < 1e-7 and np.linalg.norm(step[3:]) < 1e-5:
             break
     return delta, fitness, rmse, H
 
