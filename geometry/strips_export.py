@@ -207,9 +207,15 @@ def assembly_guide(strip_set, *, picture: str = "strips.png", pattern: str = "st
             "",
             f"This surface has {branching['zeros']} points (the zeros of its holomorphic form) where the "
             "strips of each family fork: a strip coming in meets two going on. Strips end there with a "
-            "fork label, `h.Z1`, `v.Z2`, ...: all the ends labelled `h.Z1` meet around the first fork, "
-            "where a small patch of the surface stays open between them. Weave the strips that end at "
-            "a fork last, fitting their ends around it.",
+            "fork label, `h.Z1`, `v.Z2`, ...: all the ends labelled `h.Z1` meet around the first fork"
+            + (", each in a pointed cap: the tips of the caps meet at the fork point, and the caps of "
+               "the two families lie one over the other there (no crossings to weave inside the fork)."
+               if branching.get("capped") == branching["zeros"] else
+               ", where a small patch of the surface stays open between them"
+               + (" (the caps close it at "
+                  f"{branching['capped']} of the {branching['zeros']} forks)" if branching.get("capped") else "")
+               + ".")
+            + " Weave the strips that end at a fork last, fitting their ends around it.",
             "",
         ]
     lines += ["## Weaving order", "", "| step | strip | crossings in order (h strip: v over/under it) |", "|---|---|---|"]
