@@ -115,3 +115,18 @@ def test_one_view_keeps_its_pose():
     T[:3, 3] = [1.0, 2.0, 3.0]
     poses, report = register_views(views[:1], T[None], voxel=VOXEL)
     assert np.allclose(poses[0], T)
+
+
+def test_colored_polish_agrees_with_the_geometry():
+    """Coloured ICP runs where both views carry colour, and the result is as good as without it."""
+    mesh = vs.on_turntable(vs.torus())
+    views, scans = _filtered(mesh, seed=14)
+    assert views[0]["colors"] is not None
+    priors = np.stack([np.eye(4)] * len(views))
+    plain, _ = register_views(views, priors, voxel=VOXEL)
+    poses, report = register_views(views, priors, voxel=VOXEL, colored=True)
+    assert sum(p["method"].endswith("colored ICP") for p in report["pairs"]) >= 8
+    with_colour = _surface_error_in_gauge(views, poses, mesh, scans)
+    without = _surface_error_in_gauge(views, plain, mesh, scans)
+    assert max(with_colour) < 0.04
+    assert np.mean(with_colour) < np.mean(without) + 0.005
