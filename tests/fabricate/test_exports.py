@@ -140,6 +140,32 @@ def test_dxf_reads_back_in_millimetres_with_layers_and_closed_cuts(laid_out):
     assert total == pytest.approx(expected, rel=1e-4)
 
 
+def test_dxf_text_holds_the_same_entities_as_the_ezdxf_document(laid_out):
+    """The fast DXF writer's entities equal, tag for tag, what ezdxf writes for the same drawing."""
+    import io
+
+    from fabricate.artwork import strip_artwork
+    from fabricate.sheet_dxf import sheet_dxf_document, sheet_dxf_text
+    from fabricate.nesting import split_strips
+
+    _, _, strips = laid_out
+    arts = [strip_artwork(p) for p in split_strips(list(strips.values()), sheet=SHEET)]
+    stream = io.StringIO()
+    sheet_dxf_document(arts, SHEET, title="t").write(stream)
+    slow, fast = stream.getvalue(), sheet_dxf_text(arts, SHEET, title="t")
+
+    def entities(text):
+        at = text.index("ENTITIES")
+        return text[at:text.index("ENDSEC", at)]
+
+    assert entities(fast) == entities(slow)
+    assert entities(fast).count("LWPOLYLINE") == sum(
+        1 + len(a.scores) + sum(len(g) for g in a.engraves) for a in arts)
+    doc = ezdxf.read(io.StringIO(fast))
+    assert not doc.audit().has_errors
+    assert doc.header["$HANDSEED"] == ezdxf.read(io.StringIO(slow)).header["$HANDSEED"]
+
+
 def _pdf_objects(data: bytes):
     m = re.search(rb"startxref\s+(\d+)\s+%%EOF\s*$", data)
     assert m, "no startxref"
