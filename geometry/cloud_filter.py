@@ -6,6 +6,7 @@ shrinks the cloud tenfold and averages the depth noise), then statistical and ra
 removal on the smaller cloud (an isolated outlier stays an isolated voxel, so it is still found),
 then normals fitted to the cleaned points and flipped toward the camera, the one orientation a
 scanner knows for sure (global orientation by tangent-plane propagation is slow and fragile).
+The cloud's own normals are used only to orient the fitted ones when no camera is known.
 """
 from __future__ import annotations
 
@@ -46,8 +47,14 @@ def filter_view(view, *, voxel, camera=None, neighbours=20, std_ratio=3.0, radiu
         centroid, right only for convex objects).
     neighbours, std_ratio : statistical outlier removal settings (Open3D's).
     radius_factor, min_radius_points : a point needs ``min_radius_points`` neighbours within
-        ``radius_factor * voxel``.
-    normal_radius_factor : normals are fitted over ``normal_radius_factor * voxel``.
+        ``radius_factor * voxel``. (3 voxels and 4 points also removed the sparse points of
+        surfaces seen at grazing angles: 2.5% of the seen area on simulated scans.)
+    normal_radius_factor : normals are fitted over ``normal_radius_factor * voxel`` (at most 30
+        neighbours). Over 2.5 voxels, grazing surfaces sampled in scan lines got normals across the
+        lines, and Poisson then missed several millimetres there.
+    normals : {"fit", "given"}
+        "fit" fits normals to the cleaned points (the default: the same whatever the source);
+        "given" keeps the view's own normals (voxel-averaged) where it has them.
     name : str
         How errors name the view.
 

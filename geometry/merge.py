@@ -24,7 +24,6 @@ from .topology import boundary_loops, check_mesh, mesh_topology, orient_faces
 __all__ = ["merge_views", "DEFAULT_TARGET_VERTICES"]
 
 DEFAULT_TARGET_VERTICES = 30000
-NORMALS = "fit"
 #: closed=None closes the surface when trimming would drop more than this share of it in pieces.
 SPLIT_SHARE = 0.02
 
@@ -124,7 +123,7 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     views, view_report = [], []
     for i, (cloud, pose) in enumerate(zip(clouds, poses)):
         say(0.05 + 0.15 * i / len(clouds), f"filtering {_view_name(cloud, i)}")
-        view = filter_view(cloud, voxel=voxel, camera=pose.get("camera"), name=_view_name(cloud, i), normals=NORMALS)
+        view = filter_view(cloud, voxel=voxel, camera=pose.get("camera"), name=_view_name(cloud, i))
         views.append(view)
         view_report.append({"view": i, "name": _view_name(cloud, i), **view["stats"]})
     timings["filter"] = time.perf_counter() - clock

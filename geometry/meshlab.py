@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 import pymeshlab
 
+from .errors import InputError
 from .topology import boundary_loops, connected_components, remove_unreferenced
 
 __all__ = ["edge_for_vertices", "remesh", "topological_measures", "self_intersections", "surface_area"]
@@ -106,8 +107,8 @@ def remesh(V, F, *, edge=None, target_vertices=None, iterations=8, max_hole_edge
     iterations : int
         Isotropic remeshing iterations.
     max_hole_edges : int, optional
-        Holes bounded by at most this many edges are closed (then remeshed); larger boundaries
-        stay open. None or 0 closes nothing.
+        Holes bounded by at most this many edges are closed before remeshing (so the patches
+        are remeshed too); larger boundaries stay open. None or 0 closes nothing.
     max_surface_distance : float, optional
         How far (mm) a remeshing step may move the surface; default a quarter of the edge.
     decimate : bool
@@ -118,9 +119,24 @@ def remesh(V, F, *, edge=None, target_vertices=None, iterations=8, max_hole_edge
     V : (k, 3) float64
     F : (f, 3) int64
     report : dict
-        ``edge_mm`` (the edge used), ``closed_holes``, ``removed_components``, timings-free
-        counts of what was repaired.
+        ``edge_mm`` (the edge used), ``closed_holes``, ``removed_components``,
+        ``smoothed_border``.
+
+    Raises
+    ------
+    InputError
+        If pymeshlab gives up on the surface.
     """
+    try:
+        return _remesh(V, F, edge=edge, target_vertices=target_vertices, iterations=iterations,
+                       max_hole_edges=max_hole_edges, max_surface_distance=max_surface_distance,
+                       decimate=decimate)
+    except pymeshlab.PyMeshLabException as exc:
+        raise InputError(f"surface reconstruction failed: remeshing stopped ({exc})",
+                         hint="the reconstructed surface is degenerate; re-scan, or try a larger edge") from None
+
+
+def _remesh(V, F, *, edge, target_vertices, iterations, max_hole_edges, max_surface_distance, decimate):
     if (edge is None) == (target_vertices is None):
         raise ValueError("give exactly one of edge and target_vertices")
     ms = _meshset(V, F)
