@@ -4,8 +4,9 @@ A plane is analytic, so every camera ray is intersected with it in numpy (no ray
 radiometry and the sensor are those of :mod:`sim.structured_light_sim` (:class:`SimOptics`):
 projector gamma and defocus, Lambertian shading ``cos(theta_p) (r_ref / r_p)^2`` plus ambient, times
 the albedo; shot and read noise, quantisation and saturation. Two things are added that matter for
-corner localisation: the pixel's area (the chessboard's edges are box-filtered over each pixel's
-footprint on the board, analytically) and an optional Gaussian camera defocus.
+corner localisation: the pixel's area (a chessboard's edges are box-filtered over each pixel's
+footprint on the board analytically; a textured board such as ChArUco is averaged over 4 x 4 samples
+per pixel) and an optional Gaussian camera defocus.
 
 Board poses are ``(R, t)`` with ``X_cam = R @ X_board + t`` (see :mod:`rig.board` for the board frame).
 The printed area (:attr:`Board.extent`) is surrounded by the board's white margin; beyond the plate
