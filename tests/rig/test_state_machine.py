@@ -97,8 +97,9 @@ def test_diagram_has_every_edge_of_the_table():
     assert short.startswith("stateDiagram-v2\n")
 
 
-def test_docs_show_the_generated_diagram():
+@pytest.mark.parametrize("doc_name", ["docs/STATION.md", "README.md"])
+def test_docs_show_the_generated_diagram(doc_name):
     from pathlib import Path
 
-    doc = (Path(__file__).resolve().parents[2] / "docs" / "STATION.md").read_text()
+    doc = (Path(__file__).resolve().parents[2] / doc_name).read_text()
     assert "```mermaid\n" + mermaid() + "```" in doc, "regenerate with: python -m rig.state_diagram"
