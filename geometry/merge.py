@@ -37,7 +37,7 @@ def _transform_points(T, P):
 
 
 def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=None, progress=None,
-                voxel=None, depth=None, max_angle_deg=6.0, min_overlap=0.1, colored=False):
+                voxel=None, depth=None, max_angle_deg=8.0, min_overlap=0.1, colored=False):
     """Merge point clouds of several views into one remeshed triangle mesh.
 
     Parameters

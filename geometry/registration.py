@@ -52,7 +52,7 @@ def _colour_varies(view):
     return C is not None and len(C) > 0 and float(np.std(C, axis=0).max()) > 0.03
 
 
-def register_views(views, priors, *, voxel, max_angle_deg=6.0, max_shift=None, min_overlap=0.1,
+def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, min_overlap=0.1,
                    pairs=None, colored=False, prior_sigma_deg=(0.5, 0.5, 2.0), prior_sigma_mm=1.0,
                    progress=None):
     """Register filtered views to each other, starting from their prior (turntable) poses.
@@ -66,7 +66,8 @@ def register_views(views, priors, *, voxel, max_angle_deg=6.0, max_shift=None, m
     voxel : float
         The finest voxel (mm); ICP runs at ``4, 2, 1`` times it.
     max_angle_deg : float
-        Gate: a pairwise correction that rotates more than this is rejected.
+        Gate: a pairwise correction that rotates more than this is rejected (two views each a
+        few degrees off can be 8 apart; runaway ICP slides tens of degrees).
     max_shift : float, optional
         Gate: a pairwise correction that shifts more than this (mm) is rejected. Default 5% of the
         object's diagonal, at least 10 voxels.

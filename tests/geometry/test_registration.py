@@ -130,3 +130,12 @@ def test_colored_polish_agrees_with_the_geometry():
     without = _surface_error_in_gauge(views, plain, mesh, scans)
     assert max(with_colour) < 0.04
     assert np.mean(with_colour) < np.mean(without) + 0.005
+
+
+def test_errors_of_five_degrees_still_register():
+    mesh = vs.on_turntable(vs.torus())
+    views, scans = _filtered(mesh, seed=21, angle_error_deg=5.0)
+    assert np.degrees(np.abs([s["angle_error"] for s in scans])).max() > 4.5
+    poses, report = register_views(views, np.stack([np.eye(4)] * len(views)), voxel=VOXEL)
+    assert sum(p["status"] == "accepted" for p in report["pairs"]) >= 12
+    assert max(_surface_error_in_gauge(views, poses, mesh, scans)) < 0.03
