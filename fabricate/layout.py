@@ -29,6 +29,7 @@ from .sheet_dxf import write_sheet_dxf
 from .sheet_pdf import write_sheets_pdf
 from .sheet_png import write_sheet_png
 from .sheet_svg import write_sheet_svg
+from .stacking import nest_stacked
 
 _TRY_BOTH_ORDERS = 60     # up to this many parts both placing orders are tried
 _SHEET_FILE = re.compile(r"^sheet_(\d{2,})\.(svg|dxf|png|gcode)$")
@@ -206,6 +207,13 @@ def layout_job(strips_json, out_dir, *, sheet=(600.0, 400.0), margin=5.0, spacin
     nesting = nest_best(outlines, orders=orders, sheet=(W, H), margin=margin, spacing=spacing,
                         rotation_step_deg=rotation_step_deg,
                         progress=(lambda f, m: _progress(progress, 0.1 + 0.5 * f, m)))
+    method = "raster"
+    if len(outlines) <= _TRY_BOTH_ORDERS:
+        # stacking neighbours row on row suits long curved strips; the better nesting is kept
+        stacked = nest_stacked(outlines, sheet=(W, H), margin=margin, spacing=spacing,
+                               rotation_step_deg=rotation_step_deg, order="given")
+        if _nesting_key(stacked) < _nesting_key(nesting):
+            nesting, method = stacked, "stacked"
     problems = check_nesting(outlines, nesting)
     if problems:  # a bug, not a user's mistake: never write a layout that fails its own check
         raise AssertionError("nesting failed its exact check: " + "; ".join(problems[:5]))
@@ -273,6 +281,7 @@ def layout_job(strips_json, out_dir, *, sheet=(600.0, 400.0), margin=5.0, spacin
         "strips": len(strips), "pieces": len(pieces),
         "split": sorted({p["piece_of"] for p in pieces if "piece_of" in p}),
         "sheet_count": nesting.sheet_count,
+        "nesting": method,
         "utilisation": round(util["overall"], 4),
         "utilisation_full_sheets": round(util["full_sheets"], 4),
         "utilisation_note": "overall = strip area / (all sheets but the last + the used band of the "
@@ -296,6 +305,11 @@ def layout_job(strips_json, out_dir, *, sheet=(600.0, 400.0), margin=5.0, spacin
     atomic_write_json(out_dir / "layout.json", summary)
     _progress(progress, 1.0, f"{nesting.sheet_count} sheets, utilisation {util['overall']:.0%}")
     return summary
+
+
+def _nesting_key(nesting) -> tuple:
+    """Fewest sheets first, then the highest utilisation (as nest_best ranks its runs)."""
+    return (nesting.sheet_count, -round(nesting.utilisation()["overall"], 6))
 
 
 def _remove_stale(out_dir: Path, count: int):

@@ -78,10 +78,16 @@ class _Writer:
 
 
 def _polyline(P, close=False) -> str:
-    P = np.asarray(P, float)
-    parts = [f"{_n(P[0, 0])} {_n(P[0, 1])} m"]
-    parts += [f"{_n(x)} {_n(y)} l" for x, y in P[1:]]
-    return " ".join(parts) + (" h S" if close else " S")
+    v = [_n(x) for x in np.asarray(P, float).ravel().tolist()]   # Python floats format faster
+    pts = [f"{x} {y}" for x, y in zip(v[0::2], v[1::2])]
+    return pts[0] + " m" + "".join(f" {p} l" for p in pts[1:]) + (" h S" if close else " S")
+
+
+def _art_paths(art) -> dict:
+    """Each operation's path operators of one placed strip (the same on every tile it reaches)."""
+    return {"cut": [_polyline(art.outline, close=True)],
+            "score": [_polyline(s) for s in art.scores],
+            "engrave": [_polyline(s) for grp in art.engraves for s in grp]}
 
 
 def _text(s: str, h: float, x: float, y: float) -> list:
@@ -122,7 +128,7 @@ def tile_plan(sheet, paper: str = "a4") -> dict:
     return best
 
 
-def _page_content(arts, sheet, plan, col, row, title) -> bytes:
+def _page_content(arts, sheet, plan, col, row, title, paths=None) -> bytes:
     W, H = sheet
     cw, ch = plan["tile_mm"]
     sx, sy = plan["step_mm"]
@@ -138,16 +144,15 @@ def _page_content(arts, sheet, plan, col, row, title) -> bytes:
     arts = [a for a in arts
             if a.outline[:, 0].max() >= x0 and a.outline[:, 0].min() <= x0 + cw
             and a.outline[:, 1].max() >= y0 and a.outline[:, 1].min() <= y0 + ch]
+    paths = {} if paths is None else paths     # id(art) -> _art_paths(art), shared by tiles
+    for a in arts:
+        if id(a) not in paths:
+            paths[id(a)] = _art_paths(a)
     for op in ("engrave", "score", "cut"):
         r, g, b = RGB[op]
         ops.append(f"{r} {g} {b} RG")
         for a in arts:
-            if op == "cut":
-                ops.append(_polyline(a.outline, close=True))
-            elif op == "score":
-                ops += [_polyline(s) for s in a.scores]
-            else:
-                ops += [_polyline(s) for grp in a.engraves for s in grp]
+            ops += paths[id(a)][op]
     ops.append("Q")
     # registration marks at the corners of this tile's cell (shared with the neighbours)
     ops += ["0 0 0 RG", "0.15 w"]
@@ -181,10 +186,11 @@ def sheets_pdf_bytes(sheets, sheet, *, paper: str = "a4", title: str = "") -> by
     pages = pdf.reserve()
     kids = []
     for s, arts in enumerate(sheets):
+        paths = {}
         for row in range(plan["rows"] - 1, -1, -1):       # top row first, as one reads
             for col in range(plan["columns"]):
                 label = f"{title} sheet {s + 1}" if title else f"sheet {s + 1}"
-                content = pdf.add_stream(_page_content(arts, sheet, plan, col, row, label))
+                content = pdf.add_stream(_page_content(arts, sheet, plan, col, row, label, paths))
                 kids.append(pdf.add(
                     f"<< /Type /Page /Parent {pages} 0 R /MediaBox [0 0 {_n(w * PT_PER_MM)} "
                     f"{_n(h * PT_PER_MM)}] /Resources << >> /Contents {content} 0 R >>"))

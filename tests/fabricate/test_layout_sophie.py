@@ -2,8 +2,8 @@
 
 ``rig foliate`` cuts the face into 24 strips per family at 400 mm; the layout must place every
 strip exactly once, never overlapping or closer than the spacing, inside the margin, and write
-G-code that passes the strict checker. Utilisation is held to the level measured when this test
-was written (a regression floor, not the issue's 70% target, which this nesting does not reach).
+G-code that passes the strict checker. Utilisation is held to the level measured with the stack
+nesting (a regression floor, not the issue's 70% target, which the nesting does not reach yet).
 """
 from __future__ import annotations
 
@@ -72,7 +72,8 @@ def test_sophie_utilisation_floor(sophie_layout):
     area = sum(Polygon(s["outline2d"]).area for s in strips)
     assert summary["utilisation_full_sheets"] == pytest.approx(
         area / (summary["sheet_count"] * 600 * 400), rel=1e-3)
-    # measured 0.33-0.37 (3 or 4 sheets, depending on search settings) when written; the issue
-    # asks for 0.70, which this nesting does not reach on these strongly curved strips
-    assert summary["utilisation"] >= 0.30
-    assert summary["sheet_count"] <= 4
+    # measured 0.364 on 3 sheets with the stack nesting (0.317 on 4 with the raster search alone);
+    # the issue asks for 0.70, which is not reached on these strongly curved strips
+    assert summary["nesting"] == "stacked"
+    assert summary["utilisation"] >= 0.35
+    assert summary["sheet_count"] <= 3
