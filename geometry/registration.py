@@ -110,7 +110,8 @@ def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, m
         raise ValueError("one prior pose per view is needed")
     report = {"pairs": [], "corrections": [], "rmse_mm": 0.0}
     if k == 1:
-        report["corrections"] = [{"view": 0, "angle_deg": 0.0, "shift_mm": 0.0}]
+        report["corrections"] = [{"view": 0, "angle_deg": 0.0, "about_z_deg": 0.0, "shift_mm": 0.0}]
+        report["rmse_mm"] = None  # nothing to register against
         return priors.copy(), report
     # Work in the common frame: every view moved by its prior, so that the prior's uncertainty (a
     # turntable angle is a rotation about the turntable's z axis) is expressed where it lives.
@@ -173,8 +174,10 @@ def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, m
                                       "about_z_deg": float(np.degrees(np.arctan2(graph[i][1, 0], graph[i][0, 0]))),
                                       "shift_mm": float(np.linalg.norm(graph[i][:3, 3]))})
     good = [r["final_rmse_mm"] for r in rows if r["status"] == "accepted"]
-    report["rmse_mm"] = float(np.mean(good)) if good else float("nan")
-    report["pairs"] = rows
+    report["rmse_mm"] = float(np.mean(good)) if good else None
+    # JSON has no NaN or infinity: a figure that could not be measured is None
+    report["pairs"] = [{key: (None if isinstance(v, float) and not np.isfinite(v) else v) for key, v in row.items()}
+                       for row in rows]
     report["max_angle_deg"], report["max_shift_mm"] = float(max_angle_deg), float(max_shift)
     return poses, report
 

@@ -92,7 +92,8 @@ def print_summary(summary: dict) -> None:
     pairs = r["pairs"]
     accepted = sum(1 for p in pairs if p["status"] == "accepted")
     worst = max((c["angle_deg"] for c in r["corrections"]), default=0.0)
-    print(f"  registration: {accepted}/{len(pairs)} pairs accepted, RMSE {r['rmse_mm']:.3f} mm, "
+    rmse = "-" if r["rmse_mm"] is None else f"{r['rmse_mm']:.3f} mm"
+    print(f"  registration: {accepted}/{len(pairs)} pairs accepted, RMSE {rmse}, "
           f"largest pose correction {worst:.2f} deg")
     for p in pairs:
         if p["status"] != "accepted":
