@@ -132,7 +132,8 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     clock = time.perf_counter()
     say(0.2, "registering the views")
     final, registration = register_views(views, priors, voxel=voxel, max_angle_deg=max_angle_deg,
-                                         min_overlap=min_overlap, colored=colored)
+                                         min_overlap=min_overlap, colored=colored,
+                                         names=[_view_name(c, i) for i, c in enumerate(clouds)])
     timings["register"] = time.perf_counter() - clock
 
     # 3. merge and reconstruct

@@ -54,7 +54,7 @@ def _colour_varies(view):
 
 def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, min_overlap=0.1,
                    pairs=None, colored=False, prior_sigma_deg=(0.5, 0.5, 2.0), prior_sigma_mm=1.0,
-                   progress=None):
+                   names=None, progress=None):
     """Register filtered views to each other, starting from their prior (turntable) poses.
 
     Parameters
@@ -85,6 +85,8 @@ def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, m
         (turntable) axes; the priors enter the pose graph with this weight.
     prior_sigma_mm : float
         The same for their translation.
+    names : list of str, optional
+        How errors name the views (default ``view 00``, ``view 01``, ...).
     progress : callable, optional
         ``progress(fraction, message)``.
 
@@ -149,7 +151,7 @@ def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, m
                           "uncertain": False})
         del row["information"]
         rows.append(row)
-    _check_connected(k, rows, min_overlap)
+    _check_connected(k, rows, min_overlap, names)
     # The turntable poses enter the graph as well, as edges from every view to an extra, fixed
     # node: the turntable frame itself, with a turntable's uncertainty. They hold the directions
     # pairwise ICP cannot see, barely pull elsewhere, and fix the frame where the turntable's
@@ -314,7 +316,8 @@ def _register_pair(src_levels, tgt_levels, tgt_trees, src, tgt, levels, prior_in
             "method": method}
 
 
-def _check_connected(k, rows, min_overlap):
+def _check_connected(k, rows, min_overlap, names=None):
+    names = names or [f"view {i:02d}" for i in range(k)]
     parent = list(range(k))
 
     def find(i):
@@ -331,9 +334,9 @@ def _check_connected(k, rows, min_overlap):
     bad = [r for r in rows if r["status"] == "no overlap" and find(r["source"]) != find(r["target"])]
     # name the neighbouring pairs first: they are the ones a person can fix by re-scanning
     bad.sort(key=lambda r: (r["loop_closure"], r["source"]))
-    names = ", ".join(f"views {r['source']:02d} and {r['target']:02d} (overlap {100 * r['overlap']:.0f}%)"
+    pairs = ", ".join(f"{names[r['source']]} and {names[r['target']]} (overlap {100 * r['overlap']:.0f}%)"
                       for r in bad[:3])
-    raise InputError(f"the views do not overlap enough to register: {names}; "
+    raise InputError(f"the views do not overlap enough to register: {pairs}; "
                      f"at least {100 * min_overlap:.0f}% is needed",
                      hint="scan with more turntable positions (smaller steps), or give poses "
                           "that bring the clouds within a few millimetres of each other")

@@ -156,7 +156,7 @@ def mesh_job(job_dir, *, target_vertices=None, edge=None, closed=None, progress=
         if progress:
             progress(0.05 * k / len(paths), f"reading {path.parent.name}/cloud.ply")
         cloud, pose = read_view(path)
-        cloud["name"] = f"view {path.parent.name} ({path})"
+        cloud["name"] = f"view {path.parent.name}"
         clouds.append(cloud)
         poses.append(pose)
     read_s = time.perf_counter() - t0

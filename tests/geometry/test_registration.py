@@ -105,7 +105,7 @@ def test_gate_rejects_runaway_corrections(ring_views):
 def test_views_that_do_not_overlap_are_named():
     views, _ = _filtered(vs.on_turntable(vs.blob()), seed=12, views=8)
     # keep views 0 and 4 only: opposite sides of the blob, hardly anything in common
-    with pytest.raises(InputError, match=r"views 01 and 00 \(overlap \d+%\)"):
+    with pytest.raises(InputError, match=r"view 01 and view 00 \(overlap \d+%\)"):
         register_views([views[0], views[4]], np.stack([np.eye(4)] * 2), voxel=VOXEL, min_overlap=0.3)
 
 

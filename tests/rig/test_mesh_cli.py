@@ -140,7 +140,7 @@ def test_views_that_do_not_overlap_name_the_pair(torus_job, tmp_path, capsys):
     vs.write_job(tmp_path / "job", [views[0], far])
     code, out, err = _run(["mesh", str(tmp_path / "job")], capsys)
     assert code == 3
-    assert "do not overlap" in err and "views 01 and 00" in err
+    assert "do not overlap" in err and "view 01 and view 00" in err
     assert not (tmp_path / "job" / "mesh.ply").exists()
 
 
@@ -193,3 +193,14 @@ def test_scan_of_the_simulated_ring_merges_closed_with_its_genus(tmp_path, capsy
     turns = np.radians(np.arange(-2.0, 2.01, 0.1))
     d = min((vs.distances_to(V @ vs.rot_z(a).T, F, S) for a in turns), key=np.mean)
     assert d.mean() <= 0.1 and np.percentile(d, 95) <= 0.3, (d.mean(), np.percentile(d, 95))
+
+
+def test_clouds_in_different_frames_without_poses_name_the_files(torus_job, tmp_path, capsys):
+    _, views, _ = torus_job
+    a, b = tmp_path / "a.ply", tmp_path / "b.ply"
+    write_cloud(a, views[0]["points"], views[0]["normals"])
+    write_cloud(b, views[1]["points"] @ vs.rot_z(1.5).T + [0, 0, 40.0], views[1]["normals"] @ vs.rot_z(1.5).T)
+    code, out, err = _run(["mesh", "--clouds", str(a), str(b), "--out", str(tmp_path / "m.ply")], capsys)
+    assert code == 3 and "do not overlap" in err
+    assert "b.ply" in err and "a.ply" in err and "give poses" in err
+    assert not (tmp_path / "m.ply").exists()
