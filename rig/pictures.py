@@ -241,10 +241,13 @@ def _strips_on_surface(job_dir: Path, path: Path, size):
 
 
 def _weave(job_dir: Path, path: Path, size):
-    """The mesh with each crossing's neighbourhood coloured by the family on top there.
+    """Both families' strips as they will lie when woven: at each crossing the strip on top is lifted.
 
-    A plain weave shows as a checkerboard: orange where a horizontal strip lies over its vertical
-    partner, blue where it lies under.
+    Every quad of every strip is drawn, the horizontal family orange and the vertical one blue,
+    alternate strips a shade darker. Each quad takes the over/under of its strip's nearest crossing
+    and is moved off the surface (along the mesh normal) if it goes over and into it if it goes
+    under, so the renderer shows the top strip: a plain weave reads as a checkerboard of the two
+    colours; the alternating shades tell neighbouring strips of one family apart.
     """
     from scipy.spatial import cKDTree
 
@@ -252,27 +255,45 @@ def _weave(job_dir: Path, path: Path, size):
 
     strips = _strip_quads(job_dir)
     V, F = read_mesh(_need(job_dir / "mesh.ply"))
-    at, over, radius = [], [], []
+    face_normals = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    face_normals /= np.linalg.norm(face_normals, axis=1, keepdims=True) + 1e-300
+    surface = cKDTree(V[F].mean(axis=1))
+    # Planar quads sag off a curved surface by up to about 1% of the diagonal: lift by more than that.
+    lift = 0.012 * float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    base = {"h": np.array([0.90, 0.55, 0.20]), "v": np.array([0.25, 0.50, 0.85])}
+    quads, colors, offsets = [], [], []
+    index = {"h": 0, "v": 0}
     for strip in strips:
-        if strip.get("family") != "h":
+        family = strip.get("family")
+        q3 = np.asarray(strip.get("quads3d") or [], float).reshape(-1, 4, 3)
+        if family not in base or not len(q3):
             continue
-        width = float(strip.get("width_mm") or 0.0) or None
-        for c in strip.get("crossings") or []:
-            at.append(c["at3d"])
-            over.append(bool(c.get("over")))
-            radius.append(width)
-    if not at:
-        raise FileNotFoundError("strips.json holds no crossings")
-    at = np.asarray(at, float)
-    over = np.asarray(over)
-    spacing = np.median(cKDTree(at).query(at, k=2)[0][:, 1]) if len(at) > 1 else 1.0
-    centres = V[F].mean(axis=1)
-    dist, nearest = cKDTree(at).query(centres)
-    colors = np.full((len(F), 3), 0.80)
-    near = dist < 0.45 * spacing
-    colors[near & over[nearest]] = [0.90, 0.55, 0.20]
-    colors[near & ~over[nearest]] = [0.25, 0.50, 0.85]
-    return write_png(path, render_mesh(V, F, face_colors=colors, size=size))
+        shade = base[family] * (1.0 if index[family] % 2 else 0.72)
+        index[family] += 1
+        centres = q3.mean(axis=1)
+        crossings = strip.get("crossings") or []
+        if crossings:
+            at = np.asarray([c["at3d"] for c in crossings], float)
+            over = np.asarray([bool(c.get("over")) for c in crossings])
+            is_over = over[cKDTree(at).query(centres)[1]]
+        else:
+            is_over = np.zeros(len(q3), bool)
+        # Offsets per corner, so neighbouring quads of one strip that share corners stay joined.
+        corner_normals = face_normals[surface.query(q3.reshape(-1, 3))[1]].reshape(-1, 4, 3)
+        sign = np.where(is_over, 1.0, -1.0)[:, None, None]
+        quads.append(q3)
+        offsets.append(sign * lift * corner_normals)
+        colors.append(np.repeat(shade[None, :], len(q3), axis=0))
+    if not quads:
+        raise FileNotFoundError("strips.json holds no quads")
+    Q = np.concatenate(quads) + np.concatenate(offsets)
+    colors = np.concatenate(colors)
+    n = len(Q)
+    QV = Q.reshape(-1, 3)
+    first = 4 * np.arange(n)
+    QF = np.concatenate([np.stack([first, first + 1, first + 2], 1), np.stack([first, first + 2, first + 3], 1)])
+    QC = np.concatenate([colors, colors])
+    return write_png(path, render_mesh(QV, QF, face_colors=QC, size=size))
 
 
 _MOVE = re.compile(r"([GXYSM])\s*([-+]?\d*\.?\d+)")

@@ -43,6 +43,15 @@ def test_small_demo_end_to_end(tmp_path, capsys):
     kinds = {p["what"].split(":")[0] for p in summary["pictures"]}
     assert {"scan views", "mesh", "foliation", "sheet", "weave preview"} <= kinds
     assert all(os.path.getsize(p["path"]) > 1000 for p in summary["pictures"])
+    # the weave preview shows a plain weave: both families on top, about half the surface each
+    import cv2
+
+    weave = cv2.imread(str(job / "pictures" / "weave.png"))[..., ::-1].astype(float)
+    orange = (weave[..., 0] > weave[..., 2] + 30).sum()
+    blue = (weave[..., 2] > weave[..., 0] + 30).sum()
+    assert orange > 2000 and blue > 2000 and 0.5 < orange / blue < 2.0, (orange, blue)
+    surface = (weave.min(axis=2) < 235).sum()  # the background is white
+    assert orange + blue > 0.8 * surface, "the strips cover the surface in the preview"
     # the foliation really is of the scanned object: a torus closed by the mesher
     report = json.loads((job / "foliate" / "report.json").read_text())
     assert report["topology"]["genus"] == 1
