@@ -92,6 +92,7 @@ class StationConfig:
     job: dict
     sheets: dict
     materials: dict
+    io_map: dict = dataclasses.field(default_factory=dict)  # Modbus addresses overriding the default map
 
     def simulated(self) -> "StationConfig":
         """The same configuration with every device swapped for its simulator."""
@@ -160,7 +161,7 @@ def parse_config(raw: dict, path) -> StationConfig:
     """Check the parsed TOML ``raw`` (read from ``path``) and build the configuration."""
     path = Path(path)
     base = Path.cwd() if path.resolve() == DEFAULT_PATH.resolve() else path.resolve().parent
-    known = set(_SCHEMA) | {"sheets", "materials"}
+    known = set(_SCHEMA) | {"sheets", "materials", "io_map"}
     _no_unknown(raw, known, "", path)
     values = {section: _section(raw, section, keys, path) for section, keys in _SCHEMA.items()}
     sheets = {name: Sheet(name, **_section(raw["sheets"], name, _SHEET_SCHEMA, path, prefix="sheets."))
@@ -177,6 +178,12 @@ def parse_config(raw: dict, path) -> StationConfig:
                          f"[materials.{job['material']}]", path=path,
                          hint="materials defined: " + ", ".join(sorted(materials)))
     devices = values["devices"]
+    io_map = raw.get("io_map", {})
+    if not isinstance(io_map, dict):
+        raise InputError("'io_map' must be a table: [io_map] with NAME = ADDRESS lines", path=path)
+    from fabricate.modbus_io import RegisterMap
+
+    RegisterMap.from_mapping(io_map, path=path)  # unknown names or bad addresses: a clear error now
     return StationConfig(
         path=path,
         name=values["station"]["name"],
@@ -186,6 +193,7 @@ def parse_config(raw: dict, path) -> StationConfig:
         job=job,
         sheets=sheets,
         materials=materials,
+        io_map=dict(io_map),
     )
 
 

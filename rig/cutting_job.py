@@ -222,6 +222,12 @@ def cut_job(job, params: dict, config=None, *, progress=None, say=print, interru
         elif port is None:
             port = config.devices.grbl_port if config is not None else None
             io = io or (config.devices.modbus_host if config is not None else None)
+        io_map, io_device_id = None, 1
+        if config is not None and not summary["simulated"]:
+            from fabricate.modbus_io import RegisterMap
+
+            io_map = RegisterMap.from_mapping(config.io_map, path=config.path)
+            io_device_id = config.devices.modbus_device_id
         if io is None:
             say("warning: no station I/O: no interlock is watched during this cut")
         summary["port"], summary["io"] = port, io
@@ -259,7 +265,8 @@ def cut_job(job, params: dict, config=None, *, progress=None, say=print, interru
                 result = cut_files([job.dir / rel], port=port, io=io, check=bool(params.get("check")),
                                    start=start, on_sent=lambda n, rel=rel: job.line_sent(rel, n),
                                    on_ack=lambda n, rel=rel: job.line_acked(rel, n),
-                                   progress=on_progress, control=control)
+                                   progress=on_progress, control=control, io_map=io_map,
+                                   io_device_id=io_device_id)
             except SafetyStop:
                 if control.abort_requested:
                     raise OperatorAbort("aborted by the operator (laser off) during") from None

@@ -15,6 +15,7 @@ from pathlib import Path
 from ._common import print_json, reporter
 
 SIM_TIME_SCALE = 20.0  # the simulated laser runs 20 times faster than a real one
+DEFAULT_BED = (600.0, 400.0)  # the packaged default sheet preset, when neither --bed nor a station says
 
 
 def register(subparsers) -> None:
@@ -35,21 +36,48 @@ def register(subparsers) -> None:
     p.add_argument("--check", action="store_true", help="run the whole job through GRBL's check mode ($C) first")
     p.add_argument("--start", type=int, default=0, metavar="LINE",
                    help="resume the first file from this line (laser off on the way there)")
+    p.add_argument("--bed", metavar="WxH",
+                   help="bed size in mm that every coordinate must lie inside (default: the station's "
+                        "sheet preset, else 600x400); the G-code is checked before anything moves")
     p.add_argument("--config", metavar="FILE", help="station configuration (default: $LEAFWEAVE_CONFIG or ./station.toml)")
     p.add_argument("--sim", action="store_true", help="cut on the GRBL and Modbus station emulators")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on standard output")
     p.set_defaults(func=run)
 
 
-def _station_devices(args):
-    """(port, io, device_id) from a station configuration, if one was given or found (not the default)."""
+def _station_config(args):
+    """The station configuration, if one was given or found (not the packaged default); else None."""
     from rig.config import DEFAULT_PATH, find_config_path, load_config
 
     path = find_config_path(args.config)
     if path.resolve() == DEFAULT_PATH.resolve() and not args.config:
-        return None, None, 1
-    devices = load_config(path).devices
-    return devices.grbl_port, devices.modbus_host, devices.modbus_device_id
+        return None
+    return load_config(path)
+
+
+def _station_devices(args):
+    """(port, io, device_id, io_map) from a station configuration, if there is one."""
+    config = _station_config(args)
+    if config is None:
+        return None, None, 1, None
+    from fabricate.modbus_io import RegisterMap
+
+    devices = config.devices
+    io_map = RegisterMap.from_mapping(config.io_map, path=config.path)
+    return devices.grbl_port, devices.modbus_host, devices.modbus_device_id, io_map
+
+
+def _bed(args):
+    """The bed (width, height) in mm that every G-code coordinate must lie inside."""
+    from fabricate.layout import parse_sheet
+
+    if args.bed:
+        return parse_sheet(args.bed)
+    config = None if args.sim else _station_config(args)
+    if config is not None:
+        sheet = config.sheet()
+        return sheet.width, sheet.height
+    return DEFAULT_BED
 
 
 @contextlib.contextmanager
@@ -83,7 +111,12 @@ def run(args) -> int:
     from geometry.errors import InputError, SafetyStop
     from geometry.files import atomic_write_json
 
+    from fabricate.gcode_check import check_gcode_file
+
     files = find_gcode(args.target)
+    bed = _bed(args)
+    for path in files:  # refuse the whole job before any motion if one file breaks a rule
+        check_gcode_file(path, bed=bed)
     target = Path(args.target)
     log_path = target / "cut_log.json" if target.is_dir() else target.with_suffix(".cut.json")
     rep = reporter(args)
@@ -103,13 +136,13 @@ def run(args) -> int:
             sys.stdin.readline()
 
     with contextlib.ExitStack() as stack:
-        port, io, device_id = args.port, args.io, 1
+        port, io, device_id, io_map = args.port, args.io, 1, None
         if args.sim:
             sim_port, sim_io = stack.enter_context(_simulators())
             port, io = port or sim_port, io or sim_io
             say(f"simulated controller at {sim_port}, station I/O at {sim_io}")
         elif port is None or io is None:
-            cfg_port, cfg_io, device_id = _station_devices(args)
+            cfg_port, cfg_io, device_id, io_map = _station_devices(args)
             port, io = port or cfg_port, io or cfg_io
         if port is None or port == "sim":
             raise InputError("no controller port given", hint="use --port URL (e.g. /dev/ttyUSB0), --sim, "
@@ -125,7 +158,7 @@ def run(args) -> int:
             try:
                 summary = cut_files(files, port=port, io=io, check=args.check, start=args.start,
                                     on_sent=on_sent, on_ack=on_ack, progress=progress, control=control,
-                                    before_sheet=before_sheet, io_device_id=device_id)
+                                    before_sheet=before_sheet, io_device_id=device_id, io_map=io_map)
             except BaseException as exc:
                 record["error"] = str(exc)
                 atomic_write_json(log_path, record)

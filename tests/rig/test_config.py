@@ -34,7 +34,7 @@ def test_relative_paths_are_relative_to_the_file(tmp_path):
 
 @pytest.mark.parametrize("section,key", [
     (section, key) for section, table in tomllib.loads(DEFAULT_TEXT).items()
-    if section not in ("sheets", "materials") for key in table if key != "modbus_device_id"])
+    if section not in ("sheets", "materials", "io_map") for key in table if key != "modbus_device_id"])
 def test_each_missing_key_is_named(tmp_path, section, key):
     lines = DEFAULT_TEXT.splitlines()
     current, kept = None, []
@@ -54,6 +54,12 @@ def test_each_missing_key_is_named(tmp_path, section, key):
 def test_optional_key_has_its_default(tmp_path):
     config = load_config(write(tmp_path, DEFAULT_TEXT.replace("modbus_device_id = 1", "")))
     assert config.devices.modbus_device_id == 1
+
+
+def test_io_map_is_optional(tmp_path):
+    start, end = DEFAULT_TEXT.index("[io_map]"), DEFAULT_TEXT.index("[calibration]")
+    config = load_config(write(tmp_path, DEFAULT_TEXT[:start] + DEFAULT_TEXT[end:]))
+    assert config.io_map == {}
 
 
 @pytest.mark.parametrize("old,new,message", [
