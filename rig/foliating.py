@@ -95,6 +95,11 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("the output path exists and is not a folder", path=out_dir,
                          hint="give --out a folder name")
+    wants_strips = any(x is not None for x in (strips, strips_v, width, size))
+    if wants_strips:
+        from rig.strips_stage import strip_options
+
+        strip_options(strips, strips_v, width, size)  # refuse bad strip options before minutes of work
     timings = {}
     progress(0.0, "reading the mesh")
     t = time.perf_counter()
@@ -201,7 +206,7 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
         report["double_cover"] = info["double_cover"]
     if "cancelled_extrema" in info:
         report["cancelled_extrema"] = info["cancelled_extrema"]
-    if any(x is not None for x in (strips, strips_v, width, size)):
+    if wants_strips:
         progress(0.8, "strips")
         t = time.perf_counter()
         from rig.strips_stage import write_strips

@@ -376,7 +376,8 @@ class Station:
             out = tmp / "foliate"
             summary = foliating.foliate(tmp / "mesh.ply", out, corners=None, strips=params["strips"],
                                         strips_v=params.get("strips_v"), width=params.get("width_mm"),
-                                        size=params.get("size_mm"), progress=progress)
+                                        size=params.get("size_mm"), progress=progress,
+                                        keep_largest=True)  # a stray scrap of the scan must not stop the job
         return _jsonable(summary), promoted
 
     def _stage_layout(self, job: Job, params: dict, progress):

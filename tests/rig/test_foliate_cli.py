@@ -147,6 +147,7 @@ def test_strip_options_call_the_strips_stage(tmp_path, capsys, monkeypatch):
 
     fake = types.ModuleType("rig.strips_stage")
     fake.write_strips = write_strips
+    fake.strip_options = lambda strips, strips_v, width, size: {}
     monkeypatch.setitem(sys.modules, "rig.strips_stage", fake)
     V, F, _ = meshes.flat_rectangle(n_vertices=300)
     write_ply(tmp_path / "r.ply", V, F)
@@ -196,3 +197,16 @@ def test_sphere_with_and_without_punctures(tmp_path, capsys):
                            "--punctures", "0,3", "--json"], capsys)
     assert code == 0, err
     assert json.loads(out)["punctures"] == [0, 3]
+
+
+def test_bad_strip_options_are_refused_before_any_work(tmp_path):
+    import pytest
+
+    from geometry.errors import InputError
+    from rig.foliating import foliate
+
+    out = tmp_path / "out"
+    # the mesh does not even exist: the strip option is checked first, so that is the error
+    with pytest.raises(InputError, match="--width must be a positive number"):
+        foliate(tmp_path / "missing.ply", out, width=-3.0)
+    assert not out.exists()
