@@ -170,8 +170,10 @@ def _remesh(V, F, *, edge, target_vertices, iterations, max_hole_edges, max_surf
     _clean(ms)
     report["removed_components"] += _keep_largest(ms)
     report["smoothed_border"] = _smooth_border(ms, edge, surface, iterations)
+    # a border straightened next to a fold can cross itself: cut crossing faces out
+    report["removed_self_intersecting_faces"] = _remove_self_intersections(ms)
     # repairs can leave a pinhole or two (a removed non-manifold fan): fill those, nothing larger
-    report["closed_holes"] += _close_small_holes(ms, min(max_hole_edges or 0, 8))
+    report["closed_holes"] += _close_small_holes(ms, min(max_hole_edges or 0, 12))
     _clean(ms)
     report["removed_components"] += _keep_largest(ms)
     # Delaunay flips leave the surface where it is and remove most negative cotangent weights
@@ -200,6 +202,18 @@ def _smooth_border(ms, edge, surface, iterations):
     ms.set_selection_none()
     _clean(ms)
     return True
+
+
+def _remove_self_intersections(ms):
+    ms.set_selection_none()
+    ms.compute_selection_by_self_intersections_per_face()
+    count = int(ms.current_mesh().selected_face_number())
+    if count:
+        ms.meshing_remove_selected_faces()
+        ms.meshing_remove_unreferenced_vertices()
+        _clean(ms)
+    ms.set_selection_none()
+    return count
 
 
 def _close_small_holes(ms, max_hole_edges):
