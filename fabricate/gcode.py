@@ -236,8 +236,32 @@ class _Emitter:
     def burn(self, P, power, feed):
         self.rapid(P[0])
         self.on(power)
+        Q = np.asarray(P, float)[1:]
+        if len(Q):
+            prev = np.vstack([self.pos[None, :], Q[:-1]])
+            step = np.hypot(Q[:, 0] - prev[:, 0], Q[:, 1] - prev[:, 1])
+            inside = ((Q >= -1e-9) & (Q <= np.asarray(self.bed, float) + 1e-9)).all()
+            if (step < 5e-4).any() or not inside:
+                self._burn_points(Q, feed)     # points to skip, or one outside: point by point
+            else:
+                # the same lines as point by point, formatted in one pass (the usual case)
+                xs, ys = Q[:, 0].tolist(), Q[:, 1].tolist()
+                lines = [f"G1 X{_fmt(x)} Y{_fmt(y)}" for x, y in zip(xs, ys)]
+                lines[0] += f" F{_fmt(feed)}"
+                for line in lines:
+                    self.emit(line)
+                self.feed = feed
+                self.moves.append((Q[0, 0], Q[0, 1], feed, False, self.sync))
+                self.moves.extend((x, y, feed, False, False) for x, y in zip(xs[1:], ys[1:]))
+                for d in step.tolist():
+                    self.cut_mm += d
+                self.sync = False
+                self.pos = Q[-1]
+        self.off()
+
+    def _burn_points(self, Q, feed):
         first = True
-        for p in P[1:]:
+        for p in Q:
             if np.hypot(*(p - self.pos)) < 5e-4:
                 continue
             self._check(p)
@@ -249,7 +273,6 @@ class _Emitter:
             self.cut_mm += float(np.hypot(*(p - self.pos)))
             self.sync = False
             self.pos = p
-        self.off()
 
 
 def sheet_gcode(arts, material: Material, *, machine: Machine = Machine(), job_name: str = "",
@@ -281,10 +304,9 @@ def sheet_gcode(arts, material: Material, *, machine: Machine = Machine(), job_n
     pos = em.pos.copy()
     plan = {}
     # engrave: one item per label (its strokes in order); score: one per mark line
-    engrave = [_Item([_clean(s) for s in g if len(_clean(s)) >= 2])
-               for a in arts for g in a.engraves]
+    engrave = [_Item([c for c in map(_clean, g) if len(c) >= 2]) for a in arts for g in a.engraves]
     engrave = [it for it in engrave if it.strokes]
-    score = [_Item([_clean(s)]) for a in arts for s in a.scores if len(_clean(s)) >= 2]
+    score = [_Item([c]) for c in map(_clean, (s for a in arts for s in a.scores)) if len(c) >= 2]
     rings = []
     for a in arts:
         R = _clean(kerf_offset(a.outline, material.kerf_mm))

@@ -52,8 +52,9 @@ class CheckResult:
 
 
 def _strip_comment(line: str) -> str:
-    line = re.sub(r"\([^)]*\)", "", line)
-    return line.split(";", 1)[0]
+    if "(" in line:           # most lines hold no comment: skip the regular expression
+        line = re.sub(r"\([^)]*\)", "", line)
+    return line.split(";", 1)[0] if ";" in line else line
 
 
 def _parse(text: str):
