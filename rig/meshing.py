@@ -8,6 +8,16 @@ leaves the job as it was.
 
 Also :func:`mesh_clouds` for point clouds from elsewhere (another scanner, a photogrammetry tool),
 optionally with a poses file.
+
+``mesh.json`` (schema ``leafweave.mesh/1``): ``inputs``, ``parameters``, ``topology`` (vertices,
+faces, components, boundaries, euler, genus: as ``rig foliate`` reports it), ``quality``
+(min_angle_deg, max_angle_deg, share_angle_below_20, share_all_angles_25, share_obtuse,
+share_negative_cotan, mean_edge_mm), ``registration`` (per pair: source, target, loop_closure,
+overlap, fitness, rmse_mm, final_fitness, final_rmse_mm, correction_deg, correction_mm, method,
+status; per view: corrections angle_deg, about_z_deg, shift_mm; rmse_mm), ``reconstruction``
+(Poisson depth and what trimming removed), ``remesh``, ``views`` (point counts per filter step),
+``self_intersecting_faces``, ``closed``, ``mode``, ``boundary_lengths``, ``voxel_mm``, ``edge_mm``,
+``points_merged`` and ``timings_s`` (read, filter, register, reconstruct, remesh, check, total).
 """
 from __future__ import annotations
 
