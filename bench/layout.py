@@ -41,7 +41,8 @@ def _run(strips_json, out, repeat):
     # CPU time of this process: on a shared machine it says more than the wall clock
     return {"wall_s": round(wall, 2), "cpu_s": round(cpu, 2), "timings_s": s["timings_s"],
             "strips": s["strips"],
-            "pieces": s["pieces"], "sheets": s["sheet_count"], "utilisation": s["utilisation"],
+            "pieces": s["pieces"], "sheets": s["sheet_count"], "nesting": s.get("nesting"),
+            "utilisation": s["utilisation"],
             "utilisation_full_sheets": s["utilisation_full_sheets"],
             "per_sheet": [x["utilisation"] for x in s["sheets"]],
             "estimated_laser_s": s["estimated_s"]}
@@ -68,7 +69,8 @@ def main(argv=None):
             results["sophie"] = _run(args.sophie / "strips.json", work / "sophie_sheets", args.repeat)
     for name, r in results.items():
         ok = "under" if r["wall_s"] < 10.0 else "OVER"
-        print(f"{name}: {r['strips']} strips ({r['pieces']} pieces) -> {r['sheets']} sheets, "
+        print(f"{name}: {r['strips']} strips ({r['pieces']} pieces) -> {r['sheets']} sheets "
+              f"({r['nesting']} nesting), "
               f"utilisation {r['utilisation']:.1%} (full sheets {r['utilisation_full_sheets']:.1%}), "
               f"{r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU ({ok} the 10 s target in wall time)")
         print("   ", json.dumps(r["timings_s"]))

@@ -26,7 +26,8 @@ def _fmt(v: float) -> str:
 
 def _path(P, H, closed):
     P = np.asarray(P, float)
-    pts = " ".join(f"{_fmt(x)},{_fmt(H - y)}" for x, y in P)
+    # Python floats: formatting them is several times faster than numpy scalars
+    pts = " ".join(f"{_fmt(x)},{_fmt(H - y)}" for x, y in zip(P[:, 0].tolist(), P[:, 1].tolist()))
     return f'<path d="M {pts}{" Z" if closed else ""}"/>'
 
 
