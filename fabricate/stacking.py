@@ -8,13 +8,13 @@ little. This is a skyline packer on exact geometry:
    placed there, grown by the spacing.
 2. Each part is tried in a handful of rotations (its long axis along either side of the sheet,
    flipped by 180 degrees or not, small tilts of both, never mirrored: a strip has a printed
-   side). For each rotation its *lower profile* (the bottom of the part per column) is dropped onto the skyline at
-   every column offset at once (numpy): where it comes to rest, and how much the skyline rises
-   (the part's own columns plus the area trapped under it: the waste).
+   side). For each rotation its *lower profile* (the bottom of the part per column) is dropped
+   onto the skyline at every column offset at once (numpy): where it comes to rest, and how much
+   the skyline rises (the part's own columns plus the area trapped under it: the waste).
 3. The few candidates with the least waste are dropped exactly (a translational ray cast between
    the polygons, :func:`fabricate.nesting._compact`, down and then left) and checked with shapely
-   (inside the margin, at least the spacing from every other part). The one that traps the least
-   area wins; a part goes on the first sheet where one fits, else on a new sheet.
+   (inside the margin, at least the spacing from every other part). The one that raises the
+   skyline least wins; a part goes on the first sheet where one fits, else on a new sheet.
 4. Parts are taken in the given order (the strips file keeps each family's neighbours together),
    so each strip lands on the one beside it on the surface, whose edge has the same shape.
 """
@@ -25,6 +25,7 @@ import time
 
 import numpy as np
 import shapely
+from numpy.lib.stride_tricks import sliding_window_view
 from shapely.geometry import Polygon
 
 from geometry.errors import InputError
@@ -56,7 +57,7 @@ class _StackSheet:
         self.polys.append(poly)
         grown = poly.buffer(spacing + 0.02, quad_segs=8) if spacing > 0 else poly
         self.grown_edges.append(_ring_edges(grown))
-        lo, hi = _profiles(grown, self.x0, self.ncol)
+        _, hi = _profiles(grown, self.x0, self.ncol)
         ok = np.isfinite(hi)
         self.sky[ok] = np.maximum(self.sky[ok], hi[ok])
         self.area += poly.area
@@ -109,11 +110,10 @@ class _Shape:
 
 
 def _drop_all(sheet: _StackSheet, shape: _Shape, margin, H):
-    """For every column offset: the rest height ``ty`` and the trapped area. Arrays over offsets."""
+    """For every column offset: rest height ``ty``, skyline rise (mm^2) and whether it fits."""
     n = len(shape.low)
     if n > sheet.ncol:
         return None
-    from numpy.lib.stride_tricks import sliding_window_view
     win = sliding_window_view(sheet.sky, n)              # (offsets, n)
     rest = np.max(win - shape.low[None, :], axis=1)      # lift so that no column is below
     ty = np.maximum(rest, margin)
@@ -149,8 +149,9 @@ def _place(sheet, shapes, margin, spacing, W, H):
         idx = np.flatnonzero(fits)
         # per rotation its few least wasteful offsets (the lower top breaks ties)
         key = waste[idx] + 1e-3 * (ty[idx] + sh.height)
-        for j in idx[np.argsort(key)[:2]]:
-            cands.append((float(key[np.flatnonzero(idx == j)[0]]), sh, int(j), float(ty[j])))
+        for q in np.argsort(key)[:2]:
+            j = int(idx[q])
+            cands.append((float(key[q]), sh, j, float(ty[j])))
     cands.sort(key=lambda c: c[0])
     edges = sheet.edges()
     best, exact = None, 0
@@ -167,7 +168,7 @@ def _place(sheet, shapes, margin, spacing, W, H):
         if not _exact_ok(final, sheet, margin, spacing, W, H):
             continue
         exact += 1
-        # trapped area again, now at the exact position
+        # the skyline's rise again, now at the exact position
         n = len(sh.low)
         k0 = min(max(int(math.floor((t[0] - sheet.x0) / _COL)), 0), sheet.ncol - n)
         rise = (t[1] + sh.high) - np.maximum(sheet.sky[k0:k0 + n], margin)
@@ -230,7 +231,8 @@ def nest_stacked(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
             placed = _place(sh, shapes, margin, spacing, W, H)
             if placed is None:
                 raise InputError(f"part {i} ({_dims(poly)}) could not be stacked on an empty "
-                                 f"{W:g} x {H:g} mm sheet", hint="use a larger sheet or smaller margin")
+                                 f"{W:g} x {H:g} mm sheet",
+                                 hint="use a larger sheet or smaller margin")
         shape, t, final = placed
         # the placement maps the part's own coordinates: rotate, then the shape's shift and t
         off = shape.shift + t

@@ -1,4 +1,4 @@
-"""Stack nesting: exact placements, and identical curved strips stacked as tightly as geometry allows.
+"""Stack nesting: exact placements; identical curved strips stacked as tightly as geometry allows.
 
 Truth: translated copies of one arc of width w at vertical pitch d are at least ``d cos(theta)``
 apart, theta the largest slope angle of the arc's centre line, so a stack at the spacing s needs a
@@ -41,7 +41,8 @@ def test_woven_mix_is_stacked_exactly_inside_the_margin():
     for order in ("given", "area"):
         nest = nest_stacked(outlines, sheet=(600.0, 400.0), margin=5.0, spacing=3.0, order=order)
         assert check_nesting(outlines, nest) == []
-        assert sum(nest.part_area) == pytest.approx(sum(Polygon(o).area for o in outlines), rel=1e-9)
+        area = sum(Polygon(o).area for o in outlines)
+        assert sum(nest.part_area) == pytest.approx(area, rel=1e-9)
 
 
 def test_rotation_steps_are_respected_when_stacking():
