@@ -207,7 +207,11 @@ def test_thousands_of_lines_arrive_once_in_order(grbl, backend):
     if backend.emu:
         executed = [e.text for e in backend.emu.executed_lines()]
         assert executed == [text for _, text in job]  # nothing lost, duplicated or reordered
-        assert backend.emu.snapshot()["max_rx_used"] > 64  # the buffer really was kept full
+        # Several lines were in GRBL's buffer at once: the streamer counted characters and ran ahead
+        # (send-and-wait never holds more than one line). How full it got beyond that depends on how
+        # fast the emulated planner drains, i.e. on the machine's load, so that is not asserted.
+        longest = max(len(text) + 1 for _, text in job)
+        assert backend.emu.snapshot()["max_rx_used"] > 2 * longest
         assert start == pytest.approx((0.0, 0.0, 0.0), abs=1e-3)
 
 
