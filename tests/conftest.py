@@ -9,6 +9,10 @@ suite-specific fixtures belong in the suites' own files.
 """
 from __future__ import annotations
 
+import os
+import threading
+import time
+
 import pytest
 
 
@@ -31,3 +35,24 @@ def hardware_port(request):
 def hardware_io(request):
     """The ``--hardware-io`` HOST:PORT, or None."""
     return request.config.getoption("--hardware-io")
+
+
+@pytest.fixture
+def nothing_left_running():
+    """Every thread, socket and descriptor a test opens is closed when it ends.
+
+    The device suites use it (``pytest.mark.usefixtures("nothing_left_running")``): servers,
+    emulators and serial ports must not outlive the test that opened them.
+    """
+    threads = set(threading.enumerate())
+    fds = set(os.listdir("/proc/self/fd"))
+    yield
+    deadline = time.monotonic() + 3.0
+    while True:
+        extra_threads = [t.name for t in threading.enumerate() if t not in threads and t.is_alive()]
+        extra_fds = set(os.listdir("/proc/self/fd")) - fds
+        if not extra_threads and not extra_fds or time.monotonic() > deadline:
+            break
+        time.sleep(0.02)
+    assert not extra_threads, f"threads left running: {extra_threads}"
+    assert not extra_fds, f"descriptors left open: {sorted(extra_fds)}"

@@ -25,24 +25,8 @@ from geometry.errors import DeviceError
 from sim.grbl_emulator import GrblEmulator
 
 # pyserial 3.5's rfc2217 client calls Thread.setDaemon/setName
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning:serial.rfc2217")
-
-
-@pytest.fixture(autouse=True)
-def nothing_left_running():
-    """Every thread, socket and descriptor a test opens is closed when it ends."""
-    threads = set(threading.enumerate())
-    fds = set(os.listdir("/proc/self/fd"))
-    yield
-    deadline = time.monotonic() + 3.0
-    while True:
-        extra_threads = [t.name for t in threading.enumerate() if t not in threads and t.is_alive()]
-        extra_fds = set(os.listdir("/proc/self/fd")) - fds
-        if not extra_threads and not extra_fds or time.monotonic() > deadline:
-            break
-        time.sleep(0.02)
-    assert not extra_threads, f"threads left running: {extra_threads}"
-    assert not extra_fds, f"descriptors left open: {sorted(extra_fds)}"
+pytestmark = [pytest.mark.filterwarnings("ignore::DeprecationWarning:serial.rfc2217"),
+              pytest.mark.usefixtures("nothing_left_running")]
 
 
 @dataclasses.dataclass
