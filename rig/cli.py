@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import pkgutil
 import sys
 
@@ -58,5 +59,20 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if code is None else int(code)
 
 
+def run() -> None:
+    """The ``rig`` console script: :func:`main`, then exit with its code.
+
+    An interrupted run (exit 130) leaves at once after flushing its output: the job's records are
+    committed by then, and Open3D's static destructors, if Open3D was being imported when the
+    signal came, would otherwise replace the exit code with 1 on their way out.
+    """
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(code)
+
+
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    run()
