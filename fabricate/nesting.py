@@ -24,6 +24,7 @@ carry a matching join label.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 
 import cv2
@@ -103,6 +104,18 @@ class Nesting:
     part_area: tuple
     used_height: tuple
     timings_s: dict = field(default_factory=dict)
+
+    @classmethod
+    def from_sheets(cls, placements, sheets: list, *, sheet, margin, spacing, t_start):
+        """The result of a nester: ``placements`` in part order, ``sheets`` with ``area`` and ``top``."""
+        W, H = sheet
+        return cls(
+            placements=tuple(placements),
+            sheet=(W, H), margin=margin, spacing=spacing, sheet_count=len(sheets),
+            part_area=tuple(s.area for s in sheets),
+            used_height=tuple(min(H, s.top + margin) for s in sheets),
+            timings_s={"nest": time.perf_counter() - t_start},
+        )
 
     def on_sheet(self, sheet: int) -> list:
         """Placements on one sheet (0-based)."""
@@ -394,8 +407,6 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
     InputError
         If a part cannot fit on an empty sheet in any allowed rotation.
     """
-    import time
-
     t_start = time.perf_counter()
     W, H = float(sheet[0]), float(sheet[1])
     margin, spacing = float(margin), float(spacing)
@@ -461,13 +472,8 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         if progress:
             progress((done + 1) / len(order), f"placed {done + 1} of {len(order)} parts")
 
-    return Nesting(
-        placements=tuple(placements[i] for i in range(len(polys))),
-        sheet=(W, H), margin=margin, spacing=spacing, sheet_count=len(sheets),
-        part_area=tuple(s.area for s in sheets),
-        used_height=tuple(min(H, s.top + margin) for s in sheets),
-        timings_s={"nest": time.perf_counter() - t_start},
-    )
+    return Nesting.from_sheets([placements[i] for i in range(len(polys))], sheets, sheet=(W, H),
+                               margin=margin, spacing=spacing, t_start=t_start)
 
 
 def nest_best(outlines, *, orders=("given", "area"), **kw) -> Nesting:

@@ -240,10 +240,5 @@ def nest_stacked(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         sh.add(final, spacing)
         if progress:
             progress((done + 1) / len(seq), f"stacked {done + 1} of {len(seq)} parts")
-    return Nesting(
-        placements=tuple(placements[i] for i in range(len(polys))),
-        sheet=(W, H), margin=margin, spacing=spacing, sheet_count=len(sheets),
-        part_area=tuple(s.area for s in sheets),
-        used_height=tuple(min(H, s.top + margin) for s in sheets),
-        timings_s={"nest": time.perf_counter() - t_start},
-    )
+    return Nesting.from_sheets([placements[i] for i in range(len(polys))], sheets, sheet=(W, H),
+                               margin=margin, spacing=spacing, t_start=t_start)
