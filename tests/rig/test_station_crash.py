@@ -59,19 +59,26 @@ def acked(job):
     return progress[0]["last_acked"] if progress else 0
 
 
-def resumed_from(executed, texts, *, max_repeat):
+def resumed_from(executed, texts, *, resumed_at, max_repeat):
     """Check a controller log against the program: a first run, a way back, the rest of the program.
 
     ``executed``: the emulator's log; lines a reset discarded before they moved (or, for a modal
-    line waiting for the planner to empty, before it was applied) do not count.
+    line waiting for the planner to empty, before it was applied) do not count. ``resumed_at``:
+    when the resuming host opened the port (the emulator's monotonic clock); lines that started
+    before it are the first run's.
     Returns ``(a, r, between)``: the first run executed ``texts[:a]``, the resumed run executed
     ``texts[r:]`` with ``a - max_repeat <= r <= a`` (nothing skipped, at most ``max_repeat`` lines
     twice), and ``between`` are the lines in between, none of which burned.
+
+    The split comes from the clock, not from matching texts: the way back starts with ``M5``, the
+    line that also follows every outline's last cut, so a first run that stopped just before an
+    ``M5`` would otherwise seem to have run one line further (and its re-run last cut to burn on
+    the way back).
     """
     ran = [e for e in executed if e.kind in ("modal", "dwell", "motion") and e.t_start is not None]
-    a = 0
-    while a < min(len(ran), len(texts)) and ran[a].text == texts[a]:
-        a += 1
+    a = sum(1 for e in ran if e.t_start < resumed_at)
+    assert all(e.t_start < resumed_at for e in ran[:a]), "the log is not in execution order"
+    assert [e.text for e in ran[:a]] == texts[:a], "the first run did not follow the program"
     rest = ran[a:]
     for r in range(max(a - max_repeat, 0), a + 1):  # the longest tail that matches
         tail = texts[r:]
@@ -85,6 +92,11 @@ def resumed_from(executed, texts, *, max_repeat):
                 f"{[e.text for e in rest[:10]]}")
 
 
+def connected_after(emulator, n_events):
+    """When a host first opened the port after the emulator's first ``n_events`` events."""
+    return next(t for t, what in emulator.events[n_events:] if what == "connected")
+
+
 def kill(proc):
     os.killpg(proc.pid, signal.SIGKILL)
     proc.wait(timeout=30)
@@ -93,6 +105,26 @@ def kill(proc):
 def records(job, stages):
     return {s: (job.stage(s)["status"], job.stage(s)["started"], job.stage(s)["finished"], job.artifacts(s))
             for s in stages}
+
+
+def test_resumed_from_splits_at_the_reconnect_not_at_the_first_mismatch():
+    """The first run stopped after an outline's last cut (the next program line is ``M5``); the
+    resume re-runs that cut after a way back that also starts with ``M5``."""
+    from sim.grbl_emulator import ExecutedLine
+
+    texts = ["M5", "G0X1Y1", "M4S250", "G1X2Y1", "G1X2Y2", "M5", "G0X5Y5", "M4S250", "G1X6Y5", "M5"]
+
+    def line(i, text, t, laser):
+        kind = "motion" if text.startswith("G") and "X" in text else "modal"
+        return ExecutedLine(i, text, kind, t, t, laser, text.startswith("G0"), (0, 0, 0), (0, 0, 0))
+
+    off, on = ("M5", 0.0), ("M4", 250.0)
+    first = [line(i, t, float(i), on if 3 <= i <= 4 else off) for i, t in enumerate(texts[:5])]
+    way_back = ["M5", "G21G90", "G0X2Y1", "S250", "M4"]
+    second = [line(10 + i, t, 10.0 + i, off) for i, t in enumerate(way_back)]
+    second += [line(20 + i, t, 20.0 + i, on if t.startswith("G1") else off) for i, t in enumerate(texts[4:])]
+    a, r, between = resumed_from(first + second, texts, resumed_at=9.5, max_repeat=1)
+    assert (a, r) == (5, 4) and [e.text for e in between] == way_back
 
 
 def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
@@ -167,6 +199,7 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
 
         # 4. the last resume finishes the job
         log4, json4 = tmp_path / "resume3.log", tmp_path / "resume3.json"
+        n_events4 = len(emulator.events)
         with open(log4, "w") as err, open(json4, "w") as out:
             p = rig("resume", JOB, "--jobs", str(jobs), "--json", out=out, err=err)
             assert p.wait(timeout=300) == 0, log4.read_text()[-3000:]
@@ -185,7 +218,8 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
         program = [(f, n, t) for f in files for n, t in read_gcode(f)["lines"]]
         texts = [t for _, _, t in program]
         emulator.wait_idle(timeout=30)
-        a, resumed, between = resumed_from(emulator.executed_lines(), texts, max_repeat=1)
+        a, resumed, between = resumed_from(emulator.executed_lines(), texts,
+                                           resumed_at=connected_after(emulator, n_events4), max_repeat=1)
         assert 0 < a < len(texts), "the first run should have stopped part-way"
         assert 0 < len(between) <= 8
         assert any(e.kind == "motion" for e in between)  # it moves back to where the line starts
@@ -237,6 +271,7 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
         # 7. resume after the abort: the reset flushed the planner, so it resumes before the lines
         # still queued there; the log again shows nothing skipped
         log7 = tmp_path / "after_abort.log"
+        n_events7 = len(emulator.events)
         with open(log7, "w") as out:
             p = rig("resume", JOB, "--jobs", str(jobs), out=out)
             assert p.wait(timeout=300) == 0, log7.read_text()[-3000:]
@@ -245,7 +280,8 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
         assert store.job(JOB).state.value == "done"
         program_first_file = [t for f, _, t in program if f == files[0]]
         # at most the planner's 15 blocks, the RX buffer's lines and the oks in flight run twice
-        a, r, _ = resumed_from(emulator.executed_lines()[n_exec6:], texts, max_repeat=40)
+        a, r, _ = resumed_from(emulator.executed_lines()[n_exec6:], texts,
+                               resumed_at=connected_after(emulator, n_events7), max_repeat=40)
         assert 0 < a < len(program_first_file) and r <= a
     finally:
         emulator.close()
