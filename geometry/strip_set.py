@@ -12,6 +12,7 @@ Lengths are in the units of ``cmap.V`` (millimetres once the stage has scaled th
 """
 from __future__ import annotations
 
+import dataclasses
 import time
 from dataclasses import dataclass, field
 
@@ -235,8 +236,18 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         if equalize == "sag":
             edges, rho = sp.sag_density(V, F, st, frame, axis, float(sag) * diag, bins, S=shape)
             d, needed, capped = sp.capped_density(n, edges, dens[1], rho)
-            chosen = sp.place_levels(lo, hi, n, per, edges, d)
-            sag_info[fam] = {"strips_needed": round(needed, 1), "narrowed_fraction": round(capped, 3)}
+            if needed <= n:
+                # The estimate is safe and can be met: even widths, narrowed where it says.
+                chosen = sp.place_levels(lo, hi, n, per, edges, d)
+                sag_info[fam] = {"strips_needed": round(needed, 1), "narrowed_fraction": round(capped, 3),
+                                 "placement": "estimate"}
+            else:
+                # It cannot: the strips are as wide as the surface is round (a neck, a body on a
+                # thin handle), where k w^2 / 8 grows without bound while the true sag of a rung
+                # cannot exceed the size of the feature, so the estimate narrows the wrong strips.
+                # Place the cut lines by the measured sag of their rungs instead (minimax).
+                chosen, sag_info[fam] = _sag_levels(V, F, st, frame, axis, n, float(sag) * diag, diag, dens)
+                sag_info[fam]["strips_needed_estimated"] = round(needed, 1)
         elif equalize == "max":
             chosen = sp.place_levels(lo, hi, n, per, *sp.width_density(V, F, st, frame, axis, bins, power=np.inf))
         elif equalize:
@@ -248,6 +259,16 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         levels[fam] = chosen
         width_spread[fam] = {"conformal_steps": float(wu.max() / max(wu.min(), 1e-300)),
                              "placed": float(wc.max() / max(wc.min(), 1e-300))}
+    # The measured placement may put a closed family's first cut line anywhere in its period: move
+    # the frame's origin onto it, so the levels start at 0 as the crossings and the refinement expect.
+    shift = {fam: float(levels[fam][0] - lo) if per else 0.0
+             for fam, (lo, _), per in (("h", frame.t_range, frame.periodic_t), ("v", frame.s_range, frame.periodic_s))}
+    if shift["h"] or shift["v"]:
+        frame = dataclasses.replace(frame, origin=frame.origin + shift["v"] * frame.e1 + shift["h"] * frame.e2)
+        st = sp.st_coordinates(cmap, frame)
+        for fam in "hv":
+            levels[fam] = levels[fam] - shift[fam]
+            levels[fam][0] = 0.0
     timings["levels"] = time.perf_counter() - t0
     say(0.2, "locating the crossings of the cut lines")
     t1 = time.perf_counter()
@@ -393,6 +414,47 @@ def _assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=
     report = _measure(V, F, pieces, side_errors, all_errors, surface)
     timings["measure"] = time.perf_counter() - t1
     return pieces, colour, conflicts, odd, report
+
+
+def _sag_levels(V, F, st, frame, axis, n, tol, diag, dens, curves: int = 128, per_strip: int = 12):
+    """Cut lines of one family: even mean widths except where the measured sag needs narrower strips.
+
+    The surface is sampled on a grid: ``per_strip`` levels per strip across the family (spaced for
+    even mean widths, ``dens``) at ``curves`` places along its leaves;
+    :func:`geometry.strips.chord_sag_table` measures how far the surface stands off the rungs of
+    every strip of the grid, and :func:`geometry.strips.minimax_levels` places the cut lines.
+    """
+    per = frame.periodic_t if axis == 1 else frame.periodic_s
+    lo, hi = frame.t_range if axis == 1 else frame.s_range
+    plo, phi_ = frame.s_range if axis == 1 else frame.t_range
+    pper = frame.periodic_s if axis == 1 else frame.periodic_t
+    bins = int(np.clip(per_strip * n, 96, 768))
+    # Grid levels spaced by the greatest width along each level as much as by the mean: fine where
+    # some leaf crosses a region of large conformal factor, where the narrow strips go.
+    e_a, a_max = sp.width_density(V, F, st, frame, axis, 4 * bins, power=np.inf)
+    _, a_mean = sp.width_density(V, F, st, frame, axis, 4 * bins)
+    knots = sp.place_levels(lo, hi, bins, False, e_a, a_max / a_max.sum() + a_mean / a_mean.sum())
+    across = knots[:-1] if per else knots
+    # The curves along the leaves, spaced by the leaves' greatest length (the widest point of the
+    # other family's density) as much as by their mean: where the conformal factor peaks (a body on
+    # a thin handle is a small disk of the conformal image) the strips are widest and sag most.
+    e_o, w_max = sp.width_density(V, F, st, frame, 1 - axis, 4 * curves, power=np.inf)
+    _, w_mean = sp.width_density(V, F, st, frame, 1 - axis, 4 * curves)
+    mix = w_max / w_max.sum() + w_mean / w_mean.sum()
+    along = sp.place_levels(plo, phi_, curves, pper, e_o, mix)
+    if not pper:  # the curves inside the bounded range, off its ends
+        along = _midpoints(along, False)
+    g = qc.locate_crossings(V, F, st, frame, along, across) if axis == 1 else \
+        qc.locate_crossings(V, F, st, frame, across, along)
+    P = g.points[g.pid] if axis == 1 else g.points[g.pid].transpose(1, 0, 2)  # (curves, levels, 3)
+    lengths = np.unique(np.rint(np.geomspace(1, min(8 * per_strip, bins // 2 if per else bins), 14)).astype(np.int64))
+    table = sp.chord_sag_table(P, per, lengths)
+    edges, w = dens
+    W = np.concatenate([[0.0], np.cumsum(w * np.diff(edges))])
+    cum = np.interp(knots, edges, W)
+    levels, info = sp.minimax_levels(table, lengths, knots, cum, n, per, tol)
+    return levels, {"strips_needed": info["strips_needed"], "narrowed_fraction": round(info["narrowed_fraction"], 3),
+                    "placement": "measured", "tolerance_used_rel_diagonal": round(info["tolerance_used"] / diag, 5)}
 
 
 def _subdivision(Qc, max_sub, max_len=None):

@@ -525,3 +525,191 @@ def capped_density(n: int, edges, w, rho, reach: float = 0.8):
             lo_c = mid
     d = np.maximum(lo_c * w, rho)
     return d, needed, float(np.sum(dx[rho > lo_c * w]) / np.sum(dx))
+
+
+
+def chord_sag_table(P, periodic: bool, lengths):
+    """Measured sag of every strip of a family on a grid of surface points, by start and length.
+
+    Parameters
+    ----------
+    P : (m, N, 3) float
+        ``m`` curves across the family's leaves (each at one value of the other coordinate),
+        sampled at ``N`` evenly spaced levels of the family's coordinate (periodic: ``N`` levels of
+        one period; bounded: ``N = bins + 1`` levels from one end to the other).
+    periodic : bool
+    lengths : (L,) int
+        Strip lengths in grid steps, increasing.
+
+    Returns
+    -------
+    sag : (L, bins) float
+        ``sag[l, a]``: the greatest distance of the curves from their chords between levels ``a``
+        and ``a + lengths[l]`` (clipped at the end of a bounded range), made non-decreasing in the
+        length. A strip's flat quads span its width along such chords (its rungs), so this is how
+        far they stand off the surface across the strip: measured, not estimated from curvature,
+        and right where a strip is as wide as the surface is round (a neck, an ear), where the
+        estimate ``k w**2 / 8`` fails.
+    """
+    P = np.asarray(P, np.float32)
+    m, N = P.shape[:2]
+    bins = N if periodic else N - 1
+    a = np.arange(bins)
+    out = np.zeros((len(lengths), bins))
+    for li, L in enumerate(lengths):
+        L = int(L)
+        if L < 2:
+            continue
+        K = min(L - 1, 5)
+        b = a + min(L, bins) if periodic else np.minimum(a + L, bins)
+        inner = np.rint(a[:, None] + (b - a)[:, None] * np.arange(1, K + 1) / (K + 1)).astype(np.int64)
+        if periodic:
+            b, inner = b % N, inner % N
+        A = P[:, a]  # (m, bins, 3)
+        d = P[:, b] - A
+        dd = np.maximum((d * d).sum(-1), 1e-30)  # (m, bins)
+        r = P[:, inner] - A[:, :, None]  # (m, bins, K, 3)
+        along = (r * d[:, :, None]).sum(-1)
+        # Distance from the chord's line (the inner points of a strip project inside its rung).
+        d2 = (r * r).sum(-1) - along * along / dd[:, :, None]
+        out[li] = np.sqrt(np.maximum(d2.max(axis=(0, 2)), 0.0))
+    return np.maximum.accumulate(out, axis=0)
+
+
+def sag_reach(table, lengths, tol: float):
+    """The longest strip from each grid level whose measured sag stays within ``tol``.
+
+    Parameters
+    ----------
+    table : (L, bins) float
+        From :func:`chord_sag_table`.
+    lengths : (L,) int
+    tol : float
+
+    Returns
+    -------
+    reach : (bins,) float
+        In grid steps, at least ``lengths[0]``; interpolated by the sag between listed lengths;
+        ``bins`` (no limit) where even the longest listed strip stays within ``tol``.
+    """
+    lengths = np.asarray(lengths, float)
+    bins = table.shape[1]
+    idx = np.arange(bins)
+    last = np.clip((table <= tol).sum(axis=0) - 1, 0, len(lengths) - 1)
+    nxt = np.minimum(last + 1, len(lengths) - 1)
+    s0, s1 = table[last, idx], table[nxt, idx]
+    frac = np.where((nxt > last) & (s1 > s0), np.clip((tol - s0) / np.maximum(s1 - s0, 1e-300), 0, 1), 0.0)
+    reach = lengths[last] + frac * (lengths[nxt] - lengths[last])
+    # Within tol at every listed length: as long as the width allows.
+    return np.where(table[-1, idx] <= tol, float(bins), reach)
+
+
+
+def _greedy(reach, cum, n_max, periodic, x0, width):
+    """Greedy covers of the grid from the starts ``x0`` (grid units): each strip as long as the sag
+    (``reach``) and the width cap allow. Returns the cut points ``(S, n_max + 2)`` (NaN past the
+    end) and the number of strips of each cover (``n_max + 1``: more were needed)."""
+    bins = len(reach)
+    total = cum[-1]
+    knots = np.arange(bins + 1, dtype=float)
+    S = len(x0)
+    end = x0 + bins if periodic else np.full(S, float(bins))
+    cuts = np.full((S, n_max + 2), np.nan)
+    cuts[:, 0] = x0
+    x = x0.astype(float).copy()
+    count = np.zeros(S, np.int64)
+    for k in range(1, n_max + 2):
+        live = x < end - 1e-9
+        if not live.any():
+            break
+        i = np.floor(x + 1e-9).astype(np.int64)
+        i = i % bins if periodic else np.minimum(i, bins - 1)
+        y = x + np.maximum(reach[i], 1.0)
+        if width is not None:
+            turns = np.floor(x / bins) if periodic else np.zeros(S)
+            c = np.interp(x - turns * bins, knots, cum) + turns * total + width
+            t2 = np.floor(c / total) if periodic else np.zeros(S)
+            c2 = c - t2 * total if periodic else np.minimum(c, total)
+            y = np.minimum(y, t2 * bins + np.interp(c2, cum, knots))
+        y = np.minimum(np.maximum(y, x + 1e-6), end)
+        x = np.where(live, y, x)
+        cuts[live, k] = y[live]
+        count += live
+    return cuts, count
+
+
+def minimax_levels(table, lengths, knots, cum, n: int, periodic: bool, tol: float, starts: int = 8):
+    """Cut lines of one family: strips within ``tol`` of the surface, then as even as possible.
+
+    Greedy cover of the family's range by strips as wide as the measured sag allows
+    (:func:`sag_reach`) and no wider than a width cap; the cap is the smallest that needs no more
+    than ``n`` strips. When ``n`` strips cannot keep every strip within ``tol``, the tolerance is
+    raised to the smallest one they can keep (the minimax sag on the grid). Greedy covering from a
+    start is optimal for a sag that grows with the strip; a periodic family tries ``starts`` starts.
+
+    Parameters
+    ----------
+    table, lengths
+        From :func:`chord_sag_table`, on the grid of levels ``knots``.
+    knots : (bins + 1,) float
+        The grid's levels, increasing (periodic: the last is the first plus the period).
+    cum : (bins + 1,) float
+        The mean physical width from ``knots[0]`` to each knot (:func:`width_density`, integrated).
+    n : int
+    periodic : bool
+    tol : float
+        Length units of the mesh.
+
+    Returns
+    -------
+    levels : (n,) or (n + 1,) float
+    info : dict
+        ``strips_needed`` (the fewest strips within ``tol`` on the grid), ``tolerance_used`` (length
+        units), ``narrowed_fraction`` (share of the range where the sag, not the width cap, ends
+        a strip).
+    """
+    bins = table.shape[1]
+    x0 = np.arange(starts) * bins / starts if periodic else np.zeros(1)
+
+    def best(sig, width, n_max):
+        reach = sag_reach(table, lengths, sig)
+        cuts, count = _greedy(reach, cum, n_max, periodic, x0, width)
+        k = int(np.argmin(count))
+        return (cuts[k, :count[k] + 1] if count[k] <= n_max else None), reach
+
+    cover, _ = best(tol, None, bins + 1)
+    needed = len(cover) - 1 if cover is not None else bins + 1
+    sig = tol
+    if needed > n:
+        a, b = tol, max(float(table.max()), tol) * 1.001
+        for _ in range(24):
+            mid = 0.5 * (a + b)
+            if best(mid, None, n)[0] is None:
+                a = mid
+            else:
+                b = mid
+        sig = b
+    # The smallest width cap with no more than n strips at that tolerance.
+    a, b = 0.0, float(cum[-1])
+    for _ in range(30):
+        mid = 0.5 * (a + b)
+        if best(sig, mid, n)[0] is None:
+            a = mid
+        else:
+            b = mid
+    cuts, reach = best(sig, b, n)
+    while len(cuts) - 1 < n:  # fewer strips than asked: halve the widest
+        k = int(np.argmax(np.diff(cuts)))
+        cuts = np.insert(cuts, k + 1, 0.5 * (cuts[k] + cuts[k + 1]))
+    i = np.floor(cuts[:-1] + 1e-9).astype(np.int64) % bins
+    by_sag = float(np.sum(np.where(np.diff(cuts) >= reach[i] - 1e-6, np.diff(cuts), 0.0)))
+    grid = np.arange(bins + 1, dtype=float)
+    if periodic:
+        period = knots[-1] - knots[0]
+        x = np.mod(cuts[:-1], bins)
+        levels = np.unique(np.sort(np.interp(x, grid, knots) - knots[0]) % period + knots[0])
+    else:
+        levels = np.interp(cuts, grid, knots)
+        levels[0], levels[-1] = knots[0], knots[-1]
+    return levels, {"strips_needed": int(needed), "tolerance_used": float(sig),
+                    "narrowed_fraction": by_sag / float(cuts[-1] - cuts[0])}
