@@ -25,6 +25,11 @@ from .conformal_result import ConformalMap
 from .errors import InputError
 from .weave import crossing_marks, plain_weave
 
+# The share of the sag tolerance the rungs get when the cut lines are placed by measured sag: a
+# quad's fold triangles also bend along the strip and twist, and on the Kitten they stood 7-10%
+# further off the surface than the sag of their rungs.
+RUNG_SHARE = 0.85
+
 __all__ = ["Strip", "StripSet", "build_strips", "strip_counts"]
 
 
@@ -246,7 +251,8 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                 # thin handle), where k w^2 / 8 grows without bound while the true sag of a rung
                 # cannot exceed the size of the feature, so the estimate narrows the wrong strips.
                 # Place the cut lines by the measured sag of their rungs instead (minimax).
-                chosen, sag_info[fam] = _sag_levels(V, F, st, frame, axis, n, float(sag) * diag, diag, dens)
+                chosen, sag_info[fam] = _sag_levels(V, F, st, frame, axis, n, RUNG_SHARE * float(sag) * diag,
+                                                    diag, dens)
                 sag_info[fam]["strips_needed_estimated"] = round(needed, 1)
         elif equalize == "max":
             chosen = sp.place_levels(lo, hi, n, per, *sp.width_density(V, F, st, frame, axis, bins, power=np.inf))

@@ -33,6 +33,14 @@ the surface bends across it (the tip of a nose, a neck) a strip of width ``w`` s
 off the surface. :func:`sag_density` gives the density of cut lines that keeps every strip within a
 tolerance, and :func:`capped_density` the mean-width density raised to it where it is needed: even
 widths wherever the surface allows them, narrower strips where it bends.
+
+The estimate fails where a strip is as wide as the surface is round (a neck, an ear, a body on a
+thin handle, which a conformal map shrinks to a small disk of enormous conformal factor): there
+``k w**2 / 8`` grows without bound while the true sag cannot exceed the size of the feature, and
+narrowing by it starves the wrong strips. :func:`chord_sag_table` measures instead how far the
+surface stands off the rungs of every candidate strip on a grid of surface points, and
+:func:`minimax_levels` places the cut lines by a greedy cover: each strip as wide as its measured
+sag allows, no wider than a width cap, the tolerance raised to the smallest the count can keep.
 """
 from __future__ import annotations
 
@@ -45,8 +53,7 @@ from .errors import InputError
 
 __all__ = ["StripFrame", "strip_frame", "st_coordinates", "width_density", "place_levels",
            "estimated_widths", "reduce_lattice", "face_curvature", "shape_operator", "across_curvature",
-           "sag_density",
-           "capped_density"]
+           "sag_density", "capped_density", "chord_sag_table", "sag_reach", "minimax_levels"]
 
 
 @dataclass(frozen=True)
@@ -597,8 +604,10 @@ def sag_reach(table, lengths, tol: float):
     idx = np.arange(bins)
     last = np.clip((table <= tol).sum(axis=0) - 1, 0, len(lengths) - 1)
     nxt = np.minimum(last + 1, len(lengths) - 1)
-    s0, s1 = table[last, idx], table[nxt, idx]
-    frac = np.where((nxt > last) & (s1 > s0), np.clip((tol - s0) / np.maximum(s1 - s0, 1e-300), 0, 1), 0.0)
+    # Interpolated in the square root of the sag, which grows about as the square of the length.
+    s0, s1 = np.sqrt(table[last, idx]), np.sqrt(table[nxt, idx])
+    q = np.sqrt(tol)
+    frac = np.where((nxt > last) & (s1 > s0), np.clip((q - s0) / np.maximum(s1 - s0, 1e-300), 0, 1), 0.0)
     reach = lengths[last] + frac * (lengths[nxt] - lengths[last])
     # Within tol at every listed length: as long as the width allows.
     return np.where(table[-1, idx] <= tol, float(bins), reach)
@@ -622,9 +631,12 @@ def _greedy(reach, cum, n_max, periodic, x0, width):
         live = x < end - 1e-9
         if not live.any():
             break
-        i = np.floor(x + 1e-9).astype(np.int64)
+        fl = np.floor(x + 1e-9)
+        i = fl.astype(np.int64)
         i = i % bins if periodic else np.minimum(i, bins - 1)
-        y = x + np.maximum(reach[i], 1.0)
+        # A strip from inside step i is part of the strip from the step's start: it may end where
+        # that one does.
+        y = np.maximum(fl + np.maximum(reach[i], 1.0), x + 1e-3)
         if width is not None:
             turns = np.floor(x / bins) if periodic else np.zeros(S)
             c = np.interp(x - turns * bins, knots, cum) + turns * total + width
@@ -636,6 +648,57 @@ def _greedy(reach, cum, n_max, periodic, x0, width):
         cuts[live, k] = y[live]
         count += live
     return cuts, count
+
+
+def _relax(cuts, reach, cum, periodic, width, passes: int = 30):
+    """Even out a greedy cover: move each inner cut toward the width midpoint of its neighbours.
+
+    The greedy makes every strip as long as allowed and leaves the slack in one sliver before
+    each narrow region. Each cut in turn goes to the point halving the mean physical width of its
+    two strips, or as far toward it as both strips still meet the sag (``reach``) and the width
+    cap; repeated, the slack spreads over the strips whose sag leaves room.
+    """
+    bins = len(reach)
+    knots = np.arange(bins + 1, dtype=float)
+    total = cum[-1]
+    c = np.asarray(cuts, float).copy()
+
+    def W(x):
+        t = np.floor(x / bins) if periodic else 0.0
+        return np.interp(x - t * bins, knots, cum) + t * total
+
+    def X(w):
+        t = np.floor(w / total) if periodic else 0.0
+        return np.interp(w - t * total, cum, knots) + t * bins
+
+    def ok(a, b):
+        fl = np.floor(a + 1e-9)
+        i = int(fl) % bins if periodic else min(int(fl), bins - 1)
+        return b - fl <= max(reach[i], 1.0) + 1e-9 and W(b) - W(a) <= width * (1 + 1e-9) + 1e-12
+
+    for p in range(passes):
+        moved = 0.0
+        inner = range(1, len(c) - 1)
+        for k in (inner if p % 2 == 0 else reversed(inner)):  # sweeps both ways
+            a, x, b = c[k - 1], c[k], c[k + 1]
+            target = X(0.5 * (W(a) + W(b)))
+            lo_, hi_ = 0.0, 1.0  # fraction of the way toward the target
+            if ok(a, target) and ok(target, b):
+                lo_ = 1.0
+            else:
+                for _ in range(8):
+                    mid = 0.5 * (lo_ + hi_)
+                    y = x + mid * (target - x)
+                    if ok(a, y) and ok(y, b):
+                        lo_ = mid
+                    else:
+                        hi_ = mid
+            y = x + lo_ * (target - x)
+            moved = max(moved, abs(y - x))
+            c[k] = y
+        if moved < 1e-3:
+            break
+    return c
 
 
 def minimax_levels(table, lengths, knots, cum, n: int, periodic: bool, tol: float, starts: int = 8):
@@ -697,12 +760,14 @@ def minimax_levels(table, lengths, knots, cum, n: int, periodic: bool, tol: floa
             a = mid
         else:
             b = mid
-    cuts, reach = best(sig, b, n)
+    width = b
+    cuts, reach = best(sig, width, n)
+    cuts = _relax(cuts, reach, cum, periodic, width)
     while len(cuts) - 1 < n:  # fewer strips than asked: halve the widest
         k = int(np.argmax(np.diff(cuts)))
         cuts = np.insert(cuts, k + 1, 0.5 * (cuts[k] + cuts[k + 1]))
-    i = np.floor(cuts[:-1] + 1e-9).astype(np.int64) % bins
-    by_sag = float(np.sum(np.where(np.diff(cuts) >= reach[i] - 1e-6, np.diff(cuts), 0.0)))
+    fl = np.floor(cuts[:-1] + 1e-9)
+    by_sag = float(np.sum(np.where(cuts[1:] - fl >= reach[fl.astype(np.int64) % bins] - 1e-3, np.diff(cuts), 0.0)))
     grid = np.arange(bins + 1, dtype=float)
     if periodic:
         period = knots[-1] - knots[0]
