@@ -186,8 +186,13 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         across the strip, as a fraction of the bounding-box diagonal. The estimate (curvature across
         the strip times width squared over 8) leaves out the sag along the strip: 0.01 measured
         0.69% on the Sophie face at 24 strips per family and 0.78% at 40. When the count cannot
-        meet it (``sag_limit.strips_needed`` above the count), the strips are narrowed where the
-        surface bends most, with 80% of the count, and the rest keep even widths.
+        meet the estimate, the estimate is no guide (it grows without bound where a strip is as
+        wide as the surface is round, while the true sag stays below the size of the feature): the
+        family's cut lines are then placed by the measured sag of the strips' rungs on a grid of
+        surface points (``sag_limit.placement == "measured"``): each strip within 85% of ``sag``
+        (the rest for the quads' bending along the strip) and otherwise as even as possible, or, if
+        the count cannot keep that, at the smallest sag it can keep (``tolerance_used_rel_diagonal``).
+        On the Kitten at 24 per family this took the quads from 2.9% to 1.3% of the diagonal.
     tolerance : float or None
         Cut crossing cells into quads short enough along the strip that each quad's chord stays
         within about this fraction of the bounding-box diagonal from the surface (estimated from the
@@ -329,7 +334,12 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                                   "that it must be narrower to stay within the tolerance (estimated from "
                                   "the curvature across the strips); strips_needed: the fewest strips that "
                                   "keep every strip within it; narrowed_fraction: the share of the family's "
-                                  "range where the strips were narrowed"}} if sag_info else {}),
+                                  "range where the strips were narrowed. placement: 'estimate' where the "
+                                  "estimate can be met, else 'measured': the cut lines placed by the "
+                                  "measured sag of the strips' rungs (strips_needed then counts measured "
+                                  "strips within 85% of the tolerance, strips_needed_estimated what the "
+                                  "estimate asked; tolerance_used_rel_diagonal: the rungs' sag allowed, "
+                                  "raised when the count cannot keep the tolerance)"}} if sag_info else {}),
         "weave": {"conflicts": len(conflicts), "odd_cycles": [raw[i][0] + str(raw[i][1]) for i in odd],
                   "resolution": ("none needed" if not conflicts else
                                  "each odd loop passes over (or under) two crossings in a row at its seam, "
@@ -425,8 +435,8 @@ def _assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=
 def _sag_levels(V, F, st, frame, axis, n, tol, diag, dens, curves: int = 128, per_strip: int = 12):
     """Cut lines of one family: even mean widths except where the measured sag needs narrower strips.
 
-    The surface is sampled on a grid: ``per_strip`` levels per strip across the family (spaced for
-    even mean widths, ``dens``) at ``curves`` places along its leaves;
+    The surface is sampled on a grid: ``per_strip`` levels per strip across the family (spaced by
+    the mean and the greatest width along each level) at ``curves`` places along its leaves;
     :func:`geometry.strips.chord_sag_table` measures how far the surface stands off the rungs of
     every strip of the grid, and :func:`geometry.strips.minimax_levels` places the cut lines.
     """
@@ -558,6 +568,7 @@ def _measure(V, F, pieces, side_errors, all_errors, surface):
         widths.append(0.5 * (r0 + r1))
         lengths += float(np.linalg.norm(0.5 * (q[:, 1] + q[:, 2]) - 0.5 * (q[:, 0] + q[:, 3]), axis=1).sum())
         strip_widths[s.family].append(float(np.concatenate([r0, r1[-1:]]).mean()))
+    fam_of = np.concatenate([np.full(len(x), s.family) for x, s in zip(samples, pieces)])
     dist = surface(np.concatenate(samples))
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     widths = np.concatenate(widths)
@@ -582,6 +593,11 @@ def _measure(V, F, pieces, side_errors, all_errors, surface):
         "nonplanarity_mean": float(nonplanar.mean()),
         "distance_to_mesh_mm": {"mean": float(dist.mean()), "p99": float(np.percentile(dist, 99)),
                                 "max": float(dist.max()), "max_rel_diagonal": float(dist.max() / diag)},
+        # The same per family: a family's quads lie over the other's, each should follow the surface.
+        "distance_by_family_mm": {f: {"mean": float(dist[fam_of == f].mean()),
+                                      "p99": float(np.percentile(dist[fam_of == f], 99)),
+                                      "max": float(dist[fam_of == f].max())}
+                                  for f in "hv" if np.any(fam_of == f)},
         "coverage": {"h": area["h"] / area_mesh, "v": area["v"] / area_mesh},
         "crossings": int(sum(len(s.cells) for s in pieces if s.family == "h")),
         "quads": {"h": int(sum(len(s.quads3d) for s in pieces if s.family == "h")),

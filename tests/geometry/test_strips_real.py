@@ -113,11 +113,18 @@ def test_kitten_closed_loops(kitten):
         assert s.closed
     d = rep["distance_to_mesh_mm"]
     diag = _diag(kitten)
-    assert d["mean"] < 2e-3 * diag and d["p99"] < 1.5e-2 * diag
-    assert 0.93 <= rep["coverage"]["h"] <= 1.03 and 0.95 <= rep["coverage"]["v"] <= 1.03
-    # Strips narrowed where the surface bends most across them (the tolerance cannot be met at 24
-    # per family: the estimate asks for far more h strips).
-    assert rep["sag_limit"]["h"]["strips_needed"] > 24
+    assert d["mean"] < 2e-3 * diag and d["p99"] < 1e-2 * diag
+    assert d["max"] < 1.5e-2 * diag  # 2.9% when the curvature estimate placed the cut lines
+    assert 0.97 <= rep["coverage"]["h"] <= 1.03 and 0.97 <= rep["coverage"]["v"] <= 1.03
+    # The curvature estimate cannot be met at 24 per family (it asks for ~100 h strips: it grows
+    # without bound where a strip is as wide as the surface is round), so both families are placed
+    # by the measured sag of their rungs: the v strips within the tolerance, the h strips at the
+    # smallest sag 24 of them can keep.
+    lim = rep["sag_limit"]
+    assert lim["h"]["placement"] == lim["v"]["placement"] == "measured"
+    assert lim["h"]["strips_needed_estimated"] > 50 and lim["h"]["strips_needed"] > 24
+    assert lim["v"]["strips_needed"] <= 24 and lim["v"]["tolerance_used_rel_diagonal"] <= 0.01
+    assert rep["distance_by_family_mm"]["v"]["max"] < 1e-2 * diag
 
 
 @pytest.mark.xfail(strict=True, reason="not reached: at 24 strips per family the Kitten's flat quads "
