@@ -29,9 +29,10 @@ from .sheet_dxf import write_sheet_dxf
 from .sheet_pdf import write_sheets_pdf
 from .sheet_png import write_sheet_png
 from .sheet_svg import write_sheet_svg
-from .stacking import nest_stacked
+from .pocket_nesting import nest_pockets
 
 _TRY_BOTH_ORDERS = 60     # up to this many parts both placing orders are tried
+_POCKET_BUDGET_S = 12.0   # the pocket nesting tries no further placing order after this long
 _SHEET_FILE = re.compile(r"^sheet_(\d{2,})\.(svg|dxf|png|gcode)$")
 
 
@@ -203,17 +204,21 @@ def layout_job(strips_json, out_dir, *, sheet=(600.0, 400.0), margin=5.0, spacin
     outlines = [a.outline for a in arts]
     # Two placing orders (the file's, which keeps neighbouring strips together, and largest first)
     # when there are few enough parts for the second run to be cheap; the better nesting is kept.
-    orders = ("given", "area") if len(outlines) <= _TRY_BOTH_ORDERS else ("area",)
+    few = len(outlines) <= _TRY_BOTH_ORDERS
+    orders = ("given", "area") if few else ("area",)
+    share = 0.25 if few else 0.5    # of the progress bar, the rest goes to the pocket nesting
     nesting = nest_best(outlines, orders=orders, sheet=(W, H), margin=margin, spacing=spacing,
                         rotation_step_deg=rotation_step_deg,
-                        progress=(lambda f, m: _progress(progress, 0.1 + 0.5 * f, m)))
+                        progress=(lambda f, m: _progress(progress, 0.1 + share * f, m)))
     method = "raster"
-    if len(outlines) <= _TRY_BOTH_ORDERS:
-        # stacking neighbours row on row suits long curved strips; the better nesting is kept
-        stacked = nest_stacked(outlines, sheet=(W, H), margin=margin, spacing=spacing,
-                               rotation_step_deg=rotation_step_deg, order="given")
-        if _nesting_key(stacked) < _nesting_key(nesting):
-            nesting, method = stacked, "stacked"
+    if few:
+        # stacking neighbours row on row, with the pockets under hooks and crescents filled,
+        # suits long curved strips; the better nesting is kept
+        pockets = nest_pockets(outlines, sheet=(W, H), margin=margin, spacing=spacing,
+                               rotation_step_deg=rotation_step_deg, time_budget_s=_POCKET_BUDGET_S,
+                               progress=(lambda f, m: _progress(progress, 0.35 + 0.25 * f, m)))
+        if _nesting_key(pockets) < _nesting_key(nesting):
+            nesting, method = pockets, "pockets"
     problems = check_nesting(outlines, nesting)
     if problems:  # a bug, not a user's mistake: never write a layout that fails its own check
         raise AssertionError("nesting failed its exact check: " + "; ".join(problems[:5]))
