@@ -1,4 +1,5 @@
-"""Benchmark of the strips stage: Sophie (21k vertices, with its corners) and an 80k-vertex torus.
+"""Benchmark of the strips stage: Sophie (21k vertices, with its corners), an 80k-vertex torus, the
+Kitten (genus 1, a body on a thin handle: cut lines placed by measured sag) and the genus-2 Eight.
 
 Run by hand::
 
@@ -37,6 +38,8 @@ def _meshes():
     from tests.geometry.meshes import torus
     V, F = torus(3.0, 1.0, n_vertices=80_000)
     yield "torus_80k", V, F, None
+    V, F = read_mesh(MESHES / index["kitten"]["file"])  # genus 1: the measured placement
+    yield "kitten", V, F, None
     V, F = read_mesh(MESHES / index["eight"]["file"])  # genus 2: traced leaves, forks at the zeros
     yield "eight", V, F, None
 
@@ -59,6 +62,7 @@ def main(argv=None):
             dt = time.perf_counter() - t
             if best is None or dt < best:
                 best, rep = dt, ss.report
+        diag = rep["distance_to_mesh_mm"]["max"] / max(rep["distance_to_mesh_mm"]["max_rel_diagonal"], 1e-300)
         out = args.out / name if args.out else Path(tempfile.mkdtemp(prefix=f"strips-{name}-"))
         t = time.perf_counter()
         summary = write_strips(cmap, out, strips=args.strips, strips_v=args.strips, size=200.0)
@@ -71,6 +75,9 @@ def main(argv=None):
             "quads": rep["quads"], "crossings": rep["crossings"],
             "strips": {"h": rep["h"], "v": rep["v"]},
             "distance_to_mesh_rel_max": round(rep["distance_to_mesh_mm"]["max_rel_diagonal"], 5),
+            "distance_rel_by_family": {
+                f: {k: round(v / diag, 5) for k, v in d.items() if k in ("p99", "max")}
+                for f, d in rep["distance_by_family_mm"].items()},
             "coverage": {k: round(v, 4) for k, v in rep["coverage"].items()},
             "out": str(out),
         }

@@ -127,12 +127,27 @@ def test_kitten_closed_loops(kitten):
     assert rep["distance_by_family_mm"]["v"]["max"] < 1e-2 * diag
 
 
-@pytest.mark.xfail(strict=True, reason="not reached: at 24 strips per family the Kitten's flat quads "
-                   "span up to 11% of the diagonal across a strip and stand up to 3% off the surface")
+@pytest.mark.xfail(strict=True, reason="not reachable with 24 h strips: a strip's flat rungs span it from "
+                   "leaf to leaf, and no placement of 24 h cut lines keeps every rung within 1% of the "
+                   "mesh (greedy cover of a 256 x 768 grid of the surface: 27 h strips needed, the best 24 "
+                   "can do is 1.17% of the diagonal); measured: h 1.28%, v 0.94%, p99 0.80%, coverage "
+                   "h 0.976, v 0.985 (30 h x 24 v: 0.93%, see the next test)")
 def test_kitten_within_one_percent_at_24_strips(kitten):
     rep = build_strips(kitten, 24, 24).report
     assert rep["distance_to_mesh_mm"]["max"] < 1e-2 * _diag(kitten)
     assert 0.97 <= rep["coverage"]["h"] <= 1.03 and 0.97 <= rep["coverage"]["v"] <= 1.03
+
+
+def test_kitten_within_one_percent_with_the_h_strips_it_needs(kitten):
+    # The Kitten's h strips are 2.17 times as wide as its v strips in the conformal image (the
+    # torus modulus): with 30 of them (the measured placement asks for 27 at the rungs' 1%) the
+    # whole quad surface is within 1% of the diagonal.
+    ss = build_strips(kitten, 30, 24)
+    rep = ss.report
+    assert rep["distance_to_mesh_mm"]["max"] < 1e-2 * _diag(kitten)
+    assert 0.97 <= rep["coverage"]["h"] <= 1.03 and 0.97 <= rep["coverage"]["v"] <= 1.03
+    assert rep["weave"]["conflicts"] == 0
+    _check_woven(ss)
 
 
 def test_sophie_annulus_closed_around_and_open_across():
