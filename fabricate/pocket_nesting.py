@@ -17,7 +17,7 @@ under it): a part that fits into a pocket raises it by nothing, so pockets are f
 stack grows and before a new sheet is opened. Parts go on the first open sheet where one fits.
 
 Parts are never mirrored (a strip has a printed side). :func:`nest_pockets` runs a few placing
-orders (the file's, which keeps neighbours on the surface together, the largest convex hull first,
+orders (the widest parts first, the file's order, which keeps neighbours on the surface together,
 and, with an ``rng``, seeded shuffles of the file's order in blocks) and keeps the nesting with the
 fewest sheets, then the shortest band used on the last one; that band is then shortened further
 (:func:`_shorten_last`): the last sheet's parts go into room left on the earlier sheets, and the
@@ -236,15 +236,15 @@ def _key(sheets, W, H, margin):
 
 
 def placing_orders(polys, *, rng=None, shuffles=0, block=4) -> list:
-    """The placing orders :func:`nest_pockets` tries: the given order (neighbours on the surface
-    together), the largest convex hull first (the parts that claim the most room, hooks and
-    crescents, go down first and the slim ones fill in around them), and with ``rng`` (a numpy
-    Generator) ``shuffles`` orders that keep the given order's blocks of ``block`` parts but
-    shuffle the blocks."""
+    """The placing orders :func:`nest_pockets` tries: the widest first (the width of the minimum
+    rectangle: the most curved strips, hooks and crescents, go down first and the slim ones fill
+    in around them and into their pockets), the given order (neighbours on the surface together),
+    and with ``rng`` (a numpy Generator) ``shuffles`` orders that keep the given order's blocks
+    of ``block`` parts but shuffle the blocks."""
     n = len(polys)
     given = list(range(n))
-    hull = sorted(given, key=lambda i: (-polys[i].convex_hull.area, i))
-    orders = [given, hull]
+    widest = sorted(given, key=lambda i: (-_dims_of(polys[i])[1], i))
+    orders = [widest, given]
     if rng is not None:
         blocks = [given[k:k + block] for k in range(0, n, block)]
         for _ in range(shuffles):

@@ -72,9 +72,9 @@ def test_sophie_utilisation_floor(sophie_layout):
     area = sum(Polygon(s["outline2d"]).area for s in strips)
     assert summary["utilisation_full_sheets"] == pytest.approx(
         area / (summary["sheet_count"] * 600 * 400), rel=1e-3)
-    # measured 0.383 on 3 sheets, the last one used to 339 mm, with the pocket nesting (0.364 on 3
+    # measured 0.389 on 3 sheets, the last one used to 321 mm, with the pocket nesting (0.364 on 3
     # full sheets with the stack nesting alone, 0.317 on 4 with the raster search alone); the
     # issue asks for 0.70, which is not reached on these strongly curved strips
     assert summary["nesting"] == "pockets"
-    assert summary["utilisation"] >= 0.375
+    assert summary["utilisation"] >= 0.38
     assert summary["sheet_count"] <= 3
