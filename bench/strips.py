@@ -93,7 +93,8 @@ def rung_bound(cmap, n, tol=0.01, ns=256, nt=768, starts=12):
     for _ in range(10):
         mid = 0.5 * (lo + hi)
         lo, hi = (lo, mid) if count(mid * diag, n) <= n else (mid, hi)
-    return {"h_strips_needed": needed, "tolerance_rel_diagonal": tol, f"best_rung_sag_rel_diagonal_at_{n}": round(hi, 5)}
+    return {"h_strips_needed": needed, "tolerance_rel_diagonal": tol,
+            f"best_rung_sag_rel_diagonal_at_{n}": round(hi, 5)}
 
 
 def main(argv=None):

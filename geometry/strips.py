@@ -613,7 +613,6 @@ def sag_reach(table, lengths, tol: float):
     return np.where(table[-1, idx] <= tol, float(bins), reach)
 
 
-
 def _greedy(reach, cum, n_max, periodic, x0, width):
     """Greedy covers of the grid from the starts ``x0`` (grid units): each strip as long as the sag
     (``reach``) and the width cap allow. Returns the cut points ``(S, n_max + 2)`` (NaN past the
@@ -726,6 +725,7 @@ def minimax_levels(table, lengths, knots, cum, n: int, periodic: bool, tol: floa
     Returns
     -------
     levels : (n,) or (n + 1,) float
+        Increasing; a periodic family's first cut line may lie anywhere in its period.
     info : dict
         ``strips_needed`` (the fewest strips within ``tol`` on the grid), ``tolerance_used`` (length
         units), ``narrowed_fraction`` (share of the range where the sag, not the width cap, ends
@@ -772,7 +772,7 @@ def minimax_levels(table, lengths, knots, cum, n: int, periodic: bool, tol: floa
     if periodic:
         period = knots[-1] - knots[0]
         x = np.mod(cuts[:-1], bins)
-        levels = np.unique(np.sort(np.interp(x, grid, knots) - knots[0]) % period + knots[0])
+        levels = np.sort((np.interp(x, grid, knots) - knots[0]) % period) + knots[0]
     else:
         levels = np.interp(cuts, grid, knots)
         levels[0], levels[-1] = knots[0], knots[-1]
