@@ -32,7 +32,7 @@ from .sheet_svg import write_sheet_svg
 from .pocket_nesting import nest_pockets
 
 _TRY_BOTH_ORDERS = 60     # up to this many parts both placing orders are tried
-_POCKET_BUDGET_S = 12.0   # the pocket nesting tries no further placing order after this long
+_POCKET_BUDGET_S = 8.0    # the pocket nesting tries no further placing order after this long
 _SHEET_FILE = re.compile(r"^sheet_(\d{2,})\.(svg|dxf|png|gcode)$")
 
 

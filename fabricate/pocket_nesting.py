@@ -36,13 +36,14 @@ from shapely.geometry import Polygon
 from geometry.errors import InputError
 
 from .nesting import (Nesting, Placement, _as_polygon, _compact, _dims, _dims_of, _exact_ok,
-                      _make_kernels, _raster_polygon, _ring_edges)
+                      _make_kernels, _min_rect_angle, _raster_polygon, _ring_edges)
 from .stacking import _COL, _Shape, _angles, _drop_all, _profiles
 
 _SKY_TRIES = 3      # skyline candidates per part and sheet dropped exactly
 _POCKET_TRIES = 3   # raster (pocket) candidates per part and sheet slid exactly
 _POCKET_RISE = 0.05  # a raster spot counts as a pocket when it raises the skyline by this much
                      # of the part's area at most
+_POCKET_TILTS = (0.0, 4.0)   # degrees off the long axis (either way) searched for pockets
 _POCKET_ROOM = 0.9   # pockets are searched when the free room under the skyline is this much
                      # of the part's area or more
 
@@ -102,13 +103,19 @@ class _PocketSheet:
 class _Part:
     """One part in every allowed rotation: skyline shapes and raster kernels of the same angles."""
 
-    def __init__(self, poly, angles, spacing, res):
+    def __init__(self, poly, angles, spacing, res, pocket_tilts=None):
         self.poly = poly
         self.P = np.asarray(shapely.geometry.polygon.orient(poly, 1.0).exterior.coords)[:-1]
         self.shapes = [_Shape(self.P, a) for a in angles]
         # kernels rotate the same ring about the same origin as the shapes (before their shift)
         self.kernels = _make_kernels(Polygon(self.P), angles, spacing, res)
         self.dims = _dims_of(poly)
+        # the pocket search (the costly part) runs on fewer rotations: off the long axis by one
+        # of _POCKET_TILTS; with fixed rotation steps, on all of them
+        base = _min_rect_angle(poly)
+        off = [abs((a - base + 45.0) % 90.0 - 45.0) for a in angles]
+        self.pocket_kernels = [m for m, d in enumerate(off)
+                               if pocket_tilts is None or min(abs(d - t) for t in pocket_tilts) < 1e-6]
 
 
 def _rise(sheet, shape, t, margin):
@@ -145,7 +152,8 @@ def _pocket_candidates(sheet, part):
     # no pocket can hold a part larger than all the free room under the skyline
     if not sheet.polys or sheet.room_below() < _POCKET_ROOM * part.poly.area:
         return out
-    for m, k in enumerate(part.kernels):
+    for m in part.pocket_kernels:
+        k = part.kernels[m]
         kh, kw = k.image.shape
         if kh > sheet.raster.shape[0] or kw > sheet.raster.shape[1]:
             continue
@@ -304,7 +312,8 @@ def nest_pockets(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
             raise InputError(f"part {i} ({_dims(poly)}) does not fit a {W:g} x {H:g} mm sheet "
                              f"inside a {margin:g} mm margin in any allowed rotation",
                              hint="use a larger sheet, a smaller margin, or split the strip")
-        parts.append(_Part(poly, angles, spacing, res))
+        parts.append(_Part(poly, angles, spacing, res,
+                           None if rotation_step_deg else _POCKET_TILTS))
     if orders is None:
         orders = placing_orders(polys, rng=rng, shuffles=shuffles)
     place = _place
