@@ -9,7 +9,8 @@ longer than the sheet are split), with crossings every strip width. Reported per
 ``layout_job`` (split, artwork, nesting, SVG/DXF/PNG/G-code per sheet, PDF) and its parts, the
 sheet count and utilisation. ``--sophie DIR`` also lays out ``DIR/strips.json`` (for example from
 ``rig foliate sophie_quad.ply --corners 6,91,149,16676 --strips 24 --size 400 --out DIR``).
-Target: 100 strips in under 10 s.
+Target: 100 strips in under 10 s. Jobs of up to 60 pieces (Sophie's 49) also run the pocket
+nesting, which tries several placing orders, so they take longer than the 100 synthetic strips.
 """
 from __future__ import annotations
 
@@ -68,11 +69,16 @@ def main(argv=None):
         if args.sophie:
             results["sophie"] = _run(args.sophie / "strips.json", work / "sophie_sheets", args.repeat)
     for name, r in results.items():
-        ok = "under" if r["wall_s"] < 10.0 else "OVER"
+        # the 10 s target is the issue's, for the 100 synthetic strips; up to 60 pieces the layout
+        # also runs the pocket nesting (several placing orders), so the Sophie run takes longer
+        verdict = ""
+        if name.startswith("synthetic"):
+            ok = "under" if r["wall_s"] < 10.0 else "OVER"
+            verdict = f" ({ok} the 10 s target in wall time)"
         print(f"{name}: {r['strips']} strips ({r['pieces']} pieces) -> {r['sheets']} sheets "
               f"({r['nesting']} nesting), "
               f"utilisation {r['utilisation']:.1%} (full sheets {r['utilisation_full_sheets']:.1%}), "
-              f"{r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU ({ok} the 10 s target in wall time)")
+              f"{r['wall_s']:.2f} s wall, {r['cpu_s']:.2f} s CPU{verdict}")
         print("   ", json.dumps(r["timings_s"]))
     return 0
 
