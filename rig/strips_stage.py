@@ -6,6 +6,7 @@ atomically) and returns the summary that ``report.json`` keeps under ``"strips"`
 from __future__ import annotations
 
 import dataclasses
+import logging
 import time
 from pathlib import Path
 
@@ -17,11 +18,31 @@ from geometry.files import atomic_path, atomic_write_json, atomic_write_text
 from geometry.strip_set import build_strips
 from geometry.strips_export import assembly_guide, strips_json, strips_svg
 
-__all__ = ["write_strips", "scaled_to_size", "strip_options", "DEFAULT_STRIPS"]
+__all__ = ["write_strips", "scaled_to_size", "strip_options", "narrow_strips", "DEFAULT_STRIPS",
+           "MIN_CUTTABLE_MM"]
+log = logging.getLogger(__name__)
 
 # Strips per family when only ``--size`` is given: the number the issue's checks use (24 per
 # family keeps the quads within 1% of the diagonal on a face scan; see geometry.strip_set).
 DEFAULT_STRIPS = 24
+
+# Below this a strip of paper or card tears when it is woven (and a laser's kerf takes a good part
+# of it): the stage warns, naming the strips, rather than refuse, since a model may need them.
+MIN_CUTTABLE_MM = 2.0
+
+
+def narrow_strips(strip_set, min_width: float = MIN_CUTTABLE_MM) -> list[tuple[str, float]]:
+    """The strips narrower than ``min_width`` mm somewhere, narrowest first.
+
+    Returns ``[(strip id, narrowest flattened rung in mm), ...]``.
+    """
+    out = []
+    for s in strip_set.strips:
+        q = np.asarray(s.quads2d, dtype=float)
+        rungs = np.concatenate([np.linalg.norm(q[:, 3] - q[:, 0], axis=1), np.linalg.norm(q[:, 2] - q[:, 1], axis=1)])
+        if len(rungs) and rungs.min() < min_width:
+            out.append((s.id, float(rungs.min())))
+    return sorted(out, key=lambda item: item[1])
 
 
 def strip_options(strips=None, strips_v=None, width=None, size=None) -> dict:
@@ -137,6 +158,15 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     timings["stage_total"] = time.perf_counter() - t0
     summary = {k: v for k, v in ss.report.items() if k != "timings_s"}
     summary["scale"] = factor
+    narrow = narrow_strips(ss)
+    if narrow:
+        names = ", ".join(f"{sid} {w:.2f} mm" for sid, w in narrow[:6]) + (" ..." if len(narrow) > 6 else "")
+        warning = (f"{len(narrow)} of {len(ss.strips)} strips are narrower than {MIN_CUTTABLE_MM:g} mm somewhere "
+                   f"({names}): too narrow to cut and weave reliably; fewer strips (or a larger --width) or a larger "
+                   "--size widens them (the sag tolerance narrows strips where the surface is round)")
+        log.warning(warning)
+        summary.setdefault("warnings", []).append(warning)
+        summary["narrow_strips"] = [{"id": sid, "min_width_mm": round(w, 3)} for sid, w in narrow]
     if opts["default_count"]:
         summary["default_count"] = (f"{DEFAULT_STRIPS} strips per family: --size was given without "
                                     "--strips or --width")

@@ -108,3 +108,25 @@ def test_size_alone_gets_the_default_count(tmp_path):
     for bad in ({}, {"strips_v": 4}, {"strips": 0}, {"size": -1.0}, {"width": float("nan")}):
         with pytest.raises(InputError):
             strip_options(**bad)
+
+
+def test_strips_too_narrow_to_cut_are_named(tmp_path, caplog):
+    # The 2 x 1 rectangle bent onto half a cylinder, at 200 mm: the flat rectangle is 2k x 1k mm
+    # (k = 200 / (4 / pi)); 90 h strips are k / 90 = 1.75 mm wide, under the cuttable 2 mm, and
+    # 20 v strips 15.7 mm.
+    from rig.strips_stage import MIN_CUTTABLE_MM
+
+    cmap, _ = bent_rectangle_map(2.0, 1.0, nu=40, nv=20)
+    k = 200.0 / (4 / np.pi)
+    assert k / 90 < MIN_CUTTABLE_MM < k / 20
+    with caplog.at_level("WARNING", logger="rig.strips_stage"):
+        rep = write_strips(cmap, tmp_path, strips=90, strips_v=20, size=200.0)
+    named = {s["id"]: s["min_width_mm"] for s in rep["narrow_strips"]}
+    doc = json.loads((tmp_path / "strips.json").read_text())
+    assert set(named) == {s["id"] for s in doc["strips"] if s["family"] == "h"}
+    assert np.allclose(list(named.values()), k / 90, rtol=0.03)
+    assert len(rep["warnings"]) == 1 and "90 of 110 strips are narrower than 2 mm" in rep["warnings"][0]
+    assert "narrower than 2 mm" in caplog.text
+
+    wide = write_strips(cmap, tmp_path / "wide", strips=10, strips_v=20, size=200.0)
+    assert "narrow_strips" not in wide and "warnings" not in wide
