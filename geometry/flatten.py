@@ -73,6 +73,11 @@ def flatten_quads_local(Q, diag02=None):
         Z[tip, 2] = t2
         Z[tip, 1] = _place_right(np.zeros(int(tip.sum()), complex), t2, L(0, 1)[tip], L(2, 1)[tip])
         Z[tip, 3] = 0
+    # A quad that is a triangle with two equal corners (a fan at a boundary or a zero): the two
+    # corners coincide exactly (placing one on the other through a square root leaves it 1e-9 off).
+    for i, j in ((3, 2), (0, 1), (1, 2)):
+        same = L(i, j) <= 1e-12 * size
+        Z[same, j] = Z[same, i]
     np.seterr(**np_err)
     return Z
 

@@ -180,7 +180,8 @@ def genus_grid(V, F, uv, h_s, h_t, periods=None, *, max_steps: int = 4000):
     closed cell of four crossings; 1-4: a cell cut by the boundary at its top, bottom, right, left,
     two of its corners where cut lines reach the boundary), ``cell_label (C, 2)`` (the integer
     coordinates of each cell's south-west corner in some face's frame), ``crossings`` (the points
-    past this index are boundary points), ``labels (crossings, 2)``, ``theta (m, 3) complex`` (the rounded
+    past this index are boundary points), ``boundary_edge (P - crossings, 2)`` (the mesh edge,
+    as two vertex ids, each boundary point lies on), ``labels (crossings, 2)``, ``theta (m, 3) complex`` (the rounded
     coordinates), ``rounding`` (largest period change, in strip spacings), ``slope`` (largest slope
     of the correction).
     """
@@ -221,7 +222,7 @@ def genus_grid(V, F, uv, h_s, h_t, periods=None, *, max_steps: int = 4000):
     points = P3[first]
     ptree = cKDTree(points)
     G2 = np.stack([gi, gj], axis=1)
-    nbrs, hits = {}, {}
+    nbrs, hits, hedge = {}, {}, {}
     for name, d in (("east", np.array([1.0, 0.0])), ("north", np.array([0.0, 1.0])),
                     ("west", np.array([-1.0, 0.0])), ("south", np.array([0.0, -1.0]))):
         # Start each walk in a face the line enters (a crossing on an edge or a vertex is in
@@ -229,7 +230,7 @@ def genus_grid(V, F, uv, h_s, h_t, periods=None, *, max_steps: int = 4000):
         inward = _bary(G2 + 1e-7 * d, X[f]).min(axis=1) >= -1e-12
         order = np.lexsort((~inward, group))
         pick = order[np.unique(group[order], return_index=True)[1]]
-        nbrs[name], hits[name] = _walk(V, F, X, nbr, shift, opp, f[pick], G2[pick], d, ptree, diag, max_steps)
+        nbrs[name], hits[name], hedge[name] = _walk(V, F, X, nbr, shift, opp, f[pick], G2[pick], d, ptree, diag, max_steps)
     east, north = nbrs["east"], nbrs["north"]
     labels = G2[first]
     p = np.arange(len(points))
@@ -246,7 +247,7 @@ def genus_grid(V, F, uv, h_s, h_t, periods=None, *, max_steps: int = 4000):
     kind = np.zeros(len(cells), np.int64)
     # Cells cut by the boundary (a leaf of one family): two crossings and the two points where the
     # other family's cut lines reach the boundary.
-    extra, partial, plabel, pkind = [], [], [], []
+    extra, extra_edge, partial, plabel, pkind = [], [], [], [], []
     base = len(points)
     hid = {}
     nxt_id = base
@@ -256,6 +257,7 @@ def genus_grid(V, F, uv, h_s, h_t, periods=None, *, max_steps: int = 4000):
         hid[step][ok_b] = nxt_id + np.arange(ok_b.sum())
         nxt_id += int(ok_b.sum())
         extra.append(hits[step][ok_b])
+        extra_edge.append(hedge[step][ok_b])
     for kname, (walk, step, side) in {"top": ("east", "north", 1), "bottom": ("east", "south", 2),
                                       "right": ("north", "east", 3), "left": ("north", "west", 4)}.items():
         a = p[(nbrs[walk] >= 0) & (hid[step] >= 0)]
@@ -286,6 +288,7 @@ def genus_grid(V, F, uv, h_s, h_t, periods=None, *, max_steps: int = 4000):
         kind = np.concatenate([kind] + pkind)
     return {"points": points, "east": east, "north": north, "cells": cells, "theta": theta,
             "labels": labels, "cell_label": cell_label, "kind": kind, "crossings": base,
+            "boundary_edge": np.concatenate(extra_edge).reshape(-1, 2),
             "rounding": rounding, "slope": slope}
 
 
@@ -324,6 +327,7 @@ def _walk(V, F, X, nbr, shift, opp, face, start, d, ptree, diag, max_steps):
     active = np.ones(n, bool)
     result = np.full(n, -1, np.int64)
     hits = np.full((n, 3), np.nan)  # where a walk leaves the surface across its boundary
+    hit_edge = np.full((n, 2), -1, np.int64)  # the boundary edge it leaves across (mesh vertices)
     sh = np.stack([shift.real, shift.imag], axis=-1)  # (m, 3, 2)
     for _ in range(max_steps):
         idx = np.nonzero(active)[0]
@@ -377,10 +381,12 @@ def _walk(V, F, X, nbr, shift, opp, face, start, d, ptree, diag, max_steps):
             lb = np.clip(_bary(xb, X[cur[ko]]), 0, 1)
             lb /= lb.sum(axis=1, keepdims=True)
             hits[ko] = np.einsum("pc,pcd->pd", lb, V[F[cur[ko]]])
+            bc = best_c[off]
+            hit_edge[ko] = np.stack([F[cur[ko], bc], F[cur[ko], (bc + 1) % 3]], axis=1)
         active[k[off]] = False
         k, best_c, best_s, g = k[~off], best_c[~off], best_s[~off], g[~off]
         x0[k] += sh[cur[k], best_c]
         s_prev[k] = best_s
         came[k] = opp[cur[k], best_c] % 3
         cur[k] = g
-    return result, hits
+    return result, hits, hit_edge
