@@ -274,7 +274,11 @@ class MeshDistance:
         self.A, self.B, self.C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
         ab, ac = self.B - self.A, self.C - self.A
         n = np.cross(ab, ac)
-        nn = np.maximum((n * n).sum(axis=1), 1e-300)[:, None]
+        n2 = (n * n).sum(axis=1)
+        # A face with no area (a quad that is a triangle folds into one) is its edges: points are
+        # measured to those, not to a plane it does not have.
+        self.flat = n2 <= 1e-24 * np.maximum((ab * ab).sum(axis=1) + (ac * ac).sum(axis=1), 1e-300) ** 2
+        nn = np.maximum(n2, 1e-300)[:, None]
         self.g1 = np.cross(ac, n) / nn  # l1 = (p - A) . g1
         self.g2 = np.cross(n, ab) / nn  # l2 = (p - A) . g2
         self.nhat = n / np.sqrt(nn)
@@ -292,7 +296,7 @@ class MeshDistance:
         l1 = (ap * self.g1[f]).sum(axis=1)
         l2 = (ap * self.g2[f]).sum(axis=1)
         d = np.abs((ap * self.nhat[f]).sum(axis=1))
-        out = np.nonzero((l1 < 0) | (l2 < 0) | (l1 + l2 > 1))[0]
+        out = np.nonzero((l1 < 0) | (l2 < 0) | (l1 + l2 > 1) | self.flat[f])[0]
         if len(out):
             fo, Po = f[out], P[out]
             best = np.full(len(out), np.inf)

@@ -1026,7 +1026,9 @@ def _boundary_fills(C, kind, P, base, bedge, V, F, zeros):
             ei = ei.reshape(len(cand), -1)
             for col in range(ei.shape[1]):
                 e = ei[:, col]
-                dd = qc.point_triangle_distance(P[cand], V[eu[e]], V[ew[e]], V[ew[e]])
+                x0, ed = V[eu[e]], V[ew[e]] - V[eu[e]]
+                u = np.clip(np.einsum("ij,ij->i", P[cand] - x0, ed) / np.maximum(elen[e] ** 2, 1e-300), 0, 1)
+                dd = np.linalg.norm(P[cand] - x0 - u[:, None] * ed, axis=1)
                 for j, k in zip(cand[dd <= 1e-7 * elen[e]].tolist(), e[dd <= 1e-7 * elen[e]].tolist()):
                     on_edge.setdefault(j, (int(eu[k]), int(ew[k])))
     where = {}

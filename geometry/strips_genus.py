@@ -231,6 +231,40 @@ def genus_grid(V, F, uv, h_s, h_t, periods=None, *, max_steps: int = 4000):
         order = np.lexsort((~inward, group))
         pick = order[np.unique(group[order], return_index=True)[1]]
         nbrs[name], hits[name], hedge[name] = _walk(V, F, X, nbr, shift, opp, f[pick], G2[pick], d, ptree, diag, max_steps)
+    # A walk that runs along the boundary (a crossing on a boundary that is itself a cut line) can
+    # leave the surface at its first step; the walk back from its neighbour finds the link then.
+    for fwd, back in (("east", "west"), ("north", "south")):
+        b = nbrs[back]
+        inv = np.full(len(b), -1, np.int64)
+        inv[b[b >= 0]] = np.nonzero(b >= 0)[0]
+        miss = (nbrs[fwd] < 0) & (inv >= 0)
+        nbrs[fwd] = np.where(miss, inv, nbrs[fwd])
+        hits[fwd][miss] = np.nan  # that walk did not leave the surface after all
+    # Two neighbours on a boundary that is a cut line, with both walks between them lost along
+    # it: the link is the fourth side of the cell whose other three are found.
+    eb = np.zeros(len(f), bool)  # candidates on a boundary edge of their face
+    for c in range(3):
+        eb |= (lam[:, c] <= 1e-9) & (nbr[f, (c + 1) % 3] < 0)
+    on_b = np.zeros(len(points), bool)
+    on_b[group[eb]] = True
+    for fwd, side in (("east", "north"), ("north", "east")):
+        a, b = nbrs[fwd], nbrs[side]
+        inv_b = np.full(len(b), -1, np.int64)
+        inv_b[b[b >= 0]] = np.nonzero(b >= 0)[0]
+        inv_a = np.full(len(a), -1, np.int64)
+        inv_a[a[a >= 0]] = np.nonzero(a >= 0)[0]
+        for x in np.nonzero((a < 0) & on_b)[0].tolist():
+            cand = -1
+            s_ = b[x]  # x at the cell's bottom: x -> side -> fwd -> back along side
+            if s_ >= 0 and a[s_] >= 0:
+                cand = inv_b[a[s_]]
+            p_ = inv_b[x]  # x at its top: back along side -> fwd -> side
+            if cand < 0 and p_ >= 0 and a[p_] >= 0:
+                cand = b[a[p_]]
+            if cand >= 0 and cand != x and on_b[cand] and inv_a[cand] < 0:
+                a[x] = cand
+                inv_a[cand] = x
+                hits[fwd][x] = np.nan
     east, north = nbrs["east"], nbrs["north"]
     labels = G2[first]
     p = np.arange(len(points))
