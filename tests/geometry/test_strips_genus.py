@@ -12,7 +12,7 @@ from geometry.conformal import conformal_map
 from geometry.mesh_io import read_mesh
 from geometry.strip_set import build_strips
 from geometry.strips_genus import genus_grid
-from geometry.quad_chains import quad_areas
+from geometry.quad_chains import point_triangle_distance, quad_areas, quad_triangles
 from tests.geometry.strip_maps import flat_annulus_map, torus_map
 
 MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
@@ -168,5 +168,53 @@ def test_pair_of_pants_is_traced_not_framed():
     assert cmap.case == "bordered" and abs((np.conj(P[0]) * P[1]).imag) < 1e-6 * abs(P[0] * P[1])
     rep = build_strips(cmap, 16, 16).report
     assert rep["branching"]["boundary_cells"] > 0
-    assert 0.9 < rep["coverage"]["h"] < 1.03 and 0.9 < rep["coverage"]["v"] < 1.03
+    # The boundary cells follow the boundary, corners included (0.926 before, chords cut them off;
+    # measured 1.00004: the plate is tiled, its area known from the mesh).
+    assert 0.995 < rep["coverage"]["h"] < 1.005 and 0.995 < rep["coverage"]["v"] < 1.005
     assert rep["distance_to_mesh_mm"]["max_rel_diagonal"] < 0.01
+
+
+def _exact_distance(points, T):
+    """Distance from each point to the nearest of the triangles ``T (t, 3, 3)``, by brute force."""
+    out = np.empty(len(points))
+    for a in range(0, len(points), 256):
+        p = points[a:a + 256]
+        P = np.repeat(p, len(T), axis=0)
+        R = np.tile(T, (len(p), 1, 1))
+        out[a:a + 256] = point_triangle_distance(P, R[:, 0], R[:, 1], R[:, 2]).reshape(len(p), -1).min(axis=1)
+    return out
+
+
+def test_pair_of_pants_leaves_nothing_uncovered():
+    # The plate with two holes: its zero lies between the holes, and its neighbourhood reaches
+    # both of them; its outer corners are corners of the boundary. Every face of the mesh lies
+    # under the quads of each family (the plate is flat: covered means at distance 0), and the
+    # quads of a family do not overlap.
+    from shapely.ops import unary_union
+    from tests.geometry import meshes
+    V, F = meshes.holed_plate()
+    cmap = conformal_map(V, F)
+    ss = build_strips(cmap, 16, 16)
+    rep = ss.report
+    assert rep["branching"]["boundary_filled_at_zeros"] == 2  # the two chords across the zero
+    assert rep["flatten_error_max"] < 1e-9
+    width = rep["width_mm"]["mean"]
+    centroids = V[F].mean(axis=1)
+    by_id = {s.id: s for s in ss.strips}
+    for s in ss.strips:
+        assert Polygon(s.outline2d).is_valid
+        for c in s.crossings:
+            back = [d for d in by_id[c["with"]].crossings if d["cell"] == c["cell"]]
+            assert len(back) == 1 and back[0]["with"] == s.id and back[0]["over"] != c["over"]
+            assert np.allclose(back[0]["at3d"], c["at3d"], atol=1e-9)
+    for fam in "hv":
+        T = np.concatenate([quad_triangles(s.quads3d, s.diag02).reshape(-1, 3, 3)
+                            for s in ss.strips if s.family == fam])
+        area = 0.5 * np.linalg.norm(np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0]), axis=1)
+        T = T[area > 1e-12 * width * width]  # a quad that is a triangle folds into one and a line
+        # Before the boundary cells followed the boundary, faces at the outer corners and between
+        # the holes lay 1.3 to 1.5 strip widths from the quads; measured now 0 (to rounding).
+        assert _exact_distance(centroids, T).max() < 0.01 * width
+        polys = [Polygon(t[:, :2]) for t in T]
+        total = sum(p.area for p in polys)
+        assert total - unary_union(polys).area < 1e-9 * total  # no overlaps (measured 1e-15)
