@@ -1063,6 +1063,8 @@ def _boundary_fills(C, kind, P, base, bedge, V, F, zeros):
 
     fn = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
     ftree = cKDTree(V[F].mean(axis=1))
+    surface = qc.MeshDistance(V, F)
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     fills, n_zero = {}, 0
     for c in range(len(C)):
         ids = C[c].tolist()
@@ -1109,7 +1111,15 @@ def _boundary_fills(C, kind, P, base, bedge, V, F, zeros):
             ref = fn[ftree.query((X_[0] + A + B) / 3)[1]]
             ok = (np.einsum("ij,ij->i", tn, ref) > 0) & (np.linalg.norm(tn, axis=1) > 1e-9 * chord * chord)
             if ok.all():
-                fills[c] = (keys_, X_, {("p", x1), ("p", x2)})
+                # Not farther from the surface than the quad it replaces (a fan across a curved
+                # cell spans more of the curve than the quad's fold triangles), or than 0.5% of
+                # the diagonal.
+                Q = P[[x1, x2, h2, h1]][None]
+                T = qc.quad_triangles(Q, qc.fold_diagonal(Q))[0]
+                old = surface(np.concatenate([T.mean(axis=1), 0.5 * (Q[0] + np.roll(Q[0], -1, axis=0))])).max()
+                new = surface(np.concatenate([(X_[0] + A + B) / 3, 0.5 * (X_[0] + X_[1:])])).max()
+                if new <= max(old, 5e-3 * diag):
+                    fills[c] = (keys_, X_, {("p", x1), ("p", x2)})
                 break
         else:
             continue
