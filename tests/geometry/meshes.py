@@ -225,3 +225,13 @@ def icosphere(subdivisions=3, jitter=0.2, rng=None):
     V = V + rng.uniform(-jitter, jitter, V.shape) * edge
     V /= np.linalg.norm(V, axis=1, keepdims=True)
     return V, F.astype(np.int64)
+
+
+def cut_hole(V, F, centre, radius):
+    """The mesh with the faces whose centroids lie within ``radius`` of ``centre`` removed (one
+    more boundary where the disk is inside the surface)."""
+    c = np.asarray(V)[np.asarray(F)].mean(axis=1)
+    keep = np.linalg.norm(c - np.asarray(centre, float), axis=1) > radius
+    from geometry.topology import remove_unreferenced  # noqa: PLC0415
+    V2, F2, _ = remove_unreferenced(np.asarray(V, float), np.asarray(F)[keep])
+    return V2, F2

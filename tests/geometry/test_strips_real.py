@@ -163,5 +163,35 @@ def test_sophie_annulus_closed_around_and_open_across():
             assert all(j["label"].split(".J")[0] == f"{s.family}{s.index}" for j in s.joins)
         else:
             assert s.joins == []
-    assert 0.96 <= rep["coverage"]["h"] <= 1.03 and 0.96 <= rep["coverage"]["v"] <= 1.03
+    # Measured h 0.985, v 0.975 (what is missing is the flat quads' area over the curved face,
+    # not gaps: no face centroid lies a third of a strip width beside them, measured).
+    assert 0.97 <= rep["coverage"]["h"] <= 1.03 and 0.97 <= rep["coverage"]["v"] <= 1.03
     assert rep["distance_to_mesh_mm"]["mean"] < 2e-3 * _diag(cmap)
+
+
+def test_sophie_annulus_with_a_hole_in_the_cheek():
+    # Three boundaries on a real curved face: a bordered map, traced, with a zero. The boundary
+    # cells follow the scanned boundary (coverage 0.846 before they did, measured 0.960 now; the
+    # rest is the flat quads' area over the curve), without standing farther off the surface.
+    from tests.geometry import meshes
+    entry = json.loads((MESHES / "index.json").read_text())["sophie_annulus"]
+    V, F = read_mesh(MESHES / entry["file"])
+    c = V[F].mean(axis=1)
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+    centre = V.mean(axis=0)
+    cheek = c[np.argmin(np.abs(c[:, 0] - (centre[0] + 0.18 * np.ptp(V[:, 0]))) + np.abs(c[:, 1] - centre[1]))]
+    cmap = conformal_map(*meshes.cut_hole(V, F, cheek, 0.06 * diag))
+    assert cmap.case == "bordered" and len(cmap.zero_vertices) == 1
+    ss = build_strips(cmap, 16, 16)
+    rep = ss.report
+    assert rep["branching"]["boundary_filled"] > rep["branching"]["boundary_cells"] // 2
+    assert 0.955 <= rep["coverage"]["h"] <= 1.03 and 0.955 <= rep["coverage"]["v"] <= 1.03
+    assert rep["distance_to_mesh_mm"]["max_rel_diagonal"] < 0.016  # 0.0153, as before the fill
+    assert rep["flatten_error_max"] < 1e-8
+    by_id = {s.id: s for s in ss.strips}
+    for s in ss.strips:
+        assert Polygon(s.outline2d).is_valid
+        for x in s.crossings:
+            back = [d for d in by_id[x["with"]].crossings if d["cell"] == x["cell"]]
+            assert len(back) == 1 and back[0]["with"] == s.id and back[0]["over"] != x["over"]
+            assert np.allclose(back[0]["at3d"], x["at3d"], atol=1e-9)
