@@ -278,6 +278,7 @@ class MeshDistance:
         # A face with no area (a quad that is a triangle folds into one) is its edges: points are
         # measured to those, not to a plane it does not have.
         self.flat = n2 <= 1e-24 * np.maximum((ab * ab).sum(axis=1) + (ac * ac).sum(axis=1), 1e-300) ** 2
+        self.any_flat = bool(self.flat.any())
         nn = np.maximum(n2, 1e-300)[:, None]
         self.g1 = np.cross(ac, n) / nn  # l1 = (p - A) . g1
         self.g2 = np.cross(n, ab) / nn  # l2 = (p - A) . g2
@@ -296,7 +297,10 @@ class MeshDistance:
         l1 = (ap * self.g1[f]).sum(axis=1)
         l2 = (ap * self.g2[f]).sum(axis=1)
         d = np.abs((ap * self.nhat[f]).sum(axis=1))
-        out = np.nonzero((l1 < 0) | (l2 < 0) | (l1 + l2 > 1) | self.flat[f])[0]
+        outside = (l1 < 0) | (l2 < 0) | (l1 + l2 > 1)
+        if self.any_flat:
+            outside |= self.flat[f]
+        out = np.nonzero(outside)[0]
         if len(out):
             fo, Po = f[out], P[out]
             best = np.full(len(out), np.inf)
