@@ -32,14 +32,18 @@ MIN_CUTTABLE_MM = 2.0
 
 
 def narrow_strips(strip_set, min_width: float = MIN_CUTTABLE_MM) -> list[tuple[str, float]]:
-    """The strips narrower than ``min_width`` mm somewhere, narrowest first.
+    """The strips narrower than ``min_width`` mm somewhere along them, narrowest first.
+
+    An open strip's two end rungs do not count: a strip that ends at a boundary it meets at a slant,
+    or at a fork, tapers to a tip there, which cuts and weaves fine; a narrow waist does not.
 
     Returns ``[(strip id, narrowest flattened rung in mm), ...]``.
     """
     out = []
     for s in strip_set.strips:
         q = np.asarray(s.quads2d, dtype=float)
-        rungs = np.concatenate([np.linalg.norm(q[:, 3] - q[:, 0], axis=1), np.linalg.norm(q[:, 2] - q[:, 1], axis=1)])
+        r0, r1 = np.linalg.norm(q[:, 3] - q[:, 0], axis=1), np.linalg.norm(q[:, 2] - q[:, 1], axis=1)
+        rungs = np.concatenate([r0, r1] if s.closed else [r0[1:], r1[:-1]])
         if len(rungs) and rungs.min() < min_width:
             out.append((s.id, float(rungs.min())))
     return sorted(out, key=lambda item: item[1])

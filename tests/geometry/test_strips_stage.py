@@ -130,3 +130,25 @@ def test_strips_too_narrow_to_cut_are_named(tmp_path, caplog):
 
     wide = write_strips(cmap, tmp_path / "wide", strips=10, strips_v=20, size=200.0)
     assert "narrow_strips" not in wide and "warnings" not in wide
+
+
+def test_a_tip_is_not_a_waist():
+    # Flattened strips along x, rungs across y: one tapers to a 0.5 mm tip at its open end (a strip
+    # meeting a boundary at a slant, or a fork), one narrows to 1 mm in the middle; the same
+    # narrowing on a closed loop counts at the seam too.
+    from types import SimpleNamespace
+
+    from rig.strips_stage import narrow_strips
+
+    def strip(sid, widths, closed=False):
+        x = np.arange(len(widths), dtype=float) * 10.0
+        w = np.asarray(widths, dtype=float)
+        quads = [[[x[i], 0], [x[i + 1], 0], [x[i + 1], w[i + 1]], [x[i], w[i]]] for i in range(len(w) - 1)]
+        return SimpleNamespace(id=sid, closed=closed, quads2d=np.asarray(quads))
+
+    tip = strip("h0", [10, 8, 6, 0.5])
+    waist = strip("h1", [10, 1, 10, 10])
+    loop = strip("v0", [1.5, 10, 10, 10], closed=True)
+    found = narrow_strips(SimpleNamespace(strips=[tip, waist, loop]))
+    assert [sid for sid, _ in found] == ["h1", "v0"]
+    assert [w for _, w in found] == pytest.approx([1.0, 1.5])
