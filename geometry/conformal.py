@@ -38,8 +38,9 @@ from .double_cover import double_cover, split_boundary_chords
 from .errors import InputError
 from .harmonic import (closed_residual, coclosed_residual, dirichlet_harmonic, harmonic_forms,
                        mesh_operators)
+from .form_choice import choose_even_form
 from .holomorphic import (choose_form, conjugate_matrix, conjugation_residual, form_geometry,
-                          form_zeros)
+                          form_zeros, uniformity)
 from .laplacian import cross
 from .sparse_solve import backend, factor_seconds
 from .topology import boundary_loops, prepare_mesh, remove_unreferenced
@@ -76,7 +77,7 @@ class _Clock:
         self._t0, self._c0 = now, cnow
 
 
-def conformal_map(V, F, corners=None, punctures=None) -> ConformalMap:
+def conformal_map(V, F, corners=None, punctures=None, form="auto") -> ConformalMap:
     """Conformal map of a connected manifold triangle mesh, by holomorphic 1-forms.
 
     Parameters
@@ -90,6 +91,16 @@ def conformal_map(V, F, corners=None, punctures=None) -> ConformalMap:
         automatically when omitted.
     punctures : (2,) int, optional
         Sphere case: the two vertices to puncture. Chosen automatically when omitted.
+    form : {"auto", "even", "uniform"}
+        Higher genus: which holomorphic form maps the surface. ``"uniform"`` is the form whose
+        conformal factor ``|zeta|^2`` has the least mean square relative to its mean;
+        ``"even"`` starts from it and searches ``CP^(g-1)`` for the form with the smallest 5-95
+        percentile range of ``log |zeta|`` (:mod:`geometry.form_choice`), the spread of the
+        strips' physical widths; ``info["form_choice"]`` gives both spreads and the
+        coefficients. ``"auto"`` (default) is ``"even"`` on genus 2 and ``"uniform"`` above
+        (on the genus-4 Fertility the even form moves the zeros so that at 16 strips per family
+        only 3 of the 6 cells around them are capped by the forking strips). Ignored for the
+        other cases.
 
     Returns
     -------
@@ -104,6 +115,8 @@ def conformal_map(V, F, corners=None, punctures=None) -> ConformalMap:
     InputError
         For meshes that are not connected orientable manifolds, or bad corners/punctures.
     """
+    if form not in ("auto", "even", "uniform"):
+        raise InputError(f"unknown form choice {form!r}; expected 'auto', 'even' or 'uniform'")
     clock = _Clock()
     factor0 = factor_seconds()
     V = np.asarray(V, dtype=np.float64)
@@ -138,7 +151,7 @@ def conformal_map(V, F, corners=None, punctures=None) -> ConformalMap:
     elif case == "bordered":
         result = _bordered(V, F, topo, clock)
     else:
-        result = _closed(V, F, topo, case, clock)
+        result = _closed(V, F, topo, case, clock, form)
     info = result.pop("info")
     info["topology"] = topo
     info["solver"] = backend()
@@ -384,7 +397,7 @@ def _reduce_periods(w1, w2):
     return w1, w2
 
 
-def _closed(V, F, topo, case, clock):
+def _closed(V, F, topo, case, clock, form="even"):
     me = mesh_edges(F)
     tc = tree_cotree(V, F, me)
     eta = closed_form_basis(F, me, tc)
@@ -408,13 +421,22 @@ def _closed(V, F, topo, case, clock):
         score = None
     else:
         x, score = choose_form(fg, Lam)
+        info["uniformity"] = score
+        info["form"] = ("of the 2g-dimensional space, the form with the most uniform conformal "
+                        "factor |zeta|^2")
+        if form == "even" or (form == "auto" and topo["genus"] == 2):
+            t_choice = time.perf_counter()
+            ch = choose_even_form(fg.G, Lam, fg.area, x)
+            x = ch.x
+            g_, gs_ = fg.G @ x, fg.G @ (Lam @ x)
+            info["uniformity"] = uniformity(np.sum(g_ * g_, 1) + np.sum(gs_ * gs_, 1), fg.area)
+            info["form_choice"] = {**ch.as_info(), "seconds": round(time.perf_counter() - t_choice, 4)}
+            info["form"] = ("the holomorphic form with the least spread of log|zeta| (strips of the most "
+                            "even physical width), searched over CP^(g-1) from the most uniform |zeta|^2 form")
         P = (np.eye(k) + 1j * Lam) @ x
         rot = 1.0
         scale = 1.0 / np.min(np.abs(P))
         periods = scale * P
-        info["form"] = ("of the 2g-dimensional space, the form with the most uniform conformal "
-                        "factor |zeta|^2 (strips of the most even width)")
-        info["uniformity"] = score
     zeta = rot * (Om @ (x + 1j * (Lam @ x)))
     clock.lap("holomorphic")
     disk = disk_cut(V, F, me, tc)

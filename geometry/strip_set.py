@@ -711,7 +711,7 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
                             "note": "the periods were rounded to whole strip spacings so the cut lines close; "
                                     "the harmonic correction bends the leaves by this much"},
         "spacing_conformal": {"u": h_s, "v": h_t},
-        "width_spread": {"equalized": False, "note": "evenly spaced cut lines (higher genus)"},
+        "width_spread": _genus_width_spread(cmap, report),
         "weave": {"conflicts": len(conflicts), "odd_cycles": [raw[i][0] + str(raw[i][1]) for i in odd],
                   "resolution": ("none needed" if not conflicts else
                                  "where a loop crosses an odd number of strips it passes over (or under) two "
@@ -724,6 +724,28 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
     cr = qc.Crossings(P, np.arange(len(P))[:, None], np.full(len(P), -1), np.zeros((len(P), 3)),
                       np.zeros(len(P), bool))
     return StripSet(frame, None, None, cr, C, pieces, colour, report, V, F, None, centre_pts)
+
+
+def _genus_width_spread(cmap, report):
+    """The higher-genus width report: evenly spaced cut lines, widths evened by the choice of form.
+
+    ``before``/``after`` are the widest over the narrowest local strip width (5th to 95th area
+    percentile of ``1 / |zeta|``) of the default form and of the chosen one; one factor sets the
+    widths of both families, so the estimate is the same for h and v. ``measured`` is the max/min
+    of the built strips' mean widths per family (with the chosen form).
+    """
+    fc = cmap.info.get("form_choice")
+    measured = report.get("strip_width_spread")
+    if fc is None:
+        return {"equalized": False, "measured": measured,
+                "note": "evenly spaced cut lines (higher genus); the form was not chosen for even widths"}
+    est = {"before": round(fc["width_ratio"]["before"], 4), "after": round(fc["width_ratio"]["after"], 4)}
+    return {"equalized": "form", "h": dict(est), "v": dict(est), "measured": measured,
+            "coefficients": fc["coefficients"],
+            "note": "evenly spaced cut lines (higher genus: level sets of the periods cannot be spaced "
+                    "unevenly); the holomorphic form is chosen over CP^(g-1) for the least 5-95% "
+                    "spread of 1/|zeta|; before/after = p95/p5 of the local width with the default "
+                    "(most uniform |zeta|^2) form and with the chosen one, the same for both families"}
 
 
 def _open_loops(C):

@@ -218,3 +218,28 @@ def test_pair_of_pants_leaves_nothing_uncovered():
         polys = [Polygon(t[:, :2]) for t in T]
         total = sum(p.area for p in polys)
         assert total - unary_union(polys).area < 1e-9 * total  # no overlaps (measured 1e-15)
+
+
+def test_genus_two_strips_of_the_even_form_tile_and_report_the_spread(eight):
+    # The eight's map uses the form chosen for even widths (the default on genus 2).
+    assert "form_choice" in eight.info and int(eight.zero_multiplicities.sum()) == 2
+    ss = build_strips(eight, 16, 16)
+    rep = ss.report
+    assert 0.95 <= rep["coverage"]["h"] <= 1.03 and 0.95 <= rep["coverage"]["v"] <= 1.03
+    by_id = {s.id: s for s in ss.strips}
+    for s in ss.strips:
+        for c in s.crossings:
+            back = [d for d in by_id[c["with"]].crossings if d["cell"] == c["cell"]]
+            assert len(back) == 1 and back[0]["with"] == s.id
+            assert np.allclose(back[0]["at3d"], c["at3d"], atol=1e-9)
+    ws = rep["width_spread"]
+    assert ws["equalized"] == "form" and len(ws["coefficients"]) == 2
+    for fam in "hv":
+        assert 1 < ws[fam]["after"] <= ws[fam]["before"]
+        assert ws["measured"][fam] == rep["strip_width_spread"][fam]
+    # The built strips' mean widths are more even than with the default form (measured max/min:
+    # h 2.82 -> 1.81, v 1.78 -> 1.32).
+    old = build_strips(conformal_map(eight.V, eight.F, form="uniform"), 16, 16).report
+    assert old["width_spread"]["equalized"] is False
+    for fam in "hv":
+        assert rep["strip_width_spread"][fam] < old["strip_width_spread"][fam]
