@@ -711,7 +711,7 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
                             "note": "the periods were rounded to whole strip spacings so the cut lines close; "
                                     "the harmonic correction bends the leaves by this much"},
         "spacing_conformal": {"u": h_s, "v": h_t},
-        "width_spread": _genus_width_spread(cmap, report),
+        "width_spread": _genus_width_spread(cmap, report, pieces),
         "weave": {"conflicts": len(conflicts), "odd_cycles": [raw[i][0] + str(raw[i][1]) for i in odd],
                   "resolution": ("none needed" if not conflicts else
                                  "where a loop crosses an odd number of strips it passes over (or under) two "
@@ -726,21 +726,42 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
     return StripSet(frame, None, None, cr, C, pieces, colour, report, V, F, None, centre_pts)
 
 
-def _genus_width_spread(cmap, report):
+def _local_width_ratio(pieces, fam):
+    """p95 / p5 of a family's flattened quad widths (mean of the two rungs), weighted by area."""
+    w, a = [], []
+    for s in pieces:
+        if s.family == fam and len(s.quads2d):
+            q = s.quads2d
+            wq = 0.5 * (np.linalg.norm(q[:, 3] - q[:, 0], axis=1) + np.linalg.norm(q[:, 2] - q[:, 1], axis=1))
+            w.append(wq)
+            a.append(wq * np.linalg.norm(0.5 * (q[:, 1] + q[:, 2] - q[:, 0] - q[:, 3]), axis=1))
+    if not w:
+        return None
+    w, a = np.concatenate(w), np.concatenate(a)
+    order = np.argsort(w)
+    c = np.cumsum(a[order])
+    lo, hi = (w[order[min(np.searchsorted(c, p * c[-1]), len(w) - 1)]] for p in (0.05, 0.95))
+    return round(float(hi / lo), 4) if lo > 0 else None
+
+
+def _genus_width_spread(cmap, report, pieces):
     """The higher-genus width report: evenly spaced cut lines, widths evened by the choice of form.
 
     ``before``/``after`` are the widest over the narrowest local strip width (5th to 95th area
     percentile of ``1 / |zeta|``) of the default form and of the chosen one; one factor sets the
     widths of both families, so the estimate is the same for h and v. ``measured`` is the max/min
-    of the built strips' mean widths per family (with the chosen form).
+    of the built strips' mean widths per family and ``measured_local`` the p95/p5 of their
+    flattened quads' widths (area-weighted; the leaves' rounding correction and the tapered quads
+    at forks count in it), both with the form the map used.
     """
     fc = cmap.info.get("form_choice")
     measured = report.get("strip_width_spread")
+    local = {f: _local_width_ratio(pieces, f) for f in "hv"}
     if fc is None:
-        return {"equalized": False, "measured": measured,
+        return {"equalized": False, "measured": measured, "measured_local": local,
                 "note": "evenly spaced cut lines (higher genus); the form was not chosen for even widths"}
     est = {"before": round(fc["width_ratio"]["before"], 4), "after": round(fc["width_ratio"]["after"], 4)}
-    return {"equalized": "form", "h": dict(est), "v": dict(est), "measured": measured,
+    return {"equalized": "form", "h": dict(est), "v": dict(est), "measured": measured, "measured_local": local,
             "coefficients": fc["coefficients"],
             "note": "evenly spaced cut lines (higher genus: level sets of the periods cannot be spaced "
                     "unevenly); the holomorphic form is chosen over CP^(g-1) for the least 5-95% "

@@ -237,6 +237,7 @@ def test_genus_two_strips_of_the_even_form_tile_and_report_the_spread(eight):
     for fam in "hv":
         assert 1 < ws[fam]["after"] <= ws[fam]["before"]
         assert ws["measured"][fam] == rep["strip_width_spread"][fam]
+        assert ws["measured_local"][fam] > 1  # p95 / p5 of the flattened quads' widths
     # The built strips' mean widths are more even than with the default form (measured max/min:
     # h 2.82 -> 1.81, v 1.78 -> 1.32).
     old = build_strips(conformal_map(eight.V, eight.F, form="uniform"), 16, 16).report
