@@ -14,8 +14,11 @@ torus           tree-cotree cohomology basis, harmonic projection (one factoriza
                 both classes), conjugates by the wedge-product system; periods reduced to
                 the fundamental domain, the form normalised to periods ``1, tau``.
 higher_genus    as the torus; of the ``2g``-dimensional real space the form whose conformal
-                factor ``|zeta|^2`` is most uniform (strips of the most even width); its
-                ``2g - 2`` zeros are located by Banchoff's index.
+                factor ``|zeta|^2`` is most uniform, then (genus 2 by default, any genus on
+                request) the point of ``CP^(g-1)`` with the least 5-95% spread of
+                ``log |zeta|``, the spread of the strips' physical widths
+                (:mod:`geometry.form_choice`); its ``2g - 2`` zeros are located by
+                Banchoff's index.
 bordered        the double cover (closed, genus ``2g + b - 1``); of its holomorphic forms
                 the reflection-symmetric ones (real along the boundary, so every boundary is
                 a horizontal leaf), the most uniform over the original copy.

@@ -611,7 +611,9 @@ def _build_genus_strips(cmap, strips, strips_v, width, say, t0):
     """Strips of a map with more than two periods (genus >= 2): traced leaves, branching at zeros.
 
     See :mod:`geometry.strips_genus`. Cut lines are evenly spaced (the same spacing in both
-    directions); the numbers of strips follow from it.
+    directions); the numbers of strips follow from it. Uneven spacing cannot close around the
+    incommensurate periods, so the widths are evened by the map's choice of form instead
+    (:mod:`geometry.form_choice`); ``width_spread`` reports it.
     """
     from .strips_genus import genus_grid
     timings = {}
