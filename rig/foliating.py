@@ -61,7 +61,7 @@ def write_conformal_obj(path, cmap):
 
 
 def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, width=None, size=None,
-            keep_largest=False, punctures=None, progress=None) -> dict:
+            keep_largest=False, punctures=None, form="auto", progress=None) -> dict:
     """Conformal map of a mesh file, with its report, OBJ and preview (and strips when asked).
 
     Parameters
@@ -80,6 +80,10 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
         Keep only the largest component instead of refusing a mesh of several.
     punctures : sequence of 2 int, optional
         Sphere case: the vertices to puncture (input vertex indices).
+    form : {"auto", "even", "uniform"}
+        Genus 2 and above: which holomorphic form (see :func:`geometry.conformal.conformal_map`):
+        the one with the most even strip widths, the most uniform ``|omega|``, or ``"auto"``
+        (even on genus 2, uniform above).
     progress : callable, optional
         ``progress(fraction, message)``.
 
@@ -130,7 +134,7 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
     lp = local(punctures, "punctures")
     progress(0.1, "conformal map")
     try:
-        cmap = conformal_map(V, F, corners=lc, punctures=lp)
+        cmap = conformal_map(V, F, corners=lc, punctures=lp, form=form)
     except InputError as exc:
         raise InputError(exc.message, path=exc.path or mesh_path, hint=exc.hint) from None
     info = cmap.info
@@ -202,6 +206,8 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
     if cmap.case in ("higher_genus", "bordered"):
         report["expected_zeros"] = info.get("expected_zeros", info.get("double_cover", {}).get("expected_zeros"))
         report["uniformity"] = info.get("uniformity")
+        if "form_choice" in info:
+            report["form_choice"] = info["form_choice"]
     if cmap.case == "bordered":
         report["double_cover"] = info["double_cover"]
     if "cancelled_extrema" in info:

@@ -53,6 +53,9 @@ def register(subparsers) -> None:
     p.add_argument("--strips-v", type=_positive(int), metavar="M", help="strips in the other direction")
     p.add_argument("--width", type=_positive(float), metavar="MM", help="strip width in millimetres")
     p.add_argument("--size", type=_positive(float), metavar="MM", help="size of the woven object in millimetres")
+    p.add_argument("--form", choices=("auto", "even", "uniform"), default="auto",
+                   help="genus 2 and above: the holomorphic form with the most even strip widths, the most "
+                        "uniform one, or auto (even on genus 2, uniform above; default)")
     p.add_argument("--json", action="store_true", help="print the report as JSON on standard output")
     p.set_defaults(func=run)
 
@@ -64,7 +67,8 @@ def run(args) -> int:
     with rep.stage("foliate") as progress:
         report = foliate(args.mesh, args.out, corners=args.corners, strips=args.strips,
                          strips_v=args.strips_v, width=args.width, size=args.size,
-                         keep_largest=args.keep_largest, punctures=args.punctures, progress=progress)
+                         keep_largest=args.keep_largest, punctures=args.punctures, form=args.form,
+                         progress=progress)
     if args.json:
         print_json(report)
     else:

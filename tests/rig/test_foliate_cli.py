@@ -90,6 +90,17 @@ def test_genus_two_reports_its_zeros(tmp_path, capsys):
     report = json.loads(out)
     assert report["case"] == "higher_genus" and report["zeros"] == 2
     assert sum(report["zero_multiplicities"]) == 2 and len(report["zero_vertices"]) >= 1
+    # The default on genus 2 is the form with the most even widths, reported against the most
+    # uniform one; `--form uniform` keeps that one. Both have 2g - 2 = 2 zeros.
+    choice = report["form_choice"]
+    assert choice["log_spread"]["after"] <= choice["log_spread"]["before"]
+    code, out, err = _run(["foliate", str(tmp_path / "g2.ply"), "--out", str(tmp_path / "u"), "--form", "uniform",
+                           "--json"], capsys)
+    assert code == 0, err
+    uniform = json.loads(out)
+    assert "form_choice" not in uniform and uniform["zeros"] == 2
+    # each is the best by its own measure: the uniform one has the most uniform |omega|^2
+    assert uniform["uniformity"] <= report["uniformity"] + 1e-9
 
 
 def test_keep_largest_and_several_components(tmp_path, capsys):
