@@ -142,6 +142,37 @@ class Nesting:
 # --------------------------------------------------------------------------------------------------
 # geometry helpers
 # --------------------------------------------------------------------------------------------------
+def _sheet_frame(sheet, margin, spacing):
+    """``(W, H, margin, spacing, inner)`` as floats, ``inner`` the room inside the margin; refuses
+    a sheet with no room inside its margin and a negative margin or spacing."""
+    W, H = float(sheet[0]), float(sheet[1])
+    margin, spacing = float(margin), float(spacing)
+    if W <= 2 * margin or H <= 2 * margin:
+        raise InputError(f"the sheet {W:g} x {H:g} mm has no room inside a {margin:g} mm margin")
+    if spacing < 0 or margin < 0:
+        raise InputError("margin and spacing must not be negative")
+    return W, H, margin, spacing, (W - 2 * margin, H - 2 * margin)
+
+
+def _raster_resolution(W, H, resolution_mm) -> float:
+    """The raster cell in mm: as given, else about 60,000 cells on the sheet (at least 0.5 mm)."""
+    return float(resolution_mm) if resolution_mm else max(0.5, math.sqrt(W * H / 6.0e4))
+
+
+def _placing_sequence(polys, order: str) -> list:
+    """Part indices in placing order: ``"given"`` as they come, ``"area"`` the largest first."""
+    if order not in ("given", "area"):
+        raise ValueError(f"order must be 'given' or 'area', not {order!r}")
+    return (list(range(len(polys))) if order == "given"
+            else sorted(range(len(polys)), key=lambda i: -polys[i].area))
+
+
+def _fits_no_sheet(i, poly, W, H, margin) -> InputError:
+    return InputError(f"part {i} ({_dims(poly)}) does not fit a {W:g} x {H:g} mm sheet "
+                      f"inside a {margin:g} mm margin in any allowed rotation",
+                      hint="use a larger sheet, a smaller margin, or split the strip")
+
+
 def _rotate(P: np.ndarray, angle_deg: float) -> np.ndarray:
     a = math.radians(angle_deg)
     c, s = math.cos(a), math.sin(a)
@@ -408,14 +439,8 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         If a part cannot fit on an empty sheet in any allowed rotation.
     """
     t_start = time.perf_counter()
-    W, H = float(sheet[0]), float(sheet[1])
-    margin, spacing = float(margin), float(spacing)
-    if W <= 2 * margin or H <= 2 * margin:
-        raise InputError(f"the sheet {W:g} x {H:g} mm has no room inside a {margin:g} mm margin")
-    if spacing < 0 or margin < 0:
-        raise InputError("margin and spacing must not be negative")
-    inner = (W - 2 * margin, H - 2 * margin)
-    res = float(resolution_mm) if resolution_mm else max(0.5, math.sqrt(W * H / 6.0e4))
+    W, H, margin, spacing, inner = _sheet_frame(sheet, margin, spacing)
+    res = _raster_resolution(W, H, resolution_mm)
     # The raster covers the inner area grown by the spacing: a part grown by the spacing then fits
     # the template's valid region exactly when the part itself fits inside the margin.
     g0 = np.array([margin - spacing, margin - spacing])
@@ -423,10 +448,7 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
             int(math.floor((W - 2 * margin + 2 * spacing) / res)))
 
     polys = [_as_polygon(o, f"outline {i}") for i, o in enumerate(outlines)]
-    if order not in ("given", "area"):
-        raise ValueError(f"order must be 'given' or 'area', not {order!r}")
-    order = (list(range(len(polys))) if order == "given"
-             else sorted(range(len(polys)), key=lambda i: -polys[i].area))
+    order = _placing_sequence(polys, order)
     neighbours = neighbours or {}
     sheets: list[_Sheet] = []
     placements: dict[int, Placement] = {}
@@ -435,9 +457,7 @@ def nest_outlines(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         poly = polys[i]
         angles = _candidate_angles(poly, rotation_step_deg, inner)
         if not angles:
-            raise InputError(f"part {i} ({_dims(poly)}) does not fit a {W:g} x {H:g} mm sheet "
-                             f"inside a {margin:g} mm margin in any allowed rotation",
-                             hint="use a larger sheet, a smaller margin, or split the strip")
+            raise _fits_no_sheet(i, poly, W, H, margin)
         if not rotation_step_deg:
             hinted = [placements[j].angle_deg + rel for j, rel in neighbours.get(i, [])
                       if j in placements]

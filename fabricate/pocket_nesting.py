@@ -36,7 +36,8 @@ from shapely.geometry import Polygon
 from geometry.errors import InputError
 
 from .nesting import (Nesting, Placement, _as_polygon, _compact, _dims, _dims_of, _exact_ok,
-                      _make_kernels, _min_rect_angle, _raster_polygon, _ring_edges)
+                      _fits_no_sheet, _make_kernels, _min_rect_angle, _raster_polygon,
+                      _raster_resolution, _ring_edges, _sheet_frame)
 from .stacking import _COL, _Shape, _angles, _drop_all, _profiles
 
 _SKY_TRIES = 3      # skyline candidates per part and sheet dropped exactly
@@ -296,22 +297,14 @@ def nest_pockets(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         If a part fits no empty sheet in any allowed rotation.
     """
     t_start = time.perf_counter()
-    W, H = float(sheet[0]), float(sheet[1])
-    margin, spacing = float(margin), float(spacing)
-    if W <= 2 * margin or H <= 2 * margin:
-        raise InputError(f"the sheet {W:g} x {H:g} mm has no room inside a {margin:g} mm margin")
-    if spacing < 0 or margin < 0:
-        raise InputError("margin and spacing must not be negative")
-    inner = (W - 2 * margin, H - 2 * margin)
-    res = float(resolution_mm) if resolution_mm else max(0.5, math.sqrt(W * H / 6.0e4))
+    W, H, margin, spacing, inner = _sheet_frame(sheet, margin, spacing)
+    res = _raster_resolution(W, H, resolution_mm)
     polys = [_as_polygon(o, f"outline {i}") for i, o in enumerate(outlines)]
     parts = []
     for i, poly in enumerate(polys):
         angles = _angles(poly, inner, rotation_step_deg)
         if not angles:
-            raise InputError(f"part {i} ({_dims(poly)}) does not fit a {W:g} x {H:g} mm sheet "
-                             f"inside a {margin:g} mm margin in any allowed rotation",
-                             hint="use a larger sheet, a smaller margin, or split the strip")
+            raise _fits_no_sheet(i, poly, W, H, margin)
         parts.append(_Part(poly, angles, spacing, res,
                            None if rotation_step_deg else _POCKET_TILTS))
     if orders is None:

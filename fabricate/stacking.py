@@ -30,8 +30,9 @@ from shapely.geometry import Polygon
 
 from geometry.errors import InputError
 
-from .nesting import (Nesting, Placement, _as_polygon, _compact, _dims, _exact_ok,
-                      _hull_angles_fitting, _min_rect_angle, _ring_edges, _rotate)
+from .nesting import (Nesting, Placement, _as_polygon, _compact, _dims, _exact_ok, _fits_no_sheet,
+                      _hull_angles_fitting, _min_rect_angle, _placing_sequence, _ring_edges, _rotate,
+                      _sheet_frame)
 
 _COL = 1.0                 # skyline column width, mm
 _TILTS = (0.0, 2.0, -2.0, 4.0, -4.0, 7.0, -7.0)   # degrees off the long axis
@@ -195,18 +196,9 @@ def nest_stacked(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         If a part fits no empty sheet in any allowed rotation.
     """
     t_start = time.perf_counter()
-    W, H = float(sheet[0]), float(sheet[1])
-    margin, spacing = float(margin), float(spacing)
-    if W <= 2 * margin or H <= 2 * margin:
-        raise InputError(f"the sheet {W:g} x {H:g} mm has no room inside a {margin:g} mm margin")
-    if spacing < 0 or margin < 0:
-        raise InputError("margin and spacing must not be negative")
-    inner = (W - 2 * margin, H - 2 * margin)
+    W, H, margin, spacing, inner = _sheet_frame(sheet, margin, spacing)
     polys = [_as_polygon(o, f"outline {i}") for i, o in enumerate(outlines)]
-    if order not in ("given", "area"):
-        raise ValueError(f"order must be 'given' or 'area', not {order!r}")
-    seq = (list(range(len(polys))) if order == "given"
-           else sorted(range(len(polys)), key=lambda i: -polys[i].area))
+    seq = _placing_sequence(polys, order)
     sheets: list[_StackSheet] = []
     placements = {}
     for done, i in enumerate(seq):
@@ -214,9 +206,7 @@ def nest_stacked(outlines, *, sheet=(600.0, 400.0), margin=5.0, spacing=3.0,
         P = np.asarray(shapely.geometry.polygon.orient(poly, 1.0).exterior.coords)[:-1]
         angles = _angles(poly, inner, rotation_step_deg)
         if not angles:
-            raise InputError(f"part {i} ({_dims(poly)}) does not fit a {W:g} x {H:g} mm sheet "
-                             f"inside a {margin:g} mm margin in any allowed rotation",
-                             hint="use a larger sheet, a smaller margin, or split the strip")
+            raise _fits_no_sheet(i, poly, W, H, margin)
         shapes = [_Shape(P, a) for a in angles]
         placed = None
         for sh in sheets:
