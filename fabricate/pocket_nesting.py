@@ -38,7 +38,7 @@ from geometry.errors import InputError
 from .nesting import (Nesting, Placement, _as_polygon, _compact, _dims, _dims_of, _exact_ok,
                       _fits_no_sheet, _make_kernels, _min_rect_angle, _raster_polygon,
                       _raster_resolution, _ring_edges, _sheet_frame)
-from .stacking import _COL, _Shape, _angles, _drop_all, _profiles
+from .stacking import _COL, _Shape, _angles, _profiles, _rise, _skyline_candidates
 
 _SKY_TRIES = 3      # skyline candidates per part and sheet dropped exactly
 _POCKET_TRIES = 3   # raster (pocket) candidates per part and sheet slid exactly
@@ -119,34 +119,6 @@ class _Part:
                                if pocket_tilts is None or min(abs(d - t) for t in pocket_tilts) < 1e-6]
 
 
-def _rise(sheet, shape, t, margin):
-    """Skyline rise (mm^2) of ``shape`` at translation ``t`` (shape frame), and its top."""
-    n = len(shape.low)
-    k0 = min(max(int(math.floor((t[0] - sheet.x0) / _COL)), 0), max(sheet.ncol - n, 0))
-    sky = sheet.sky[k0:k0 + n]
-    rise = (t[1] + shape.high[:len(sky)]) - np.maximum(sky, margin)
-    return float(np.clip(rise, 0.0, None).sum() * _COL)
-
-
-def _sky_candidates(sheet, part, margin, H):
-    out = []
-    for m, sh in enumerate(part.shapes):
-        res = _drop_all(sheet, sh, margin, H)
-        if res is None:
-            continue
-        ty, waste, fits = res
-        if not fits.any():
-            continue
-        idx = np.flatnonzero(fits)
-        key = waste[idx] + 1e-3 * (ty[idx] + sh.height)
-        for q in np.argsort(key)[:2]:
-            j = int(idx[q])
-            t = np.array([sheet.x0 + j * _COL + 1e-3, min(ty[j] + 0.6, H - margin - sh.height)])
-            out.append((float(key[q]), m, t))
-    out.sort(key=lambda c: c[0])
-    return out
-
-
 def _pocket_candidates(sheet, part):
     """Lowest free raster spot per rotation, as a translation in the shape's frame."""
     out = []
@@ -179,7 +151,7 @@ def _place(sheet, part, margin, spacing, W, H):
     edges = sheet.edges()
     best = None
     for cands, limit, pocket in ((_pocket_candidates(sheet, part), _POCKET_TRIES, True),
-                                 (_sky_candidates(sheet, part, margin, H), _SKY_TRIES, False)):
+                                 (_skyline_candidates(sheet, part.shapes, margin, H), _SKY_TRIES, False)):
         tried, seen = 0, set()
         for _, m, t in cands:
             if tried >= limit:

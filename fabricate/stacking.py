@@ -137,10 +137,12 @@ def _angles(poly, inner, rotation_step_deg):
     return [float(a) for a, s in zip(angles, slack) if s >= -1e-9]
 
 
-def _place(sheet, shapes, margin, spacing, W, H):
-    """Best placement of one part on ``sheet``: (shape, translation, polygon) or None."""
-    cands = []
-    for sh in shapes:
+def _skyline_candidates(sheet, shapes, margin, H):
+    """Where the profiles say each rotation rests on the skyline: per rotation its two least
+    wasteful column offsets (the lower top breaks ties), best first, as ``(key, shape index,
+    translation)``; the translation starts a little above the rest, the exact drop closes the gap."""
+    out = []
+    for m, sh in enumerate(shapes):
         res = _drop_all(sheet, sh, margin, H)
         if res is None:
             continue
@@ -148,19 +150,32 @@ def _place(sheet, shapes, margin, spacing, W, H):
         if not fits.any():
             continue
         idx = np.flatnonzero(fits)
-        # per rotation its few least wasteful offsets (the lower top breaks ties)
         key = waste[idx] + 1e-3 * (ty[idx] + sh.height)
         for q in np.argsort(key)[:2]:
             j = int(idx[q])
-            cands.append((float(key[q]), sh, j, float(ty[j])))
-    cands.sort(key=lambda c: c[0])
+            t = np.array([sheet.x0 + j * _COL + 1e-3, min(ty[j] + 0.6, H - margin - sh.height)])
+            out.append((float(key[q]), m, t))
+    out.sort(key=lambda c: c[0])
+    return out
+
+
+def _rise(sheet, shape, t, margin):
+    """Skyline rise (mm^2) of ``shape`` at translation ``t`` (shape frame)."""
+    n = len(shape.low)
+    k0 = min(max(int(math.floor((t[0] - sheet.x0) / _COL)), 0), max(sheet.ncol - n, 0))
+    sky = sheet.sky[k0:k0 + n]
+    rise = (t[1] + shape.high[:len(sky)]) - np.maximum(sky, margin)
+    return float(np.clip(rise, 0.0, None).sum() * _COL)
+
+
+def _place(sheet, shapes, margin, spacing, W, H):
+    """Best placement of one part on ``sheet``: (shape, translation, polygon) or None."""
     edges = sheet.edges()
     best, exact = None, 0
-    for _, sh, j, ty in cands:
+    for _, m, t in _skyline_candidates(sheet, shapes, margin, H):
+        sh = shapes[m]
         if exact >= _EXACT_TRIES:
             break
-        # start a little above where the profiles say it rests; the exact drop closes the gap
-        t = np.array([sheet.x0 + j * _COL + 1e-3, min(ty + 0.6, H - margin - sh.height)])
         if not _exact_ok(Polygon(sh.R + t), sheet, margin, spacing, W, H):
             continue
         if len(edges):
@@ -170,10 +185,7 @@ def _place(sheet, shapes, margin, spacing, W, H):
             continue
         exact += 1
         # the skyline's rise again, now at the exact position
-        n = len(sh.low)
-        k0 = min(max(int(math.floor((t[0] - sheet.x0) / _COL)), 0), sheet.ncol - n)
-        rise = (t[1] + sh.high) - np.maximum(sheet.sky[k0:k0 + n], margin)
-        score = (float(np.clip(rise, 0.0, None).sum() * _COL), float(t[1] + sh.height))
+        score = (_rise(sheet, sh, t, margin), float(t[1] + sh.height))
         if best is None or score < best[0]:
             best = (score, sh, t, final)
     return None if best is None else best[1:]
