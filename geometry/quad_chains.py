@@ -77,7 +77,15 @@ def _bary2(p, a, b, c):
 
 def _closest_in_triangles_2d(p, a, b, c):
     """Distance and barycentric coordinates of the closest point of each 2D triangle to ``p``."""
-    lam = _bary2(p, a, b, c)
+    return _closest_by_edges(p, a, b, c, _bary2(p, a, b, c))
+
+
+def _closest_by_edges(p, a, b, c, lam):
+    """Closest point of each triangle ``(a, b, c)`` to ``p`` (2D or 3D, row by row), given ``lam``,
+    the barycentrics of ``p``'s projection into the triangle's plane: the projection itself where
+    it falls inside (distance 0 in the plane), else the nearest point on the nearest edge.
+
+    Returns ``(d, lam)``: the in-plane distance and the closest point's barycentrics."""
     inside = lam.min(axis=1) >= 0
     best_d = np.where(inside, 0.0, np.inf)
     best = np.where(inside[:, None], lam, 0.0)
@@ -398,21 +406,6 @@ def closest_point_triangle(P, A, B, C):
     l1 = np.einsum("ij,ij->i", np.cross(ap, ac), n) / nn
     l2 = np.einsum("ij,ij->i", np.cross(ab, ap), n) / nn
     lam = np.stack([1 - l1 - l2, l1, l2], axis=1)
-    inside = lam.min(axis=1) >= 0
-    best_d = np.where(inside, 0.0, np.inf)
-    best = np.where(inside[:, None], lam, 0.0)
-    pts = (A, B, C)
-    for i in range(3):
-        x, y = pts[i], pts[(i + 1) % 3]
-        e = y - x
-        u = np.clip(np.einsum("ij,ij->i", P - x, e) / np.maximum(np.einsum("ij,ij->i", e, e), 1e-300), 0, 1)
-        q = x + u[:, None] * e
-        d = np.linalg.norm(P - q, axis=1)
-        better = (~inside) & (d < best_d)
-        le = np.zeros_like(lam)
-        le[:, i] = 1 - u
-        le[:, (i + 1) % 3] = u
-        best = np.where(better[:, None], le, best)
-        best_d = np.where(better, d, best_d)
+    _, best = _closest_by_edges(P, A, B, C, lam)
     X = best[:, :1] * A + best[:, 1:2] * B + best[:, 2:] * C
     return X, best

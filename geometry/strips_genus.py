@@ -28,6 +28,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from .errors import InputError
+from .quad_chains import _bary2
 
 __all__ = ["genus_grid", "independent_periods"]
 
@@ -338,13 +339,8 @@ def _slope(V, F, corr):
 
 
 def _bary(p, tri):
-    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]
-    v0, v1, v2 = b - a, c - a, p - a
-    den = v0[:, 0] * v1[:, 1] - v1[:, 0] * v0[:, 1]
-    den = np.where(np.abs(den) < 1e-300, 1e-300, den)
-    l1 = (v2[:, 0] * v1[:, 1] - v1[:, 0] * v2[:, 1]) / den
-    l2 = (v0[:, 0] * v2[:, 1] - v2[:, 0] * v0[:, 1]) / den
-    return np.stack([1 - l1 - l2, l1, l2], axis=1)
+    """Barycentric coordinates of 2D points ``p`` (k, 2) in triangles ``tri`` (k, 3, 2)."""
+    return _bary2(p, tri[:, 0], tri[:, 1], tri[:, 2])
 
 
 def _walk(V, F, X, nbr, shift, opp, face, start, d, ptree, diag, max_steps):
