@@ -42,8 +42,8 @@ from .errors import InputError
 from .harmonic import (closed_residual, coclosed_residual, dirichlet_harmonic, harmonic_forms,
                        mesh_operators)
 from .form_choice import choose_even_form
-from .holomorphic import (choose_form, conjugate_matrix, conjugation_residual, form_geometry,
-                          form_zeros, uniformity)
+from .holomorphic import (choose_form, conformal_factor, conjugate_matrix, conjugation_residual,
+                          form_geometry, form_zeros, uniformity)
 from .laplacian import cross
 from .sparse_solve import backend, factor_seconds
 from .topology import boundary_loops, prepare_mesh, remove_unreferenced
@@ -431,8 +431,7 @@ def _closed(V, F, topo, case, clock, form="even"):
             t_choice = time.perf_counter()
             ch = choose_even_form(fg.G, Lam, fg.area, x)
             x = ch.x
-            g_, gs_ = fg.G @ x, fg.G @ (Lam @ x)
-            info["uniformity"] = uniformity(np.sum(g_ * g_, 1) + np.sum(gs_ * gs_, 1), fg.area)
+            info["uniformity"] = uniformity(conformal_factor(fg.G, Lam, x), fg.area)
             info["form_choice"] = {**ch.as_info(), "seconds": round(time.perf_counter() - t_choice, 4)}
             info["form"] = ("the holomorphic form with the least spread of log|zeta| (strips of the most "
                             "even physical width), searched over CP^(g-1) from the most uniform |zeta|^2 form")

@@ -19,6 +19,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.optimize import minimize
 
+from .holomorphic import conformal_factor, face_quadratics
+
 __all__ = ["FormChoice", "complex_basis", "log_modulus_spread", "choose_even_form"]
 
 PERCENTILES = (5.0, 95.0)
@@ -98,14 +100,6 @@ def complex_basis(Lam, x0):
     return np.column_stack(cols)
 
 
-def _face_quadratics(G, Lam, B):
-    """``Q (m, 2g, 2g)`` with ``|zeta_f|^2 = r^T Q_f r`` for the real form ``B r`` (sum of the
-    squared gradients of the form and of its conjugate, twice ``|zeta|^2``)."""
-    A = G @ B
-    As = G @ (Lam @ B)
-    return np.einsum("fdi,fdj->fij", A, A) + np.einsum("fdi,fdj->fij", As, As)
-
-
 def _spread(q, area, total):
     """Area-weighted percentile range of ``0.5 log q``."""
     lq = 0.5 * np.log(np.maximum(q, 1e-300))
@@ -136,9 +130,7 @@ def log_modulus_spread(G, Lam, area, x) -> float:
     float
         ``log(w_95 / w_5)`` of the local strip width ``w ~ 1 / |zeta|`` (0 when even).
     """
-    g, gs = G @ x, G @ (Lam @ x)
-    q = np.sum(g * g, 1) + np.sum(gs * gs, 1)
-    return _spread(q, np.asarray(area, float), float(np.sum(area)))
+    return _spread(conformal_factor(G, Lam, x), np.asarray(area, float), float(np.sum(area)))
 
 
 def _coarse_points(g, n_alpha=7, n_beta=12, n_random=48):
@@ -216,7 +208,7 @@ def choose_even_form(G, Lam, area, x0, *, sample: int = 6000, refine_faces: int 
 
     def subset(n):
         idx = np.arange(0, m, max(1, m // n))
-        return _face_quadratics(G[idx], Lam, B), area[idx], float(area[idx].sum())
+        return face_quadratics(G[idx], Lam, B), area[idx], float(area[idx].sum())
 
     evals = 0
 
@@ -247,7 +239,7 @@ def choose_even_form(G, Lam, area, x0, *, sample: int = 6000, refine_faces: int 
                        options={"maxiter": maxiter, "xatol": 1e-3, "fatol": 1e-5,
                                 "initial_simplex": y0 + np.vstack([np.zeros(len(y0)), 0.15 * np.eye(len(y0))])})
         best = chart(res.x)
-    Qa = _face_quadratics(G, Lam, B)
+    Qa = face_quadratics(G, Lam, B)
     s_best = score(Qa, area, total, best)
     s0 = score(Qa, area, total, np.eye(g, dtype=complex)[0])
     if not s_best < s0:

@@ -16,7 +16,7 @@ from .cut_graph import MeshEdges
 from .laplacian import cross, face_gradients
 
 __all__ = ["FormGeometry", "form_geometry", "conjugate_matrix", "choose_form", "form_zeros",
-           "conjugation_residual", "uniformity"]
+           "conjugation_residual", "uniformity", "face_quadratics", "conformal_factor"]
 
 
 def _rotate(normal, G):
@@ -88,11 +88,33 @@ def conjugation_residual(fg: FormGeometry, x, Lam) -> float:
     return float(np.sqrt(num / max(den, 1e-300)))
 
 
-def _face_quadratics(fg: FormGeometry, Lam, P, faces):
-    """Per-face matrices ``Q_f`` with ``|g|^2 + |*g|^2 = y^T Q_f y`` for ``omega = G P y``."""
-    G = fg.G[faces] @ P                  # (f, 3, r)
-    Gs = fg.G[faces] @ (Lam @ P)
-    return np.einsum("fdi,fdj->fij", G, G) + np.einsum("fdi,fdj->fij", Gs, Gs)
+def face_quadratics(G, Lam, P):
+    """Per-face matrices ``Q_f`` with ``|g|^2 + |*g|^2 = y^T Q_f y`` for ``omega = G P y``.
+
+    Parameters
+    ----------
+    G : (m, 3, k) float
+        Per-face gradients of the harmonic basis.
+    Lam : (k, k) float
+        Conjugate matrix.
+    P : (k, r) float
+
+    Returns
+    -------
+    Q : (m, r, r) float
+    """
+    A = G @ P                  # (m, 3, r)
+    As = G @ (Lam @ P)
+    return np.einsum("fdi,fdj->fij", A, A) + np.einsum("fdi,fdj->fij", As, As)
+
+
+def conformal_factor(G, Lam, x):
+    """``|g|^2 + |*g|^2`` per face for the real form ``omega = G x`` (twice ``|zeta|^2``).
+
+    G : (m, 3, k) float, Lam : (k, k) float, x : (k,) float; returns (m,) float.
+    """
+    g, gs = G @ x, G @ (Lam @ x)
+    return np.sum(g * g, 1) + np.sum(gs * gs, 1)
 
 
 def uniformity(q, area) -> float:
@@ -135,8 +157,7 @@ def choose_form(fg: FormGeometry, Lam, P=None, faces=None, rng=None):
         # The r^4 tensor would not fit: take the most uniform single basis form.
         scores = []
         for j in range(r):
-            g, gs = fg.G[faces] @ P[:, j], fg.G[faces] @ (Lam @ P[:, j])
-            scores.append(uniformity(np.sum(g * g, 1) + np.sum(gs * gs, 1), fg.area[faces]))
+            scores.append(uniformity(conformal_factor(fg.G[faces], Lam, P[:, j]), fg.area[faces]))
         j = int(np.argmin(scores))
         return P[:, j] / np.linalg.norm(P[:, j]), float(scores[j])
     a_all = fg.area[faces]
@@ -150,7 +171,7 @@ def choose_form(fg: FormGeometry, Lam, P=None, faces=None, rng=None):
     for lo in range(0, len(faces), step):
         fc = faces[lo:lo + step]
         a = a_all[lo:lo + step]
-        Qv = _face_quadratics(fg, Lam, P, fc).reshape(len(fc), r * r)
+        Qv = face_quadratics(fg.G[fc], Lam, P).reshape(len(fc), r * r)
         T += Qv.T @ (a[:, None] * Qv)
         Qbar += (a @ Qv).reshape(r, r)
 
