@@ -13,6 +13,7 @@ from geometry.mesh_io import read_mesh
 from geometry.strip_set import build_strips
 from geometry.strips_genus import genus_grid
 from geometry.quad_chains import point_triangle_distance, quad_areas, quad_triangles
+from tests.geometry.strip_checks import assert_crossings_paired
 from tests.geometry.strip_maps import flat_annulus_map, torus_map
 
 MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
@@ -59,15 +60,9 @@ def test_genus_two_strips_fork_at_the_two_zeros(eight):
     rep = ss.report
     # The quads leave exactly one open cell around each (simple) zero: Euler -2 = quads' count + 2.
     assert rep["branching"]["zeros"] == 2 and rep["branching"]["open_cells"] == 2
-    by_id = {s.id: s for s in ss.strips}
-    n = floats = 0
+    n = assert_crossings_paired(ss, atol=1e-9)
+    floats = 0
     for s in ss.strips:
-        assert Polygon(s.outline2d).is_valid
-        for c in s.crossings:
-            back = [d for d in by_id[c["with"]].crossings if d["cell"] == c["cell"]]
-            assert len(back) == 1 and back[0]["with"] == s.id and back[0]["over"] != c["over"]
-            assert np.allclose(back[0]["at3d"], c["at3d"], atol=1e-9)
-            n += 1
         seq = [c["over"] for c in s.crossings] + ([s.crossings[0]["over"]] if s.closed else [])
         floats += sum(x == y for x, y in zip(seq[:-1], seq[1:]))
     assert n == 2 * rep["crossings"]
@@ -200,13 +195,7 @@ def test_pair_of_pants_leaves_nothing_uncovered():
     assert rep["flatten_error_max"] < 1e-9
     width = rep["width_mm"]["mean"]
     centroids = V[F].mean(axis=1)
-    by_id = {s.id: s for s in ss.strips}
-    for s in ss.strips:
-        assert Polygon(s.outline2d).is_valid
-        for c in s.crossings:
-            back = [d for d in by_id[c["with"]].crossings if d["cell"] == c["cell"]]
-            assert len(back) == 1 and back[0]["with"] == s.id and back[0]["over"] != c["over"]
-            assert np.allclose(back[0]["at3d"], c["at3d"], atol=1e-9)
+    assert_crossings_paired(ss, atol=1e-9)
     for fam in "hv":
         T = np.concatenate([quad_triangles(s.quads3d, s.diag02).reshape(-1, 3, 3)
                             for s in ss.strips if s.family == fam])
@@ -226,12 +215,7 @@ def test_genus_two_strips_of_the_even_form_tile_and_report_the_spread(eight):
     ss = build_strips(eight, 16, 16)
     rep = ss.report
     assert 0.95 <= rep["coverage"]["h"] <= 1.03 and 0.95 <= rep["coverage"]["v"] <= 1.03
-    by_id = {s.id: s for s in ss.strips}
-    for s in ss.strips:
-        for c in s.crossings:
-            back = [d for d in by_id[c["with"]].crossings if d["cell"] == c["cell"]]
-            assert len(back) == 1 and back[0]["with"] == s.id
-            assert np.allclose(back[0]["at3d"], c["at3d"], atol=1e-9)
+    assert_crossings_paired(ss, atol=1e-9)
     ws = rep["width_spread"]
     assert ws["equalized"] == "form" and len(ws["coefficients"]) == 2
     for fam in "hv":

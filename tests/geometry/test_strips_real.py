@@ -6,11 +6,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from shapely.geometry import Polygon
 
 from geometry.conformal import conformal_map
 from geometry.mesh_io import read_mesh
 from geometry.strip_set import build_strips
+from tests.geometry.strip_checks import assert_crossings_paired
 
 MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
 pytestmark = pytest.mark.skipif(not (MESHES / "index.json").exists(), reason="shared meshes not present")
@@ -38,14 +38,7 @@ def _diag(cmap):
 
 def _check_woven(ss):
     """Every crossing on both partners (opposite sides), every outline simple, joins paired."""
-    by_id = {s.id: s for s in ss.strips}
-    seen = 0
-    for s in ss.strips:
-        assert Polygon(s.outline2d).is_valid, f"{s.id} overlaps itself"
-        for c in s.crossings:
-            back = [d for d in by_id[c["with"]].crossings if d["cell"] == c["cell"]]
-            assert len(back) == 1 and back[0]["with"] == s.id and back[0]["over"] != c["over"]
-            seen += 1
+    seen = assert_crossings_paired(ss)
     assert seen == 2 * ss.report["crossings"] == 2 * ss.n_h * ss.n_v
     labels = [j["label"] for s in ss.strips for j in s.joins]
     assert all(labels.count(x) == 2 for x in labels)  # every join has its two ends
@@ -188,10 +181,4 @@ def test_sophie_annulus_with_a_hole_in_the_cheek():
     assert 0.955 <= rep["coverage"]["h"] <= 1.03 and 0.955 <= rep["coverage"]["v"] <= 1.03
     assert rep["distance_to_mesh_mm"]["max_rel_diagonal"] < 0.016  # 0.0153, as before the fill
     assert rep["flatten_error_max"] < 1e-8
-    by_id = {s.id: s for s in ss.strips}
-    for s in ss.strips:
-        assert Polygon(s.outline2d).is_valid
-        for x in s.crossings:
-            back = [d for d in by_id[x["with"]].crossings if d["cell"] == x["cell"]]
-            assert len(back) == 1 and back[0]["with"] == s.id and back[0]["over"] != x["over"]
-            assert np.allclose(back[0]["at3d"], x["at3d"], atol=1e-9)
+    assert_crossings_paired(ss, atol=1e-9)
