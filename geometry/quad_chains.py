@@ -15,6 +15,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .errors import InputError
+from .raycast import RayScene
 from .strips import StripFrame
 
 __all__ = ["Crossings", "locate_crossings", "cell_corners", "nonplanarity", "fold_diagonal",
@@ -269,56 +270,50 @@ def fold_diagonal(Q, surface=None) -> np.ndarray:
 class MeshDistance:
     """Distance from points to a mesh, with the search structure built once.
 
-    The ``k`` faces with the nearest centroids are tried for each point; the exact distance to
-    those is an upper bound of the true distance, equal to it unless the nearest face is not among
-    them (it is on meshes of well-shaped triangles). Per-face plane data are precomputed, so each
-    candidate costs three dot products unless the point lies outside the face's prism.
+    Open3D's bounding-volume hierarchy (:meth:`geometry.raycast.RayScene.nearest_faces`) finds
+    the nearest face of each point; the distance to that face is then computed in float64
+    (:func:`point_triangle_distance`), so it is exact up to which of two faces within float32
+    rounding of each other is taken. A face with no area (a quad that is a triangle folds into one
+    and a line) is not a plane: it is left out of the hierarchy and measured as the segment it is.
     """
 
-    def __init__(self, V, F, k: int = 8):
+    def __init__(self, V, F):
         V = np.asarray(V, float)
         F = np.asarray(F, np.int64)
-        self.k = min(k, len(F))
+        if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+            raise InputError(f"a distance to a mesh needs faces F (m, 3) with m > 0, got {F.shape}")
         self.A, self.B, self.C = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
         ab, ac = self.B - self.A, self.C - self.A
-        n = np.cross(ab, ac)
-        n2 = (n * n).sum(axis=1)
-        # A face with no area (a quad that is a triangle folds into one) is its edges: points are
-        # measured to those, not to a plane it does not have.
-        self.flat = n2 <= 1e-24 * np.maximum((ab * ab).sum(axis=1) + (ac * ac).sum(axis=1), 1e-300) ** 2
-        self.any_flat = bool(self.flat.any())
-        nn = np.maximum(n2, 1e-300)[:, None]
-        self.g1 = np.cross(ac, n) / nn  # l1 = (p - A) . g1
-        self.g2 = np.cross(n, ab) / nn  # l2 = (p - A) . g2
-        self.nhat = n / np.sqrt(nn)
-        self.tree = cKDTree((self.A + self.B + self.C) / 3)
+        n2 = (np.cross(ab, ac) ** 2).sum(axis=1)
+        flat = n2 <= 1e-24 * np.maximum((ab * ab).sum(axis=1) + (ac * ac).sum(axis=1), 1e-300) ** 2
+        self._faces = np.flatnonzero(~flat)
+        self._scene = RayScene(V, F[self._faces]) if len(self._faces) else None
+        # a flat face is the segment between its two farthest corners
+        P3 = np.stack([self.A[flat], self.B[flat], self.C[flat]], axis=1)
+        pairs = np.array([[0, 1], [1, 2], [2, 0]])
+        L = np.linalg.norm(P3[:, pairs[:, 0]] - P3[:, pairs[:, 1]], axis=2)
+        far = pairs[np.argmax(L, axis=1)] if len(P3) else np.zeros((0, 2), np.int64)
+        rows = np.arange(len(P3))
+        self._seg0, self._seg1 = P3[rows, far[:, 0]], P3[rows, far[:, 1]]
+        self._seg_tree = cKDTree(0.5 * (self._seg0 + self._seg1)) if len(P3) else None
 
     def __call__(self, points):
         points = np.asarray(points, float).reshape(-1, 3)
+        d = np.full(len(points), np.inf)
         if len(points) == 0:
-            return np.zeros(0)
-        k = self.k
-        _, idx = self.tree.query(points, k=k)
-        f = idx.reshape(-1)
-        P = np.repeat(points, k, axis=0)
-        ap = P - self.A[f]
-        l1 = (ap * self.g1[f]).sum(axis=1)
-        l2 = (ap * self.g2[f]).sum(axis=1)
-        d = np.abs((ap * self.nhat[f]).sum(axis=1))
-        outside = (l1 < 0) | (l2 < 0) | (l1 + l2 > 1)
-        if self.any_flat:
-            outside |= self.flat[f]
-        out = np.nonzero(outside)[0]
-        if len(out):
-            fo, Po = f[out], P[out]
-            best = np.full(len(out), np.inf)
-            for p0, p1 in ((self.A, self.B), (self.B, self.C), (self.C, self.A)):
-                x, e = p0[fo], p1[fo] - p0[fo]
-                u = np.clip(((Po - x) * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-300), 0, 1)
-                r = Po - x - u[:, None] * e
-                best = np.minimum(best, (r * r).sum(axis=1))
-            d[out] = np.sqrt(best)
-        return d.reshape(len(points), k).min(axis=1)
+            return d
+        if self._scene is not None:
+            f = self._faces[self._scene.nearest_faces(points)]
+            d = point_triangle_distance(points, self.A[f], self.B[f], self.C[f])
+        if self._seg_tree is not None:
+            k = min(4, len(self._seg0))
+            _, idx = self._seg_tree.query(points, k=k)
+            idx = idx.reshape(len(points), k)
+            for c in range(k):
+                x, e = self._seg0[idx[:, c]], self._seg1[idx[:, c]] - self._seg0[idx[:, c]]
+                u = np.clip(((points - x) * e).sum(axis=1) / np.maximum((e * e).sum(axis=1), 1e-300), 0, 1)
+                d = np.minimum(d, np.linalg.norm(points - x - u[:, None] * e, axis=1))
+        return d
 
 
 def quad_triangles(Q, diag02=None):
@@ -369,24 +364,20 @@ def point_triangle_distance(P, A, B, C):
     return d
 
 
-def distance_to_mesh(V, F, points, k: int = 8):
-    """Distance from points to the mesh ``(V, F)``, by the ``k`` faces with the nearest centroids.
+def distance_to_mesh(V, F, points):
+    """Distance from points to the mesh ``(V, F)`` (see :class:`MeshDistance`).
 
     Parameters
     ----------
     V : (n, 3) float
     F : (m, 3) int
     points : (p, 3) float
-    k : int
-        Faces tried per point. The exact distance to those faces is an upper bound of the true
-        one, equal to it unless the nearest face is not among the ``k`` nearest centroids (it
-        always is on meshes of well-shaped triangles).
 
     Returns
     -------
     d : (p,) float
     """
-    return MeshDistance(V, F, k)(points)
+    return MeshDistance(V, F)(points)
 
 
 def closest_point_triangle(P, A, B, C):

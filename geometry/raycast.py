@@ -104,6 +104,25 @@ class RayScene:
             bary[idx, 1] = b2
         return t, face_id, bary
 
+    def nearest_faces(self, points: np.ndarray) -> np.ndarray:
+        """The face nearest to each point, as Open3D finds it (in float32: where two faces are
+        within about 1e-7 of the mesh size as near, either may come back).
+
+        Parameters
+        ----------
+        points : (n, 3) float
+
+        Returns
+        -------
+        face_id : (n,) int64
+        """
+        P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if len(P) == 0:
+            return np.zeros(0, np.int64)
+        o3d = _o3d()
+        ans = self._scene.compute_closest_points(o3d.core.Tensor(P.astype(np.float32)))
+        return ans["primitive_ids"].numpy().astype(np.int64)
+
     def occluded(self, origins: np.ndarray, directions: np.ndarray, t_max) -> np.ndarray:
         """Whether anything lies on each ray between ``t = 0`` and ``t_max`` (shadow rays).
 

@@ -99,7 +99,7 @@ def test_genus_two_strips_fork_at_the_two_zeros(eight):
     for fam in "hv":
         T = np.concatenate([quad_triangles(s.quads3d, s.diag02).reshape(-1, 3, 3)
                             for s in ss.strips if s.family == fam])
-        far = MeshDistance(T.reshape(-1, 3), np.arange(3 * len(T)).reshape(-1, 3), k=16)(centroids)
+        far = MeshDistance(T.reshape(-1, 3), np.arange(3 * len(T)).reshape(-1, 3))(centroids)
         cell = float(np.median(np.linalg.norm(T[:, 1] - T[:, 0], axis=1)))
         assert far.max() < 0.4 * cell  # a hole of one cell leaves points half a cell away
     assert rep["distance_to_mesh_mm"]["mean"] < 5e-3 * np.linalg.norm(np.ptp(eight.V, axis=0))
