@@ -26,6 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from geometry.conformal import conformal_map  # noqa: E402
 from geometry.mesh_io import read_mesh  # noqa: E402
+from geometry.strip_bounds import rung_sag_bound  # noqa: E402
 from geometry.strip_set import build_strips  # noqa: E402
 from rig.strips_stage import write_strips  # noqa: E402
 
@@ -45,70 +46,19 @@ def _meshes():
     yield "eight", V, F, None
 
 
-def rung_bound(cmap, n, tol=0.01, ns=256, nt=768, starts=12):
-    """What no placement of ``n`` h cut lines on a torus can beat (about two minutes on the Kitten).
-
-    Every h strip is spanned by flat rungs from one of its leaves to the other. On a grid of
-    ``ns`` x ``nt`` surface points, the distance to the mesh of the points at 1/4, 1/2 and 3/4 of
-    the rung between grid levels ``a`` and ``a + L`` (all ``ns`` places along the leaves) is that
-    strip's rung sag; it grows with ``L``, so a greedy cover (each strip as wide as the sag
-    allows) from the best of ``starts`` starts needs the fewest strips. Returns that count for
-    ``tol`` (fraction of the diagonal) and, by bisection, the smallest sag ``n`` strips can keep.
-    """
-    import numpy as np
-    from geometry import quad_chains as qc
-    from geometry import strips as sp
-    V, F = np.asarray(cmap.V, float), np.asarray(cmap.F, np.int64)
-    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
-    frame = sp.strip_frame(cmap)
-    if not (frame.periodic_s and frame.periodic_t):
-        raise SystemExit("rung_bound: the mesh must map to a torus")
-    g = qc.locate_crossings(V, F, sp.st_coordinates(cmap, frame), frame, np.arange(ns) / ns, np.arange(nt) / nt)
-    P = g.points[g.pid]
-    surface = qc.MeshDistance(V, F)
-    frac = np.array([0.25, 0.5, 0.75])[None, :, None]
-    cache = {}
-
-    def sag(a, L):
-        key = (a % nt, L)
-        if key not in cache:
-            A, B = P[:, a % nt], P[:, (a + L) % nt]
-            cache[key] = float(surface((A[:, None] + frac * (B - A)[:, None]).reshape(-1, 3)).max())
-        return cache[key]
-
-    def count(sig, cap):
-        best = cap + 1
-        for x0 in range(0, nt, nt // starts):
-            pos, k = x0, 0
-            while pos < x0 + nt and k <= cap:
-                L = 1
-                while L < nt and sag(pos, L + 1) <= sig:
-                    L += 1
-                pos, k = pos + L, k + 1
-            best = min(best, k)
-        return best
-
-    needed = count(tol * diag, 10 * n)
-    lo, hi = 0.0, 0.05
-    for _ in range(10):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (lo, mid) if count(mid * diag, n) <= n else (mid, hi)
-    return {"h_strips_needed": needed, "tolerance_rel_diagonal": tol,
-            f"best_rung_sag_rel_diagonal_at_{n}": round(hi, 5)}
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strips", type=int, default=40)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", type=Path, default=None, help="keep the written files here")
     ap.add_argument("--bound", action="store_true",
-                    help="only the Kitten's rung bound for --strips h strips (see rung_bound)")
+                    help="only the Kitten's rung bound for --strips h strips "
+                         "(geometry.strip_bounds.rung_sag_bound)")
     args = ap.parse_args(argv)
     if args.bound:
         index = json.loads((MESHES / "index.json").read_text())
         V, F = read_mesh(MESHES / index["kitten"]["file"])
-        out = rung_bound(conformal_map(V, F), args.strips)
+        out = rung_sag_bound(conformal_map(V, F), args.strips, family="h")
         print(json.dumps({"kitten": out}))
         return out
     results = {}
