@@ -148,7 +148,7 @@ class Station:
         return self.store.create(job_id, params=params)
 
     def run(self, job: Job, *, from_stage: str | None = None, changes: dict | None = None,
-            resume: bool = False) -> list[StageResult]:
+            resume: bool = False, stop_after: str | None = None) -> list[StageResult]:
         """Run ``job`` to its end (done, or ready_to_cut when no cut is asked).
 
         Parameters
@@ -161,6 +161,9 @@ class Station:
         resume : bool
             The operator asked to resume: a job in fault is reset, a job left in a working state
             by a process that died is marked as such (fault, then reset) before going on.
+        stop_after : str, optional
+            Run no further than this stage (a stage run on its own, e.g. ``rig mesh JOB``): the
+            job is left idle with the later stages' records cleared, and ``rig resume`` goes on.
         """
         self._recover(job, resume=resume)
         job.claim()
@@ -170,11 +173,12 @@ class Station:
                 params = dict(job.params)
                 params.update({k: v for k, v in changes.items() if v is not None})
                 job.set_params(params)
+            for name in (from_stage, stop_after):
+                if name is not None and name not in STAGES:
+                    raise InputError(f"unknown stage {name!r}", hint="stages: " + ", ".join(STAGES))
             if from_stage is not None:
-                if from_stage not in STAGES:
-                    raise InputError(f"unknown stage {from_stage!r}", hint="stages: " + ", ".join(STAGES))
                 job.invalidate(STAGES[STAGES.index(from_stage):])
-            return self._run(job)
+            return self._run(job, stop_after=stop_after)
         finally:
             if previous is not None:
                 signal.signal(signal.SIGTERM, previous)
@@ -199,9 +203,16 @@ class Station:
                                     hint=f"fix the cause, then `rig resume {job.id}` resets and finishes it")
             job.move(State.IDLE, "reset by rig resume")
 
-    def _run(self, job: Job) -> list[StageResult]:
+    def _run(self, job: Job, stop_after: str | None = None) -> list[StageResult]:
         params = job.params
-        plan = self._plan(params)
+        full_plan = self._plan(params)
+        plan = full_plan
+        if stop_after is not None:
+            if stop_after not in full_plan:
+                raise InputError(f"this job has no {stop_after} stage",
+                                 hint="its stages: " + ", ".join(full_plan))
+            if full_plan.index(stop_after) + 1 < len(full_plan):
+                plan = full_plan[:full_plan.index(stop_after) + 1]
         results: list[StageResult] = []
         first, first_why = None, ""
         for stage in plan:
@@ -216,8 +227,9 @@ class Station:
             self.reporter.message(f"{stage}: complete already ({why}): not redone")
         state = job.state
         if first is None:
-            # Everything is done already: say so, and make the state agree.
-            if state in (State.IDLE, State.READY_TO_CUT):
+            # Everything is done already: say so, and make the state agree (a partial run leaves
+            # the state as it is: the stages after it may be done too).
+            if state in (State.IDLE, State.READY_TO_CUT) and plan is full_plan:
                 self._finish(job, params)
             return results
         if state is State.READY_TO_CUT and first == "cut":
@@ -228,7 +240,7 @@ class Station:
             raise JobStateError(f"job {job.id} is {state.value}; it cannot start {first}")
         # What follows the first stage to run depends on it: its records no longer count. (An
         # interrupted cut keeps its record: it resumes inside its G-code.)
-        later = plan[plan.index(first) + 1:]
+        later = full_plan[full_plan.index(first) + 1:]
         job.invalidate(later if first == "cut" or first_why == "the cut was interrupted"
                        else [first] + later)
         for stage in plan[plan.index(first):]:
@@ -245,6 +257,10 @@ class Station:
             else:
                 job.move(STAGE_STATE[stage], f"{_previous(plan, stage)} done")
             results.append(self._run_stage(job, stage, params))
+        if plan is not full_plan:
+            job.move(State.IDLE, f"stopped after {stop_after}, run on its own: `rig resume {job.id}` "
+                                 "goes on")
+            return results
         if job.state is State.LAYING_OUT:
             job.move(State.READY_TO_CUT, "sheets made")
         self._finish(job, params)

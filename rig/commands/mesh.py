@@ -4,7 +4,9 @@
     rig mesh --clouds a.ply b.ply ... --out mesh.ply [--poses poses.json] [same options]
 
 The first form reads ``JOB/views/*/cloud.ply`` and writes ``JOB/mesh.ply`` and ``JOB/mesh.json``;
-the second writes ``mesh.ply`` and ``mesh.json`` beside it.
+the second writes ``mesh.ply`` and ``mesh.json`` beside it. A job of a jobs store (its id with
+``--jobs``, or its folder) is meshed through the station: the stage and its parameters are recorded,
+the later stages' records are cleared, and ``rig resume JOB`` goes on from the new mesh.
 """
 from __future__ import annotations
 
@@ -42,15 +44,39 @@ def register(subparsers) -> None:
     p.set_defaults(func=run, closed=None)
 
 
-def _job_dir(args) -> Path:
-    path = Path(args.job)
-    if path.is_dir():
-        return path
+def _store_job(args):
+    """``(config, store, job)`` when ``args.job`` is a job of a jobs store (its id with --jobs, or
+    its folder), None for a folder of views outside any store."""
+    from rig.jobstore import DB_NAME
+
     from ._common import open_job_arg
 
-    _, store, job = open_job_arg(args, args.job)
-    store.close()
-    return job.dir
+    path = Path(args.job)
+    if path.is_dir() and not (path.resolve().parent / DB_NAME).is_file():
+        return None
+    return open_job_arg(args, args.job)
+
+
+def _mesh_store_job(args, config, store, job) -> dict:
+    """The mesh stage of a job run on its own, through the station: recorded in the job, with the
+    later stages' records cleared, so that ``rig resume`` goes on from this mesh (instead of
+    finding the files changed behind its back and meshing again with the old parameters)."""
+    from rig.station import Station
+
+    if args.edge is not None:
+        raise InputError("a job's mesh is sized by its vertex count, not --edge",
+                         hint=f"rig mesh {args.job} --target-vertices N")
+    rep = reporter(args)
+    try:
+        results = Station(config, store, rep).run(
+            job, from_stage="mesh", changes={"target_vertices": args.target_vertices,
+                                             "closed": args.closed}, stop_after="mesh")
+        rep.message(f"job {job.id}: the new mesh is recorded; `rig resume {job.id}` goes on from it")
+    finally:
+        store.close()
+    summary = dict(results[-1].summary)
+    summary["mesh"] = str(job.dir / "mesh.ply")   # the stage ran in a staging folder
+    return summary
 
 
 def run(args) -> int:
@@ -65,6 +91,16 @@ def run(args) -> int:
     if args.edge is not None and not args.edge > 0:
         raise InputError(f"--edge must be a positive length in mm, not {args.edge}")
     options = dict(target_vertices=args.target_vertices, edge=args.edge, closed=args.closed)
+    found = None if args.clouds else _store_job(args)
+    if found is not None:
+        if args.poses or args.out:
+            raise InputError("--poses and --out go with --clouds; a job writes JOB/mesh.ply")
+        summary = _mesh_store_job(args, *found)
+        if args.json:
+            print_json(summary)
+        else:
+            print_summary(summary)
+        return 0
     with reporter(args).stage("mesh") as progress:
         if args.clouds:
             if not args.out:
@@ -74,7 +110,7 @@ def run(args) -> int:
         else:
             if args.poses or args.out:
                 raise InputError("--poses and --out go with --clouds; a job writes JOB/mesh.ply")
-            summary = meshing.mesh_job(_job_dir(args), progress=progress, **options)
+            summary = meshing.mesh_job(Path(args.job), progress=progress, **options)
     if args.json:
         print_json(summary)
     else:

@@ -204,3 +204,49 @@ def test_clouds_in_different_frames_without_poses_name_the_files(torus_job, tmp_
     assert code == 3 and "do not overlap" in err
     assert "b.ply" in err and "a.ply" in err and "give poses" in err
     assert not (tmp_path / "m.ply").exists()
+
+
+def _store_job_with_views(torus_job, root):
+    """A job of a jobs store whose calibrate and scan stages are recorded, with the fixture's views."""
+    from rig.config import load_config
+    from rig.jobstore import JobStore
+    from rig.station import job_params, stage_params
+
+    src, _, _ = torus_job
+    obj = root / "object.ply"
+    obj.write_text("ply\n")
+    store = JobStore(root / "jobs")
+    params = job_params(load_config(sim=True), object_path=obj, sim=True, cut=False)
+    job = store.create("ring", params=params)
+    shutil.copytree(src / "views", job.dir / "views")
+    (job.dir / "calibration.json").write_text("{}")
+    (job.dir / "scan.json").write_text("{}")
+    for stage, artifacts in (("calibrate", ["calibration.json"]), ("scan", ["views", "scan.json"])):
+        job.stage_started(stage, stage_params(params, stage))
+        job.stage_finished(stage, artifacts=artifacts)
+    store.close()
+    return job.dir
+
+
+def test_a_store_job_is_meshed_through_its_record(torus_job, tmp_path, capsys):
+    from geometry.errors import InputError
+    from rig.jobstore import JobStore
+    from rig.state_machine import State
+
+    folder = _store_job_with_views(torus_job, tmp_path)
+    code, out, err = _run(["mesh", str(folder), "--target-vertices", "3000", "--json"], capsys)
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["mesh"] == str(folder / "mesh.ply") and (folder / "mesh.ply").is_file()
+    assert "rig resume ring" in err
+    with JobStore(tmp_path / "jobs", create=False) as store:
+        job = store.job("ring")
+        assert job.state is State.IDLE
+        assert job.params["target_vertices"] == 3000
+        ok, why = job.stage_complete("mesh", {"target_vertices": 3000, "closed": None})
+        assert ok, why     # the mesh on disk is the recorded one: resume will not mesh again
+        assert "stopped after mesh" in job.history()[-1]["reason"]
+    assert not list(folder.glob(".stage-*"))
+    # a job's mesh is sized by its vertex count: --edge is for folders and clouds
+    code, _, err = _run(["mesh", str(folder), "--edge", "2"], capsys)
+    assert code == InputError.exit_code and "--target-vertices" in err

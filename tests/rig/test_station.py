@@ -216,3 +216,33 @@ def test_paper_jobs_end_done_without_a_cut(station):
     st.run(job)
     assert "cut" not in st.calls and job.state is State.DONE
     assert job.history()[-1]["reason"] == "no cutting asked: sheets are for paper"
+
+
+def test_a_stage_run_on_its_own_is_recorded_and_resume_goes_on(station):
+    st, params = station
+    job = st.new_job(params, "alone")
+    st.run(job)
+    assert job.state is State.READY_TO_CUT
+    st.calls.clear()
+    # `rig mesh JOB --target-vertices N`: the mesh again, with the new parameter, and nothing after
+    results = st.run(job, from_stage="mesh", changes={"target_vertices": 5000}, stop_after="mesh")
+    assert st.calls == ["mesh"] and [r.stage for r in results if r.status == "ran"] == ["mesh"]
+    assert job.state is State.IDLE
+    assert job.params["target_vertices"] == 5000
+    assert "stopped after mesh" in job.history()[-1]["reason"]
+    assert job.stage("foliate") is None and job.stage("layout") is None   # they depend on the mesh
+    st.calls.clear()
+    st.run(job)      # resume: the new mesh counts, the later stages run on it
+    assert st.calls == ["foliate", "layout"] and job.state is State.READY_TO_CUT
+
+
+def test_a_stage_run_on_its_own_runs_what_it_needs_first(station):
+    st, params = station
+    job = st.new_job(params, "fresh")
+    st.run(job, stop_after="mesh")
+    assert st.calls == ["calibrate", "scan", "mesh"] and job.state is State.IDLE
+    st.calls.clear()
+    st.run(job, stop_after="mesh")      # complete already: nothing redone, the state kept
+    assert st.calls == [] and job.state is State.IDLE
+    with pytest.raises(InputError, match="unknown stage"):
+        st.run(job, stop_after="polish")
