@@ -12,7 +12,8 @@ import numpy as np
 from geometry.errors import InputError
 
 from .patterns import PhaseShiftSequence
-from .phase_decode import _level_sums, as_image_stack, full_scale_of
+from .image_stack import as_image_stack
+from .phase_decode import _level_sums, full_scale_of
 
 
 def fuse_exposures(captures, sequence: PhaseShiftSequence, *, exposures=None, full_scale: float | None = None):

@@ -32,6 +32,8 @@ import numpy as np
 
 from geometry.errors import InputError
 
+from .image_stack import as_image_stack
+
 #: OpenCV's defaults (the "3D Underworld" values): minimum pattern/inverse difference, and minimum
 #: white/black difference, in 8-bit grey levels.
 DEFAULT_WHITE_THRESHOLD = 5
@@ -162,29 +164,6 @@ class GrayCodeMaps:
     contrast: np.ndarray
 
 
-def _as_gray_stack(images, n_expected: int):
-    if isinstance(images, np.ndarray):
-        stack = images
-    else:
-        images = list(images)
-        if not images:
-            raise InputError("no images to decode")
-        shapes = {np.shape(im) for im in images}
-        if len(shapes) != 1:
-            raise InputError(f"the images have different sizes: {sorted(shapes)}",
-                             hint="every image of one capture must come from the same camera mode")
-        stack = np.stack([np.asarray(im) for im in images])
-    if stack.ndim == 4 and stack.shape[-1] in (3, 4):
-        # BGR as OpenCV reads it; the same weights as cv2.cvtColor(..., COLOR_BGR2GRAY).
-        stack = (stack[..., 0] * 0.114 + stack[..., 1] * 0.587 + stack[..., 2] * 0.299)
-    if stack.ndim != 3:
-        raise InputError(f"expected grey images (n, h, w), got an array of shape {stack.shape}")
-    if stack.shape[0] != n_expected:
-        raise InputError(f"the Gray-code sequence needs {n_expected} images, got {stack.shape[0]}",
-                         hint="pattern and inverse per bit, columns then rows, then white, then black")
-    return stack
-
-
 def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_WHITE_THRESHOLD,
                     black_threshold: float = DEFAULT_BLACK_THRESHOLD,
                     white_black: bool = True) -> GrayCodeMaps:
@@ -212,7 +191,10 @@ def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_
     width, height = (int(v) for v in projector_size)
     layout = GrayCodeLayout(width, height)
     n_expected = layout.n_images if white_black else layout.n_patterns
-    stack = _as_gray_stack(images, n_expected)
+    stack = as_image_stack(images, n_expected, "Gray-code sequence",
+                           order_hint="pattern and inverse per bit, columns then rows, then white, "
+                                      "then black",
+                           grey_dtype=np.float64)
     # Signed differences in a type that cannot overflow: int16 for 8-bit, int32 for 16-bit.
     if stack.dtype == np.uint8:
         work = np.int16

@@ -26,6 +26,7 @@ import numpy as np
 
 from geometry.errors import InputError
 
+from .image_stack import as_image_stack
 from .patterns import PhaseShiftSequence, coords_of
 
 TWO_PI = 2 * np.pi
@@ -90,45 +91,6 @@ def full_scale_of(dtype) -> float | None:
     if np.issubdtype(dtype, np.integer):
         return float(np.iinfo(dtype).max)
     return None
-
-
-def as_image_stack(images, n_expected: int, what: str = "phase-shifting sequence") -> np.ndarray:
-    """Check and stack a capture: ``(n, h, w)``; colour (BGR) images become grey.
-
-    Raises
-    ------
-    InputError
-        When an image is missing, the sizes differ, or the count is not ``n_expected``.
-    """
-    if isinstance(images, np.ndarray) and images.ndim in (3, 4):
-        stack = images
-    else:
-        images = list(images) if images is not None else []
-        if not images:
-            raise InputError(f"no images given for the {what}", hint=f"capture all {n_expected} images")
-        missing = [i for i, im in enumerate(images) if im is None]
-        if missing:
-            raise InputError(f"image(s) {missing} of the {what} are missing (could not be read)",
-                             hint="check the capture folder; every image must be present")
-        shapes = [np.shape(im) for im in images]
-        if len(set(shapes)) != 1:
-            first = shapes[0]
-            odd = [i for i, s in enumerate(shapes) if s != first]
-            raise InputError(f"images of the {what} differ in size: image 0 is {first}, image(s) {odd} "
-                             f"are {sorted(set(shapes[i] for i in odd))}",
-                             hint="every image of one capture must come from the same camera mode")
-        dtypes = {np.asarray(im).dtype for im in images}
-        if len(dtypes) != 1:
-            raise InputError(f"images of the {what} have different pixel types: {sorted(map(str, dtypes))}")
-        stack = np.stack([np.asarray(im) for im in images])
-    if stack.ndim == 4 and stack.shape[-1] in (3, 4):
-        stack = (stack[..., 0] * 0.114 + stack[..., 1] * 0.587 + stack[..., 2] * 0.299).astype(np.float32)
-    if stack.ndim != 3:
-        raise InputError(f"expected grey images (n, h, w) for the {what}, got an array of shape {stack.shape}")
-    if stack.shape[0] != n_expected:
-        raise InputError(f"the {what} needs {n_expected} images, got {stack.shape[0]}",
-                         hint="the sequence order is: per axis, per level (coarse to fine), N phase steps")
-    return stack
 
 
 def _level_sums(stack, idx, shifts):

@@ -32,7 +32,8 @@ from geometry.files import atomic_path, atomic_write_json
 from .camera_model import RigGeometry, default_rig
 from .devices import capture_sequence
 from .patterns import GAMMA_LEVELS, PhaseShiftSequence, default_periods, fit_gamma, gamma_patterns, phase_patterns
-from .phase_decode import PhaseMaps, as_image_stack, decode_phase, full_scale_of
+from .image_stack import as_image_stack
+from .phase_decode import PhaseMaps, decode_phase, full_scale_of
 from .triangulate import triangulate
 
 #: Where the default rig aims: the object's bounding-box centre sits this high above the table.

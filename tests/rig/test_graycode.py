@@ -102,7 +102,7 @@ def test_decode_wrong_count_and_sizes():
         decode_graycode(frames[:-1], size)
     bad = list(frames)
     bad[3] = bad[3][:, :-1]
-    with pytest.raises(InputError, match="different sizes"):
+    with pytest.raises(InputError, match="differ in size"):
         decode_graycode(bad, size)
 
 
