@@ -164,6 +164,10 @@ class GrayCodeMaps:
     contrast: np.ndarray
 
 
+#: What an operator is told when a Gray-code capture holds the wrong number of images.
+ORDER_HINT = "pattern and inverse per bit, columns then rows, then white, then black"
+
+
 def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_WHITE_THRESHOLD,
                     black_threshold: float = DEFAULT_BLACK_THRESHOLD,
                     white_black: bool = True) -> GrayCodeMaps:
@@ -191,9 +195,7 @@ def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_
     width, height = (int(v) for v in projector_size)
     layout = GrayCodeLayout(width, height)
     n_expected = layout.n_images if white_black else layout.n_patterns
-    stack = as_image_stack(images, n_expected, "Gray-code sequence",
-                           order_hint="pattern and inverse per bit, columns then rows, then white, "
-                                      "then black",
+    stack = as_image_stack(images, n_expected, "Gray-code sequence", order_hint=ORDER_HINT,
                            grey_dtype=np.float64)
     # Signed differences in a type that cannot overflow: int16 for 8-bit, int32 for 16-bit.
     if stack.dtype == np.uint8:

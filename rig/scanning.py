@@ -124,9 +124,10 @@ def graycode_maps(images, projector_size, *, full_scale=None) -> PhaseMaps:
     """Decode an OpenCV-layout Gray-code capture (:mod:`rig.graycode`) into :class:`PhaseMaps`, so
     that recorded Gray-code datasets triangulate like phase captures. Columns and rows are whole
     projector pixels (their centres): about 0.29 px of quantisation, no phase noise figure."""
-    from .graycode import GrayCodeLayout, decode_graycode
+    from .graycode import ORDER_HINT, GrayCodeLayout, decode_graycode
 
-    stack = as_image_stack(images, GrayCodeLayout(*projector_size).n_images, what="Gray-code sequence")
+    stack = as_image_stack(images, GrayCodeLayout(*projector_size).n_images, what="Gray-code sequence",
+                           order_hint=ORDER_HINT)
     gray = decode_graycode(stack, projector_size)
     if full_scale is None:
         full_scale = full_scale_of(stack.dtype)
