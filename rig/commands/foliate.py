@@ -93,9 +93,48 @@ def _print_summary(report, out) -> None:
     q = report["quality"]
     lines.append(f"quasi-conformal ratio: mean {q['qc_mean']:.4f}, 95% {q['qc_p95']:.4f}; "
                  f"holomorphic form in {report['timings_s'].get('holomorphic', 0):.2f} s")
-    if "strips" in report:
-        lines.append(f"strips: {report['strips']}" if not isinstance(report["strips"], dict)
-                     else "strips: " + ", ".join(f"{k} {v}" for k, v in report["strips"].items()
-                                                 if isinstance(v, (int, float, str))))
-    lines.append(f"wrote {out}/report.json, conformal.obj, conformal.png")
+    strips = report.get("strips")
+    if isinstance(strips, dict) and "h" in strips:
+        lines += _strips_lines(strips)
+    elif strips is not None:
+        lines.append(f"strips: {strips}")
+    lines.append(f"wrote {out}/report.json, conformal.obj, conformal.png"
+                 + "".join(f", {f}" for f in (strips or {}).get("files", []) if isinstance(strips, dict)))
     print("\n".join(lines))
+
+
+def _length(mm: float) -> str:
+    return f"{mm / 1000:.2f} m" if mm >= 1000 else f"{mm:.3g} mm"
+
+
+def _strips_lines(s: dict) -> list:
+    """The strips part of the summary: what an operator checks before laying them out."""
+    pieces = s.get("pieces", {})
+    n_pieces = sum(pieces.values()) if isinstance(pieces, dict) else None
+    closed = s.get("closed", {})
+    kinds = ", ".join(f"{f} {'loops' if closed.get(f) else 'open'}" for f in ("h", "v") if f in closed)
+    weave = s.get("weave", {})
+    floats = weave.get("conflicts", 0)
+    out = [f"strips: {s['h']} h + {s['v']} v"
+           + (f" ({n_pieces} pieces)" if n_pieces and n_pieces != s["h"] + s["v"] else "")
+           + (f", {kinds}" if kinds else "")
+           + f"; {_length(s['length_mm'])} in all, {s['crossings']} crossings, plain weave"
+           + (f" with {floats} float{'s' if floats != 1 else ''} ({weave.get('resolution')})" if floats else "")]
+    w = s["width_mm"]
+    out.append(f"  width {w['min']:.3g} to {w['max']:.3g} mm, mean {w['mean']:.3g} mm")
+    d = s["distance_to_mesh_mm"]
+    line = (f"  off the surface: mean {d['mean']:.3g} mm, max {d['max']:.3g} mm "
+            f"({100 * d['max_rel_diagonal']:.2f}% of the diagonal")
+    lim = s.get("sag_limit") or {}
+    tol = lim.get("tolerance_rel_diagonal")
+    if tol is not None:
+        line += f", tolerance {100 * tol:.2g}%"
+        short = [f"{f} {lim[f]['strips_needed']}" for f in ("h", "v")
+                 if isinstance(lim.get(f), dict) and lim[f].get("strips_needed", 0) > s[f]]
+        if short:
+            line += "; the placement keeps it with " + ", ".join(short) + " strips"
+    out.append(line + ")")
+    c = s["coverage"]
+    out.append(f"  coverage h {100 * c['h']:.1f}%, v {100 * c['v']:.1f}% of the surface; flattening edge "
+               f"error {s['flatten_error_max']:.1e}")
+    return out   # the stage's warnings (narrow strips) went to the log, on standard error

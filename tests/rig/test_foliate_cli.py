@@ -82,6 +82,25 @@ def test_torus_and_human_summary(tmp_path, capsys):
     assert len(Vo) < report["conformal_obj"]["vt"] < 1.2 * len(Vo)
 
 
+
+def test_human_summary_of_the_strips(tmp_path, capsys):
+    V, F = meshes.torus(3.0, 1.0, n_vertices=3000)
+    write_ply(tmp_path / "t.ply", V, F)
+    code, out, err = _run(["foliate", str(tmp_path / "t.ply"), "--out", str(tmp_path / "o"),
+                           "--strips", "8", "--strips-v", "6", "--size", "100"], capsys)
+    assert code == 0, err
+    s = json.loads((tmp_path / "o" / "report.json").read_text())["strips"]
+    lines = out.splitlines()
+    head = next(line for line in lines if line.startswith("strips: "))
+    # a torus of revolution: both families close into loops
+    assert head.startswith("strips: 8 h + 6 v") and "h loops, v loops" in head
+    assert f"{s['crossings']} crossings" in head and s["crossings"] == 48
+    assert any(line.strip().startswith("width ") and f"mean {s['width_mm']['mean']:.3g} mm" in line
+               for line in lines)
+    assert any(f"coverage h {100 * s['coverage']['h']:.1f}%" in line for line in lines)
+    assert any("off the surface" in line and "of the diagonal" in line for line in lines)
+    assert "strips.json" in lines[-1] and "assembly.md" in lines[-1]
+
 def test_genus_two_reports_its_zeros(tmp_path, capsys):
     V, F = meshes.double_plate()
     write_ply(tmp_path / "g2.ply", V, F)
