@@ -12,7 +12,9 @@ the whole artwork rigidly onto a sheet.
   opened at one cut), so matching ends find each other.
 
 Labels are placed only where their box lies inside the strip (0.5 mm in from the edge) and clear of
-the marks and other labels; a label that finds no room is reported in ``skipped``.
+the marks and other labels. A label reads along the strip where there is room, else turned across it
+(where marks crowd, for a narrow partner, it then needs only its height of the strip's length); a
+label that finds no room is reported in ``skipped``.
 """
 from __future__ import annotations
 
@@ -252,15 +254,26 @@ def strip_artwork(strip: dict) -> StripArt:
         centers = [mids[i] for i in order]
     else:
         centers = list(line)
+    spots = []
     for c in centers[:40]:
         u = _reading_direction(tangent_at(c))
         seg = cross_section(poly, c, u)
         width = float(seg.length) if seg is not None else 10.0
-        h = float(np.clip(0.45 * width, 1.5, 8.0))
-        strokes = placer.place(label, [c], u, [h, 0.7 * h, 0.5 * h])
+        spots.append((c, u, float(np.clip(0.45 * width, 1.5, 8.0))))
+    strokes = None
+    # along the strip anywhere first; turned across it (between crowded marks) only where no spot
+    # along has room, since a turned label takes a gap a partner label could use
+    for turned in (False, True):
+        for c, u, h in spots:
+            d = _reading_direction(np.array([-u[1], u[0]])) if turned else u
+            sizes = [0.5 * h, 0.35 * h] if turned else [h, 0.7 * h, 0.5 * h]
+            strokes = placer.place(label, [(c, d)], d, sizes)
+            if strokes:
+                break
         if strokes:
-            art.engraves.append(strokes)
             break
+    if strokes:
+        art.engraves.append(strokes)
     else:
         art.skipped.append(f"strip label {label}")
 
@@ -269,9 +282,15 @@ def strip_artwork(strip: dict) -> StripArt:
         ur = _reading_direction(u)
         h = float(np.clip(0.25 * width, 1.2, 4.0))
 
-        def sides(hh, at=at, ur=ur, partner=partner):
+        across = _reading_direction(np.array([-ur[1], ur[0]]))
+
+        def sides(hh, at=at, ur=ur, across=across, partner=partner):
             off = text_width(partner, hh) / 2.0 + 0.25 * hh + 0.8
-            return [at + ur * off, at - ur * off]
+            # where marks crowd (a narrow partner), turned across the strip the label needs only
+            # its height of the strip's length
+            turned = 0.65 * hh + 0.5
+            return [(at + ur * off, ur), (at - ur * off, ur),
+                    (at + ur * turned, across), (at - ur * turned, across)]
 
         strokes = placer.place(partner, sides, ur, [h, 0.75 * h])
         if strokes:

@@ -45,6 +45,29 @@ def test_labels_lie_inside_the_strip_and_name_the_partners():
     assert len(art.engraves) == expected
 
 
+def test_crowded_marks_get_their_labels_turned_across_the_strip():
+    # Crossings 4 mm apart on a 12 mm strip: a partner label along the strip (about 6 mm long at
+    # its smallest) cannot sit between two marks, but turned across it needs only its height.
+    strip = wavy_strip(120.0, 12.0, 0.0, 300.0, sid="h3", pitch=4.0, partner="v")
+    art = strip_artwork(strip)
+    assert len(strip["crossings"]) >= 25
+    # the strip's own label finds a place, and all but two partner labels (each gap between two marks has room for one)
+    assert not [x for x in art.skipped if x.startswith("strip label")]
+    assert len(art.skipped) <= 2   # measured 2 of 30 (30 of 30 and the strip label before)
+    inner = Polygon(strip["outline2d"]).buffer(-0.4)
+    marks = [LineString(m) for m in art.scores]
+    for group in art.engraves:
+        ink = LineString(np.concatenate(group))
+        assert inner.contains(ink.envelope.intersection(inner.envelope)) or inner.contains(ink)
+        for s in group:
+            assert inner.contains(LineString(s))
+            assert not any(LineString(s).intersects(m) for m in marks)
+    # most partner labels read across the strip (it runs along x): their strokes span more y than x
+    turned = sum(1 for g in art.engraves[1:]
+                 if np.ptp(np.concatenate(g)[:, 1]) > np.ptp(np.concatenate(g)[:, 0]))
+    assert turned >= len(strip["crossings"]) // 2
+
+
 def test_font_covers_label_characters_and_scales():
     for ch in "0123456789ABCDEFGHIJKLMNOPQRSTUVWXYZ-.+:/_()":
         assert ch in supported_characters()
