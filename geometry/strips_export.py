@@ -181,6 +181,10 @@ def assembly_guide(strip_set, *, picture: str = "strips.png", pattern: str = "st
         "`under`: `v5 over` on `h3` means h3 lies on top of v5 at that mark (v5 has `h3 under` at the "
         "same place). Put the two marks on top of each other.",
         "- The short ticks at both edges of a strip show where the crossing strip's edges lie.",
+        "- On laser-cut sheets (`rig layout`) a crossing is a scored line across the strip: solid where "
+        "this strip goes over the partner, broken into three dashes where it goes under, with the "
+        "partner's label engraved beside it (turned across the strip where marks crowd). The strip's "
+        "own label is engraved once; join labels sit at the cut ends.",
         "",
         "## Order",
         "",
