@@ -37,8 +37,8 @@ from geometry.errors import InputError
 
 from .nesting import (Nesting, Placement, _as_polygon, _compact, _dims, _dims_of, _exact_ok,
                       _fits_no_sheet, _make_kernels, _min_rect_angle, _raster_polygon,
-                      _raster_resolution, _ring_edges, _sheet_frame)
-from .stacking import _COL, _Shape, _angles, _profiles, _rise, _skyline_candidates
+                      _raster_resolution, _sheet_frame)
+from .stacking import _COL, _Shape, _StackSheet, _angles, _rise, _skyline_candidates
 
 _SKY_TRIES = 3      # skyline candidates per part and sheet dropped exactly
 _POCKET_TRIES = 3   # raster (pocket) candidates per part and sheet slid exactly
@@ -49,29 +49,19 @@ _POCKET_ROOM = 0.9   # pockets are searched when the free room under the skyline
                      # of the part's area or more
 
 
-class _PocketSheet:
-    """One sheet: the placed polygons, their grown edges, the skyline and the raster."""
+class _PocketSheet(_StackSheet):
+    """One sheet: the stack's polygons, grown edges and skyline, plus the raster of the parts."""
 
     def __init__(self, index, W, H, margin, spacing, res):
-        self.index = index
-        self.x0 = margin
-        self.ncol = int(math.floor((W - 2 * margin) / _COL))
-        self.sky = np.full(self.ncol, margin - 1e9)
+        super().__init__(index, W, H, margin)
         self.g0 = np.array([margin - spacing, margin - spacing])
         grid = (int(math.floor((H - 2 * margin + 2 * spacing) / res)),
                 int(math.floor((W - 2 * margin + 2 * spacing) / res)))
         self.raster = np.zeros(grid, np.float32)
         self.res = res
-        self.polys = []
-        self.grown_edges = []
-        self.area = 0.0
         self.half_grown = 0.0  # area of the parts grown by half the spacing (they never overlap)
-        self.top = 0.0
         self.failed = []      # (length, width) of parts that found no room here
         self.margin = margin
-
-    def edges(self):
-        return np.concatenate(self.grown_edges) if self.grown_edges else np.zeros((0, 4))
 
     def copy(self):
         other = _PocketSheet.__new__(_PocketSheet)
@@ -83,17 +73,10 @@ class _PocketSheet:
         return other
 
     def add(self, poly, spacing):
+        super().add(poly, spacing)
         r = _raster_polygon(poly, self.g0, self.res, self.raster.shape)
         np.maximum(self.raster, r.astype(np.float32), out=self.raster)
-        self.polys.append(poly)
-        grown = poly.buffer(spacing + 0.02, quad_segs=8) if spacing > 0 else poly
-        self.grown_edges.append(_ring_edges(grown))
-        _, hi = _profiles(grown, self.x0, self.ncol)
-        ok = np.isfinite(hi)
-        self.sky[ok] = np.maximum(self.sky[ok], hi[ok])
-        self.area += poly.area
         self.half_grown += poly.buffer(spacing / 2, quad_segs=4).area if spacing > 0 else poly.area
-        self.top = max(self.top, poly.bounds[3])
 
     def room_below(self) -> float:
         """Free area under the skyline (mm^2), an overestimate: where a pocket could be."""
