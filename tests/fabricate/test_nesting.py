@@ -12,31 +12,10 @@ import numpy as np
 import pytest
 from shapely.geometry import Point, Polygon
 
-from fabricate.nesting import check_nesting, fits_sheet, nest_outlines, split_strips
+from fabricate.nesting import fits_sheet, nest_outlines, split_strips
 from geometry.errors import InputError
+from tests.fabricate.nest_checks import assert_nesting_valid, placed_polygons
 from tests.fabricate.strip_fixtures import arc_strip, wavy_strip, woven_set
-
-
-def _placed(outlines, nesting):
-    return [(p.sheet, Polygon(p.apply(outlines[p.index]))) for p in nesting.placements]
-
-
-def _assert_valid(outlines, nesting):
-    W, H = nesting.sheet
-    m, s = nesting.margin, nesting.spacing
-    placed = _placed(outlines, nesting)
-    assert len(placed) == len(outlines)
-    assert sorted(p.index for p in nesting.placements) == list(range(len(outlines)))
-    for (_, poly), outline in zip(placed, outlines):
-        # rigid motion: the area is kept
-        assert poly.area == pytest.approx(Polygon(outline).area, rel=1e-9)
-        x0, y0, x1, y1 = poly.bounds
-        assert x0 >= m - 1e-6 and y0 >= m - 1e-6 and x1 <= W - m + 1e-6 and y1 <= H - m + 1e-6
-    for i in range(len(placed)):
-        for j in range(i + 1, len(placed)):
-            if placed[i][0] == placed[j][0]:
-                assert placed[i][1].distance(placed[j][1]) >= s - 1e-6, (i, j)
-    assert check_nesting(outlines, nesting) == []
 
 
 def test_woven_strips_are_nested_without_overlap_inside_the_margin():
@@ -44,7 +23,7 @@ def test_woven_strips_are_nested_without_overlap_inside_the_margin():
     strips = woven_set(24, rng=rng, max_len=560)
     outlines = [s["outline2d"] for s in strips]
     nesting = nest_outlines(outlines, sheet=(600.0, 400.0), margin=5.0, spacing=3.0)
-    _assert_valid(outlines, nesting)
+    assert_nesting_valid(outlines, nesting)
     area = sum(Polygon(o).area for o in outlines)
     util = nesting.utilisation()
     assert sum(nesting.part_area) == pytest.approx(area, rel=1e-9)
@@ -58,19 +37,19 @@ def test_known_optimum_rectangles_fill_one_sheet_exactly():
     rect = [[0, 0], [98, 0], [98, 18], [0, 18]]
     outlines = [rect] * 18
     nesting = nest_outlines(outlines, sheet=(612.0, 72.0), margin=5.0, spacing=2.0)
-    _assert_valid(outlines, nesting)
+    assert_nesting_valid(outlines, nesting)
     assert nesting.sheet_count == 1
     # one more rectangle cannot fit on that sheet
     nesting = nest_outlines(outlines + [rect], sheet=(612.0, 72.0), margin=5.0, spacing=2.0)
     assert nesting.sheet_count == 2
-    _assert_valid(outlines + [rect], nesting)
+    assert_nesting_valid(outlines + [rect], nesting)
 
 
 def test_rotation_steps_are_respected():
     strips = [arc_strip(300.0, 15.0, 40.0, sid=f"h{i}") for i in range(6)]
     outlines = [s["outline2d"] for s in strips]
     nesting = nest_outlines(outlines, sheet=(400.0, 300.0), rotation_step_deg=90.0)
-    _assert_valid(outlines, nesting)
+    assert_nesting_valid(outlines, nesting)
     for p in nesting.placements:
         assert p.angle_deg % 90.0 == pytest.approx(0.0, abs=1e-9)
 
@@ -88,7 +67,7 @@ def test_part_larger_than_the_sheet_is_a_clear_error():
     long_thin = wavy_strip(650.0, 10.0, 1.0, 600.0, sid="h5", pitch=20.0)
     assert len(split_strips([long_thin], sheet=(600.0, 400.0), margin=5.0)) == 2
     nesting = nest_outlines([thin], sheet=(600.0, 400.0), margin=5.0, spacing=3.0)
-    _assert_valid([thin], nesting)
+    assert_nesting_valid([thin], nesting)
 
 
 def test_long_strip_is_split_at_a_crossing_with_matching_join_labels():
@@ -175,7 +154,7 @@ def test_surface_neighbours_recover_the_relative_rotation():
     # and used as a hint the second strip is tried turned back into line with the first
     outlines = [a["outline2d"], (np.asarray(b["outline2d"]) + shift) @ R.T]
     nest = nest_outlines(outlines, sheet=(300.0, 100.0), margin=5.0, spacing=2.0, neighbours=nb)
-    _assert_valid(outlines, nest)
+    assert_nesting_valid(outlines, nest)
     assert nest.sheet_count == 1
 
 
@@ -188,7 +167,7 @@ def test_nest_best_keeps_the_better_order():
     runs = [nest_outlines(outlines, order=o) for o in ("given", "area")]
     seen = []
     best = nest_best(outlines, progress=lambda f, m: seen.append(f))
-    _assert_valid(outlines, best)
+    assert_nesting_valid(outlines, best)
     key = min((n.sheet_count, -round(n.utilisation()["overall"], 6)) for n in runs)
     assert (best.sheet_count, -round(best.utilisation()["overall"], 6)) == key
     assert seen == sorted(seen) and seen[-1] == pytest.approx(1.0)

@@ -10,33 +10,11 @@ import numpy as np
 import pytest
 from shapely.geometry import Polygon, box
 
-from fabricate.nesting import check_nesting
 from fabricate.pocket_nesting import nest_pockets, placing_orders
 from fabricate.stacking import nest_stacked
 from geometry.errors import InputError
+from tests.fabricate.nest_checks import assert_nesting_valid, placed_polygons
 from tests.fabricate.strip_fixtures import woven_set
-
-
-def _placed(outlines, nest):
-    return [(p.sheet, Polygon(p.apply(outlines[p.index]))) for p in nest.placements]
-
-
-def _assert_exact(outlines, nest):
-    W, H = nest.sheet
-    m, s = nest.margin, nest.spacing
-    placed = _placed(outlines, nest)
-    assert sorted(p.index for p in nest.placements) == list(range(len(outlines)))
-    for (_, poly), outline in zip(placed, outlines):
-        assert poly.area == pytest.approx(Polygon(outline).area, rel=1e-9)   # rigid, not scaled
-        x0, y0, x1, y1 = poly.bounds
-        assert x0 >= m - 1e-6 and y0 >= m - 1e-6 and x1 <= W - m + 1e-6 and y1 <= H - m + 1e-6
-    for i in range(len(placed)):
-        for j in range(i + 1, len(placed)):
-            if placed[i][0] == placed[j][0]:
-                assert placed[i][1].distance(placed[j][1]) >= s - 1e-6, (i, j)
-    for p in nest.placements:   # a rotation: never mirrored (a strip has a printed side)
-        assert np.linalg.det(p.matrix()[:, :2]) == pytest.approx(1.0)
-    assert check_nesting(outlines, nest) == []
 
 
 def _c_shape(outer=80.0, wall=10.0, mouth=4.0):
@@ -52,9 +30,9 @@ def test_a_part_goes_into_the_cavity_of_another():
     outlines = [c, small]
     # 110 x 100 sheet, 5 mm margin: beside the C (17 mm) or above it (7 mm) there is no room
     nest = nest_pockets(outlines, sheet=(110.0, 100.0), margin=5.0, spacing=3.0)
-    _assert_exact(outlines, nest)
+    assert_nesting_valid(outlines, nest, rotations_only=True)
     assert nest.sheet_count == 1
-    (_, cp), (_, sp) = _placed(outlines, nest)
+    (_, cp), (_, sp) = placed_polygons(outlines, nest)
     assert sp.within(cp.convex_hull)
     # the skyline alone cannot reach the cavity through a 4 mm mouth: it needs a second sheet
     assert nest_stacked(outlines, sheet=(110.0, 100.0), margin=5.0, spacing=3.0).sheet_count == 2
@@ -64,11 +42,11 @@ def test_woven_mix_is_placed_exactly():
     strips = woven_set(16, rng=np.random.default_rng(4), max_len=560)
     outlines = [s["outline2d"] for s in strips]
     nest = nest_pockets(outlines, sheet=(600.0, 400.0), margin=5.0, spacing=3.0)
-    _assert_exact(outlines, nest)
+    assert_nesting_valid(outlines, nest, rotations_only=True)
     assert sum(nest.part_area) == pytest.approx(sum(Polygon(o).area for o in outlines), rel=1e-9)
     # the used band of every sheet reaches its highest part (plus the margin), no further
     for k in range(nest.sheet_count):
-        top = max(poly.bounds[3] for s, poly in _placed(outlines, nest) if s == k)
+        top = max(poly.bounds[3] for s, poly in placed_polygons(outlines, nest) if s == k)
         assert nest.used_height[k] == pytest.approx(min(400.0, top + 5.0))
 
 
@@ -77,7 +55,7 @@ def test_shortening_the_last_sheet_never_uses_more_material():
     outlines = [s["outline2d"] for s in strips]
     plain = nest_pockets(outlines, sheet=(600.0, 400.0), spacing=2.0, shorten_last=False)
     short = nest_pockets(outlines, sheet=(600.0, 400.0), spacing=2.0)
-    _assert_exact(outlines, short)
+    assert_nesting_valid(outlines, short, rotations_only=True)
     assert (short.sheet_count, short.used_height[-1]) <= (plain.sheet_count,
                                                           plain.used_height[-1] + 1e-9)
 
@@ -92,7 +70,7 @@ def test_seeded_orders_repeat_and_rotation_steps_hold():
     n1 = nest_pockets(outlines, rng=np.random.default_rng(7), shuffles=2, rotation_step_deg=90.0)
     n2 = nest_pockets(outlines, rng=np.random.default_rng(7), shuffles=2, rotation_step_deg=90.0)
     assert n1.placements == n2.placements
-    _assert_exact(outlines, n1)
+    assert_nesting_valid(outlines, n1, rotations_only=True)
     assert all(abs(p.angle_deg / 90.0 - round(p.angle_deg / 90.0)) < 1e-9 for p in n1.placements)
 
 
