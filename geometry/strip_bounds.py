@@ -15,7 +15,7 @@ import numpy as np
 from .conformal import ConformalMap
 from .errors import InputError
 from .quad_chains import MeshDistance, locate_crossings
-from .strips import st_coordinates, strip_frame
+from .strips import smallest_feasible, st_coordinates, strip_frame
 
 _RUNG_FRACTIONS = np.array([0.25, 0.5, 0.75])
 
@@ -104,12 +104,12 @@ def rung_sag_bound(cmap: ConformalMap, n: int, *, family: str = "h", tol: float 
 
     def smallest_sag(limit, lo, hi, steps=14):
         """Smallest sag (fraction of the diagonal) at which the greedy cover needs <= limit."""
-        while greedy_count(hi * diag, limit) > limit:
+        def fits(sag):
+            return greedy_count(sag * diag, limit) <= limit
+
+        while not fits(hi):
             lo, hi = hi, 2 * hi
-        for _ in range(steps):
-            mid = 0.5 * (lo + hi)
-            lo, hi = (lo, mid) if greedy_count(mid * diag, limit) <= limit else (mid, hi)
-        return hi
+        return smallest_feasible(fits, lo, hi, steps)
 
     needed = greedy_count(tol * diag, 10 * n + 10)
     reached = smallest_sag(n, 0.0, tol)

@@ -700,6 +700,19 @@ def _relax(cuts, reach, cum, periodic, width, passes: int = 30):
     return c
 
 
+def smallest_feasible(feasible, lo: float, hi: float, steps: int) -> float:
+    """Bisection: the smallest value in ``[lo, hi]`` (to ``(hi - lo) / 2**steps``) where
+    ``feasible`` holds, for a ``feasible`` that holds at ``hi`` and stays true above where it
+    starts to."""
+    for _ in range(steps):
+        mid = 0.5 * (lo + hi)
+        if feasible(mid):
+            hi = mid
+        else:
+            lo = mid
+    return hi
+
+
 def minimax_levels(table, lengths, knots, cum, n: int, periodic: bool, tol: float, starts: int = 8):
     """Cut lines of one family: strips within ``tol`` of the surface, then as even as possible.
 
@@ -744,23 +757,10 @@ def minimax_levels(table, lengths, knots, cum, n: int, periodic: bool, tol: floa
     needed = len(cover) - 1 if cover is not None else bins + 1
     sig = tol
     if needed > n:
-        a, b = tol, max(float(table.max()), tol) * 1.001
-        for _ in range(24):
-            mid = 0.5 * (a + b)
-            if best(mid, None, n)[0] is None:
-                a = mid
-            else:
-                b = mid
-        sig = b
+        sig = smallest_feasible(lambda x: best(x, None, n)[0] is not None,
+                                tol, max(float(table.max()), tol) * 1.001, 24)
     # The smallest width cap with no more than n strips at that tolerance.
-    a, b = 0.0, float(cum[-1])
-    for _ in range(30):
-        mid = 0.5 * (a + b)
-        if best(sig, mid, n)[0] is None:
-            a = mid
-        else:
-            b = mid
-    width = b
+    width = smallest_feasible(lambda w: best(sig, w, n)[0] is not None, 0.0, float(cum[-1]), 30)
     cuts, reach = best(sig, width, n)
     cuts = _relax(cuts, reach, cum, periodic, width)
     while len(cuts) - 1 < n:  # fewer strips than asked: halve the widest
