@@ -98,8 +98,9 @@ def _print_summary(report, out) -> None:
         lines += _strips_lines(strips)
     elif strips is not None:
         lines.append(f"strips: {strips}")
-    lines.append(f"wrote {out}/report.json, conformal.obj, conformal.png"
-                 + "".join(f", {f}" for f in (strips or {}).get("files", []) if isinstance(strips, dict)))
+    files = ["report.json", "conformal.obj", "conformal.png"]
+    files += strips.get("files", []) if isinstance(strips, dict) else []
+    lines.append(f"wrote {out}/" + ", ".join(files))
     print("\n".join(lines))
 
 
