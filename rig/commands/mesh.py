@@ -91,26 +91,21 @@ def run(args) -> int:
     if args.edge is not None and not args.edge > 0:
         raise InputError(f"--edge must be a positive length in mm, not {args.edge}")
     options = dict(target_vertices=args.target_vertices, edge=args.edge, closed=args.closed)
-    found = None if args.clouds else _store_job(args)
-    if found is not None:
-        if args.poses or args.out:
-            raise InputError("--poses and --out go with --clouds; a job writes JOB/mesh.ply")
-        summary = _mesh_store_job(args, *found)
-        if args.json:
-            print_json(summary)
-        else:
-            print_summary(summary)
-        return 0
-    with reporter(args).stage("mesh") as progress:
-        if args.clouds:
-            if not args.out:
-                raise InputError("--clouds needs --out MESH.ply")
+    if args.clouds:
+        if not args.out:
+            raise InputError("--clouds needs --out MESH.ply")
+        with reporter(args).stage("mesh") as progress:
             summary = meshing.mesh_clouds(args.clouds, args.out, poses_path=args.poses, progress=progress,
                                           **options)
+    else:
+        if args.poses or args.out:
+            raise InputError("--poses and --out go with --clouds; a job writes JOB/mesh.ply")
+        found = _store_job(args)
+        if found is not None:
+            summary = _mesh_store_job(args, *found)
         else:
-            if args.poses or args.out:
-                raise InputError("--poses and --out go with --clouds; a job writes JOB/mesh.ply")
-            summary = meshing.mesh_job(Path(args.job), progress=progress, **options)
+            with reporter(args).stage("mesh") as progress:
+                summary = meshing.mesh_job(Path(args.job), progress=progress, **options)
     if args.json:
         print_json(summary)
     else:
