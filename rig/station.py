@@ -165,6 +165,9 @@ class Station:
             Run no further than this stage (a stage run on its own, e.g. ``rig mesh JOB``): the
             job is left idle with the later stages' records cleared, and ``rig resume`` goes on.
         """
+        for name in (from_stage, stop_after):
+            if name is not None and name not in STAGES:
+                raise InputError(f"unknown stage {name!r}", hint="stages: " + ", ".join(STAGES))
         self._recover(job, resume=resume)
         job.claim()
         previous = _sigterm_raises()
@@ -173,9 +176,6 @@ class Station:
                 params = dict(job.params)
                 params.update({k: v for k, v in changes.items() if v is not None})
                 job.set_params(params)
-            for name in (from_stage, stop_after):
-                if name is not None and name not in STAGES:
-                    raise InputError(f"unknown stage {name!r}", hint="stages: " + ", ".join(STAGES))
             if from_stage is not None:
                 job.invalidate(STAGES[STAGES.index(from_stage):])
             return self._run(job, stop_after=stop_after)
@@ -206,13 +206,10 @@ class Station:
     def _run(self, job: Job, stop_after: str | None = None) -> list[StageResult]:
         params = job.params
         full_plan = self._plan(params)
-        plan = full_plan
-        if stop_after is not None:
-            if stop_after not in full_plan:
-                raise InputError(f"this job has no {stop_after} stage",
-                                 hint="its stages: " + ", ".join(full_plan))
-            if full_plan.index(stop_after) + 1 < len(full_plan):
-                plan = full_plan[:full_plan.index(stop_after) + 1]
+        if stop_after is not None and stop_after not in full_plan:
+            raise InputError(f"this job has no {stop_after} stage", hint="its stages: " + ", ".join(full_plan))
+        plan = full_plan if stop_after is None else full_plan[:full_plan.index(stop_after) + 1]
+        partial = len(plan) < len(full_plan)   # the stages after stop_after wait for rig resume
         results: list[StageResult] = []
         first, first_why = None, ""
         for stage in plan:
@@ -229,7 +226,7 @@ class Station:
         if first is None:
             # Everything is done already: say so, and make the state agree (a partial run leaves
             # the state as it is: the stages after it may be done too).
-            if state in (State.IDLE, State.READY_TO_CUT) and plan is full_plan:
+            if state in (State.IDLE, State.READY_TO_CUT) and not partial:
                 self._finish(job, params)
             return results
         if state is State.READY_TO_CUT and first == "cut":
@@ -257,7 +254,7 @@ class Station:
             else:
                 job.move(STAGE_STATE[stage], f"{_previous(plan, stage)} done")
             results.append(self._run_stage(job, stage, params))
-        if plan is not full_plan:
+        if partial:
             job.move(State.IDLE, f"stopped after {stop_after}, run on its own: `rig resume {job.id}` "
                                  "goes on")
             return results
