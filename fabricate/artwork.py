@@ -71,6 +71,11 @@ def _reading_direction(u) -> np.ndarray:
     return -u if (u[0] < -1e-9 or (abs(u[0]) <= 1e-9 and u[1] < 0)) else u
 
 
+def _across(u) -> np.ndarray:
+    """The reading direction of text turned across a strip that runs along ``u``."""
+    return _reading_direction(np.array([-u[1], u[0]]))
+
+
 class _Placer:
     def __init__(self, poly: Polygon):
         self.room = poly.buffer(-INSET)
@@ -233,7 +238,7 @@ def strip_artwork(strip: dict) -> StripArt:
         seg = cross_section(poly, at + inward * 0.5, u)
         width = float(seg.length) if seg is not None else 10.0
         h = float(np.clip(0.3 * width, 1.2, 5.0))
-        across = _reading_direction(np.array([-u[1], u[0]]))
+        across = _across(u)
 
         def cands(hh, at=at, inward=inward, ur=ur, across=across, text=text):
             along = at + inward * (text_width(text, hh) / 2.0 + 0.6 * hh + 0.8)
@@ -265,7 +270,7 @@ def strip_artwork(strip: dict) -> StripArt:
     # along has room, since a turned label takes a gap a partner label could use
     for turned in (False, True):
         for c, u, h in spots:
-            d = _reading_direction(np.array([-u[1], u[0]])) if turned else u
+            d = _across(u) if turned else u
             sizes = [0.5 * h, 0.35 * h] if turned else [h, 0.7 * h, 0.5 * h]
             strokes = placer.place(label, [(c, d)], d, sizes)
             if strokes:
@@ -282,7 +287,7 @@ def strip_artwork(strip: dict) -> StripArt:
         ur = _reading_direction(u)
         h = float(np.clip(0.25 * width, 1.2, 4.0))
 
-        across = _reading_direction(np.array([-ur[1], ur[0]]))
+        across = _across(ur)
 
         def sides(hh, at=at, ur=ur, across=across, partner=partner):
             off = text_width(partner, hh) / 2.0 + 0.25 * hh + 0.8
