@@ -114,13 +114,17 @@ def read_calibration(path) -> dict:
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
+        if path.suffix.lower() in (".yml", ".yaml", ".xml"):
+            raise InputError("this is another tool's calibration (OpenCV FileStorage), not a Leafweave one", path=path,
+                             hint="convert it first: rig calibrate --import FILE --projector-size WxH --out "
+                                  "calibration.json") from None
         raise InputError(f"calibration file is not valid JSON (line {exc.lineno}: {exc.msg})", path=path,
                          hint="re-run `rig calibrate`; the file may have been edited by hand") from None
     _check_document(doc, path)
     return doc
 
 
-def load_calibration(path, *, require_turntable: bool = True) -> RigGeometry:
+def load_calibration(path, *, require_turntable: bool = False) -> RigGeometry:
     """The rig the scanner uses, from a CALIB file.
 
     Parameters
@@ -128,8 +132,9 @@ def load_calibration(path, *, require_turntable: bool = True) -> RigGeometry:
     path : str or os.PathLike
         A CALIB JSON file written by :func:`save_calibration` (or ``rig calibrate``).
     require_turntable : bool
-        Refuse a calibration without a turntable axis (the scanner needs it to merge views). When
-        False, such a file gives a rig whose axis is RigGeometry's default.
+        Refuse a calibration without a turntable axis (for scans of several turntable views). When
+        False, such a file gives a rig without a turntable (``RigGeometry.has_turntable`` False),
+        whose scans stay in the camera frame.
 
     Returns
     -------
@@ -137,18 +142,10 @@ def load_calibration(path, *, require_turntable: bool = True) -> RigGeometry:
     """
     doc = read_calibration(path)
     has_axis = doc.get("turntable_axis_point_cam") is not None and doc.get("turntable_axis_dir_cam") is not None
-    if not has_axis:
-        if require_turntable:
-            raise InputError("calibration has no turntable axis", path=path,
-                             hint="calibrate with board views at several turntable angles (--turntable-captures)")
-        doc = {k: v for k, v in doc.items() if not k.startswith("turntable_axis_")}
-        try:
-            return RigGeometry(camera=PinholeModel.from_json(doc["camera"]),
-                               projector=PinholeModel.from_json(doc["projector"]),
-                               R_proj_from_cam=np.asarray(doc["R_proj_from_cam"], float),
-                               t_proj_from_cam=np.asarray(doc["t_proj_from_cam"], float))
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"calibration is malformed: {exc}", path=path) from None
+    if not has_axis and require_turntable:
+        raise InputError("calibration has no turntable axis", path=path,
+                         hint="calibrate with board views at several turntable angles (--turntable-captures), "
+                              "or scan one view (--views 1)")
     try:
         return RigGeometry.from_json(doc)
     except InputError as exc:

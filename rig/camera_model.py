@@ -266,9 +266,11 @@ class RigGeometry:
     R_proj_from_cam : (3, 3) float
     t_proj_from_cam : (3,) float
         ``X_proj = R_proj_from_cam @ X_cam + t_proj_from_cam``, millimetres.
-    turntable_axis_point_cam : (3,) float
-        A point of the turntable axis: the origin of the turntable frame (on the table top).
-    turntable_axis_dir_cam : (3,) float
+    turntable_axis_point_cam : (3,) float or None
+        A point of the turntable axis: the origin of the turntable frame (on the table top). None
+        (with ``turntable_axis_dir_cam`` None too) for a rig without a turntable, or one whose axis
+        was never calibrated: its scans stay in the camera frame.
+    turntable_axis_dir_cam : (3,) float or None
         Unit direction of the axis, pointing up out of the table.
     """
 
@@ -284,15 +286,28 @@ class RigGeometry:
         if not _rotation_is_valid(R):
             raise InputError("R_proj_from_cam must be a proper 3x3 rotation matrix")
         t = np.array(self.t_proj_from_cam, dtype=float).reshape(3)
-        p = np.array(self.turntable_axis_point_cam, dtype=float).reshape(3)
-        a = np.array(self.turntable_axis_dir_cam, dtype=float).reshape(3)
-        if not np.linalg.norm(a) > 0:
-            raise InputError("turntable axis direction must be a non-zero vector")
-        a = a / np.linalg.norm(a)
-        for name, arr in (("R_proj_from_cam", R), ("t_proj_from_cam", t),
-                          ("turntable_axis_point_cam", p), ("turntable_axis_dir_cam", a)):
+        arrays = [("R_proj_from_cam", R), ("t_proj_from_cam", t)]
+        if (self.turntable_axis_point_cam is None) != (self.turntable_axis_dir_cam is None):
+            raise InputError("the turntable axis needs both a point and a direction, or neither")
+        if self.turntable_axis_point_cam is not None:
+            p = np.array(self.turntable_axis_point_cam, dtype=float).reshape(3)
+            a = np.array(self.turntable_axis_dir_cam, dtype=float).reshape(3)
+            if not np.linalg.norm(a) > 0:
+                raise InputError("turntable axis direction must be a non-zero vector")
+            arrays += [("turntable_axis_point_cam", p), ("turntable_axis_dir_cam", a / np.linalg.norm(a))]
+        for name, arr in arrays:
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
+
+    @property
+    def has_turntable(self) -> bool:
+        """Whether the rig knows its turntable axis (else scans stay in the camera frame)."""
+        return self.turntable_axis_point_cam is not None
+
+    def _require_turntable(self) -> None:
+        if not self.has_turntable:
+            raise InputError("this rig has no turntable axis",
+                             hint="scan one view, or calibrate with board views at several turntable angles")
 
     @property
     def projector_center_cam(self) -> np.ndarray:
@@ -305,6 +320,7 @@ class RigGeometry:
 
     def turntable_basis_cam(self) -> np.ndarray:
         """Columns: the turntable frame's x, y, z axes at angle 0, in the camera frame, ``(3, 3)``."""
+        self._require_turntable()
         ez = self.turntable_axis_dir_cam
         back = np.array([0.0, 0.0, -1.0])
         ex = back - ez * (ez @ back)
@@ -336,8 +352,8 @@ class RigGeometry:
             "projector": self.projector.to_json(),
             "R_proj_from_cam": self.R_proj_from_cam.tolist(),
             "t_proj_from_cam": self.t_proj_from_cam.tolist(),
-            "turntable_axis_point_cam": self.turntable_axis_point_cam.tolist(),
-            "turntable_axis_dir_cam": self.turntable_axis_dir_cam.tolist(),
+            "turntable_axis_point_cam": None if not self.has_turntable else self.turntable_axis_point_cam.tolist(),
+            "turntable_axis_dir_cam": None if not self.has_turntable else self.turntable_axis_dir_cam.tolist(),
         }
 
     @classmethod
@@ -345,14 +361,20 @@ class RigGeometry:
         """Build from :meth:`to_json`'s dict (or its JSON text)."""
         if isinstance(data, (str, bytes)):
             data = json.loads(data)
+
+        def axis(key):
+            if data.get(key) is None:
+                return None
+            return np.asarray(data[key], dtype=float)
+
         try:
             return cls(
                 camera=PinholeModel.from_json(data["camera"]),
                 projector=PinholeModel.from_json(data["projector"]),
                 R_proj_from_cam=np.asarray(data["R_proj_from_cam"], dtype=float),
                 t_proj_from_cam=np.asarray(data["t_proj_from_cam"], dtype=float),
-                turntable_axis_point_cam=np.asarray(data["turntable_axis_point_cam"], dtype=float),
-                turntable_axis_dir_cam=np.asarray(data["turntable_axis_dir_cam"], dtype=float),
+                turntable_axis_point_cam=axis("turntable_axis_point_cam"),
+                turntable_axis_dir_cam=axis("turntable_axis_dir_cam"),
             )
         except KeyError as exc:
             raise InputError(f"rig geometry is missing {exc.args[0]!r}",

@@ -166,11 +166,13 @@ class GrayCodeMaps:
 
 #: What an operator is told when a Gray-code capture holds the wrong number of images.
 ORDER_HINT = "pattern and inverse per bit, columns then rows, then white, then black"
+#: The same for a columns-only recording.
+COLUMNS_ORDER_HINT = "pattern and inverse per column bit, then white, then black"
 
 
 def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_WHITE_THRESHOLD,
                     black_threshold: float = DEFAULT_BLACK_THRESHOLD,
-                    white_black: bool = True) -> GrayCodeMaps:
+                    white_black: bool = True, rows: bool = True) -> GrayCodeMaps:
     """Decode a captured Gray-code sequence to projector (column, row) per camera pixel.
 
     Parameters
@@ -187,6 +189,9 @@ def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_
         sequence holds white and black frames.
     white_black : bool
         Whether ``images`` ends with white and black frames.
+    rows : bool
+        Whether the sequence holds the row bits (OpenCV's layout does; a columns-only recording
+        has the column pairs, then white and black). Without, ``row`` is 0.
 
     Returns
     -------
@@ -194,9 +199,10 @@ def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_
     """
     width, height = (int(v) for v in projector_size)
     layout = GrayCodeLayout(width, height)
-    n_expected = layout.n_images if white_black else layout.n_patterns
-    stack = as_image_stack(images, n_expected, "Gray-code sequence", order_hint=ORDER_HINT,
-                           grey_dtype=np.float64)
+    n_patterns = layout.n_patterns if rows else 2 * layout.n_col_bits
+    n_expected = n_patterns + 2 if white_black else n_patterns
+    stack = as_image_stack(images, n_expected, "Gray-code sequence" + ("" if rows else " (columns only)"),
+                           order_hint=ORDER_HINT if rows else COLUMNS_ORDER_HINT, grey_dtype=np.float64)
     # Signed differences in a type that cannot overflow: int16 for 8-bit, int32 for 16-bit.
     if stack.dtype == np.uint8:
         work = np.int16
@@ -222,13 +228,109 @@ def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_
         return value
 
     column = decode_axis(0, layout.n_col_bits)
-    row = decode_axis(2 * layout.n_col_bits, layout.n_row_bits)
+    row = decode_axis(2 * layout.n_col_bits, layout.n_row_bits) if rows else np.zeros(shape, np.int32)
     code_ok &= (column < width) & (row < height)
     if white_black:
-        white = stack[layout.white_index].astype(work)
-        black = stack[layout.black_index].astype(work)
+        white = stack[n_patterns].astype(work)
+        black = stack[n_patterns + 1].astype(work)
         lit = np.abs(white - black) > black_threshold
     else:
         lit = np.ones(shape, dtype=bool)
     return GrayCodeMaps(column=column, row=row, valid=code_ok & lit, code_ok=code_ok, lit=lit,
                         contrast=contrast)
+
+
+def subpixel_columns(images, maps: GrayCodeMaps, projector_size):
+    """Sub-pixel projector columns from the crossings of each column bit's pattern and inverse.
+
+    Between two neighbouring camera pixels of one row whose whole-pixel columns are ``c`` and
+    ``c + 1``, exactly one Gray-code bit flips, and its pattern-minus-inverse difference changes
+    sign: linear interpolation of that difference puts the projector's column boundary
+    ``c + 1/2`` at a sub-pixel position along the camera row. Each pixel's column is then
+    interpolated between the boundaries before and after it in its run (a stretch of the row
+    decoded without a jump of more than one column); a pixel with no boundary on one side keeps its
+    whole-pixel column.
+
+    Parameters
+    ----------
+    images : (n, h, w) array
+        The Gray-code capture (the decoder's input).
+    maps : GrayCodeMaps
+        Its whole-pixel decoding.
+    projector_size : (int, int)
+
+    Returns
+    -------
+    column : (h, w) float64
+        NaN where not ``maps.valid``.
+    coord_std : (h, w) float32
+        Predicted standard deviation of the column (projector pixels): from the image noise (the
+        spread of pattern plus inverse over the bits, which should not vary) over the slope of the
+        difference at the crossings; 0.5 for pixels that kept their whole-pixel column.
+    interpolated : (h, w) bool
+        Pixels whose column is sub-pixel.
+    """
+    layout = GrayCodeLayout(*projector_size)
+    stack = np.asarray(images)
+    h, w = maps.valid.shape
+    nb = layout.n_col_bits
+    f32 = np.float32
+    valid = maps.valid.ravel()
+    col = maps.column.ravel().astype(np.int64)
+    flat = stack.reshape(stack.shape[0], -1)
+    # pairs (i, i + 1) along rows, both valid, one column apart
+    i = np.flatnonzero(valid[:-1] & valid[1:] & ((np.arange(h * w - 1) % w) != w - 1))
+    dc = col[i + 1] - col[i]
+    i = i[np.abs(dc) == 1]
+    c0, c1 = col[i], col[i + 1]
+    flip = gray_code(c0) ^ gray_code(c1)  # one bit: which image pair crosses here
+    bit = nb - 1 - np.log2(flip).astype(np.int64)
+    d0 = np.empty(len(i), f32)
+    d1 = np.empty(len(i), f32)
+    for b in np.unique(bit):
+        sel = np.flatnonzero(bit == b)
+        at = i[sel]
+        d0[sel] = flat[2 * b, at].astype(f32) - flat[2 * b + 1, at]
+        d1[sel] = flat[2 * b, at + 1].astype(f32) - flat[2 * b + 1, at + 1]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = d0 / (d0 - d1)
+    good = (t >= 0) & (t <= 1)
+    i, t, c0, c1, d0, d1 = i[good], t[good], c0[good], c1[good], d0[good], d1[good]
+    # noise of one image: pattern + inverse is the same light for every bit
+    sums = flat[0:2 * nb:2, i].astype(f32) + flat[1:2 * nb:2, i]
+    sigma_img = sums.std(axis=0) / f32(np.sqrt(2.0))
+    sigma_t = sigma_img * f32(np.sqrt(2.0)) / np.abs(d0 - d1)
+    rows_i = i // w
+    pos = (i % w) + t  # camera column of the crossing
+    bound = np.maximum(c0, c1) - 0.5  # projector column of the boundary
+    # runs: stretches of a row decoded without gaps or jumps; a crossing belongs to its run
+    run_start = np.ones(h * w, bool)
+    run_start[1:] = ~(valid[1:] & valid[:-1] & (np.abs(np.diff(col)) <= 1) & ((np.arange(1, h * w) % w) != 0))
+    run = np.cumsum(run_start)
+    run_of_crossing = run[i]
+    key = rows_i * (w + 1) + pos
+    pix = np.flatnonzero(valid)
+    pkey = (pix // w) * (w + 1) + (pix % w)
+    j = np.searchsorted(key, pkey, side="right")
+    prev, nxt = j - 1, j
+    ok = (prev >= 0) & (nxt < len(key))
+    prev_c, nxt_c = np.clip(prev, 0, max(len(key) - 1, 0)), np.clip(nxt, 0, max(len(key) - 1, 0))
+    column = np.full(h * w, np.nan)
+    std = np.full(h * w, np.inf, f32)
+    column[pix] = col[pix]
+    std[pix] = 0.5
+    interpolated = np.zeros(h * w, bool)
+    if len(key):
+        ok &= (run_of_crossing[prev_c] == run[pix]) & (run_of_crossing[nxt_c] == run[pix])
+        span = pos[nxt_c] - pos[prev_c]
+        ok &= span > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            frac = ((pix % w) - pos[prev_c]) / span
+            value = bound[prev_c] + frac * (bound[nxt_c] - bound[prev_c])
+        ok &= np.abs(value - col[pix]) <= 0.5 + 1e-6  # never leave the whole-pixel decode's column
+        sel = pix[ok]
+        column[sel] = value[ok]
+        slope = np.abs(bound[nxt_c] - bound[prev_c])[ok] / span[ok]
+        std[sel] = np.maximum(sigma_t[prev_c][ok], sigma_t[nxt_c][ok]) * slope
+        interpolated[sel] = True
+    return column.reshape(h, w), std.reshape(h, w), interpolated.reshape(h, w)

@@ -147,6 +147,54 @@ def _eval_periodic(phi, coef, n_steps):
     return out
 
 
+def fit_noise(mean, var, modulation, valid, steps):
+    """The intensity noise model ``sigma^2 = a + b A`` (read plus shot noise) of a phase capture.
+
+    Parameters
+    ----------
+    mean, var, modulation : (m,) float32
+        Per pixel: the mean intensity ``A``, the variance estimate from the fit residual, and the
+        modulation ``B`` of the finest level.
+    valid : (m,) bool
+        The pixels to fit over.
+    steps : int
+        Phase steps ``N``.
+
+    Returns
+    -------
+    (a, b) : (float, float)
+    noise_sigma : float
+        RMS intensity noise over the valid pixels (NaN with fewer than 10).
+    phase_noise : float
+        RMS phase noise ``sqrt(2 / N) sigma / B`` over the valid pixels, radians.
+    snr : (m,) float32
+        ``B / sigma_model(A)`` per pixel.
+    """
+    sel = np.flatnonzero(valid)
+    if sel.size >= 10:
+        if sel.size > 100_000:
+            sel = sel[:: sel.size // 100_000 + 1]
+        a_s = mean[sel].astype(np.float64)
+        v_s = var[sel].astype(np.float64)
+        M = np.stack([np.ones_like(a_s), a_s], axis=1)
+        (a0, b0), *_ = np.linalg.lstsq(M, v_s, rcond=None)
+        if a0 < 0 or b0 < 0:  # keep the model physical
+            if b0 < 0:
+                a0, b0 = max(float(np.mean(v_s)), 0.0), 0.0
+            else:
+                a0, b0 = 0.0, float(np.sum(v_s * a_s) / np.sum(a_s * a_s))
+        noise_sigma = float(np.sqrt(np.mean(v_s)))
+        phase_var = (2.0 / steps) * v_s / (modulation[sel].astype(np.float64) ** 2)
+        phase_noise = float(np.sqrt(np.mean(phase_var)))
+    else:
+        a0 = b0 = 0.0
+        noise_sigma = phase_noise = float("nan")
+    sigma_model = np.sqrt(np.maximum(np.float32(a0) + np.float32(b0) * mean, np.float32(1e-12)))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        snr = modulation / sigma_model
+    return (float(a0), float(b0)), noise_sigma, phase_noise, snr
+
+
 def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | None = None,
                  shadow_modulation: float | None = None, min_modulation: float | None = None,
                  unwrap_tolerance: float = 0.5, compensate: bool = True,
@@ -228,30 +276,9 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
     fail_c &= valid_c
     valid_c &= ~fail_c
 
-    # Noise: per-pixel variance estimate, then sigma^2 = a + b A over the valid pixels.
     mean_c, Bf_c, var_c = core["mean"], core["level_mod"]["columns"][-1], core["var"]
-    sel = np.flatnonzero(valid_c)
-    if sel.size >= 10:
-        if sel.size > 100_000:
-            sel = sel[:: sel.size // 100_000 + 1]
-        a_s = mean_c[sel].astype(np.float64)
-        v_s = var_c[sel].astype(np.float64)
-        M = np.stack([np.ones_like(a_s), a_s], axis=1)
-        (a0, b0), *_ = np.linalg.lstsq(M, v_s, rcond=None)
-        if a0 < 0 or b0 < 0:  # keep the model physical
-            if b0 < 0:
-                a0, b0 = max(float(np.mean(v_s)), 0.0), 0.0
-            else:
-                a0, b0 = 0.0, float(np.sum(v_s * a_s) / np.sum(a_s * a_s))
-        noise_sigma = float(np.sqrt(np.mean(v_s)))
-        phase_var_px = (2.0 / N) * v_s / (Bf_c[sel].astype(np.float64) ** 2)
-        phase_noise = float(np.sqrt(np.mean(phase_var_px)))
-    else:
-        a0 = b0 = 0.0
-        noise_sigma = phase_noise = float("nan")
-    sigma_model = np.sqrt(np.maximum(np.float32(a0) + np.float32(b0) * mean_c, np.float32(1e-12)))
+    (a0, b0), noise_sigma, phase_noise, snr = fit_noise(mean_c, var_c, Bf_c, valid_c, N)
     with np.errstate(divide="ignore", invalid="ignore"):
-        snr = Bf_c / sigma_model
         std_c = np.float32(np.sqrt(2.0 / N) * sequence.column_periods[-1] / TWO_PI) / snr
 
     def full(values, fill, dtype):

@@ -120,34 +120,58 @@ def measure_gamma(camera, projector, *, levels=GAMMA_LEVELS) -> float:
     return fit_gamma(frames, levels, full_scale=getattr(camera, "full_scale", None))
 
 
-def graycode_maps(images, projector_size, *, full_scale=None) -> PhaseMaps:
+def graycode_maps(images, projector_size, *, full_scale=None, subpixel: bool = True, rows: bool = True) -> PhaseMaps:
     """Decode an OpenCV-layout Gray-code capture (:mod:`rig.graycode`) into :class:`PhaseMaps`, so
-    that recorded Gray-code datasets triangulate like phase captures. Columns and rows are whole
-    projector pixels (their centres): about 0.29 px of quantisation, no phase noise figure."""
-    from .graycode import ORDER_HINT, GrayCodeLayout, decode_graycode
+    that recorded Gray-code datasets triangulate like phase captures.
 
-    stack = as_image_stack(images, GrayCodeLayout(*projector_size).n_images, what="Gray-code sequence",
-                           order_hint=ORDER_HINT)
-    gray = decode_graycode(stack, projector_size)
+    Parameters
+    ----------
+    images : (n, h, w) array or sequence of (h, w) arrays
+    projector_size : (int, int)
+    full_scale : float, optional
+        Saturation level (default: the integer type's maximum).
+    subpixel : bool
+        Columns from the pattern/inverse crossings (:func:`rig.graycode.subpixel_columns`) rather
+        than whole projector pixels (their centres, about 0.29 px of quantisation: a staircase in
+        depth).
+    rows : bool
+        Whether the capture holds the row bits (OpenCV's full layout); without, columns only.
+    """
+    from .graycode import COLUMNS_ORDER_HINT, ORDER_HINT, GrayCodeLayout, decode_graycode, subpixel_columns
+
+    layout = GrayCodeLayout(*projector_size)
+    n_images = layout.n_images if rows else 2 * layout.n_col_bits + 2
+    stack = as_image_stack(images, n_images, what="Gray-code sequence" + ("" if rows else " (columns only)"),
+                           order_hint=ORDER_HINT if rows else COLUMNS_ORDER_HINT)
+    gray = decode_graycode(stack, projector_size, rows=rows)
     if full_scale is None:
         full_scale = full_scale_of(stack.dtype)
-    layout = GrayCodeLayout(*projector_size)
-    white = stack[layout.white_index].astype(np.float32)
+    white = stack[n_images - 2].astype(np.float32)
     saturated = (white >= full_scale) if full_scale is not None else np.zeros(white.shape, bool)
-    valid = gray.valid & ~saturated
+    # A saturated white frame does not spoil a pattern/inverse comparison (lit against dark): such
+    # pixels are counted, not dropped.
+    valid = gray.valid
     h, w = valid.shape
     n_valid = int(valid.sum())
     contrast = np.where(np.isfinite(gray.contrast), gray.contrast, 0).astype(np.float32)
+    if subpixel:
+        column, coord_std, interpolated = subpixel_columns(stack, gray, projector_size)
+    else:
+        column = np.where(valid, gray.column, np.nan)
+        coord_std = np.where(valid, np.float32(1 / np.sqrt(12)), np.inf).astype(np.float32)
+        interpolated = np.zeros((h, w), bool)
     return PhaseMaps(
-        column=np.where(valid, gray.column, np.nan), row=np.where(valid, gray.row, np.nan), valid=valid,
+        column=column, row=np.where(valid, gray.row, np.nan) if rows else None, valid=valid,
         mean=white, modulation=contrast, quality=np.where(valid, contrast, 0).astype(np.float32),
-        coord_std=np.where(valid, np.float32(1 / np.sqrt(12)), np.inf).astype(np.float32),
+        coord_std=coord_std,
         masks={"shadow": ~gray.lit, "low_modulation": gray.lit & ~gray.code_ok, "saturated": saturated & gray.lit,
                "unwrap_failure": np.zeros((h, w), bool), "out_of_range": np.zeros((h, w), bool)},
         wrapped={}, level_modulation={}, noise_sigma=float("nan"), phase_noise=float("nan"), noise_model=(0.0, 0.0),
         stats={"pixels": h * w, "valid_pixels": n_valid, "valid_fraction": n_valid / (h * w), "unwrap_failures": 0,
                "unwrap_failure_fraction": 0.0, "saturated_pixels": int((saturated & gray.lit).sum()),
-               "sequence": f"Gray code ({layout.n_images} images, OpenCV layout)"})
+               "column_quantum": 0.0 if subpixel else 1.0, "row_quantum": 1.0,
+               "subpixel_fraction": float(interpolated.sum() / max(n_valid, 1)),
+               "sequence": f"Gray code ({n_images} images, OpenCV layout{'' if rows else ', columns only'})"})
 
 
 class RecordingCamera:
@@ -243,13 +267,128 @@ def _open_real_devices(rig: RigGeometry, views: int, config_path=None, settle_s:
     return opened[0], opened[1], turntable, opened
 
 
+#: The sequences a scan can project or a recording can hold (``rig scan --sequence``).
+SEQUENCES = ("phase", "graycode", "graycode-columns", "slmaster")
+
+
+class _Sequence:
+    """What one view's capture holds and how to decode it."""
+
+    def __init__(self, name, projector_size, *, steps=None, rows=False, gamma=1.0, cycles=32):
+        self.name = name
+        pw, ph = projector_size
+        self.phase = None
+        self.layout = None
+        if name == "phase":
+            self.phase = PhaseShiftSequence((pw, ph), steps=4 if steps is None else steps,
+                                            column_periods=default_periods(pw),
+                                            row_periods=default_periods(ph, finest=16.0) if rows else (), gamma=gamma)
+            self.images = phase_patterns(self.phase)
+        elif name in ("graycode", "graycode-columns"):
+            from .graycode import graycode_patterns
+
+            self.images = graycode_patterns((pw, ph))
+            if name == "graycode-columns":
+                from .graycode import GrayCodeLayout
+
+                n = 2 * GrayCodeLayout(pw, ph).n_col_bits
+                self.images = np.concatenate([self.images[:n], self.images[-2:]])
+        elif name == "slmaster":
+            from .slmaster import SinusCompleGrayCode, slmaster_patterns
+
+            self.layout = SinusCompleGrayCode(pw, ph, shifts=12 if steps is None else steps, cycles=cycles)
+            self.images = slmaster_patterns(self.layout)
+        else:
+            raise InputError(f"unknown sequence {name!r}", hint=f"use one of {', '.join(SEQUENCES)}")
+
+    @property
+    def count(self) -> int:
+        return len(self.images)
+
+    def to_json(self) -> dict:
+        if self.phase is not None:
+            return self.phase.to_json()
+        if self.layout is not None:
+            return {"slmaster": self.layout.describe(), "shifts": self.layout.shifts, "cycles": self.layout.cycles,
+                    "period_px": self.layout.period}
+        return {"graycode": "OpenCV GrayCodePattern layout" + (", columns only" if self.name == "graycode-columns"
+                                                               else "")}
+
+    def decode(self, captures, exposures, full_scale):
+        if self.name in ("graycode", "graycode-columns"):
+            return graycode_maps(captures[0], self.images.shape[:0:-1], full_scale=full_scale,
+                                 rows=self.name == "graycode")
+        if self.name == "slmaster":
+            from .slmaster import decode_slmaster
+
+            return decode_slmaster(captures[0], self.layout, full_scale=full_scale)
+        if len(captures) > 1:
+            from .exposure_fusion import fuse_exposures
+
+            fs = full_scale or full_scale_of(captures[0].dtype) or 255.0
+            fused, _, saturated = fuse_exposures(captures, self.phase, exposures=exposures, full_scale=fs)
+            return decode_phase(fused, self.phase, full_scale=None, saturated=saturated,
+                                shadow_modulation=0.01 * fs, min_modulation=0.025 * fs)
+        return decode_phase(captures[0], self.phase, full_scale=full_scale)
+
+
+def _recorded_frames(recording, sequence_name, views, per_view, rig, calibration_name):
+    """The recording's frames, checked against the sequence and the calibration: ``(frames, gamma
+    frames or None)``."""
+    from .recording import read_recording, recording_files
+
+    files = recording_files(recording)
+    n = len(files)
+    gamma_frames = len(GAMMA_LEVELS) if sequence_name == "phase" else 0
+    if n == views * per_view:
+        with_gamma = False
+    elif gamma_frames and n == gamma_frames + views * per_view:
+        with_gamma = True
+    else:
+        what = f"{views} view{'s' if views > 1 else ''} of the {sequence_name} sequence hold {views * per_view} images"
+        if gamma_frames:
+            what += f" ({gamma_frames + views * per_view} with the {gamma_frames} gamma frames first)"
+        hint = {"graycode": "OpenCV's layout: pattern and inverse per bit, columns then rows, then white and black; "
+                            "a columns-only recording is --sequence graycode-columns",
+                "graycode-columns": "pattern and inverse per column bit, then white and black; with the row bits it "
+                                    "is --sequence graycode",
+                "slmaster": "SLMaster's order: the phase-shifted fringes, then the complementary Gray code "
+                            "(set --steps and --cycles to the recording's)",
+                "phase": "per axis, per level (coarse to fine), the phase steps"}[sequence_name]
+        raise InputError(f"the recording has {n} images, but {what}", path=Path(str(recording)).parent,
+                         hint=hint + "; and check --views and the calibration's projector size")
+    frames = read_recording(files)
+    w, h = rig.camera.size
+    if frames.shape[1:] != (h, w):
+        raise InputError(f"the recording's images are {frames.shape[2]}x{frames.shape[1]}, but the calibration's "
+                         f"camera ({calibration_name}) is {w}x{h}", path=files[0],
+                         hint="use the calibration made with this camera mode")
+    if with_gamma:
+        return frames[gamma_frames:], frames[:gamma_frames]
+    return frames, None
+
+
+def _check_columns_fit(maps, rig, calibration_name, sequence_name):
+    """A calibration whose projector is narrower than the columns the capture decodes to belongs to
+    another projector: refuse it rather than clip the scan."""
+    if sequence_name not in ("graycode", "graycode-columns") or not maps.valid.any():
+        return
+    cols = maps.column[maps.valid]
+    beyond = float(np.mean(cols > rig.projector.width - 0.5))
+    if beyond > 0.005:
+        raise InputError(f"{100 * beyond:.1f}% of the decoded pixels lie at projector columns up to "
+                         f"{np.nanmax(cols):.0f}, beyond the calibration's {rig.projector.width}-pixel-wide projector "
+                         f"({calibration_name})",
+                         hint="use the calibration of the projector the capture was made with (its projector_size)")
+
+
 def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: bool = True, rng=None,
-             progress=None, devices=None, steps: int = 4, rows: bool = False, gamma="auto",
+             progress=None, devices=None, steps: int | None = None, rows: bool = False, gamma="auto",
              exposures=None, camera_scale: float | None = None, fit_mm: float | None = None,
              optics=None, turntable_error_deg: float = 0.0, save_maps: bool = True, config_path=None,
              settle_s: float = 0.15, patterns: str = "phase", save_captures=None,
-             triangulation: str = "plane") -> dict:
-    """Scan an object on the turntable into per-view point clouds.
+             triangulation: str = "plane", recording=None, cycles: int = 32) -> dict:
+    """Scan an object into per-view point clouds: on the turntable, or one view, or a recording.
 
     Parameters
     ----------
@@ -259,10 +398,11 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         With ``sim``: the object to simulate (a mesh file, or ``sample:ring`` / ``sample:vase`` /
         ``sample:dome``). Ignored for real scans.
     views : int
-        Turntable positions, evenly spaced over a full turn.
+        Turntable positions, evenly spaced over a full turn (or views of a recording).
     calibration : str, os.PathLike, dict or RigGeometry, optional
-        The rig's calibration. Required for real scans; with ``sim`` None means "the simulator's
-        true geometry" (a perfect calibration).
+        The rig's calibration. Required for real scans and recordings; with ``sim`` None means
+        "the simulator's true geometry" (a perfect calibration). A calibration without a turntable
+        axis scans in the camera frame.
     sim : bool
         Use the simulated camera, projector and turntable.
     rng : numpy.random.Generator, optional
@@ -274,13 +414,14 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         they are opened from the station configuration (``config_path``): the OpenCV camera, the
         projector window (at the calibrated size, ``settle_s`` after each image) and, for several
         views, the Modbus turntable of the station I/O.
-    steps : int
-        Phase steps per level (N >= 3).
+    steps : int, optional
+        Phase steps per level (N >= 3; default 4, or 12 for the SLMaster sequence).
     rows : bool
         Also capture and decode rows (for a consistency check of every point).
     gamma : float or "auto"
         The projector gamma the patterns are pre-corrected for; "auto" measures it first (9 grey
-        frames at the first turntable position). What remains is compensated by the decoder.
+        frames at the first turntable position). A recording without those frames needs none: the
+        decoder measures what is left of the projector's non-linearity from the fringes themselves.
     exposures : sequence of float, optional
         Exposure times (ms) to capture each view at and fuse per pixel; default one exposure.
     camera_scale : float, optional
@@ -299,15 +440,24 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         with ``rig scan --captures 'DIR/frame_%04d.png'``).
     triangulation : {"plane", "ray"}
         Camera ray against the projector column's surface (default; decoded rows, if any, only
-        check each point), or the midpoint of the camera and projector rays (needs ``rows``).
-    patterns : {"phase", "graycode"}
-        Multi-frequency phase shifting (accurate), or OpenCV's complementary Gray code (whole
-        projector pixels; for comparison with other tools and their datasets).
+        check each point), or the midpoint of the camera and projector rays (needs rows).
+    patterns : str
+        The sequence (one of :data:`SEQUENCES`): "phase", multi-frequency phase shifting (accurate,
+        ours); "graycode", OpenCV's complementary Gray code with rows; "graycode-columns", the same
+        without rows; "slmaster", SLMaster's SinusCompleGrayCode (``steps`` shifts, ``cycles``
+        periods over the projector's width).
+    recording : str or os.PathLike, optional
+        Decode the images of a recording (see :mod:`rig.recording`) instead of capturing: ``views``
+        times the sequence's images, in its order (for "phase", optionally after the gamma frames).
+    cycles : int
+        Fringe periods of the SLMaster sequence.
 
     Returns
     -------
     dict
-        The summary written to ``scan.json``.
+        The summary written to ``scan.json``. Its ``frame`` is "camera" when the rig has no
+        turntable axis, the scan has one view, or it is a recording of one view: the clouds are in
+        the camera frame (``rig mesh`` then registers views to each other by their shapes alone).
     """
     t_start = time.perf_counter()
     if isinstance(views, bool) or not isinstance(views, (int, np.integer)) or not 1 <= int(views) <= 360:
@@ -319,19 +469,23 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
     exposures = [None] if not exposures else [float(e) for e in exposures]
     if any(e is not None and not e > 0 for e in exposures):
         raise InputError(f"exposures must be positive milliseconds, got {exposures}")
-    if patterns not in ("phase", "graycode"):
-        raise InputError(f"patterns must be 'phase' or 'graycode', got {patterns!r}")
+    if patterns not in SEQUENCES:
+        raise InputError(f"the sequence must be one of {', '.join(SEQUENCES)}, got {patterns!r}")
     if triangulation not in ("plane", "ray"):
         raise InputError(f"triangulation must be 'plane' or 'ray', got {triangulation!r}")
-    if triangulation == "ray" and not rows and patterns == "phase":
-        raise InputError("triangulating by rays needs rows", hint="add rows=True (--rows)")
-    if patterns == "graycode" and len(exposures) > 1:
-        raise InputError("exposure fusion is for phase shifting; scan Gray code at one exposure")
+    has_rows = rows if patterns == "phase" else patterns == "graycode"
+    if triangulation == "ray" and not has_rows:
+        raise InputError("triangulating by rays needs rows", hint="add rows=True (--rows), or a sequence with rows")
+    if patterns != "phase" and len(exposures) > 1:
+        raise InputError("exposure fusion is for phase shifting; scan other sequences at one exposure")
+    if recording is not None and (sim or devices is not None):
+        raise InputError("a recording replaces the devices: give no simulator and no devices with it")
 
     owned = []  # devices this call opened and must close
     sim_world = None
     T_tt_obj = np.eye(4)
     scale = 1.0
+    camera = projector = turntable = None
     if sim:
         from sim.structured_light_sim import SimCamera, SimOptics, SimProjector, StructuredLightSim
         from sim.turntable_sim import SimTurntable
@@ -360,51 +514,69 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
                              hint="run `rig calibrate` and name the file in [calibration] of the station configuration")
         rig = load_rig(calibration)
         calibration_name = str(calibration) if isinstance(calibration, (str, Path)) else "given"
-        if devices is not None:
-            camera, projector, turntable = _unpack_devices(devices)
-        else:
-            camera, projector, turntable, owned = _open_real_devices(rig, views, config_path, settle_s)
-        if camera is None or projector is None:
-            raise DeviceError("a real scan needs a camera and a projector")
-        if turntable is None and views > 1:
-            for d in owned:
-                d.close()
-            raise DeviceError(f"{views} views need a turntable, and none was given",
-                              hint="let the station hand in its turntable (devices=...), or scan one view")
-    if save_captures is not None:
+        if recording is None:
+            if devices is not None:
+                camera, projector, turntable = _unpack_devices(devices)
+            else:
+                camera, projector, turntable, owned = _open_real_devices(rig, views, config_path, settle_s)
+            if camera is None or projector is None:
+                raise DeviceError("a real scan needs a camera and a projector")
+            if turntable is None and views > 1:
+                for d in owned:
+                    d.close()
+                raise DeviceError(f"{views} views need a turntable, and none was given",
+                                  hint="let the station hand in its turntable (devices=...), or scan one view")
+    # One view, or a rig that does not know its turntable: the clouds stay in the camera frame.
+    camera_frame = views == 1 or not rig.has_turntable
+    if save_captures is not None and camera is not None:
         camera = RecordingCamera(camera, save_captures)
     try:
-        if tuple(camera.size) != tuple(rig.camera.size):
-            raise InputError(f"the camera gives {camera.size[0]}x{camera.size[1]} images but the calibration is for "
-                             f"{rig.camera.size[0]}x{rig.camera.size[1]}", hint="recalibrate for this camera mode")
-        if tuple(projector.size) != tuple(rig.projector.size):
-            raise InputError(f"the projector is {projector.size[0]}x{projector.size[1]} but the calibration is for "
-                             f"{rig.projector.size[0]}x{rig.projector.size[1]}")
-        pw, ph = rig.projector.size
+        if camera is not None:
+            if tuple(camera.size) != tuple(rig.camera.size):
+                raise InputError(f"the camera gives {camera.size[0]}x{camera.size[1]} images but the calibration is "
+                                 f"for {rig.camera.size[0]}x{rig.camera.size[1]}", hint="recalibrate for this camera mode")
+            if tuple(projector.size) != tuple(rig.projector.size):
+                raise InputError(f"the projector is {projector.size[0]}x{projector.size[1]} but the calibration is "
+                                 f"for {rig.projector.size[0]}x{rig.projector.size[1]}")
         gamma_measured = None
-        if isinstance(gamma, str):
-            if gamma != "auto":
-                raise InputError(f"gamma must be a number or 'auto', got {gamma!r}")
+        gamma_note = None
+        if isinstance(gamma, str) and gamma != "auto":
+            raise InputError(f"gamma must be a number or 'auto', got {gamma!r}")
+        if not isinstance(gamma, str) and not float(gamma) > 0:
+            raise InputError(f"gamma must be positive, got {gamma}")
+        sequence = _Sequence(patterns, rig.projector.size, steps=steps, rows=rows,
+                             gamma=1.0 if isinstance(gamma, str) else float(gamma), cycles=cycles)
+        recorded = None
+        if recording is not None:
+            recorded, gamma_stack = _recorded_frames(recording, patterns, views, sequence.count, rig, calibration_name)
+            if gamma == "auto":
+                if gamma_stack is not None:
+                    gamma = gamma_measured = fit_gamma(gamma_stack, GAMMA_LEVELS, full_scale=full_scale_of(gamma_stack.dtype))
+                else:
+                    gamma = _calibration_gamma(calibration)
+                    gamma_note = ("from the calibration" if gamma is not None else
+                                  "not recorded: the decoder measured the projector's non-linearity from the fringes")
+        elif gamma == "auto" and patterns == "phase":
             if turntable is not None:
                 turntable.move_to(0.0)
             progress(0.0, "measuring the projector's gamma")
             gamma = gamma_measured = measure_gamma(camera, projector)
-        elif not float(gamma) > 0:
-            raise InputError(f"gamma must be positive, got {gamma}")
-        sequence = PhaseShiftSequence((pw, ph), steps=steps, column_periods=default_periods(pw),
-                                      row_periods=default_periods(ph, finest=16.0) if rows else (), gamma=gamma)
-        if patterns == "graycode":
-            from .graycode import graycode_patterns
-
-            images = graycode_patterns((pw, ph))
-        else:
-            images = phase_patterns(sequence)
+        if patterns == "phase" and gamma not in (None, "auto") and gamma != sequence.phase.gamma:
+            sequence = _Sequence(patterns, rig.projector.size, steps=steps, rows=rows, gamma=float(gamma))
+        per_view = sequence.count * len(exposures)
         summaries = []
         for k in range(views):
             angle = 2 * math.pi * k / views
-            summaries.append(_scan_view(job_dir, k, angle, views, camera, projector, turntable, rig,
-                                        sequence if patterns == "phase" else None, images, exposures, T_tt_obj,
-                                        sim_world, save_maps, progress, triangulation))
+            if recorded is not None:
+                captures = [recorded[k * per_view:(k + 1) * per_view]]
+                capture_s = 0.0
+            else:
+                captures, capture_s = _capture_view(k, angle, views, camera, projector, turntable, sequence,
+                                                    exposures, progress)
+            full_scale = getattr(camera, "full_scale", None) if camera is not None else None
+            summaries.append(_scan_view(job_dir, k, angle, views, captures, capture_s, rig, sequence, exposures,
+                                        full_scale, T_tt_obj, sim_world, camera, save_maps, progress, triangulation,
+                                        camera_frame, calibration_name))
     finally:
         for d in owned:
             d.close()
@@ -415,14 +587,17 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         "object": None if mesh_path is None else str(mesh_path),
         "object_scale": scale,
         "calibration": calibration_name,
+        "recording": None if recording is None else str(recording),
         "units": "mm",
-        "frame": "object (turntable frame; with --sim the object mesh's coordinates times object_scale)",
+        "frame": "camera" if camera_frame else
+        "object (turntable frame; with --sim the object mesh's coordinates times object_scale)",
         "patterns": patterns,
         "triangulation": triangulation,
-        "sequence": sequence.to_json() if patterns == "phase" else {"graycode": "OpenCV GrayCodePattern layout"},
-        "images_per_view": len(images) * len(exposures),
-        "gamma": sequence.gamma,
+        "sequence": sequence.to_json(),
+        "images_per_view": sequence.count * len(exposures),
+        "gamma": None if patterns != "phase" else (gamma if not isinstance(gamma, str) else None),
         "gamma_measured": gamma_measured is not None,
+        "gamma_note": gamma_note,
         "camera_size": list(rig.camera.size),
         "views": summaries,
         "points_total": total_points,
@@ -442,13 +617,21 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
     return summary
 
 
-def _scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequence, patterns, exposures,
-               T_tt_obj, sim_world, save_maps, progress, triangulation="plane"):
-    from geometry.mesh_io import write_ply
+def _calibration_gamma(calibration):
+    """The projector gamma a calibration file records (``projector_gamma``), if any."""
+    if isinstance(calibration, (str, Path)):
+        from .calibration import read_calibration
 
+        value = read_calibration(calibration).get("projector_gamma")
+        return None if value is None else float(value)
+    if isinstance(calibration, dict) and calibration.get("projector_gamma") is not None:
+        return float(calibration["projector_gamma"])
+    return None
+
+
+def _capture_view(k, angle, views, camera, projector, turntable, sequence, exposures, progress):
     base = k / views
     step = 1.0 / views
-    timings = {}
     t0 = time.perf_counter()
     if turntable is not None:
         turntable.move_to(angle)
@@ -460,31 +643,35 @@ def _scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequ
         def sub(fraction, message, j=j):
             progress(base + step * 0.7 * (j + fraction) / len(exposures), f"view {k + 1}/{views}: {message}")
 
-        captures.append(capture_sequence(camera, projector, patterns, progress=sub))
-    timings["capture"] = time.perf_counter() - t0
+        captures.append(capture_sequence(camera, projector, sequence.images, progress=sub))
+    return captures, time.perf_counter() - t0
 
+
+def _scan_view(job_dir, k, angle, views, captures, capture_s, rig, sequence, exposures, full_scale, T_tt_obj,
+               sim_world, camera, save_maps, progress, triangulation, camera_frame, calibration_name):
+    from geometry.mesh_io import write_ply
+
+    from .scan_quality import pixel_reasons, write_quality_image
+
+    base = k / views
+    step = 1.0 / views
+    timings = {"capture": capture_s}
     t0 = time.perf_counter()
-    if sequence is None:  # Gray code
-        maps = graycode_maps(captures[0], projector.size, full_scale=getattr(camera, "full_scale", None))
-    elif len(captures) > 1:
-        from .exposure_fusion import fuse_exposures
-
-        fs = getattr(camera, "full_scale", None) or full_scale_of(captures[0].dtype) or 255.0
-        fused, choice, saturated = fuse_exposures(captures, sequence, exposures=exposures, full_scale=fs)
-        maps = decode_phase(fused, sequence, full_scale=None, saturated=saturated,
-                            shadow_modulation=0.01 * fs, min_modulation=0.025 * fs)
-    else:
-        maps = decode_phase(captures[0], sequence, full_scale=getattr(camera, "full_scale", None))
+    maps = sequence.decode(captures, exposures, full_scale)
+    _check_columns_fit(maps, rig, calibration_name, sequence.name)
     timings["decode"] = time.perf_counter() - t0
     progress(base + step * 0.8, f"view {k + 1}/{views}: decoded")
 
     t0 = time.perf_counter()
     cloud_cam = triangulate(maps, rig, method=triangulation)
-    R_ct, t_ct = rig.cam_from_turntable(angle)
-    # object frame: X_obj = T_obj_tt (R_ct^T (X_cam - t_ct))
-    R_tt_obj, t_tt_obj = T_tt_obj[:3, :3], T_tt_obj[:3, 3]
-    R_obj_cam = np.linalg.inv(R_tt_obj) @ R_ct.T
-    t_obj_cam = -R_obj_cam @ t_ct - np.linalg.inv(R_tt_obj) @ t_tt_obj
+    if camera_frame:
+        R_obj_cam, t_obj_cam = np.eye(3), np.zeros(3)
+    else:
+        R_ct, t_ct = rig.cam_from_turntable(angle)
+        # object frame: X_obj = T_obj_tt (R_ct^T (X_cam - t_ct))
+        R_tt_obj, t_tt_obj = T_tt_obj[:3, :3], T_tt_obj[:3, 3]
+        R_obj_cam = np.linalg.inv(R_tt_obj) @ R_ct.T
+        t_obj_cam = -R_obj_cam @ t_ct - np.linalg.inv(R_tt_obj) @ t_tt_obj
     cloud = cloud_cam.transformed(R_obj_cam, t_obj_cam)
     timings["triangulate"] = time.perf_counter() - t0
 
@@ -501,34 +688,47 @@ def _scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequ
     view_dir.mkdir(parents=True, exist_ok=True)
     write_ply(view_dir / "cloud.ply", cloud.points, np.zeros((0, 3), np.int64), vertex_colors=cloud.colors,
               normals=cloud.normals)
+    reasons = pixel_reasons(maps, cloud_cam)
+    write_quality_image(view_dir / "quality.png", reasons, maps.mean)
     if save_maps:
         arrays = {"column": maps.column.astype(np.float32), "valid": maps.valid, "mean": maps.mean,
-                  "modulation": maps.modulation, "quality": maps.quality}
+                  "modulation": maps.modulation, "quality": maps.quality, "reason": reasons}
         if maps.row is not None:
             arrays["row"] = maps.row.astype(np.float32)
         with atomic_path(view_dir / "maps.npz") as tmp:
             with open(tmp, "wb") as fh:
                 np.savez_compressed(fh, **arrays)
     cam_centre_obj = t_obj_cam  # the camera centre (origin of the camera frame) in the object frame
-    pose = {
-        "view": k,
-        "angle_rad": angle,
-        "angle_deg": math.degrees(angle),
-        "frame": "points are X_obj = R_obj_from_cam @ X_cam + t_obj_from_cam",
-        "R_obj_from_cam": R_obj_cam.tolist(),
-        "t_obj_from_cam": t_obj_cam.tolist(),
-        "R_cam_from_turntable": R_ct.tolist(),
-        "t_cam_from_turntable": t_ct.tolist(),
-        "T_turntable_from_object": T_tt_obj.tolist(),
-        "camera_center_obj": cam_centre_obj.tolist(),
-        "projector_center_obj": (R_obj_cam @ rig.projector_center_cam + t_obj_cam).tolist(),
-    }
+    if camera_frame:
+        pose = {"view": k, "frame": "camera", "turntable": False,
+                "note": "points are in the camera frame (X_cam); no turntable pose is known",
+                "R_obj_from_cam": np.eye(3).tolist(), "t_obj_from_cam": [0.0, 0.0, 0.0],
+                "camera_center_obj": [0.0, 0.0, 0.0], "projector_center_obj": rig.projector_center_cam.tolist()}
+    else:
+        pose = {
+            "view": k,
+            "frame": "turntable",
+            "turntable": True,
+            "angle_rad": angle,
+            "angle_deg": math.degrees(angle),
+            "note": "points are X_obj = R_obj_from_cam @ X_cam + t_obj_from_cam",
+            "R_obj_from_cam": R_obj_cam.tolist(),
+            "t_obj_from_cam": t_obj_cam.tolist(),
+            "R_cam_from_turntable": R_ct.tolist(),
+            "t_cam_from_turntable": t_ct.tolist(),
+            "T_turntable_from_object": T_tt_obj.tolist(),
+            "camera_center_obj": cam_centre_obj.tolist(),
+            "projector_center_obj": (R_obj_cam @ rig.projector_center_cam + t_obj_cam).tolist(),
+        }
     atomic_write_json(view_dir / "pose.json", pose)
     timings["write"] = time.perf_counter() - t0
     progress(base + step, f"view {k + 1}/{views}: {len(cloud)} points")
+    rejected = {key: value for key, value in cloud_cam.stats["rejected"].items()}
+    from .scan_quality import reason_counts
+
     out = {
         "view": k,
-        "angle_deg": math.degrees(angle),
+        "angle_deg": None if camera_frame and views == 1 else math.degrees(angle),
         "points": len(cloud),
         "valid_fraction": maps.stats["valid_fraction"],
         "phase_noise_rad": None if not np.isfinite(maps.phase_noise) else maps.phase_noise,
@@ -536,9 +736,15 @@ def _scan_view(job_dir, k, angle, views, camera, projector, turntable, rig, sequ
         "unwrap_failures": maps.stats["unwrap_failures"],
         "unwrap_failure_fraction": maps.stats["unwrap_failure_fraction"],
         "saturated_pixels": maps.stats["saturated_pixels"],
-        "rejected": cloud_cam.stats["rejected"],
+        "rejected": rejected,
+        "pixels": reason_counts(reasons),
+        "quality_image": str(Path("views") / f"{k:02d}" / "quality.png"),
+        "depth_mm": None if not len(cloud_cam) else
+        [float(v) for v in np.percentile(cloud_cam.points[:, 2], [0, 50, 100])],
         "timings_s": timings,
     }
+    if "subpixel_fraction" in maps.stats:
+        out["subpixel_fraction"] = maps.stats["subpixel_fraction"]
     if truth_rms is not None:
         out["truth_rms_mm"] = truth_rms
     return out

@@ -2,16 +2,26 @@
 
 With columns only, each camera pixel's ray is intersected with the surface of projector points whose
 *distorted* column is the decoded one: a plane when the projector has no distortion, slightly curved
-otherwise. The intersection is found exactly by Newton's method along the camera ray, starting from the
-ideal plane (two or three iterations reach 1e-9 px). When rows are decoded too, the point is still found
-from the column (the row direction is nearly parallel to the epipolar lines and carries little depth),
-and the row is used to reject points whose decoded row disagrees with where the point projects
-(``method="plane"``); ``method="ray"`` takes the midpoint of the camera and projector rays instead.
+otherwise. The camera ray's image in the projector is a straight line of its normalised image plane
+(the epipolar line, from the epipole towards the ray's vanishing point), so the intersection is a 1-D
+root of "distorted column along that line = decoded column", found by Newton's method in the
+normalised coordinate ``x``. Unlike a search in depth along the ray, that is equally well posed at
+100 mm and at several metres, for any baseline (the column's slope in ``x`` is about the focal length
+whatever the depth); three iterations reach 1e-4 px. The depth then follows in closed form. When rows
+are decoded too, the point is still found from the column (the row direction is nearly parallel to
+the epipolar lines and carries little depth), and the row is used to reject points whose decoded row
+disagrees with where the point projects (``method="plane"``); ``method="ray"`` takes the midpoint of
+the camera and projector rays instead.
 
-Outliers rejected: non-converged or behind-the-device solutions, points whose decoded row disagrees,
-points with too few neighbours at a similar depth (isolated noise) and points on the border of the
-decoded region or next to a depth step (flying pixels: a pixel straddling a silhouette, a shadow
-border or a step mixes both sides).
+Outliers rejected: solutions behind a device or that do not converge; points whose decoded row
+disagrees with the bulk by more than the data's own spread (a robust fit of the disagreement over
+the image, so that a calibration slightly off moves the bulk, not the verdict); points with too few
+neighbours at a similar depth; and points next to a depth step or on the border of the decoded
+region (flying pixels: a pixel straddling a silhouette, a shadow border or a step mixes both sides).
+"A similar depth" is set by the data: a few pixel footprints plus three times the depth that the
+decoded column's own uncertainty or quantisation stands for at that point, so that whole-pixel Gray
+code, whose depth is a staircase of one column per step (10 mm a step at 3.6 m), keeps its treads.
+Holes of a pixel or two inside the decoded region (a single failed decode) are not borders.
 """
 from __future__ import annotations
 
@@ -61,101 +71,103 @@ class PointCloud:
                           dict(self.stats))
 
 
-def _column_and_slope(proj, Y, dY):
-    """Distorted projector column ``u`` of projector-frame points ``Y = (X, Y, Z)`` (three (n,)
-    arrays), its derivative along ``dY`` (three (n,) arrays), and the distorted normalised ``y`` (for
-    the row). Analytic for the 5-term model (k1, k2, p1, p2, k3); others by a finite difference.
-    Constants are Python floats so that float32 input stays float32 (NumPy 2 promotion rules)."""
+def _distorted_column(proj, x, y):
+    """Distorted projector column of normalised points ``(x, y)`` ((n,) arrays), with its partial
+    derivatives ``du/dx`` and ``du/dy``, and the distorted row. Analytic for the 5-term model (k1,
+    k2, p1, p2, k3); others by finite differences. Constants are Python floats so that float32
+    input stays float32 (NumPy 2 promotion rules)."""
     K = [[float(v) for v in row] for row in proj.K]
     k = [0.0] * 12
     k[:proj.dist.size] = [float(v) for v in proj.dist]
-    iz = 1.0 / Y[2]
-    x = Y[0] * iz
-    y = Y[1] * iz
     if any(k[5:]):
-        xd = proj.distort_normalized(np.stack([x, y], 1))
-        u = K[0][0] * xd[:, 0] + K[0][1] * xd[:, 1] + K[0][2]
-        h = 1e-3
-        Y2 = [a + h * b for a, b in zip(Y, dY)]
-        xd2 = proj.distort_normalized(np.stack([Y2[0] / Y2[2], Y2[1] / Y2[2]], 1))
-        u2 = K[0][0] * xd2[:, 0] + K[0][1] * xd2[:, 1] + K[0][2]
-        return u, (u2 - u) / h, xd[:, 1]
+        h = 1e-6
+
+        def uv(xx, yy):
+            d = proj.distort_normalized(np.stack([xx, yy], 1).astype(np.float64))
+            return K[0][0] * d[:, 0] + K[0][1] * d[:, 1] + K[0][2], K[1][1] * d[:, 1] + K[1][2]
+
+        u, v = uv(x, y)
+        ux = (uv(x + h, y)[0] - u) / h
+        uy = (uv(x, y + h)[0] - u) / h
+        return u.astype(x.dtype), ux.astype(x.dtype), uy.astype(x.dtype), v.astype(x.dtype)
     k1, k2, p1, p2, k3 = k[:5]
     xx, yy, xy = x * x, y * y, x * y
     r2 = xx + yy
     rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
     rad_r = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d rad / d r^2
     xd = x * rad + 2 * p1 * xy + p2 * (r2 + 2 * xx)
+    yd = y * rad + p1 * (r2 + 2 * yy) + 2 * p2 * xy
     cross = 2 * xy * rad_r + 2 * p1 * x + 2 * p2 * y  # d xd / dy = d yd / dx
-    dx = (dY[0] - x * dY[2]) * iz
-    dy = (dY[1] - y * dY[2]) * iz
-    dxd = (rad + 2 * xx * rad_r + 2 * p1 * y + 6 * p2 * x) * dx + cross * dy
-    if K[0][1]:
-        yd = y * rad + p1 * (r2 + 2 * yy) + 2 * p2 * xy
-        dyd = cross * dx + (rad + 2 * yy * rad_r + 6 * p1 * y + 2 * p2 * x) * dy
-        return K[0][0] * xd + K[0][1] * yd + K[0][2], K[0][0] * dxd + K[0][1] * dyd, yd
-    return K[0][0] * xd + K[0][2], K[0][0] * dxd, None
+    xd_x = rad + 2 * xx * rad_r + 2 * p1 * y + 6 * p2 * x
+    yd_y = rad + 2 * yy * rad_r + 6 * p1 * y + 2 * p2 * x
+    u = K[0][0] * xd + K[0][1] * yd + K[0][2]
+    return u, K[0][0] * xd_x + K[0][1] * cross, K[0][0] * cross + K[0][1] * yd_y, K[1][1] * yd + K[1][2]
 
 
-def _row_of(proj, Y):
-    """Distorted projector row of projector-frame points ``Y = (X, Y, Z)`` (three (n,) arrays)."""
-    x, y = Y[0] / Y[2], Y[1] / Y[2]
-    xd = proj.distort_normalized(np.stack([x, y], axis=1).astype(np.float64))
-    return proj.K[1, 1] * xd[:, 1] + proj.K[1, 2]
+def _solve_columns(proj, t, dY, columns, *, iterations: int = 12, tol_px: float = 1e-4, max_resid_px: float = 2e-3):
+    """Where rays ``s -> dY * s + t`` (projector frame; three (n,) component arrays, any float type)
+    meet the surface of distorted projector column ``columns``.
 
+    The ray's image in the projector's normalised plane is the line through its vanishing point
+    ``v = (dY_x, dY_y) / dY_z`` along ``D = (t_x dY_z - dY_x t_z, t_y dY_z - dY_y t_z)``, so on it
+    ``y = v_y + m (x - v_x)`` with ``m = D_y / D_x``. Newton's method solves ``u(x, y(x)) = column``
+    for ``x`` from the undistorted guess; ``s = (x t_z - t_x) / (dY_x - x dY_z)`` closes it.
 
-def _newton_columns(proj, t, dY, columns, iterations=8, tol_step=1e-6, tol_resid=1e-3, s0=None, need_row=True):
-    """Newton's method along rays ``s -> dY * s + t`` (projector frame, three (n,) component arrays,
-    any float type) for the distorted column ``columns``, from ``s0`` (default: the column's plane
-    without distortion). Pixels leave the iteration once their step is below ``tol_step`` (mm):
-    Newton converges quadratically here (the column changes smoothly along the ray, curvature of the
-    order of 1 / depth), so after a step ``h`` the error left is about ``h^2 / depth``: a 0.2 mm step
-    leaves 1e-4 mm.
-
-    Returns ``(s, row_at)``: NaN where there is no solution; ``row_at`` (the projector row where the
-    solution lands) is None unless ``need_row``."""
+    Returns
+    -------
+    s : (n,) float
+        Distance along the ray (the ray's unit), NaN where there is no solution in front of both
+        devices or Newton did not settle within ``max_resid_px``.
+    row_at : (n,) float
+        The distorted projector row of the solution.
+    du_ds : (n,) float
+        How fast the column changes along the ray there (projector pixels per ray unit): the
+        depth a column's uncertainty stands for is ``sigma_u / |du_ds|``.
+    """
     dt = dY[0].dtype
     K = proj.K
-    tt = [dt.type(v) for v in t]
+    tx, ty, tz = (dt.type(v) for v in t)
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        if s0 is None:
-            x0 = (columns - dt.type(K[0, 2])) / dt.type(K[0, 0])
-            s = (x0 * tt[2] - tt[0]) / (dY[0] - x0 * dY[2])
-        else:
-            s = np.array(s0, dtype=dt)
-        resid = np.full(len(s), np.nan, dt)
-        active = None
+        vx, vy = dY[0] / dY[2], dY[1] / dY[2]
+        Dx = tx * dY[2] - dY[0] * tz
+        Dy = ty * dY[2] - dY[1] * tz
+        m = Dy / Dx
+        x = ((columns - dt.type(K[0, 2])) / dt.type(K[0, 0])).astype(dt)
+        resid = np.full(len(x), np.inf, dt)
+        slope = np.ones(len(x), dt)
+        active = np.arange(len(x))
         for _ in range(iterations):
-            if active is None:
-                dYa, sa, ca = dY, s, columns
-            else:
-                dYa, sa, ca = [d[active] for d in dY], s[active], columns[active]
-            Y = (dYa[0] * sa + tt[0], dYa[1] * sa + tt[1], dYa[2] * sa + tt[2])
-            u, du, _ = _column_and_slope(proj, Y, dYa)
-            r = u - ca
-            step = r / du
-            if active is None:
-                s = sa - step
-                resid = r
-                active = np.flatnonzero(np.abs(step) >= tol_step)  # NaN drops out (no solution)
-            else:
-                s[active] = sa - step
-                resid[active] = r
-                active = active[np.abs(step) >= tol_step]
+            xa = x[active]
+            ya = vy[active] + m[active] * (xa - vx[active])
+            u, ux, uy, _ = _distorted_column(proj, xa, ya)
+            g = u - columns[active]
+            gp = ux + m[active] * uy
+            step = g / gp
+            x[active] = xa - step
+            resid[active] = g
+            slope[active] = gp
+            active = active[~(np.abs(step * dt.type(K[0, 0])) < tol_px)]  # NaN stays active, then fails
             if active.size == 0:
                 break
-        z = dY[2] * s + tt[2]
-        # a converged pixel's last step was below tol_step: the residual before it bounds the error
-        bad = ~(np.abs(resid) < tol_resid) | ~(s > 0) | ~(z > 0)
-        bad[active] = True  # not converged within the iterations
+        y = vy + m * (x - vx)
+        u, ux, uy, row_at = _distorted_column(proj, x, y)
+        resid = u - columns
+        # the closed form in float64: its denominator is small at long range (the ray and the
+        # column plane nearly parallel), where float32 would lose the depth's last digits
+        x64 = x.astype(np.float64)
+        d0, d2 = dY[0].astype(np.float64), dY[2].astype(np.float64)
+        s = (x64 * float(t[2]) - float(t[0])) / (d0 - x64 * d2)
+        z_proj = d2 * s + float(t[2])
+        # Converged or not, the residual decides: in float32 the last steps can dither by an ulp
+        # of the column (1e-4 px at 2000 px) without ever passing the step tolerance.
+        bad = ~(np.abs(resid) <= max_resid_px) | ~(s > 0) | ~(z_proj > 0) | ~(dY[2] > 0) | ~np.isfinite(m)
         s = np.where(bad, np.nan, s)
-        row_at = None
-        if need_row:
-            row_at = _row_of(proj, (dY[0] * s + tt[0], dY[1] * s + tt[1], z))
-    return s, row_at
+        # dx/ds along the ray is -D_x / z_proj^2
+        du_ds = (ux + m * uy).astype(np.float64) * (-Dx.astype(np.float64)) / (z_proj * z_proj)
+    return s, np.where(bad, np.nan, row_at), du_ds
 
 
-def intersect_columns(rig: RigGeometry, rays_cam: np.ndarray, columns: np.ndarray, *, iterations: int = 8):
+def intersect_columns(rig: RigGeometry, rays_cam: np.ndarray, columns: np.ndarray, *, iterations: int = 12):
     """Distance along each camera ray to the surface of projector column ``columns`` (float64).
 
     Parameters
@@ -175,47 +187,63 @@ def intersect_columns(rig: RigGeometry, rays_cam: np.ndarray, columns: np.ndarra
     """
     Rd = np.asarray(rays_cam, float) @ rig.R_proj_from_cam.T  # ray directions in the projector frame
     dY = tuple(np.ascontiguousarray(Rd[:, i]) for i in range(3))
-    return _newton_columns(rig.projector, rig.t_proj_from_cam, dY, np.asarray(columns, float), iterations)
+    s, row_at, _ = _solve_columns(rig.projector, rig.t_proj_from_cam, dY, np.asarray(columns, float),
+                                  iterations=iterations, tol_px=1e-9)
+    return s, row_at
 
 
 _RAY_CACHE: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
-#: Depths (mm along the ray) at which the per-pixel start s(u) = (a + b u) / (1 + c u) is exact.
-_FIT_DEPTHS = (280.0, 420.0, 650.0)
 
 
 def _cached_rays(rig: RigGeometry):
-    """Per-pixel data computed once per rig: float32 camera rays in the camera frame (three (n,)
-    arrays), in the projector frame (three (n,) arrays), and the coefficients ``(a, b, c)`` of
-    ``s(u) = (a + b u) / (1 + c u)``, the distance along the ray to projector column ``u``. The
-    rational form is exact without projector distortion and within a small fraction of a millimetre
-    with it, so one Newton step finishes the job. float32 keeps the points within 1e-4 mm."""
+    """Per-pixel camera rays computed once per rig, float32: in the camera frame and in the
+    projector frame (three (n,) arrays each). float32 keeps the points within 1e-4 mm."""
     entry = _RAY_CACHE.get(rig)
     if entry is None:
         r = rig.camera.pixel_rays.reshape(-1, 3)
         rp = r @ rig.R_proj_from_cam.T
-        t = rig.t_proj_from_cam
-        s_i, u_i = [], []
-        for depth in _FIT_DEPTHS:
-            Y = rp * depth + t
-            with np.errstate(divide="ignore", invalid="ignore"):
-                u_i.append(rig.projector.project(Y)[:, 0])
-            s_i.append(np.full(len(r), depth))
-        # a + b u_i - c s_i u_i = s_i (i = 1..3); subtracting the first equation leaves 2 x 2
-        (s1, s2, s3), (u1, u2, u3) = s_i, u_i
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            p11, p12, q1 = u2 - u1, -(s2 * u2 - s1 * u1), s2 - s1
-            p21, p22, q2 = u3 - u1, -(s3 * u3 - s1 * u1), s3 - s1
-            det = p11 * p22 - p12 * p21
-            bb = (q1 * p22 - p12 * q2) / det
-            cc = (p11 * q2 - q1 * p21) / det
-            aa = s1 - bb * u1 + cc * s1 * u1
-        coef = (aa, bb, cc)
         f32 = np.float32
         entry = (tuple(np.ascontiguousarray(r[:, i], dtype=f32) for i in range(3)),
-                 tuple(np.ascontiguousarray(rp[:, i], dtype=f32) for i in range(3)),
-                 tuple(np.ascontiguousarray(c, dtype=f32) for c in coef))
+                 tuple(np.ascontiguousarray(rp[:, i], dtype=f32) for i in range(3)))
         _RAY_CACHE[rig] = entry
     return entry
+
+
+def row_disagreement_tolerance(residual, rows, cols, *, floor: float = 1.0, k: float = 4.0):
+    """The accepted band of ``decoded row - row where the point projects``, from the data itself.
+
+    A calibration slightly off makes the disagreement drift smoothly over the image, and whole-pixel
+    codes add half a pixel of quantisation: an affine fit over the camera image (least squares,
+    refit once without the points beyond 3 sigma) takes the drift; its robust spread (1.4826 times
+    the median absolute deviation) sets the band, ``k`` spreads wide but at least ``floor`` pixels.
+
+    Parameters
+    ----------
+    residual : (n,) float
+    rows, cols : (n,) int
+        Camera pixel of each residual.
+
+    Returns
+    -------
+    bad : (n,) bool
+        Points outside the band.
+    band : float
+        Its half-width, projector pixels.
+    """
+    n = len(residual)
+    if n < 20:
+        return ~(np.abs(residual) <= floor), float(floor)
+    A = np.stack([np.ones(n), cols.astype(np.float64), rows.astype(np.float64)], axis=1)
+    r = residual.astype(np.float64)
+    sel = np.arange(0, n, max(1, n // 50_000))
+    keep = sel
+    for _ in range(2):
+        coef, *_ = np.linalg.lstsq(A[keep], r[keep], rcond=None)
+        dev = r[sel] - A[sel] @ coef
+        spread = 1.4826 * np.median(np.abs(dev - np.median(dev)))
+        keep = sel[np.abs(dev) <= max(3 * spread, floor)]
+    band = max(float(floor), k * float(spread))
+    return ~(np.abs(r - A @ coef) <= band), band
 
 
 def _ray_midpoints(rig: RigGeometry, rays_cam, columns, rows):
@@ -281,7 +309,7 @@ def _normals(X, right, left, down, up):
     return np.stack([n0 * inv, n1 * inv, n2 * inv], axis=1)
 
 
-def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max_row_error: float = 2.0,
+def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max_row_error: float | None = None,
                 max_ray_gap: float = 1.0, jump_pixels: float = 12.0, min_neighbours: int = 2,
                 reject_edges: bool = True, return_map: bool = False):
     """Points from decoded maps.
@@ -289,32 +317,38 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     Parameters
     ----------
     maps : PhaseMaps
-        From :func:`rig.phase_decode.decode_phase`; its image size must be the camera's.
+        From :func:`rig.phase_decode.decode_phase` (or the Gray-code and SLMaster decoders); its
+        image size must be the camera's. ``maps.stats["column_quantum"]`` (projector pixels, 0 when
+        absent) says how coarsely the columns were decoded (1 for whole-pixel Gray code).
     rig : RigGeometry
         Calibration of the camera and projector.
     method : {"plane", "ray"}
         Column surface (default) or the midpoint of camera and projector rays (needs rows).
-    max_row_error : float
-        With rows and ``method="plane"``: largest accepted disagreement (projector pixels) between
-        the decoded row and where the point projects.
+    max_row_error : float, optional
+        With rows and ``method="plane"``: the largest accepted disagreement (projector pixels)
+        between the decoded row and where the point projects, after the drift over the image is
+        taken out. Default: from the data (:func:`row_disagreement_tolerance`, at least 1 px).
     max_ray_gap : float
         With ``method="ray"``: largest accepted distance (mm) between the two rays.
     jump_pixels : float
         Neighbours count as support when their depth differs by at most this many pixel footprints
-        (``z / f`` mm each).
+        (``z / f`` mm each) plus three times the depth the column's uncertainty stands for.
     min_neighbours : int
         Fewest supporting 4-neighbours a point needs (0 keeps everything).
     reject_edges : bool
-        Also reject points whose 4-neighbours are not all decoded and at a similar depth: on a
+        Also reject points next to a depth step or on the border of the decoded region: on a
         silhouette, a shadow border or a depth step a real pixel integrates both sides and
         triangulates between them (a "flying pixel"). Costs a one-pixel band along the borders of
-        the decoded region. Needs ``min_neighbours > 0``.
+        the decoded region; holes of one or two pixels inside it do not count. Needs
+        ``min_neighbours > 0``.
     return_map : bool
         Also return the organised ``(h, w, 3)`` point map (NaN where rejected).
 
     Returns
     -------
     PointCloud, or (PointCloud, (h, w, 3) float64) with ``return_map``.
+        ``stats["rejected"]`` counts the points dropped by each reason; ``stats["rejected_map"]``
+        is an ``(h, w)`` int8 map of the reason per pixel (see :data:`REJECTION_CODES`).
     """
     if rig is None:
         raise InputError("no calibration given: the rig geometry is needed to triangulate",
@@ -331,36 +365,51 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     if method == "ray" and maps.row is None:
         raise InputError("triangulating by rays needs decoded rows", hint="capture with rows or use method='plane'")
     idx = np.flatnonzero(maps.valid.ravel())
-    rays_cam, rays_proj, start = _cached_rays(rig)
+    reason = np.zeros(h * w, np.int8)
+    rays_cam, rays_proj = _cached_rays(rig)
     rays = [c[idx] for c in rays_cam]
     rejected = {}
+    quantum = float(maps.stats.get("column_quantum", 0.0) or 0.0)
     if method == "plane":
         cols = maps.column.ravel()[idx].astype(np.float32)
-        a, b, c = (x[idx] for x in start)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            s0 = (a + b * cols) / (1 + c * cols)
-        s, row_at = _newton_columns(rig.projector, rig.t_proj_from_cam, tuple(x[idx] for x in rays_proj), cols,
-                                    tol_step=0.2, tol_resid=np.inf, s0=s0, need_row=maps.row is not None)
+        s, row_at, du_ds = _solve_columns(rig.projector, rig.t_proj_from_cam, tuple(x[idx] for x in rays_proj), cols)
         ok = np.isfinite(s)
+        reason[idx[~ok]] = REJECTION_CODES["no_solution"]
         rejected["no_solution"] = int((~ok).sum())
         if maps.row is not None:
-            bad_row = ok & ~(np.abs(row_at - maps.row.ravel()[idx]) <= max_row_error)
+            rr0, cc0 = np.divmod(idx[ok], w)
+            resid = row_at[ok] - maps.row.ravel()[idx[ok]]
+            if max_row_error is None:
+                quant_floor = 1.0 if float(maps.stats.get("row_quantum", 0.0) or 0.0) > 0 else 0.5
+                bad_ok, band = row_disagreement_tolerance(resid, rr0, cc0, floor=max(quant_floor, 1.0))
+            else:
+                bad_ok, band = ~(np.abs(resid) <= max_row_error), float(max_row_error)
+            bad_row = np.zeros(len(idx), bool)
+            bad_row[np.flatnonzero(ok)[bad_ok]] = True
             rejected["row_disagrees"] = int(bad_row.sum())
+            rejected["row_band_px"] = round(band, 3)
+            reason[idx[bad_row]] = REJECTION_CODES["row_disagrees"]
             ok &= ~bad_row
-        X = [r * s for r in rays]
+        X = [r * s.astype(np.float32) for r in rays]
+        # the depth along the camera's z that one projector column stands for here
+        dz_du = np.abs(rays[2] / du_ds).astype(np.float32)
     else:
         rays64 = np.stack(rays, axis=1).astype(np.float64)
         rays64 /= np.linalg.norm(rays64, axis=1, keepdims=True)
         P, gap, front = _ray_midpoints(rig, rays64, maps.column.ravel()[idx], maps.row.ravel()[idx])
         ok = front & np.isfinite(gap)
+        reason[idx[~ok]] = REJECTION_CODES["no_solution"]
         rejected["no_solution"] = int((~ok).sum())
         bad_gap = ok & ~(gap <= max_ray_gap)
         rejected["ray_gap"] = int(bad_gap.sum())
+        reason[idx[bad_gap]] = REJECTION_CODES["ray_gap"]
         ok &= ~bad_gap
         X = [P[:, k].astype(np.float32) for k in range(3)]
+        dz_du = np.zeros(len(idx), np.float32)
     if not ok.all():
         idx = idx[ok]
         X = [x[ok] for x in X]
+        dz_du = dz_du[ok]
     nan = np.full(1, np.nan, np.float32)
     X = [np.concatenate([x, nan]) for x in X]  # the extra entry answers the neighbour index -1
     rr, cc = np.divmod(idx, w)
@@ -369,22 +418,35 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     if min_neighbours > 0:
         z = X[2]
         zs = z[:-1]
-        tol = np.float32(jump_pixels / cam.K[0, 0]) * zs
+        sigma_u = np.maximum(maps.coord_std.ravel()[idx], np.float32(0)) if maps.coord_std is not None else 0
+        sigma_u = np.where(np.isfinite(sigma_u), sigma_u, 0).astype(np.float32)
+        # one quantum of a whole-pixel code is a full step between neighbours: allow one and a half
+        step = np.maximum(np.float32(3 * np.sqrt(2)) * sigma_u, np.float32(1.5 * quantum)) * dz_du
+        tol = np.float32(jump_pixels / cam.K[0, 0]) * zs + step
         with np.errstate(invalid="ignore"):
             gaps = [np.abs(z[nb] - zs) for nb in (right, left, down, up)]  # NaN where no neighbour
             support = sum((g <= tol).astype(np.int8) for g in gaps)
-            lonely = support < min_neighbours
+            present = sum((nb >= 0).astype(np.int8) for nb in (right, left, down, up))
+            lonely = support < np.minimum(min_neighbours, np.maximum(present, 1))
             if reject_edges:
-                # A pixel on the edge of the decoded region (silhouette, shadow border) or next to a
-                # depth step integrates two different things and triangulates between them.
-                lonely |= sum((~(g <= tol)).astype(np.int8) for g in gaps) > 0
+                # A pixel next to a depth step, or on the edge of the decoded region (silhouette,
+                # shadow border), integrates two different things and triangulates between them.
+                # Holes of a pixel or two inside the region (one failed decode) are no edge.
+                steps = sum(((nb >= 0) & ~(g <= tol)).astype(np.int8) for nb, g in
+                            zip((right, left, down, up), gaps))
+                region = np.zeros(h * w, np.uint8)
+                region[idx] = 1
+                on_border = _region_border(region.reshape(h, w)).ravel()[idx]
+                lonely |= (steps > 0) | on_border
         rejected["outliers"] = int(lonely.sum())
+        reason[idx[lonely]] = REJECTION_CODES["outliers"]
         for x in X:
             x[:-1][lonely] = np.nan
         keep &= ~lonely
     normals = _normals(X, right, left, down, up)
     good = keep & np.isfinite(normals[:, 0])
     rejected["no_normal"] = int((keep & ~good).sum())
+    reason[idx[keep & ~good]] = REJECTION_CODES["no_normal"]
     idx, rr, cc = idx[good], rr[good], cc[good]
     points = np.stack([x[:-1][good] for x in X], axis=1).astype(np.float64)
     mean = maps.mean.ravel()[idx]
@@ -395,9 +457,25 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
                        pixels=np.stack([rr, cc], axis=1).astype(np.int32),
                        quality=maps.quality.ravel()[idx],
                        stats={"points": int(good.sum()), "decoded_pixels": int(maps.valid.sum()), "rejected": rejected,
-                              "method": method})
+                              "method": method, "rejected_map": reason.reshape(h, w)})
     if return_map:
         full = np.full((h * w, 3), np.nan)
         full[idx] = points
         return cloud, full.reshape(h, w, 3)
     return cloud
+
+
+#: Why a decoded pixel made no point, as ``stats["rejected_map"]`` codes it (0: kept or not decoded).
+REJECTION_CODES = {"no_solution": 1, "row_disagrees": 2, "ray_gap": 3, "outliers": 4, "no_normal": 5}
+
+
+def _region_border(region):
+    """Pixels of ``region`` (h, w) uint8 with a 4-neighbour outside it (or outside the image),
+    after its holes of one or two pixels are filled by a 3 x 3 morphological closing."""
+    import cv2
+
+    closed = cv2.morphologyEx(region, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
+                              borderValue=0)
+    cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
+    inner = cv2.erode(closed, cross, borderType=cv2.BORDER_CONSTANT, borderValue=0)
+    return (region > 0) & (inner == 0)

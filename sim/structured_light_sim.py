@@ -15,9 +15,16 @@ Physics, per camera pixel (pixel centres, OpenCV convention, lens distortion on 
    conversion to 8- or 12-bit values, rounding and saturation.
 
 The geometry of a turntable angle (steps 1 and 2) is computed once and cached, so capturing a
-sequence costs one texture lookup and one noise draw per image. Not modelled: camera defocus and pixel
-area integration (each pixel sees the point at its centre), depth-dependent projector defocus,
+sequence costs one texture lookup and one noise draw per image. The projector's defocus may depend
+on depth (``projector_focus_mm``): a thin lens focused at that distance blurs a point at distance
+``r`` by ``projector_aperture_px * |1 - focus / r|`` projector pixels (the blur circle's radius,
+taken as a Gaussian's sigma), on top of the in-focus ``projector_blur_px``. Not modelled: camera
+defocus and pixel area integration (each pixel sees the point at its centre, unless supersampled),
 interreflections, specular reflection.
+
+:func:`real_rig_optics` gives the radiometry measured on a real recording (SLMaster's plaque in
+``shared/data/captures``: 3.4 grey levels of noise at a mean of 110, 8 bits, gamma 2.2, a defocused
+projector), for tests that must behave like real data rather than like an ideal sensor.
 """
 from __future__ import annotations
 
@@ -56,6 +63,12 @@ class SimOptics:
         Each camera pixel integrates ``supersample^2`` rays over its area (1: the ray through its
         centre only). Above 1, pixels on a silhouette mix the object and the background, and
         pixels on a depth step mix two depths, as real pixels do (flying pixels).
+    projector_focus_mm : float or None
+        Distance (mm from the projector) at which it is focused; None: the blur does not depend on
+        depth.
+    projector_aperture_px : float
+        With a focus distance: the defocus blur (sigma, projector pixels) far from the focus, as
+        ``projector_aperture_px * |1 - focus / r|`` at distance ``r``.
     """
 
     projector_gamma: float = 2.2
@@ -67,10 +80,22 @@ class SimOptics:
     bits: int = 8
     reference_distance: float = 440.0
     supersample: int = 1
+    projector_focus_mm: float | None = None
+    projector_aperture_px: float = 0.0
 
     def __post_init__(self):
         if int(self.supersample) != self.supersample or self.supersample < 1:
             raise InputError(f"supersample must be a whole number >= 1, got {self.supersample}")
+        if self.projector_focus_mm is not None and not self.projector_focus_mm > 0:
+            raise InputError(f"projector focus must be a positive distance, got {self.projector_focus_mm}")
+
+    def blur_at(self, distance):
+        """Projector blur (Gaussian sigma, projector pixels) at ``distance`` mm from the projector."""
+        r = np.asarray(distance, float)
+        if self.projector_focus_mm is None:
+            return np.full(r.shape, float(self.projector_blur_px))
+        defocus = self.projector_aperture_px * np.abs(1.0 - self.projector_focus_mm / r)
+        return np.hypot(self.projector_blur_px, defocus)
 
     @property
     def max_value(self) -> int:
@@ -85,6 +110,22 @@ class SimOptics:
         """Theoretical noise (output units, without quantisation) at a mean output value."""
         e = np.asarray(mean_value, float) / self.gain
         return self.gain * np.sqrt(np.maximum(e, 0) + self.read_noise_e ** 2)
+
+
+def real_rig_optics(*, focus_mm: float, aperture_px: float = 6.0, **overrides) -> SimOptics:
+    """Optics with a real rig's noise and defocus, focused at ``focus_mm`` from the projector (where the
+    exposure is set, too: a full white head-on there gives ``signal_electrons``).
+
+    The sensor is set so that the noise at the grey levels of a well-lit matte object (about 110
+    of 255 under the fringes) is the 3.4 levels RMS measured on SLMaster's plaque recording: a
+    4,000-electron full well (shot noise 2.7 levels there) and 25 electrons of read noise.
+    """
+    base = dict(projector_gamma=2.2, projector_blur_px=0.45, ambient=0.03, signal_electrons=3000.0,
+                full_well=4000.0, read_noise_e=25.0, bits=8, reference_distance=float(focus_mm),
+                projector_focus_mm=float(focus_mm),
+                projector_aperture_px=float(aperture_px))
+    base.update(overrides)
+    return SimOptics(**base)
 
 
 def default_albedo(points_obj: np.ndarray) -> np.ndarray:
@@ -117,8 +158,11 @@ class ViewTruth:
         Albedo and the projector's geometric factor ``cos(theta_p) (r_ref / r_p)^2`` (0 where unlit).
     subsamples : tuple of dict
         With supersampling: per sub-pixel ray, ``lit_idx`` (pixel indices lit), ``uv`` (their
-        projector coordinates), ``weight`` (albedo times shading there) and ``ambient`` (albedo of
-        every pixel's hit, 0 where the ray misses). The other fields describe the centre ray.
+        projector coordinates), ``weight`` (albedo times shading there), ``blur`` (the projector's
+        blur there) and ``ambient`` (albedo of every pixel's hit, 0 where the ray misses). The
+        other fields describe the centre ray.
+    proj_distance : (h, w) float64
+        Distance of the hit from the projector's centre, mm (NaN where no hit).
     """
 
     angle: float
@@ -132,6 +176,7 @@ class ViewTruth:
     albedo: np.ndarray
     shading: np.ndarray
     subsamples: tuple = ()
+    proj_distance: np.ndarray | None = None
 
 
 def _vertex_normals(V, F):
@@ -227,7 +272,7 @@ class StructuredLightSim:
         return {"hit": hit, "lit": full(lit_h, False), "P_obj": full(Ph, np.nan, 3), "P_cam": full(Pc, np.nan, 3),
                 "N_cam": full(n_obj @ R.T, np.nan, 3), "uv": full(uvh, np.nan, 2),
                 "shading": full(np.where(lit_h, cos_p * (self.optics.reference_distance / r_p) ** 2, 0.0), 0.0),
-                "albedo": full(alb_h.astype(float), 0.0)}
+                "albedo": full(alb_h.astype(float), 0.0), "r_p": full(r_p, np.nan)}
 
     def truth(self, angle: float) -> ViewTruth:
         """Ground truth at a turntable angle (cached: the last two angles are kept)."""
@@ -248,21 +293,24 @@ class StructuredLightSim:
                     idx = np.flatnonzero(sub["lit"])
                     subsamples.append({"lit_idx": idx, "uv": sub["uv"][idx],
                                        "weight": (sub["shading"][idx] * sub["albedo"][idx]).astype(np.float32),
+                                       "blur": self.optics.blur_at(sub["r_p"][idx]).astype(np.float32),
                                        "ambient": np.where(sub["hit"], sub["albedo"], 0.0).astype(np.float32)})
         depth = np.where(c["hit"], c["P_cam"][:, 2], np.inf)
         view = ViewTruth(angle=float(angle), hit=c["hit"].reshape(h, w), lit=c["lit"].reshape(h, w),
                          points_cam=c["P_cam"].reshape(h, w, 3), points_obj=c["P_obj"].reshape(h, w, 3),
                          depth=depth.reshape(h, w), normals_cam=c["N_cam"].reshape(h, w, 3),
                          proj_uv=c["uv"].reshape(h, w, 2), albedo=c["albedo"].reshape(h, w),
-                         shading=c["shading"].reshape(h, w), subsamples=tuple(subsamples))
+                         shading=c["shading"].reshape(h, w), subsamples=tuple(subsamples),
+                         proj_distance=c["r_p"].reshape(h, w))
         if len(self._cache) >= 2:
             self._cache.pop(next(iter(self._cache)))
         self._cache[key] = view
         return view
 
     # -- radiometry -------------------------------------------------------------------------------
-    def projector_light(self, pattern: np.ndarray) -> np.ndarray:
-        """Linear light of a projector image after gamma and defocus, ``(ph, pw)`` float32 in [0, 1]."""
+    def projector_light(self, pattern: np.ndarray, blur_px: float | None = None) -> np.ndarray:
+        """Linear light of a projector image after gamma and a Gaussian defocus of ``blur_px``
+        projector pixels (default: the in-focus ``projector_blur_px``), ``(ph, pw)`` float32 in [0, 1]."""
         pw, ph = self.rig.projector.size
         pattern = np.asarray(pattern)
         if pattern.ndim == 3:
@@ -272,10 +320,45 @@ class StructuredLightSim:
         scale = 255.0 if pattern.dtype == np.uint8 else 1.0
         value = np.clip(pattern.astype(np.float32) / np.float32(scale), 0, 1)
         light = value ** np.float32(self.optics.projector_gamma)
-        if self.optics.projector_blur_px > 0:
+        blur = self.optics.projector_blur_px if blur_px is None else float(blur_px)
+        if blur > 0:
             import cv2
-            light = cv2.GaussianBlur(light, (0, 0), self.optics.projector_blur_px, borderType=cv2.BORDER_REPLICATE)
+            light = cv2.GaussianBlur(light, (0, 0), blur, borderType=cv2.BORDER_REPLICATE)
         return light
+
+    def _light_sampler(self, pattern):
+        """``sample(uv, blur)``: the pattern's light at projector points ``uv`` (n, 2) under a
+        per-point blur (n,). A depth-dependent defocus is rendered at a ladder of blur levels (a
+        factor 1.25 apart) and interpolated between the two levels around each point's blur."""
+        if self.optics.projector_focus_mm is None:
+            light = self.projector_light(pattern)
+            return lambda uv, blur: self._sample(light, uv)
+        cache = {}
+
+        def level(k):
+            if k not in cache:
+                cache[k] = self.projector_light(pattern, self._blur_base * 1.25 ** k)
+            return cache[k]
+
+        def sample(uv, blur):
+            out = np.empty(len(uv), np.float32)
+            if not len(uv):
+                return out
+            pos = np.log(np.maximum(blur, self._blur_base) / self._blur_base) / np.log(1.25)
+            k0 = np.floor(pos).astype(np.int64)
+            frac = (pos - k0).astype(np.float32)
+            for k in np.unique(k0):
+                sel = np.flatnonzero(k0 == k)
+                a = self._sample(level(int(k)), uv[sel])
+                b = self._sample(level(int(k) + 1), uv[sel])
+                out[sel] = a + (b - a) * frac[sel]
+            return out
+
+        return sample
+
+    @property
+    def _blur_base(self) -> float:
+        return max(float(self.optics.projector_blur_px), 0.3)
 
     def _sample(self, light: np.ndarray, uv: np.ndarray) -> np.ndarray:
         """Bilinear samples of ``light`` at ``uv`` (n, 2), clamped at the border."""
@@ -296,20 +379,21 @@ class StructuredLightSim:
         """Noise-free camera image (output units, float32, not clipped) for a projector image."""
         view = self.truth(angle)
         h, w = view.hit.shape
-        light = self.projector_light(pattern)
+        sample = self._light_sampler(pattern)
         amb = np.float32(self.optics.ambient)
         if view.subsamples:
             e = np.zeros(h * w, np.float32)
             for sub in view.subsamples:
                 e += amb * sub["ambient"]
                 if sub["lit_idx"].size:
-                    e[sub["lit_idx"]] += self._sample(light, sub["uv"]) * sub["weight"]
+                    e[sub["lit_idx"]] += sample(sub["uv"], sub["blur"]) * sub["weight"]
             e /= np.float32(len(view.subsamples))
         else:
             idx = np.flatnonzero(view.lit.ravel())
             irr = np.zeros(h * w, np.float32)
             if idx.size:
-                irr[idx] = self._sample(light, view.proj_uv.reshape(-1, 2)[idx]) * \
+                blur = self.optics.blur_at(view.proj_distance.ravel()[idx])
+                irr[idx] = sample(view.proj_uv.reshape(-1, 2)[idx], blur) * \
                     view.shading.ravel()[idx].astype(np.float32)
             irr[view.hit.ravel()] += amb
             e = irr * view.albedo.ravel().astype(np.float32)

@@ -3,9 +3,12 @@
     rig calibrate --captures 'DIR/capture_*' --sequence opencv-graycode --projector-size 1024x768 \\
                   --board chessboard --board-corners 9x7 --square 15 --out calibration.json [--json]
     rig calibrate --sim --out calibration.json [--json]
+    rig calibrate --import caliInfo.yml --projector-size 1920x1024 --out calibration.json
 
 Each capture folder holds one board pose's images in sequence order (sorted by name). Turntable
 views (the board standing on the turntable at several angles) come with ``--turntable-captures``.
+``--import`` converts another tool's calibration (SLMaster's ``caliInfo.yml``) into ours.
+
 """
 from __future__ import annotations
 
@@ -70,6 +73,9 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, metavar="CALIB", help="calibration file to write (.json)")
     p.add_argument("--export", metavar="FILE",
                    help="also write the calibration in OpenCV FileStorage format (.yml, .yaml or .xml)")
+    p.add_argument("--import", dest="import_file", metavar="FILE",
+                   help="convert another tool's calibration instead of calibrating: SLMaster's caliInfo.yml "
+                        "(OpenCV FileStorage with M1, D1, S, M4, D4, Rlp, Tlp; needs --projector-size)")
     p.add_argument("--sim", action="store_true", help="calibrate the simulated rig (boards rendered at several poses)")
     p.add_argument("--seed", type=int, default=0, help="with --sim: random seed (default 0)")
     p.add_argument("--camera-scale", type=float, default=None, metavar="S",
@@ -93,6 +99,28 @@ def run(args) -> int:
         raise InputError("--out is a folder", path=out, hint="give a file name such as calibration.json")
     if args.export and Path(args.export).suffix.lower() not in (".yml", ".yaml", ".xml"):
         raise InputError(f"--export needs a .yml, .yaml or .xml name, got {args.export!r}")
+    if args.import_file:
+        if args.sim or args.captures or args.turntable_captures:
+            raise InputError("--import converts a calibration file: leave out --sim and --captures")
+        if not args.projector_size:
+            raise InputError("--import needs --projector-size WxH: the projector's pattern size, which the file "
+                             "does not hold (SLMaster's monocular rig: 1920x1024)")
+        from rig.calibration import save_calibration
+        from rig.slmaster import read_slmaster_calibration
+
+        doc = read_slmaster_calibration(args.import_file, _size(args.projector_size, "--projector-size"))
+        save_calibration(out, doc)
+        if args.export:
+            export_filestorage(doc, args.export)
+        summary = {"calibration": str(out), "imported_from": doc["imported_from"], "camera_size": doc["camera_size"],
+                   "projector_size": doc["projector_size"], "turntable": None}
+        if args.json:
+            print_json(summary)
+        else:
+            print(f"imported {args.import_file} into {out} (camera {doc['camera_size'][0]}x{doc['camera_size'][1]}, "
+                  f"projector {doc['projector_size'][0]}x{doc['projector_size'][1]}, "
+                  f"{doc['imported_from']['pose']}, no turntable axis: scans stay in the camera frame)")
+        return 0
     if args.sim:
         if args.captures or args.turntable_captures:
             raise InputError("--sim renders its own captures: leave out --captures",
@@ -130,8 +158,8 @@ def run(args) -> int:
     for problem in summary.get("poses_skipped", []) + summary.get("corner_warnings", []):
         print(f"rig calibrate: warning: {problem}", file=sys.stderr)
     if summary.get("turntable") is None:
-        print("rig calibrate: warning: no turntable views, so no turntable axis; `rig scan` needs one "
-              "(add --turntable-captures)", file=sys.stderr)
+        print("rig calibrate: warning: no turntable views, so no turntable axis; `rig scan` of several "
+              "turntable views needs one (add --turntable-captures); single views stay in the camera frame", file=sys.stderr)
     elif not summary["turntable"]["axis_points_up"]:
         print("rig calibrate: warning: with positive angles turning right-handed, the turntable axis points "
               "down: the turntable's angle direction is reversed", file=sys.stderr)

@@ -1,8 +1,10 @@
 """``rig scan --sim --object MESH --views K --out JOB [--json]``: turntable views to point clouds.
 
-Writes ``JOB/views/NN/cloud.ply`` (mm, the object's frame), ``maps.npz``, ``pose.json`` and
-``JOB/scan.json``. Without ``--sim`` the camera and projector named in the station configuration are
-used, with its calibration file unless ``--calibration`` is given.
+Writes ``JOB/views/NN/cloud.ply`` (mm, the object's frame; the camera frame for one view or a rig
+without a turntable), ``maps.npz``, ``pose.json``, ``quality.png`` (why each pixel did or did not
+become a point) and ``JOB/scan.json``. Without ``--sim`` the camera and projector named in the
+station configuration are used, with its calibration file unless ``--calibration`` is given;
+``--captures`` decodes a recording instead (ours, OpenCV's Gray-code layout, SLMaster's).
 """
 from __future__ import annotations
 
@@ -13,6 +15,8 @@ from pathlib import Path
 import numpy as np
 
 from geometry.errors import InputError
+
+from rig.scanning import SEQUENCES
 
 from ._common import print_json, reporter
 
@@ -34,14 +38,20 @@ def register(subparsers) -> None:
                         "station configuration's [calibration] file)")
     p.add_argument("--config", metavar="FILE", help="station configuration (real devices)")
     p.add_argument("--captures", metavar="PATTERN",
-                   help="decode a recorded capture instead of using devices: an image-sequence pattern such as "
-                        "'DIR/frame_%%04d.png' (needs --calibration)")
+                   help="decode a recorded capture instead of using devices: an image sequence such as "
+                        "'DIR/frame_%%04d.png' (from 0 or 1), a folder of images or a glob; --sequence says what it "
+                        "holds (needs --calibration)")
     p.add_argument("--save-captures", metavar="DIR", help="also write every captured frame into DIR, in order")
     p.add_argument("--settle", type=float, default=0.15, metavar="S",
                    help="real projector: seconds to wait after each pattern before capturing (default 0.15)")
-    p.add_argument("--patterns", choices=("phase", "graycode"), default="phase",
-                   help="phase shifting (default) or OpenCV's Gray code (whole projector pixels)")
-    p.add_argument("--steps", type=int, default=4, metavar="N", help="phase steps per frequency (>= 3, default 4)")
+    p.add_argument("--sequence", "--patterns", dest="patterns", choices=SEQUENCES, default="phase",
+                   help="the pattern sequence projected, or held by the recording: phase (ours, multi-frequency "
+                        "phase shifting; the default), graycode (OpenCV's layout with rows, then white and black), "
+                        "graycode-columns (the same without rows), slmaster (SLMaster's SinusCompleGrayCode)")
+    p.add_argument("--steps", type=int, default=None, metavar="N",
+                   help="phase steps per frequency (>= 3; default 4, or 12 for slmaster)")
+    p.add_argument("--cycles", type=int, default=32, metavar="C",
+                   help="slmaster: fringe periods over the projector's width (a power of two, default 32)")
     p.add_argument("--rows", action="store_true", help="also capture rows (a consistency check per point)")
     p.add_argument("--triangulation", choices=("plane", "ray"), default="plane",
                    help="camera ray against the projector column (default) or midpoint of both rays (--rows)")
@@ -106,14 +116,6 @@ def run(args) -> int:
         if not Path(calibration).is_file():
             raise InputError("calibration file not found", path=calibration,
                              hint="run `rig calibrate`, or give --calibration FILE")
-    devices = None
-    if args.captures:
-        from rig.backends.opencv_camera import OpenCVCamera
-        from rig.backends.replay import ReplayProjector, ReplayTurntable
-        from rig.scanning import load_rig
-
-        rig = load_rig(calibration)
-        devices = (OpenCVCamera(args.captures), ReplayProjector(rig.projector.size), ReplayTurntable())
     out.parent.mkdir(parents=True, exist_ok=True)
     # Scan into a temporary folder beside the job and move the result in only when it is complete,
     # so a failed or interrupted scan never leaves half a scan in the job.
@@ -126,8 +128,8 @@ def run(args) -> int:
                                camera_scale=args.camera_scale, fit_mm=args.fit,
                                turntable_error_deg=args.turntable_error, save_maps=not args.no_maps,
                                config_path=args.config, settle_s=args.settle, patterns=args.patterns,
-                               devices=devices, save_captures=args.save_captures,
-                               triangulation=args.triangulation)
+                               save_captures=args.save_captures, triangulation=args.triangulation,
+                               recording=args.captures, cycles=args.cycles)
         out.mkdir(parents=True, exist_ok=True)
         if (out / "views").exists():
             shutil.rmtree(out / "views")
@@ -135,9 +137,6 @@ def run(args) -> int:
         (tmp / "scan.json").replace(out / "scan.json")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-        if devices is not None:
-            for device in devices:
-                device.close()
     if args.json:
         print_json(summary)
     else:
@@ -150,19 +149,27 @@ def _print_summary(summary: dict, out: Path) -> None:
     from rich.table import Table
 
     console = Console()
-    table = Table(title=f"scan: {len(summary['views'])} views, {summary['points_total']} points")
-    cols = ["view", "angle", "points", "valid", "phase noise (mrad)", "unwrap fail", "seconds"]
+    table = Table(title=f"scan: {len(summary['views'])} views, {summary['points_total']} points "
+                        f"({'camera frame' if summary['frame'] == 'camera' else 'turntable frame'})")
+    cols = ["view", "angle", "points", "decoded", "phase noise (mrad)", "lost to", "seconds"]
     with_truth = summary.get("truth_rms_mm") is not None
     if with_truth:
         cols.append("RMS vs truth (mm)")
     for c in cols:
         table.add_column(c, justify="right")
     for v in summary["views"]:
-        row = [str(v["view"]), f"{v['angle_deg']:.1f}", str(v["points"]), f"{100 * v['valid_fraction']:.1f}%",
+        lost = {k: n for k, n in v["pixels"].items() if k not in ("unlit", "point") and n}
+        worst = max(lost, key=lost.get) if lost else None
+        row = [str(v["view"]), "-" if v["angle_deg"] is None else f"{v['angle_deg']:.1f}", str(v["points"]),
+               f"{100 * v['valid_fraction']:.1f}%",
                "-" if v["phase_noise_rad"] is None else f"{1000 * v['phase_noise_rad']:.1f}",
-               str(v["unwrap_failures"]), f"{sum(v['timings_s'].values()):.2f}"]
+               "-" if worst is None else f"{worst.replace('_', ' ')} {lost[worst]}",
+               f"{sum(v['timings_s'].values()):.2f}"]
         if with_truth:
             row.append("-" if v.get("truth_rms_mm") is None else f"{v['truth_rms_mm']:.4f}")
         table.add_row(*row)
     console.print(table)
-    console.print(f"wrote {out / 'views'} and {out / 'scan.json'} in {summary['timings_s']['total']:.1f} s")
+    if summary.get("gamma_note"):
+        console.print(f"gamma: {summary['gamma_note']}")
+    console.print(f"wrote {out / 'views'} (cloud.ply, pose.json, quality.png per view) and {out / 'scan.json'} "
+                  f"in {summary['timings_s']['total']:.1f} s")

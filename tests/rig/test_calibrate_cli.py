@@ -86,7 +86,8 @@ def test_without_turntable_views_warns_and_has_no_axis(captures, tmp_path, capsy
     err = capsys.readouterr().err
     assert "no turntable views" in err
     with pytest.raises(InputError, match="no turntable axis"):
-        load_calibration(out)
+        load_calibration(out, require_turntable=True)
+    assert not load_calibration(out).has_turntable
 
 
 def test_pose_without_board_is_named_and_skipped(captures, tmp_path, capsys):

@@ -183,8 +183,11 @@ def test_calibration_file_errors(sim_run, tmp_path):
     doc["turntable_axis_dir_cam"] = None
     no_tt = save_calibration(tmp_path / "no_tt.json", doc)
     with pytest.raises(InputError, match="no turntable axis"):
-        load_calibration(no_tt)
-    assert load_calibration(no_tt, require_turntable=False).camera.size == (640, 512)
+        load_calibration(no_tt, require_turntable=True)
+    rig = load_calibration(no_tt)
+    assert rig.camera.size == (640, 512) and not rig.has_turntable
+    with pytest.raises(InputError, match="no turntable axis"):
+        rig.cam_from_turntable(0.0)
 
 
 def test_truth_errors_of_the_truth_are_zero():

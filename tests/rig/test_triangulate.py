@@ -98,7 +98,7 @@ def test_shadow_rays():
 # -- triangulation on exact projector coordinates ------------------------------------------------
 
 from rig.phase_decode import PhaseMaps  # noqa: E402
-from rig.triangulate import intersect_columns, triangulate  # noqa: E402
+from rig.triangulate import REJECTION_CODES, intersect_columns, triangulate  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -155,7 +155,12 @@ def test_outliers_and_row_disagreement_are_rejected(exact_view):
     row[rows[k + 40], cols[k + 40]] += 9.0  # a decoded row that disagrees with the column
     cloud, P = triangulate(_maps(truth, column=column, row=row), rig, return_map=True)
     assert np.isnan(P[r, c, 2]) and np.isnan(P[rows[k + 40], cols[k + 40], 2])
-    assert cloud.stats["rejected"]["outliers"] >= 1 and cloud.stats["rejected"]["row_disagrees"] == 1
+    why = cloud.stats["rejected_map"]
+    assert why[rows[k + 40], cols[k + 40]] == REJECTION_CODES["row_disagrees"]
+    assert why[r, c] in (REJECTION_CODES["row_disagrees"], REJECTION_CODES["outliers"])
+    # exact rows: the band is the 1 px floor, and only the two tampered pixels fall outside it
+    assert cloud.stats["rejected"]["row_disagrees"] in (1, 2) and cloud.stats["rejected"]["row_band_px"] == 1.0
+    assert cloud.stats["rejected"]["outliers"] >= 1
     kept, _ = triangulate(_maps(truth, column=column, rows=False), rig, min_neighbours=0, return_map=True)
     assert len(kept) > len(cloud)
 
