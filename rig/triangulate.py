@@ -474,8 +474,8 @@ def _region_border(region):
     after its holes of one or two pixels are filled by a 3 x 3 morphological closing."""
     import cv2
 
-    closed = cv2.morphologyEx(region, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_CONSTANT,
-                              borderValue=0)
+    # replicated borders: the closing must not eat into the image's edge (the erosion below marks it)
+    closed = cv2.morphologyEx(region, cv2.MORPH_CLOSE, np.ones((3, 3), np.uint8), borderType=cv2.BORDER_REPLICATE)
     cross = cv2.getStructuringElement(cv2.MORPH_CROSS, (3, 3))
     inner = cv2.erode(closed, cross, borderType=cv2.BORDER_CONSTANT, borderValue=0)
     return (region > 0) & (inner == 0)

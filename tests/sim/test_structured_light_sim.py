@@ -187,3 +187,34 @@ def test_pixel_integration_makes_flying_pixels_that_the_triangulator_rejects():
     kept = errors()
     assert np.sum(kept > 1.0) == 0 and np.sqrt(np.mean(kept ** 2)) < 0.05
     assert len(kept) > 0.95 * len(raw)
+
+
+def test_defocus_grows_away_from_the_focus_distance():
+    """A thin lens focused at 1 m: fine stripes keep their contrast on a board at 1 m and lose it at 2 m."""
+    from sim.rigs import flat_board, rig_at
+    from sim.structured_light_sim import real_rig_optics
+
+    optics = real_rig_optics(focus_mm=1000.0, aperture_px=4.0)
+    assert optics.blur_at(1000.0) == pytest.approx(optics.projector_blur_px)
+    assert optics.blur_at(2000.0) == pytest.approx(np.hypot(optics.projector_blur_px, 2.0))
+    contrast = {}
+    for distance in (1000.0, 2000.0):
+        rig = rig_at(distance, 150, camera_size=(320, 256), camera_fov_mm=0.3 * distance,
+                     projector_fov_mm=0.45 * distance, distortion=False)
+        V, F, _ = flat_board(rig, distance, 0.6 * distance, 0.5 * distance, tilt_deg=0)
+        sim = StructuredLightSim(V, F, rig, optics)
+        pw, ph = rig.projector.size
+        stripes = np.where((np.arange(pw) // 3) % 2 == 0, 255, 0).astype(np.uint8)[None, :].repeat(ph, 0)
+        image = sim.expected(stripes, 0.0)
+        centre = image[100:156, 100:220]
+        contrast[distance] = float(centre.std() / centre.mean())
+    assert contrast[1000.0] > 0.3 and contrast[2000.0] < 0.5 * contrast[1000.0]
+
+
+def test_real_rig_noise_matches_the_recorded_plaque():
+    """The real recording's 3.4 grey levels of noise at a mean of about 110 (8 bits)."""
+    from sim.structured_light_sim import real_rig_optics
+
+    optics = real_rig_optics(focus_mm=700.0)
+    assert 3.0 < float(optics.noise_sigma(110.0)) < 3.8
+    assert optics.max_value == 255
