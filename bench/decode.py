@@ -2,6 +2,13 @@
 
     .venv/bin/python bench/decode.py [--object ring] [--repeat 5] [--json]
 
+First the real view: SLMaster's plaque recording in ``../shared/data/captures`` (1280 x 1024, 12
+phase shifts and 6 complementary Gray-code images), decoded and triangulated by us, timed over
+``--repeat`` runs (the target: under 0.5 s), beside OpenCV's own phase decoder
+(``SinusoidalPattern``, 3-step PSP with spatial unwrapping) on the same view's shifts 0, 4 and 8,
+which are exactly a 3-step sequence; its wrapped phase is compared with ours (best constant offset).
+Then the simulated view:
+
 One view of a sample object is rendered by the simulator at the default rig's full resolution:
 
 * ours: 3 frequencies x 4 steps (12 images), temporal unwrapping, triangulation with distortion;
@@ -155,6 +162,72 @@ def run_opencv(sim, rig, angle, truth, repeat, rng, gamma_precorrect):
     }
 
 
+PLAQUE = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "captures", "slmaster_plaque")
+
+
+def run_real(repeat):
+    """The plaque: ours (decode + triangulate) and OpenCV's 3-step decoder on the same view."""
+    from rig.calibration import calibration_document  # noqa: F401  (the import path the scanner uses)
+    from rig.camera_model import RigGeometry
+    from rig.recording import read_recording, recording_files
+    from rig.slmaster import SinusCompleGrayCode, decode_slmaster, read_slmaster_calibration
+    from rig.triangulate import _cached_rays
+
+    doc = read_slmaster_calibration(os.path.join(PLAQUE, "caliInfo.yml"), (1920, 1024))
+    rig = RigGeometry.from_json(doc)
+    images = read_recording(recording_files(os.path.join(PLAQUE, "images")))
+    layout = SinusCompleGrayCode(1920, 1024, shifts=12, cycles=32)
+    t0 = time.perf_counter()
+    _cached_rays(rig)
+    t_rays = time.perf_counter() - t0
+    t_dec, t_tri, t_all = [], [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        maps = decode_slmaster(images, layout)
+        t1 = time.perf_counter()
+        cloud = triangulate(maps, rig)
+        t2 = time.perf_counter()
+        t_dec.append(t1 - t0)
+        t_tri.append(t2 - t1)
+        t_all.append(t2 - t0)
+    h, w = images.shape[1:]
+    params = cv2.structured_light.SinusoidalPattern.Params()
+    params.width, params.height = 1920, 1024
+    params.nbrOfPeriods = 32
+    params.methodId = cv2.structured_light.PSP
+    params.setMarkers = False
+    sp = cv2.structured_light.SinusoidalPattern_create(params)
+    three = [np.ascontiguousarray(images[i]) for i in (0, 4, 8)]
+    t_cv = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        wrapped, shadow = sp.computePhaseMap(three)
+        unwrapped = sp.unwrapPhaseMap(wrapped, (w, h), shadowMask=shadow)
+        t_cv.append(time.perf_counter() - t0)
+    wrapped = np.asarray(wrapped, np.float64)
+    both = maps.valid & (np.asarray(shadow) > 0)
+    ours_phase = 2 * np.pi * maps.column / layout.period
+    best = None
+    for sign in (1.0, -1.0):
+        d = np.exp(1j * (sign * wrapped[both] - ours_phase[both]))
+        r = np.angle(d * np.conj(np.mean(d) / abs(np.mean(d))))
+        rms = float(np.sqrt(np.mean(r ** 2)))
+        best = rms if best is None else min(best, rms)
+    return {
+        "view": "SLMaster plaque (real), 1280 x 1024, 18 images", "camera_rays_once_s": t_rays,
+        "ours_time_s_min": min(t_all), "ours_time_s_median": statistics.median(t_all),
+        "ours_decode_s_min": min(t_dec), "ours_triangulate_s_min": min(t_tri),
+        "ours_valid_pixels": int(maps.valid.sum()), "ours_points": int(cloud.stats["points"]),
+        "ours_phase_noise_rad": maps.phase_noise,
+        "opencv_psp3_time_s_min": min(t_cv), "opencv_psp3_time_s_median": statistics.median(t_cv),
+        "opencv_lit_pixels": int((np.asarray(shadow) > 0).sum()),
+        "opencv_points": None,
+        "opencv_wrapped_vs_ours_rms_rad": best,
+        "note": "OpenCV's phase is relative (spatial unwrapping, no projector correspondence): it cannot "
+                "triangulate this view without our Gray-code decoding",
+    }
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--object", default="ring", help="sample object (ring, vase, dome)")
@@ -180,7 +253,9 @@ def main(argv=None):
     t0 = time.perf_counter()
     images = sim.render_sequence(phase_patterns(seq), args.angle, rng=rng)
     t_render = time.perf_counter() - t0
+    real = run_real(args.repeat) if os.path.isdir(PLAQUE) else None
     result = {
+        "real_view": real,
         "load_average": os.getloadavg()[0],
         "camera": list(rig.camera.size), "object": args.object, "lit_fraction": float(truth.lit.mean()),
         "sim_truth_s": t_truth, "sim_render_12_s": t_render, "camera_rays_once_s": t_rays,
@@ -192,6 +267,14 @@ def main(argv=None):
     if args.json:
         print(json.dumps(result, indent=2))
         return
+    if real is not None:
+        print(f"{real['view']}: ours {real['ours_time_s_min']:.3f} s min, {real['ours_time_s_median']:.3f} s median "
+              f"(decode {real['ours_decode_s_min']:.3f} + triangulate {real['ours_triangulate_s_min']:.3f}; rays once "
+              f"{real['camera_rays_once_s']:.2f} s), {real['ours_points']} points of {real['ours_valid_pixels']} decoded, "
+              f"phase noise {real['ours_phase_noise_rad']:.4f} rad")
+        print(f"{'':10s}OpenCV SinusoidalPattern PSP (3 of the 12 shifts): {real['opencv_psp3_time_s_min']:.3f} s min, "
+              f"{real['opencv_lit_pixels']} lit pixels, wrapped phase vs ours {real['opencv_wrapped_vs_ours_rms_rad']:.4f} "
+              f"rad RMS; relative phase only, so no points")
     print(f"one view, camera {rig.camera.size[0]}x{rig.camera.size[1]}, object {args.object}, "
           f"lit {100 * result['lit_fraction']:.1f}% of pixels")
     print(f"simulator: truth {t_truth:.2f} s, 12 images {t_render:.2f} s; per-rig triangulation tables (once) "
