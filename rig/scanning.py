@@ -20,6 +20,7 @@ cloud can be compared with the mesh directly.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from pathlib import Path
@@ -143,19 +144,24 @@ def graycode_maps(images, projector_size, *, full_scale=None, subpixel: bool = T
     n_images = layout.n_images if rows else 2 * layout.n_col_bits + 2
     stack = as_image_stack(images, n_images, what="Gray-code sequence" + ("" if rows else " (columns only)"),
                            order_hint=ORDER_HINT if rows else COLUMNS_ORDER_HINT)
-    gray = decode_graycode(stack, projector_size, rows=rows)
+    # Decode over the code's whole range (2^bits), not just the projector's, so that columns beyond
+    # the calibrated projector are seen (and refused by the scan) rather than silently dropped.
+    full_range = (1 << layout.n_col_bits, 1 << layout.n_row_bits)
+    gray = decode_graycode(stack, full_range, rows=rows)
+    pw, ph = (int(v) for v in projector_size)
+    beyond = gray.valid & ((gray.column >= pw) | (gray.row >= ph))
     if full_scale is None:
         full_scale = full_scale_of(stack.dtype)
     white = stack[n_images - 2].astype(np.float32)
     saturated = (white >= full_scale) if full_scale is not None else np.zeros(white.shape, bool)
     # A saturated white frame does not spoil a pattern/inverse comparison (lit against dark): such
     # pixels are counted, not dropped.
-    valid = gray.valid
+    valid = gray.valid & ~beyond
     h, w = valid.shape
     n_valid = int(valid.sum())
     contrast = np.where(np.isfinite(gray.contrast), gray.contrast, 0).astype(np.float32)
     if subpixel:
-        column, coord_std, interpolated = subpixel_columns(stack, gray, projector_size)
+        column, coord_std, interpolated = subpixel_columns(stack, dataclasses.replace(gray, valid=valid), full_range)
     else:
         column = np.where(valid, gray.column, np.nan)
         coord_std = np.where(valid, np.float32(1 / np.sqrt(12)), np.inf).astype(np.float32)
@@ -165,11 +171,12 @@ def graycode_maps(images, projector_size, *, full_scale=None, subpixel: bool = T
         mean=white, modulation=contrast, quality=np.where(valid, contrast, 0).astype(np.float32),
         coord_std=coord_std,
         masks={"shadow": ~gray.lit, "low_modulation": gray.lit & ~gray.code_ok, "saturated": saturated & gray.lit,
-               "unwrap_failure": np.zeros((h, w), bool), "out_of_range": np.zeros((h, w), bool)},
+               "unwrap_failure": np.zeros((h, w), bool), "out_of_range": beyond},
         wrapped={}, level_modulation={}, noise_sigma=float("nan"), phase_noise=float("nan"), noise_model=(0.0, 0.0),
         stats={"pixels": h * w, "valid_pixels": n_valid, "valid_fraction": n_valid / (h * w), "unwrap_failures": 0,
                "unwrap_failure_fraction": 0.0, "saturated_pixels": int((saturated & gray.lit).sum()),
                "column_quantum": 0.0 if subpixel else 1.0, "row_quantum": 1.0,
+               "out_of_range_pixels": int(beyond.sum()),
                "subpixel_fraction": float(interpolated.sum() / max(n_valid, 1)),
                "sequence": f"Gray code ({n_images} images, OpenCV layout{'' if rows else ', columns only'})"})
 
@@ -371,14 +378,14 @@ def _recorded_frames(recording, sequence_name, views, per_view, rig, calibration
 def _check_columns_fit(maps, rig, calibration_name, sequence_name):
     """A calibration whose projector is narrower than the columns the capture decodes to belongs to
     another projector: refuse it rather than clip the scan."""
-    if sequence_name not in ("graycode", "graycode-columns") or not maps.valid.any():
+    beyond = maps.masks.get("out_of_range")
+    if sequence_name not in ("graycode", "graycode-columns") or beyond is None or not beyond.any():
         return
-    cols = maps.column[maps.valid]
-    beyond = float(np.mean(cols > rig.projector.width - 0.5))
-    if beyond > 0.005:
-        raise InputError(f"{100 * beyond:.1f}% of the decoded pixels lie at projector columns up to "
-                         f"{np.nanmax(cols):.0f}, beyond the calibration's {rig.projector.width}-pixel-wide projector "
-                         f"({calibration_name})",
+    share = float(beyond.sum() / max(int(beyond.sum() + maps.valid.sum()), 1))
+    if share > 0.005:
+        raise InputError(f"{100 * share:.1f}% of the decoded pixels lie beyond the calibration's "
+                         f"{rig.projector.width}x{rig.projector.height}-pixel projector ({calibration_name}) "
+                         f"(a {rig.projector.width}-pixel-wide projector cannot have made them)",
                          hint="use the calibration of the projector the capture was made with (its projector_size)")
 
 

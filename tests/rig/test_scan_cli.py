@@ -289,3 +289,71 @@ def test_recorded_capture_replays_to_the_same_clouds(tmp_path, capsys):
     assert main(["scan", "--captures", str(rec / "frame_%04d.png"), "--views", "2",
                  "--out", str(tmp_path / "c")]) == 3
     assert "--calibration" in capsys.readouterr().err
+
+
+def _calibration_file(path, rig):
+    from rig.calibration import calibration_document, save_calibration
+
+    return save_calibration(path, calibration_document(
+        camera=rig.camera, projector=rig.projector, R_proj_from_cam=rig.R_proj_from_cam,
+        t_proj_from_cam=rig.t_proj_from_cam, turntable_axis_point_cam=None, turntable_axis_dir_cam=None, rms={}))
+
+
+def test_recordings_without_gamma_frames_or_rows_and_their_errors(tmp_path, capsys):
+    """Recordings made by other tools: no gamma frames, Gray code without rows, a calibration
+    without a turntable axis (the cloud stays in the camera frame), and what is refused."""
+    import cv2
+
+    rig = default_rig().scaled(0.15)
+    cal = _calibration_file(tmp_path / "calibration.json", rig)
+    phase = tmp_path / "phase"
+    assert main(["scan", "--sim", "--object", "sample:vase", "--views", "1", "--camera-scale", "0.15", "--gamma", "2.2",
+                 "--out", str(tmp_path / "a"), "--save-captures", str(phase), "--json"]) == 0
+    made = json.loads(capsys.readouterr().out)
+    assert len(list(phase.glob("frame_*.png"))) == 12  # no gamma frames were shown
+    assert main(["scan", "--captures", str(phase / "frame_%04d.png"), "--calibration", str(cal), "--views", "1",
+                 "--out", str(tmp_path / "b"), "--json"]) == 0
+    replay = json.loads(capsys.readouterr().out)
+    assert replay["frame"] == "camera" and not replay["gamma_measured"] and "fringes" in replay["gamma_note"]
+    assert replay["views"][0]["points"] == made["views"][0]["points"]
+    pose = json.loads((tmp_path / "b" / "views" / "00" / "pose.json").read_text())
+    assert pose["frame"] == "camera" and pose["camera_center_obj"] == [0.0, 0.0, 0.0]
+    # Gray code without rows (22 + 2 images for a 1280-pixel-wide projector)
+    gray = tmp_path / "gray"
+    assert main(["scan", "--sim", "--object", "sample:vase", "--views", "1", "--camera-scale", "0.15",
+                 "--sequence", "graycode-columns", "--out", str(tmp_path / "c"), "--save-captures", str(gray)]) == 0
+    capsys.readouterr()
+    assert len(list(gray.glob("frame_*.png"))) == 2 * 11 + 2
+    assert main(["scan", "--captures", str(gray), "--sequence", "graycode-columns", "--calibration", str(cal),
+                 "--views", "1", "--out", str(tmp_path / "d"), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["views"][0]["points"] > 1500
+    # the wrong length: one image short, named with the expected count and order
+    (gray / "frame_0023.png").unlink()
+    assert main(["scan", "--captures", str(gray / "frame_%04d.png"), "--sequence", "graycode-columns",
+                 "--calibration", str(cal), "--views", "1", "--out", str(tmp_path / "e")]) == 3
+    err = capsys.readouterr().err
+    assert "23 images" in err and "24" in err and "white and black" in err
+    assert not (tmp_path / "e").exists()
+    # a calibration whose projector is narrower than the decoded columns, with the same bit count
+    # (11): a camera looking straight into a 1280-pixel projector records its patterns themselves
+    from rig.camera_model import PinholeModel, RigGeometry
+    from rig.graycode import graycode_patterns
+
+    flat = tmp_path / "straight"
+    flat.mkdir()
+    pats = graycode_patterns((1280, 16))
+    for i, image in enumerate(np.concatenate([pats[:22], pats[-2:]])):
+        cv2.imwrite(str(flat / f"{i:02d}.png"), (image * 0.8 + 20).astype(np.uint8))
+    base = default_rig()
+    camera = PinholeModel(base.camera.K, base.camera.dist, (1280, 16))
+    narrow_cal = _calibration_file(tmp_path / "narrow.json", RigGeometry(
+        camera, PinholeModel(base.projector.K, base.projector.dist, (1100, 800)), base.R_proj_from_cam,
+        base.t_proj_from_cam, None, None))
+    assert main(["scan", "--captures", str(flat), "--sequence", "graycode-columns",
+                 "--calibration", str(narrow_cal), "--views", "1", "--out", str(tmp_path / "f")]) == 3
+    err = capsys.readouterr().err
+    assert "1100x800-pixel projector" in err and "narrow.json" in err and "14.1%" in err
+    # a missing recording
+    assert main(["scan", "--captures", str(tmp_path / "nowhere" / "f_%03d.png"), "--calibration", str(cal),
+                 "--views", "1", "--out", str(tmp_path / "g")]) == 3
+    assert "no images found" in capsys.readouterr().err
