@@ -25,7 +25,7 @@ PICTURES_DIR = "pictures"
 
 #: Pictures a stage may write itself (glob patterns in the job folder) and what they show.
 STAGE_PICTURES = [
-    ("views/*/*.png", "scan view"),
+    ("views/*/quality.png", "scan quality"),
     ("*.png", "job"),
     ("foliate/*.png", "foliation"),
     ("sheets/*.png", "sheet"),
@@ -152,7 +152,7 @@ def ensure_pictures(job, *, say=None, size=(800, 600)) -> list[dict]:
     pictures = existing_pictures(job_dir)
     have = {Path(p["path"]).relative_to(job_dir).as_posix() for p in pictures}
     makers = [
-        ("scan views", "scan_views.png", _scan_views, lambda: not any(h.startswith("views/") for h in have)),
+        ("scan views", "scan_views.png", _scan_views, lambda: True),
         ("mesh", "mesh.png", _mesh, lambda: "mesh.png" not in have),
         ("strips on the surface", "strips_on_surface.png", _strips_on_surface,
          lambda: "foliate/strips.png" not in have),
