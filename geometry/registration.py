@@ -22,9 +22,11 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from . import open3d_cloud as o3c
+from .coarse_registration import coarse_align, coarse_voxel, describe
 from .errors import InputError
 
-__all__ = ["register_views", "rotation_angle", "candidate_pairs", "prior_icp", "prior_information"]
+__all__ = ["register_views", "register_views_free", "free_pairs", "rotation_angle", "candidate_pairs",
+           "prior_icp", "prior_information"]
 
 
 def rotation_angle(T):
@@ -340,3 +342,340 @@ def _check_connected(k, rows, min_overlap, names=None):
                      f"at least {100 * min_overlap:.0f}% is needed",
                      hint="scan with more turntable positions (smaller steps), or give poses "
                           "that bring the clouds within a few millimetres of each other")
+
+
+# --- views without a turntable: registration alone -------------------------------------------
+
+def free_pairs(k, *, all_pairs_up_to=8):
+    """Pairs ``(source, target, loop_closure)`` to try when no turntable says which views meet.
+
+    Views moved by hand need not overlap their neighbours in the order they were taken, so every
+    pair is tried while that stays cheap (28 pairs at 8 views); beyond, neighbours in order and
+    the pairs :func:`candidate_pairs` adds. ``loop_closure`` here only marks the pairs beyond the
+    first neighbours; which edges hold the graph together is decided from the fits.
+    """
+    if k <= all_pairs_up_to:
+        return [(s, t, s != t + 1) for s in range(1, k) for t in range(s)]
+    return candidate_pairs(k)
+
+
+def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15, max_rmse=None,
+                        pairs=None, seed=0, names=None, progress=None):
+    """Register views that carry no pose prior: FPFH + RANSAC, fine ICP, a pose graph.
+
+    Each view is in its own frame (a camera's, as ``rig scan`` writes views taken without a
+    turntable). For every pair of :func:`free_pairs`, :func:`geometry.coarse_registration.coarse_align`
+    proposes a few poses from feature matches; each is refined by symmetric point-to-plane ICP
+    (:func:`prior_icp` with no prior pull, three voxel levels) and the one whose points then fit
+    best wins. A pair is accepted if it overlaps by ``min_overlap`` and fits to ``max_rmse``. A
+    maximum spanning tree of the accepted pairs (by overlap) gives every view a starting pose;
+    pairs off the tree that disagree with it by more than a wrong minimum would are left out, and
+    Open3D's pose-graph optimisation spreads what remains. The first view's frame is the common
+    frame (its pose is the identity).
+
+    Parameters
+    ----------
+    views : list of dict
+        Filtered views (``"points"`` (n, 3), ``"normals"`` (n, 3) oriented toward the camera),
+        each in its own frame.
+    voxel : float
+        The finest voxel (mm), as for :func:`register_views`; ICP runs at ``4, 2, 1`` times it.
+    coarse_voxel_mm : float, optional
+        Voxel of the features; default from the views' size
+        (:func:`geometry.coarse_registration.coarse_voxel`), at least twice ``voxel``.
+    min_overlap : float
+        Least share of a view's fine points that must fit the other view's surface (within 1.5
+        voxels, point-to-plane within half a voxel, normals agreeing) for the pair to count.
+    max_rmse : float, optional
+        Largest point-to-plane RMSE (mm) of an accepted pair; default the pair's on-surface
+        tolerance, three standard deviations of the two views' own noise (on the test scans
+        right pairs fit to 0.02 to 0.05 mm with a tolerance of 0.09 mm, wrong ones to 0.2 to
+        0.3 mm).
+    pairs : list of (int, int, bool), optional
+        Default :func:`free_pairs`.
+    seed : int
+        Seed of the RANSAC sampler: the same views register the same way on every run.
+    names : list of str, optional
+        How errors name the views.
+    progress : callable, optional
+        ``progress(fraction, message)``.
+
+    Returns
+    -------
+    poses : (k, 4, 4) float64
+        View frame to the first view's frame; ``poses[0]`` is the identity.
+    report : dict
+        ``"method"`` ("free"), ``"frame"`` (the first view's), ``"pairs"`` (per pair: source, target,
+        loop_closure, coarse (feature voxel_mm, matches, hypotheses, candidates tried with their
+        inliers, fitness, rmse_mm, and the chosen one), overlap, fitness, rmse_mm after fine ICP,
+        final_fitness, final_rmse_mm at the optimised poses, angle_deg and shift_mm of the
+        relative pose, in_tree, status: accepted, no overlap, poor fit or inconsistent),
+        ``"corrections"`` (per view: angle_deg, shift_mm of its pose against the first view's),
+        ``"rmse_mm"``, ``"timings_s"`` (features, coarse, fine, graph).
+
+    Raises
+    ------
+    InputError
+        If the accepted pairs do not join all views (names the views left apart and the pairs
+        that came closest).
+    """
+    import time
+
+    k = len(views)
+    names = names or [f"view {i:02d}" for i in range(k)]
+    report = {"method": "free", "frame": f"{names[0]} (its camera frame)", "pairs": [], "corrections": [],
+              "rmse_mm": None, "timings_s": {}}
+    if k == 1:
+        report["corrections"] = [{"view": 0, "angle_deg": 0.0, "shift_mm": 0.0}]
+        return np.eye(4)[None].copy(), report
+    timings = dict.fromkeys(("features", "coarse", "fine", "graph"), 0.0)
+    clock = time.perf_counter()
+    if coarse_voxel_mm is None:
+        coarse_voxel_mm = max(max(coarse_voxel(v["points"]) for v in views), 2.0 * voxel)
+    described = [describe(v, voxel=coarse_voxel_mm) for v in views]
+    levels = [4.0 * voxel, 2.0 * voxel, 1.0 * voxel]
+    pyramid = [[_level(v, size) for size in levels] for v in views]
+    trees = [[cKDTree(level["points"]) for level in view] for view in pyramid]
+    noise = [[_roughness(level, tree) for level, tree in zip(view, view_trees)]
+             for view, view_trees in zip(pyramid, trees)]
+    timings["features"] = time.perf_counter() - clock
+    pairs = free_pairs(k) if pairs is None else pairs
+    rows, results = [], {}
+    for n, (s, t, loop) in enumerate(pairs):
+        if progress:
+            progress(n / max(len(pairs), 1), f"registering views {s:02d} -> {t:02d} (no turntable)")
+        clock = time.perf_counter()
+        starts, coarse = coarse_align(described[s], described[t], seed=seed)
+        timings["coarse"] += time.perf_counter() - clock
+        clock = time.perf_counter()
+        best = _best_start(starts, pyramid[s], pyramid[t], trees[t], levels, noise[s], noise[t],
+                           max_rmse=max_rmse)
+        timings["fine"] += time.perf_counter() - clock
+        row = {"source": s, "target": t, "loop_closure": bool(loop), "coarse": coarse,
+               "method": "FPFH + RANSAC, then symmetric point-to-plane ICP without a prior"}
+        if best is None:
+            row.update(overlap=0.0, fitness=0.0, rmse_mm=None, angle_deg=None, shift_mm=None, status="no overlap")
+            coarse["chosen"] = None
+        else:
+            c, delta, fit, info = best
+            coarse["chosen"] = c
+            row.update(overlap=fit["overlap"], fitness=fit["fitness"], rmse_mm=fit["rmse_mm"],
+                       on_surface_tolerance_mm=fit["tolerance_mm"],
+                       angle_deg=float(np.degrees(rotation_angle(delta))),
+                       shift_mm=float(np.linalg.norm(delta[:3, 3])))
+            if fit["overlap"] < min_overlap:
+                row["status"] = "no overlap"
+            elif not fit["rmse_mm"] <= (fit["tolerance_mm"] if max_rmse is None else max_rmse):
+                row["status"] = "poor fit"
+            else:
+                row["status"] = "accepted"
+                results[(s, t)] = (delta, info)
+        rows.append(row)
+    clock = time.perf_counter()
+    tree_edges = _spanning_tree(k, rows)
+    _check_joined(k, rows, tree_edges, min_overlap, names)
+    initial = _tree_poses(k, tree_edges, results)
+    edges = []
+    fine_distance = 1.5 * voxel
+    for row in rows:
+        s, t = row["source"], row["target"]
+        row["in_tree"] = (s, t) in tree_edges
+        if row["status"] != "accepted":
+            continue
+        delta, info = results[(s, t)]
+        if not row["in_tree"]:
+            # a pair off the tree must agree with the tree's poses up to the drift a few pairs
+            # can gather; a wrong minimum disagrees by tens of degrees
+            off = np.linalg.inv(initial[t] @ delta) @ initial[s]
+            if np.degrees(rotation_angle(off)) > 5.0 or np.linalg.norm(off[:3, 3]) > 10 * voxel:
+                row["status"] = "inconsistent"
+                continue
+        edges.append({"source": s, "target": t, "transform": delta, "information": info,
+                      "uncertain": not row["in_tree"]})
+    poses, _ = o3c.optimize_pose_graph(initial, edges, max_distance=fine_distance, reference=0)
+    poses = np.einsum("ij,kjl->kil", np.linalg.inv(poses[0]), poses)  # the first view's frame, exactly
+    for row in rows:
+        s, t = row["source"], row["target"]
+        T = np.linalg.inv(poses[t]) @ poses[s]
+        _, row["final_fitness"], row["final_rmse_mm"], _ = prior_icp(
+            pyramid[s][-1], pyramid[t][-1], tree=trees[t][-1], init=T, max_distance=fine_distance,
+            tukey=0.5 * voxel, prior_info=np.zeros((6, 6)), max_iteration=0)
+    timings["graph"] = time.perf_counter() - clock
+    report["corrections"] = [{"view": i, "angle_deg": float(np.degrees(rotation_angle(T))),
+                              "shift_mm": float(np.linalg.norm(T[:3, 3]))} for i, T in enumerate(poses)]
+    good = [r["final_rmse_mm"] for r in rows if r["status"] == "accepted"]
+    report["rmse_mm"] = float(np.mean(good)) if good else None
+    report["pairs"] = [_json_clean(row) for row in rows]
+    report["min_overlap"] = float(min_overlap)
+    report["max_rmse_mm"] = None if max_rmse is None else float(max_rmse)
+    report["coarse_voxel_mm"], report["seed"] = float(coarse_voxel_mm), int(seed)
+    report["timings_s"] = {key: round(v, 3) for key, v in timings.items()}
+    return poses, report
+
+
+def _json_clean(value):
+    """JSON has no NaN or infinity: a figure that could not be measured is None."""
+    if isinstance(value, dict):
+        return {key: _json_clean(v) for key, v in value.items()}
+    if isinstance(value, list):
+        return [_json_clean(v) for v in value]
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def _roughness(level, tree):
+    """Robust standard deviation (mm) of a view's own point-to-plane scatter at one voxel level.
+
+    Each point against its nearest neighbour in the same view, along the neighbour's normal: the
+    depth noise left after voxel averaging (the difference of two points, hence the sqrt(2)).
+    Where two views are registered right their residuals are at this level; where wrong, far
+    above it.
+    """
+    if len(level["points"]) < 3:
+        return 0.0
+    _, j = tree.query(level["points"], k=2)
+    q, n = level["points"][j[:, 1]], level["normals"][j[:, 1]]
+    r = np.einsum("ij,ij->i", level["points"] - q, n)
+    return float(1.4826 * np.median(np.abs(r)) / np.sqrt(2.0))
+
+
+def _on_surface_tolerance(noise_s, noise_t, size):
+    """Point-to-plane residual (mm) within which a point counts as lying on the other view's surface:
+    three standard deviations of the two views' noise, at least a twentieth of the voxel (the
+    curvature between samples) and at most half of it."""
+    return float(np.clip(3.0 * np.hypot(noise_s, noise_t), 0.05 * size, 0.5 * size))
+
+
+def _best_start(starts, src_levels, tgt_levels, tgt_trees, levels, noise_s, noise_t, *, max_rmse=None,
+                finalists=2):
+    """Refine every RANSAC start and keep the one that lays the source on the target best.
+
+    Every start runs ICP at the two coarser levels (cheap: a few hundred to a few thousand points)
+    and is scored there by the share of points on the other surface (within three noise standard
+    deviations); the best ``finalists`` go on to the fine level, where a pose that fits to the
+    noise (RMSE within the tolerance, or ``max_rmse``) wins over one that does not, and then the
+    same score decides.
+    Scoring by closeness alone (within 1.5 voxels) picked the wrong pose on 5 of 15 test pairs: a
+    wrong pose laying two rounded patches across each other comes that close over a larger area
+    than the true, partial overlap; on the surface, to the noise, it does not.
+
+    Returns
+    -------
+    (index, delta, fit, information) or None when there is no start.
+    """
+    zero = np.zeros((6, 6))
+    rough = []
+    for c, start in enumerate(starts):
+        delta = np.asarray(start, dtype=np.float64)
+        for n in range(len(levels) - 1):
+            # the coarsest level reaches farther: RANSAC's pose is a few degrees off
+            delta, _, _, _ = prior_icp(src_levels[n], tgt_levels[n], tree=tgt_trees[n], init=delta,
+                                       max_distance=(4.0 if n == 0 else 2.5) * levels[n], tukey=levels[n],
+                                       prior_info=zero, max_iteration=20)
+        n = len(levels) - 2
+        tol = _on_surface_tolerance(noise_s[n], noise_t[n], levels[n])
+        rough.append((_fit_share(src_levels[n], tgt_levels[n], tgt_trees[n], delta, levels[n], tol)["overlap"],
+                      c, delta))
+    best = None
+    fine = len(levels) - 1
+    tol = _on_surface_tolerance(noise_s[fine], noise_t[fine], levels[fine])
+    for _, c, delta in sorted(rough, key=lambda item: (-item[0], item[1]))[:finalists]:
+        delta, _, _, info = prior_icp(src_levels[fine], tgt_levels[fine], tree=tgt_trees[fine], init=delta,
+                                      max_distance=1.5 * levels[fine], tukey=0.5 * levels[fine], prior_info=zero,
+                                      max_iteration=30)
+        fit = _fit_share(src_levels[fine], tgt_levels[fine], tgt_trees[fine], delta, levels[fine], tol)
+        # a pose that fits to the noise beats one that does not, whatever their overlaps: a wrong
+        # pose can lay a smooth stretch exactly and the rest of the view beside the surface
+        key = (fit["rmse_mm"] is not None and fit["rmse_mm"] <= (tol if max_rmse is None else max_rmse),
+               fit["overlap"])
+        if best is None or key > best[0]:
+            best = (key, c, delta, fit, info)
+    return None if best is None else best[1:]
+
+
+def _fit_share(source, target, tree, delta, voxel, tolerance):
+    """How well ``delta`` lays ``source`` on ``target``.
+
+    ``overlap``: the share of source points with a target point within 1.5 voxels, normals within
+    60 degrees and a point-to-plane residual within ``tolerance``; ``fitness``: the share within
+    1.5 voxels alone; ``rmse_mm``: the RMS point-to-plane residual of the points within 1.5 voxels
+    whose normals agree.
+    """
+    P = source["points"] @ delta[:3, :3].T + delta[:3, 3]
+    N = source["normals"] @ delta[:3, :3].T
+    d, j = tree.query(P, k=1, distance_upper_bound=1.5 * voxel)
+    near = np.isfinite(d)
+    if not near.any():
+        return {"overlap": 0.0, "fitness": 0.0, "rmse_mm": None, "tolerance_mm": float(tolerance)}
+    q, nq = target["points"][j[near]], target["normals"][j[near]]
+    r = np.einsum("ij,ij->i", P[near] - q, nq)
+    agree = np.einsum("ij,ij->i", N[near], nq) > 0.5
+    on_surface = agree & (np.abs(r) < tolerance)
+    return {"overlap": float(on_surface.sum() / len(P)), "fitness": float(near.mean()),
+            "rmse_mm": float(np.sqrt(np.mean(r[agree] ** 2))) if agree.any() else None,
+            "tolerance_mm": float(tolerance)}
+
+
+def _spanning_tree(k, rows):
+    """Accepted pairs of a maximum spanning forest by overlap (Kruskal): the best-fitting pairs
+    that join every view, with no cycle a wrong pair could bend."""
+    parent = list(range(k))
+
+    def find(i):
+        while parent[i] != i:
+            parent[i] = parent[parent[i]]
+            i = parent[i]
+        return i
+
+    chosen = set()
+    for row in sorted((r for r in rows if r["status"] == "accepted"), key=lambda r: -r["overlap"]):
+        a, b = find(row["source"]), find(row["target"])
+        if a != b:
+            parent[a] = b
+            chosen.add((row["source"], row["target"]))
+    return chosen
+
+
+def _tree_poses(k, tree_edges, results):
+    """Poses (view to the first view's frame) composed along the spanning tree from view 0."""
+    poses = [None] * k
+    poses[0] = np.eye(4)
+    todo = [0]
+    while todo:
+        i = todo.pop()
+        for (s, t) in tree_edges:
+            delta = results[(s, t)][0]  # p_t = delta p_s, so pose_s = pose_t delta
+            if t == i and poses[s] is None:
+                poses[s] = poses[t] @ delta
+                todo.append(s)
+            elif s == i and poses[t] is None:
+                poses[t] = poses[s] @ np.linalg.inv(delta)
+                todo.append(t)
+    return np.stack(poses)
+
+
+def _check_joined(k, rows, tree_edges, min_overlap, names):
+    """Raise InputError naming the views the accepted pairs leave apart from the first view."""
+    joined = {0}
+    grew = True
+    while grew:
+        grew = False
+        for s, t in tree_edges:
+            if (s in joined) != (t in joined):
+                joined |= {s, t}
+                grew = True
+    if len(joined) == k:
+        return
+    apart = [i for i in range(k) if i not in joined]
+    # the pairs across the split that came closest: the ones to re-scan with more overlap
+    across = sorted((r for r in rows if (r["source"] in joined) != (r["target"] in joined)),
+                    key=lambda r: -r["overlap"])
+    closest = ", ".join(f"{names[r['source']]} and {names[r['target']]} (overlap {100 * r['overlap']:.0f}%"
+                        + ("" if r["status"] in ("no overlap", "accepted") else f", {r['status']}") + ")"
+                        for r in across[:3])
+    raise InputError(f"the views do not overlap enough to register without a turntable: "
+                     f"{', '.join(names[i] for i in apart)} cannot be joined to {names[0]}; closest pairs: "
+                     f"{closest}; at least {100 * min_overlap:.0f}% is needed",
+                     hint="take more views, each overlapping another by a third or more of its surface, "
+                          "or scan on a calibrated turntable")
