@@ -28,7 +28,7 @@ from scipy.spatial import cKDTree
 
 from . import open3d_cloud as o3c
 
-__all__ = ["coarse_voxel", "describe", "coarse_align", "kabsch"]
+__all__ = ["coarse_voxel", "describe", "coarse_align", "kabsch", "distinct_poses"]
 
 
 def coarse_voxel(points, *, target_points=1500):
@@ -210,6 +210,27 @@ def coarse_align(source, target, *, voxel=None, seed=0, iterations=150000, candi
             "inliers": int(score[h]), "fitness": float(near.mean()),
             "rmse_mm": float(np.sqrt(np.mean(d[near] ** 2))) if near.any() else None})
     return np.asarray(out).reshape(-1, 4, 4), report
+
+
+def distinct_poses(transforms, *, centre, degrees=10.0, shift):
+    """Indices of the transforms that are not the same pose as an earlier one.
+
+    Parameters
+    ----------
+    transforms : (c, 4, 4) float
+    centre : (3,) float
+        A point of the source (its centroid): two poses are the same when their rotations agree
+        within ``degrees`` and they move ``centre`` to within ``shift`` (mm) of each other.
+
+    Returns
+    -------
+    keep : list of int
+    """
+    keep = []
+    for n, T in enumerate(transforms):
+        if not any(_close(T, transforms[m], centre, degrees, shift) for m in keep):
+            keep.append(n)
+    return keep
 
 
 def _close(T1, T2, centre, degrees, shift):

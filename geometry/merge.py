@@ -18,7 +18,7 @@ from .cloud_filter import default_voxel, filter_view
 from .errors import InputError
 from .mesh_quality import triangle_quality
 from .reconstruct import poisson_depth, poisson_surface, trim_surface
-from .registration import register_views
+from .registration import register_views, register_views_free
 from .topology import boundary_loops, check_mesh, mesh_topology, orient_faces
 
 __all__ = ["merge_views", "DEFAULT_TARGET_VERTICES"]
@@ -36,8 +36,12 @@ def _transform_points(T, P):
     return P @ T[:3, :3].T + T[:3, 3]
 
 
+REGISTRATIONS = ("turntable", "free")
+
+
 def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=None, progress=None,
-                voxel=None, depth=None, max_angle_deg=8.0, min_overlap=0.1, colored=False):
+                voxel=None, depth=None, max_angle_deg=8.0, min_overlap=None, colored=False, registration=None,
+                seed=0):
     """Merge point clouds of several views into one remeshed triangle mesh.
 
     Parameters
@@ -49,7 +53,9 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         One per view: ``"transform"`` (4, 4) mapping the cloud's frame to the common (turntable)
         frame, the registration's starting point (default identity: the clouds are already in one
         frame, as the scanner writes them); ``"camera"`` (3,) the camera position in the cloud's
-        frame, toward which the normals are turned (default: the cloud's own normals decide).
+        frame, toward which the normals are turned (default: the cloud's own normals decide);
+        ``"frame"``: ``"camera"`` when the cloud is in its own camera's frame with no turntable
+        pose (a single view, a rig without a turntable).
     target_vertices : int, optional
         Vertex count of the result (default 30,000 when ``edge`` is not given either).
     edge : float, optional
@@ -58,7 +64,7 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         True: a closed surface (Poisson's own, untrimmed; every hole closed). False: open where the
         views saw nothing (density trimmed), only small holes closed. None: trimmed, unless
         trimming splits the seen surface into pieces (then closed); holes that remain are closed
-        if small.
+        if small. A single view is left open under None: closing it would invent its far side.
     progress : callable, optional
         ``progress(fraction, message)``.
     voxel : float, optional
@@ -67,17 +73,29 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     depth : int, optional
         Poisson octree depth; default from the voxel and the target edge (finest cells the larger
         of 1.25 voxels and 0.4 edges), at most 9.
-    max_angle_deg, min_overlap, colored :
-        Passed to :func:`geometry.registration.register_views`.
+    max_angle_deg, colored :
+        Passed to :func:`geometry.registration.register_views` (turntable registration).
+    min_overlap : float, optional
+        Least overlap of a registered pair; default 0.1 with a turntable prior, 0.15 without
+        (:func:`geometry.registration.register_views_free`).
+    registration : {"turntable", "free"} or None
+        "turntable": ICP from the poses as priors. "free": registration alone, from the geometry
+        (FPFH + RANSAC, then ICP and a pose graph), for clouds each in its own camera frame; the
+        poses' transforms are not used and the result is in the first cloud's frame. None (the
+        default): "free" when every pose says ``"frame": "camera"``, else "turntable".
+    seed : int
+        Seed of the free registration's RANSAC (the same views give the same mesh on every run).
 
     Returns
     -------
     V : (n, 3) float64
-        Vertices in the common frame (mm).
+        Vertices in the common frame (mm): the turntable's, or with free registration the first
+        cloud's.
     F : (m, 3) int64
         Triangles, counter-clockwise seen from outside.
     report : dict
-        ``views`` (per view point counts), ``registration``, ``reconstruction``, ``remesh``,
+        ``views`` (per view point counts), ``registration`` (with ``method``: "turntable", "free"
+        or "none" for one view), ``frame`` (the frame of V), ``reconstruction``, ``remesh``,
         ``topology`` (vertices, faces, components, boundaries, euler, genus), ``quality`` (see
         :func:`geometry.mesh_quality.triangle_quality`), ``self_intersecting_faces``, ``closed``,
         ``voxel_mm``, ``edge_mm``, ``timings_s``.
@@ -112,6 +130,11 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         if not np.isfinite(P).all(1).any():
             raise InputError(f"{_view_name(cloud, i)} holds no points",
                              hint="re-scan this view or leave it out")
+    registration = _registration_kind(registration, poses, clouds)
+    if min_overlap is None:
+        min_overlap = 0.15 if registration == "free" else 0.1
+    if len(clouds) == 1 and closed is None:
+        closed = False  # one view saw one side: closing it would invent the other
     priors = np.stack([np.asarray(p.get("transform", np.eye(4)), dtype=np.float64) for p in poses])
 
     # 1. filter each view
@@ -131,9 +154,17 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     # 2. register
     clock = time.perf_counter()
     say(0.2, "registering the views")
-    final, registration = register_views(views, priors, voxel=voxel, max_angle_deg=max_angle_deg,
-                                         min_overlap=min_overlap, colored=colored,
-                                         names=[_view_name(c, i) for i, c in enumerate(clouds)])
+    names = [_view_name(c, i) for i, c in enumerate(clouds)]
+    if registration == "free":
+        final, registration_report = register_views_free(views, voxel=voxel, min_overlap=min_overlap, seed=seed,
+                                                         names=names)
+    else:
+        final, registration_report = register_views(views, priors, voxel=voxel, max_angle_deg=max_angle_deg,
+                                                    min_overlap=min_overlap, colored=colored, names=names)
+        registration_report = {"method": "turntable", **registration_report}
+    if len(views) == 1:
+        registration_report["method"] = "none"  # one view: nothing to register it to
+    frame = f"the camera frame of {names[0]}" if registration == "free" else "the turntable (object) frame"
     timings["register"] = time.perf_counter() - clock
 
     # 3. merge and reconstruct
@@ -196,7 +227,8 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     topology = mesh_topology(V, F)
     report = {
         "views": view_report,
-        "registration": registration,
+        "registration": registration_report,
+        "frame": frame,
         "reconstruction": reconstruction,
         "remesh": remesh_report,
         "topology": {k: topology[k] for k in ("vertices", "faces", "components", "boundaries", "euler",
@@ -215,6 +247,23 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     report["timings_s"]["total"] = round(sum(timings.values()), 3)
     say(1.0, "mesh done")
     return V, F, report
+
+
+def _registration_kind(asked, poses, clouds):
+    """"turntable" or "free" from the argument, or from the poses' frames when not asked."""
+    if asked is not None:
+        if asked not in REGISTRATIONS:
+            raise InputError(f"unknown registration {asked!r}", hint=f"use one of {', '.join(REGISTRATIONS)}")
+        return asked
+    camera = [p.get("frame") == "camera" for p in poses]
+    if all(camera):
+        return "free"
+    if any(camera):
+        # a turntable view's cloud and a camera-frame cloud have no frame in common to start from
+        mixed = ", ".join(_view_name(c, i) for i, (c, cam) in enumerate(zip(clouds, camera)) if cam)
+        raise InputError(f"some views are in their camera's frame ({mixed}) and the others in the "
+                         "turntable's", hint="merge views of one scan at a time")
+    return "turntable"
 
 
 def _area_estimate(P, cell):

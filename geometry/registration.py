@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from . import open3d_cloud as o3c
-from .coarse_registration import coarse_align, coarse_voxel, describe
+from .coarse_registration import coarse_align, coarse_voxel, describe, distinct_poses
 from .errors import InputError
 
 __all__ = ["register_views", "register_views_free", "free_pairs", "rotation_angle", "candidate_pairs",
@@ -283,7 +283,13 @@ def prior_icp(source, target, *, max_distance, tukey, prior_info, tree=None, ini
             break
         xi = _twist(delta)
         g = (J.T @ (w * r)) / sigma2
-        step = -np.linalg.solve(H + prior_info, g + prior_info @ xi)
+        A = H + prior_info
+        scale = float(np.trace(A))
+        if not scale > 0:  # no weighted partner and no prior: nothing to move toward
+            break
+        # a whisker of damping: without a prior, H alone is singular where the partners cannot fix
+        # every direction (a flat patch)
+        step = -np.linalg.solve(A + 1e-12 * scale * np.eye(6), g + prior_info @ xi)
         delta = _step(step) @ delta
         if np.linalg.norm(step[:3]) < 1e-7 and np.linalg.norm(step[3:]) < 1e-5:
             break
@@ -359,8 +365,15 @@ def free_pairs(k, *, all_pairs_up_to=8):
     return candidate_pairs(k)
 
 
+#: Feature scales of the free registration: (voxel as a multiple of the coarse voxel, FPFH radius
+#: in voxels). Pooling two scales' RANSAC candidates found the true pose of every neighbouring
+#: pair of the test views; each scale alone missed one pair in five (an FPFH radius of 4 to 5
+#: voxels matched best, 7 worse).
+FEATURE_SCALES = ((1.0, 4.0), (1.3, 5.0))
+
+
 def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15, max_rmse=None,
-                        pairs=None, seed=0, names=None, progress=None):
+                        pairs=None, seed=0, names=None, progress=None, feature_scales=FEATURE_SCALES):
     """Register views that carry no pose prior: FPFH + RANSAC, fine ICP, a pose graph.
 
     Each view is in its own frame (a camera's, as ``rig scan`` writes views taken without a
@@ -379,10 +392,12 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
         Filtered views (``"points"`` (n, 3), ``"normals"`` (n, 3) oriented toward the camera),
         each in its own frame.
     voxel : float
-        The finest voxel (mm), as for :func:`register_views`; ICP runs at ``4, 2, 1`` times it.
+        The merge's voxel (mm). ICP runs at ``4, 2, 1`` times the larger of it and half the
+        coarse voxel: finer samples than that only cost time (a RANSAC start refined at half its
+        voxel already fits to a few hundredths of a millimetre).
     coarse_voxel_mm : float, optional
-        Voxel of the features; default from the views' size
-        (:func:`geometry.coarse_registration.coarse_voxel`), at least twice ``voxel``.
+        Voxel of the features; default from the views' size (the median of
+        :func:`geometry.coarse_registration.coarse_voxel` over the views), at least twice ``voxel``.
     min_overlap : float
         Least share of a view's fine points that must fit the other view's surface (within 1.5
         voxels, point-to-plane within half a voxel, normals agreeing) for the pair to count.
@@ -399,6 +414,9 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
         How errors name the views.
     progress : callable, optional
         ``progress(fraction, message)``.
+    feature_scales : sequence of (float, float)
+        ``(voxel factor, radius factor)`` per feature scale; the RANSAC candidates of all scales
+        compete in the fine ICP.
 
     Returns
     -------
@@ -406,11 +424,14 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
         View frame to the first view's frame; ``poses[0]`` is the identity.
     report : dict
         ``"method"`` ("free"), ``"frame"`` (the first view's), ``"pairs"`` (per pair: source, target,
-        loop_closure, coarse (feature voxel_mm, matches, hypotheses, candidates tried with their
-        inliers, fitness, rmse_mm, and the chosen one), overlap, fitness, rmse_mm after fine ICP,
-        final_fitness, final_rmse_mm at the optimised poses, angle_deg and shift_mm of the
-        relative pose, in_tree, status: accepted, no overlap, poor fit or inconsistent),
-        ``"corrections"`` (per view: angle_deg, shift_mm of its pose against the first view's),
+        loop_closure, coarse (per feature scale: voxel_mm, matches, hypotheses, candidates with
+        their inliers, fitness, rmse_mm; ``starts``, the distinct poses of all scales refined by
+        ICP, and ``chosen``, which of them won), overlap, fitness, rmse_mm after fine ICP,
+        final_fitness, final_rmse_mm at the optimised poses, angle_deg (the relative turn) and
+        shift_mm (how far the source's centroid lands from the target's), on_surface_tolerance_mm,
+        in_tree, status: accepted, no overlap, poor fit or inconsistent), ``"corrections"`` (per
+        view: angle_deg, shift_mm: its turn against the first view and the distance of the
+        centroids),
         ``"rmse_mm"``, ``"timings_s"`` (features, coarse, fine, graph).
 
     Raises
@@ -431,8 +452,15 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
     timings = dict.fromkeys(("features", "coarse", "fine", "graph"), 0.0)
     clock = time.perf_counter()
     if coarse_voxel_mm is None:
-        coarse_voxel_mm = max(max(coarse_voxel(v["points"]) for v in views), 2.0 * voxel)
-    described = [describe(v, voxel=coarse_voxel_mm) for v in views]
+        coarse_voxel_mm = max(float(np.median([coarse_voxel(v["points"]) for v in views])), 2.0 * voxel)
+    voxel = max(float(voxel), 0.5 * coarse_voxel_mm)
+    # Work with every view centred on its own centroid: a camera frame's origin is hundreds of
+    # millimetres from the points, where ICP's rotation columns (p x n) dwarf its shift columns and
+    # the normal equations lose digits; and the relative shifts reported then mean something.
+    centres = [np.mean(v["points"], axis=0) for v in views]
+    views = [_moved(v, _shift(-c)) for v, c in zip(views, centres)]
+    described = [[describe(v, voxel=factor * coarse_voxel_mm, radius_factor=radius) for v in views]
+                 for factor, radius in feature_scales]
     levels = [4.0 * voxel, 2.0 * voxel, 1.0 * voxel]
     pyramid = [[_level(v, size) for size in levels] for v in views]
     trees = [[cKDTree(level["points"]) for level in view] for view in pyramid]
@@ -445,7 +473,11 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
         if progress:
             progress(n / max(len(pairs), 1), f"registering views {s:02d} -> {t:02d} (no turntable)")
         clock = time.perf_counter()
-        starts, coarse = coarse_align(described[s], described[t], seed=seed)
+        found = [coarse_align(scale[s], scale[t], seed=seed) for scale in described]
+        starts = np.concatenate([f[0] for f in found])
+        # the scales often find the same pose: refine each pose once
+        starts = starts[distinct_poses(starts, centre=np.zeros(3), shift=3.0 * coarse_voxel_mm)]
+        coarse = {"scales": [f[1] for f in found], "starts": int(len(starts))}
         timings["coarse"] += time.perf_counter() - clock
         clock = time.perf_counter()
         best = _best_start(starts, pyramid[s], pyramid[t], trees[t], levels, noise[s], noise[t],
@@ -503,14 +535,23 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
     timings["graph"] = time.perf_counter() - clock
     report["corrections"] = [{"view": i, "angle_deg": float(np.degrees(rotation_angle(T))),
                               "shift_mm": float(np.linalg.norm(T[:3, 3]))} for i, T in enumerate(poses)]
+    # back from the centred frames: x_0 = c_0 + pose (x_i - c_i)
+    poses = np.stack([_shift(centres[0]) @ T @ _shift(-c) for T, c in zip(poses, centres)])
     good = [r["final_rmse_mm"] for r in rows if r["status"] == "accepted"]
     report["rmse_mm"] = float(np.mean(good)) if good else None
     report["pairs"] = [_json_clean(row) for row in rows]
     report["min_overlap"] = float(min_overlap)
     report["max_rmse_mm"] = None if max_rmse is None else float(max_rmse)
     report["coarse_voxel_mm"], report["seed"] = float(coarse_voxel_mm), int(seed)
+    report["icp_voxel_mm"] = float(voxel)
     report["timings_s"] = {key: round(v, 3) for key, v in timings.items()}
     return poses, report
+
+
+def _shift(t):
+    T = np.eye(4)
+    T[:3, 3] = t
+    return T
 
 
 def _json_clean(value):
@@ -570,9 +611,10 @@ def _best_start(starts, src_levels, tgt_levels, tgt_trees, levels, noise_s, nois
         delta = np.asarray(start, dtype=np.float64)
         for n in range(len(levels) - 1):
             # the coarsest level reaches farther: RANSAC's pose is a few degrees off
+            # 2,000 points are plenty to tell a right start from a wrong one, at a quarter of the cost
             delta, _, _, _ = prior_icp(src_levels[n], tgt_levels[n], tree=tgt_trees[n], init=delta,
                                        max_distance=(4.0 if n == 0 else 2.5) * levels[n], tukey=levels[n],
-                                       prior_info=zero, max_iteration=20)
+                                       prior_info=zero, max_iteration=20, max_points=2000)
         n = len(levels) - 2
         tol = _on_surface_tolerance(noise_s[n], noise_t[n], levels[n])
         rough.append((_fit_share(src_levels[n], tgt_levels[n], tgt_trees[n], delta, levels[n], tol)["overlap"],

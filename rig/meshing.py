@@ -3,6 +3,13 @@
 Reads ``JOB/views/NN/cloud.ply`` (points in mm in the turntable/object frame, as ``rig scan``
 writes them) with ``JOB/views/NN/pose.json`` (the camera centre in that frame, toward which the
 normals are turned), runs :func:`geometry.merge.merge_views`, and writes the mesh and its report.
+
+Views scanned without a turntable (one view, or a rig whose calibration has no turntable axis)
+are each in their own camera's frame: their pose.json says ``"frame": "camera"`` and
+``"turntable": false`` (``R_obj_from_cam`` the identity, ``t_obj_from_cam`` and
+``camera_center_obj`` zero), or scan.json says ``"frame": "camera"``. They are merged by
+registration alone (FPFH + RANSAC, ICP, a pose graph: no turntable prior), and the mesh is in the
+first view's camera frame; a single view is meshed alone, as an open surface.
 Nothing is written unless the whole merge succeeds, and the views are only read, so a failure
 leaves the job as it was.
 
@@ -12,11 +19,15 @@ optionally with a poses file.
 ``mesh.json`` (schema ``leafweave.mesh/1``): ``inputs``, ``parameters``, ``topology`` (vertices,
 faces, components, boundaries, euler, genus: as ``rig foliate`` reports it), ``quality``
 (min_angle_deg, max_angle_deg, share_angle_below_20, share_all_angles_25, share_obtuse,
-share_negative_cotan, mean_edge_mm), ``registration`` (per pair: source, target, loop_closure,
-overlap, fitness, rmse_mm, final_fitness, final_rmse_mm, correction_deg, correction_mm, method,
-status; per view: corrections angle_deg, about_z_deg, shift_mm; rmse_mm), ``reconstruction``
+share_negative_cotan, mean_edge_mm), ``registration`` (``method``: "turntable", "free" or
+"none" for a single view; with a turntable, per pair: source, target, loop_closure, overlap,
+fitness, rmse_mm, final_fitness, final_rmse_mm, correction_deg, correction_mm, method, status;
+per view: corrections angle_deg, about_z_deg, shift_mm; rmse_mm; free: see
+:func:`geometry.registration.register_views_free`, per pair the coarse figures (feature matches,
+RANSAC candidates with inliers, fitness, rmse_mm) and the fine ones), ``reconstruction``
 (Poisson depth and what trimming removed), ``remesh``, ``views`` (point counts per filter step),
 ``self_intersecting_faces``, ``closed``, ``mode``, ``boundary_lengths``, ``voxel_mm``, ``edge_mm``,
+``frame`` (the mesh's: the turntable's, or the first view's camera frame),
 ``points_merged`` and ``timings_s`` (read, filter, register, reconstruct, remesh, check, total).
 """
 from __future__ import annotations
@@ -54,6 +65,9 @@ def _pose_from(entry, path):
     if not isinstance(entry, dict):
         raise InputError("a pose must be a JSON object", path=path)
     pose = {}
+    if entry.get("frame") == "camera" or entry.get("turntable") is False:
+        _check_camera_frame(entry, path)
+        pose["frame"] = "camera"
     for key in TRANSFORM_KEYS:
         if key in entry:
             T = np.asarray(entry[key], dtype=np.float64)
@@ -69,6 +83,28 @@ def _pose_from(entry, path):
             pose["camera"] = c
             break
     return pose
+
+
+def _check_camera_frame(entry, path):
+    """A camera-frame pose (``"frame": "camera"``, ``"turntable": false``) as ``rig scan`` writes
+    it for a single view or a rig without a turntable: the cloud is in its camera's frame, so
+    ``R_obj_from_cam`` is the identity, ``t_obj_from_cam`` zero, and no transform is given; the
+    views are then merged by registration alone. Anything else contradicts itself."""
+    if entry.get("frame") not in (None, "camera") or entry.get("turntable") not in (None, False):
+        raise InputError(f"pose.json says both frame {entry.get('frame')!r} and turntable "
+                         f"{entry.get('turntable')!r}", path=path,
+                         hint='a camera-frame view has "frame": "camera" and "turntable": false')
+    for key, identity in (("R_obj_from_cam", np.eye(3)), ("t_obj_from_cam", np.zeros(3))):
+        if key in entry:
+            value = np.asarray(entry[key], dtype=np.float64)
+            if value.shape != identity.shape or not np.allclose(value, identity, atol=1e-9):
+                raise InputError(f"{key!r} must be the identity for a cloud in the camera frame", path=path,
+                                 hint="re-scan, or remove \"frame\": \"camera\" if the cloud is in the "
+                                      "turntable frame")
+    given = [key for key in TRANSFORM_KEYS if key in entry]
+    if given:
+        raise InputError(f"a cloud in the camera frame has no turntable transform, but {given[0]!r} is given",
+                         path=path, hint="re-scan, or give poses for a turntable scan")
 
 
 def read_view(cloud_path):
@@ -110,6 +146,15 @@ def read_poses(path, count):
             entry = {"transform": entry}
         poses.append(_pose_from(entry, path))
     return poses
+
+
+def _scan_frame(path):
+    """``scan.json``'s ``"frame"`` when it is a string (None without the file or the key)."""
+    if not Path(path).is_file():
+        return None
+    data = _read_json(path)
+    frame = data.get("frame") if isinstance(data, dict) else None
+    return frame if isinstance(frame, str) else None
 
 
 def _write_outputs(mesh_path, json_path, V, F, summary):
@@ -161,12 +206,20 @@ def mesh_job(job_dir, *, target_vertices=None, edge=None, closed=None, progress=
     if not paths:
         raise InputError("no views to merge (no views/*/cloud.ply)", path=job_dir,
                          hint="scan the object first: rig scan ... --out JOB")
+    scan_frame = _scan_frame(job_dir / "scan.json")
     clouds, poses = [], []
     for k, path in enumerate(paths):
         if progress:
             progress(0.05 * k / len(paths), f"reading {path.parent.name}/cloud.ply")
         cloud, pose = read_view(path)
         cloud["name"] = f"view {path.parent.name}"
+        if scan_frame == "camera":
+            # scan.json speaks for every view (a view whose pose.json is missing too)
+            if "transform" in pose:
+                raise InputError("scan.json says the views are in their camera frames, but this view's "
+                                 "pose.json gives a turntable transform", path=path.parent / "pose.json",
+                                 hint="re-scan the job")
+            pose["frame"] = "camera"
         clouds.append(cloud)
         poses.append(pose)
     read_s = time.perf_counter() - t0

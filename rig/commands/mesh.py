@@ -21,7 +21,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "mesh", help="merge the views' point clouds into a mesh (filter, register, Poisson, remesh)",
         description="Merge point clouds into one clean triangle mesh: outlier removal, turntable-prior "
-                    "ICP with a pose graph, screened Poisson trimmed where no view looked, isotropic "
+                    "ICP with a pose graph (views in their camera frames, scanned without a turntable: "
+                    "FPFH + RANSAC, then ICP and a pose graph), screened Poisson trimmed where no view looked, isotropic "
                     "remeshing and repair. Writes mesh.ply and mesh.json (topology, triangle quality, "
                     "registration figures, timings).")
     p.add_argument("job", nargs="?", metavar="JOB", help="job folder (or job id with --jobs) holding views/*/cloud.ply")
@@ -122,12 +123,24 @@ def print_summary(summary: dict) -> None:
           f"every angle >= 25 deg, {100 * q['share_obtuse']:.2f}% obtuse; edge {summary['edge_mm']:.2f} mm")
     pairs = r["pairs"]
     accepted = sum(1 for p in pairs if p["status"] == "accepted")
-    worst = max((c["angle_deg"] for c in r["corrections"]), default=0.0)
     rmse = "-" if r["rmse_mm"] is None else f"{r['rmse_mm']:.3f} mm"
-    print(f"  registration: {accepted}/{len(pairs)} pairs accepted, RMSE {rmse}, "
-          f"largest pose correction {worst:.2f} deg")
+    method = r.get("method", "turntable")
+    if method == "none":
+        print("  registration: none (a single view)")
+    elif method == "free":
+        print(f"  registration without a turntable: {accepted}/{len(pairs)} pairs accepted, RMSE {rmse}")
+    else:
+        worst = max((c["angle_deg"] for c in r["corrections"]), default=0.0)
+        print(f"  registration: {accepted}/{len(pairs)} pairs accepted, RMSE {rmse}, "
+              f"largest pose correction {worst:.2f} deg")
     for p in pairs:
         if p["status"] != "accepted":
+            # a free pair has no prior to be corrected against: its relative turn is the figure
+            turn = p["correction_deg"] if "correction_deg" in p else p.get("angle_deg")
+            what = "correction" if "correction_deg" in p else "turn"
+            turn = "-" if turn is None else f"{turn:.1f} deg"
             print(f"    views {p['source']:02d}-{p['target']:02d}: {p['status']} (overlap "
-                  f"{100 * p['overlap']:.0f}%, correction {p['correction_deg']:.1f} deg)")
+                  f"{100 * p['overlap']:.0f}%, {what} {turn})")
+    if "frame" in summary:
+        print(f"  frame: {summary['frame']}")
     print(f"  time: {summary['timings_s']['total']:.1f} s")

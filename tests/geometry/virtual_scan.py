@@ -71,6 +71,26 @@ def blob(radius=32.0, subdivisions=5):
     return V, np.asarray(mesh.triangles, dtype=np.int64)
 
 
+def lumpy(radius=30.0, subdivisions=5, bumps=14, seed=4):
+    """A closed genus-0 blob without symmetries: a squashed sphere with bumps and dents of random
+    sizes at random places (``seed`` fixes them).
+
+    :func:`blob` is nearly an ellipsoid, turned onto itself by half turns about its axes: views
+    registered from the geometry alone can land upside down on it. Here nothing does.
+    """
+    mesh = o3d.geometry.TriangleMesh.create_icosahedron(1.0).subdivide_loop(subdivisions)
+    V = np.asarray(mesh.vertices, dtype=np.float64)
+    V /= np.linalg.norm(V, axis=1, keepdims=True)
+    rng = np.random.default_rng(seed)
+    centres = rng.normal(size=(bumps, 3))
+    centres /= np.linalg.norm(centres, axis=1, keepdims=True)
+    height, width = rng.uniform(-0.12, 0.25, bumps), rng.uniform(0.15, 0.4, bumps)
+    angle = np.arccos(np.clip(V @ centres.T, -1.0, 1.0))
+    r = 1.0 + (height * np.exp(-(angle / width) ** 2)).sum(1)
+    V = V * (radius * r)[:, None] * np.array([1.0, 0.8, 0.65])
+    return V, np.asarray(mesh.triangles, dtype=np.int64)
+
+
 def eight(size=80.0):
     """The shared genus-2 'eight' mesh, scaled to ``size`` mm across and centred."""
     from geometry.mesh_io import read_mesh
@@ -218,6 +238,59 @@ def write_job(job_dir, views):
         (d / "pose.json").write_text(json.dumps({
             "view": k, "angle_rad": float(view["angle"]), "angle_deg": float(np.degrees(view["angle"])),
             "camera_center_obj": [float(x) for x in view["camera"]]}))
+    return job_dir
+
+
+def rigid(R, t):
+    """The 4 x 4 transform ``x -> R x + t``."""
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, t
+    return T
+
+
+def moved_view(view, T):
+    """A view (points, normals, camera) expressed in another frame: ``x -> T x``."""
+    R, t = T[:3, :3], T[:3, 3]
+    return dict(view, points=view["points"] @ R.T + t, normals=view["normals"] @ R.T, camera=R @ view["camera"] + t)
+
+
+def random_frame(rng, *, degrees=(30.0, 120.0), shift=50.0):
+    """A random rigid transform: a turn of ``degrees`` (uniform in the range) about a random axis
+    and a shift of up to ``shift`` mm along each axis."""
+    from scipy.spatial.transform import Rotation
+
+    axis = rng.normal(size=3)
+    axis /= np.linalg.norm(axis)
+    R = Rotation.from_rotvec(np.radians(rng.uniform(*degrees)) * axis).as_matrix()
+    return rigid(R, rng.uniform(-shift, shift, 3))
+
+
+def camera_frame(camera, target):
+    """The transform from the object's frame to a camera's own frame (origin at its centre, z along
+    the view to ``target``, x to the right, y down: the frame ``rig scan`` writes single views in)."""
+    forward = np.asarray(target, np.float64) - camera
+    forward /= np.linalg.norm(forward)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    R = np.stack([right, np.cross(forward, right), forward])
+    return rigid(R, -R @ camera)
+
+
+def write_camera_job(job_dir, views):
+    """Write views already in their camera frames the way ``rig scan`` does without a turntable:
+    ``views/NN/cloud.ply``, ``pose.json`` with ``"frame": "camera"``, ``"turntable": false``,
+    identity ``R_obj_from_cam`` / zero ``t_obj_from_cam`` and the camera centre at the origin, and
+    ``scan.json`` with ``"frame": "camera"``."""
+    from geometry.open3d_cloud import write_cloud
+    job_dir = Path(job_dir)
+    for k, view in enumerate(views):
+        d = job_dir / "views" / f"{k:02d}"
+        d.mkdir(parents=True, exist_ok=True)
+        write_cloud(d / "cloud.ply", view["points"], view["normals"], view["colors"])
+        (d / "pose.json").write_text(json.dumps({
+            "view": k, "frame": "camera", "turntable": False, "R_obj_from_cam": np.eye(3).tolist(),
+            "t_obj_from_cam": [0.0, 0.0, 0.0], "camera_center_obj": [0.0, 0.0, 0.0]}))
+    (job_dir / "scan.json").write_text(json.dumps({"frame": "camera", "views": len(views)}))
     return job_dir
 
 
