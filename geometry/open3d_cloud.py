@@ -25,7 +25,7 @@ except ImportError as exc:  # pragma: no cover - depends on the machine
 __all__ = [
     "read_cloud", "write_cloud", "voxel_downsample", "statistical_inliers", "radius_inliers",
     "estimate_normals", "nearest_distances", "icp", "information_matrix", "optimize_pose_graph",
-    "poisson", "evaluate", "fpfh_features", "ransac_feature_match",
+    "poisson", "evaluate", "fpfh_features",
 ]
 
 _reg = o3d.pipelines.registration
@@ -336,56 +336,3 @@ def fpfh_features(P, N, *, radius, max_nn=100):
         radius=float(radius), max_nn=int(max_nn)))
     return np.asarray(feature.data, dtype=np.float64).T.copy()
 
-
-def ransac_feature_match(source_points, target_points, source_features, target_features, *, max_distance,
-                         source_normals=None, target_normals=None, mutual=True, edge_similarity=0.9,
-                         normal_angle=None, max_iteration=100000, confidence=0.999, seed=0):
-    """Global registration: RANSAC over feature matches (Open3D's), source frame to target frame.
-
-    Parameters
-    ----------
-    source_points, target_points : (n, 3), (m, 3) float
-    source_features, target_features : (n, d), (m, d) float
-        Per-point descriptors (e.g. :func:`fpfh_features`).
-    max_distance : float
-        Inlier distance (mm) of a correspondence under a hypothesis.
-    source_normals, target_normals : (n, 3), (m, 3) float, optional
-        Needed for ``normal_angle``.
-    mutual : bool
-        Keep only matches that are each other's nearest neighbour in feature space.
-    edge_similarity : float
-        Open3D's edge-length checker: the triangle of three sampled matches must have nearly the
-        same side lengths in both clouds (a rigid motion keeps them).
-    normal_angle : float, optional
-        Also reject hypotheses that leave matched normals more than this (rad) apart.
-    max_iteration, confidence :
-        RANSAC stops after ``max_iteration`` samples, or earlier once ``confidence`` is reached.
-    seed : int
-        Open3D's global random seed, set before the run. Open3D samples on several threads, so
-        runs can still differ slightly (isl-org/Open3D#7475); callers refine the result.
-
-    Returns
-    -------
-    T : (4, 4) float64
-    fitness : float
-        Share of the source points with a target point within ``max_distance`` under ``T``.
-    rmse : float
-        RMS distance of those correspondences (mm).
-    inliers : int
-        Feature matches consistent with ``T``.
-    """
-    o3d.utility.random.seed(int(seed))
-    src, tgt = _pcd(source_points, source_normals), _pcd(target_points, target_normals)
-    fs, ft = _reg.Feature(), _reg.Feature()
-    fs.data = np.ascontiguousarray(np.asarray(source_features, np.float64).T)
-    ft.data = np.ascontiguousarray(np.asarray(target_features, np.float64).T)
-    checkers = [_reg.CorrespondenceCheckerBasedOnEdgeLength(float(edge_similarity)),
-                _reg.CorrespondenceCheckerBasedOnDistance(float(max_distance))]
-    if normal_angle is not None:
-        checkers.append(_reg.CorrespondenceCheckerBasedOnNormal(float(normal_angle)))
-    result = _reg.registration_ransac_based_on_feature_matching(
-        src, tgt, fs, ft, bool(mutual), float(max_distance),
-        _reg.TransformationEstimationPointToPoint(False), 3, checkers,
-        _reg.RANSACConvergenceCriteria(int(max_iteration), float(confidence)))
-    return np.asarray(result.transformation, dtype=np.float64).copy(), float(result.fitness), \
-        float(result.inlier_rmse), int(len(result.correspondence_set))

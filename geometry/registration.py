@@ -258,6 +258,7 @@ def prior_icp(source, target, *, max_distance, tukey, prior_info, tree=None, ini
         P, NP = P[pick], NP[pick]
     Q, NQ = target["points"], target["normals"]
     tree = cKDTree(Q) if tree is None else tree
+    prior_info = np.asarray(prior_info, dtype=np.float64)
     sigma2 = (0.5 * tukey) ** 2
     delta = np.eye(4) if init is None else np.asarray(init, dtype=np.float64).copy()
     for iteration in range(int(max_iteration) + 1):
@@ -281,15 +282,15 @@ def prior_icp(source, target, *, max_distance, tukey, prior_info, tree=None, ini
         rmse = float(np.sqrt(np.mean(r[good] ** 2))) if good.any() else float("inf")
         if iteration == max_iteration:
             break
-        xi = _twist(delta)
         g = (J.T @ (w * r)) / sigma2
         A = H + prior_info
+        pull = prior_info @ _twist(delta) if prior_info.any() else 0.0  # no prior: no pull to compute
         scale = float(np.trace(A))
         if not scale > 0:  # no weighted partner and no prior: nothing to move toward
             break
         # a whisker of damping: without a prior, H alone is singular where the partners cannot fix
         # every direction (a flat patch)
-        step = -np.linalg.solve(A + 1e-12 * scale * np.eye(6), g + prior_info @ xi)
+        step = -np.linalg.solve(A + 1e-12 * scale * np.eye(6), g + pull)
         delta = _step(step) @ delta
         if np.linalg.norm(step[:3]) < 1e-7 and np.linalg.norm(step[3:]) < 1e-5:
             break
@@ -592,11 +593,10 @@ def _best_start(starts, src_levels, tgt_levels, tgt_trees, levels, noise_s, nois
                 finalists=2):
     """Refine every RANSAC start and keep the one that lays the source on the target best.
 
-    Every start runs ICP at the two coarser levels (cheap: a few hundred to a few thousand points)
-    and is scored there by the share of points on the other surface (within three noise standard
-    deviations); the best ``finalists`` go on to the fine level, where a pose that fits to the
-    noise (RMSE within the tolerance, or ``max_rmse``) wins over one that does not, and then the
-    same score decides.
+    Every start runs ICP at the coarsest level (a few hundred points: cheap) and is scored there
+    by the share of points on the other surface (within three noise standard deviations); the best
+    ``finalists`` go on through the finer levels, where a pose that fits to the noise (RMSE within
+    the tolerance, or ``max_rmse``) wins over one that does not, and then the same score decides.
     Scoring by closeness alone (within 1.5 voxels) picked the wrong pose on 5 of 15 test pairs: a
     wrong pose laying two rounded patches across each other comes that close over a larger area
     than the true, partial overlap; on the surface, to the noise, it does not.
@@ -606,30 +606,27 @@ def _best_start(starts, src_levels, tgt_levels, tgt_trees, levels, noise_s, nois
     (index, delta, fit, information) or None when there is no start.
     """
     zero = np.zeros((6, 6))
+    tol = [_on_surface_tolerance(a, b, size) for a, b, size in zip(noise_s, noise_t, levels)]
     rough = []
     for c, start in enumerate(starts):
-        delta = np.asarray(start, dtype=np.float64)
-        for n in range(len(levels) - 1):
-            # the coarsest level reaches farther: RANSAC's pose is a few degrees off
-            # 2,000 points are plenty to tell a right start from a wrong one, at a quarter of the cost
-            delta, _, _, _ = prior_icp(src_levels[n], tgt_levels[n], tree=tgt_trees[n], init=delta,
-                                       max_distance=(4.0 if n == 0 else 2.5) * levels[n], tukey=levels[n],
-                                       prior_info=zero, max_iteration=20, max_points=2000)
-        n = len(levels) - 2
-        tol = _on_surface_tolerance(noise_s[n], noise_t[n], levels[n])
-        rough.append((_fit_share(src_levels[n], tgt_levels[n], tgt_trees[n], delta, levels[n], tol)["overlap"],
+        # the coarsest level reaches farther: RANSAC's pose is a few degrees off
+        delta, _, _, _ = prior_icp(src_levels[0], tgt_levels[0], tree=tgt_trees[0], init=start,
+                                   max_distance=4.0 * levels[0], tukey=levels[0], prior_info=zero,
+                                   max_iteration=20)
+        rough.append((_fit_share(src_levels[0], tgt_levels[0], tgt_trees[0], delta, levels[0], tol[0])["overlap"],
                       c, delta))
     best = None
     fine = len(levels) - 1
-    tol = _on_surface_tolerance(noise_s[fine], noise_t[fine], levels[fine])
     for _, c, delta in sorted(rough, key=lambda item: (-item[0], item[1]))[:finalists]:
-        delta, _, _, info = prior_icp(src_levels[fine], tgt_levels[fine], tree=tgt_trees[fine], init=delta,
-                                      max_distance=1.5 * levels[fine], tukey=0.5 * levels[fine], prior_info=zero,
-                                      max_iteration=30)
-        fit = _fit_share(src_levels[fine], tgt_levels[fine], tgt_trees[fine], delta, levels[fine], tol)
+        for n in range(1, len(levels)):
+            delta, _, _, info = prior_icp(src_levels[n], tgt_levels[n], tree=tgt_trees[n], init=delta,
+                                          max_distance=(1.5 if n == fine else 2.5) * levels[n],
+                                          tukey=(0.5 if n == fine else 1.0) * levels[n], prior_info=zero,
+                                          max_iteration=30 if n == fine else 20)
+        fit = _fit_share(src_levels[fine], tgt_levels[fine], tgt_trees[fine], delta, levels[fine], tol[fine])
         # a pose that fits to the noise beats one that does not, whatever their overlaps: a wrong
         # pose can lay a smooth stretch exactly and the rest of the view beside the surface
-        key = (fit["rmse_mm"] is not None and fit["rmse_mm"] <= (tol if max_rmse is None else max_rmse),
+        key = (fit["rmse_mm"] is not None and fit["rmse_mm"] <= (tol[fine] if max_rmse is None else max_rmse),
                fit["overlap"])
         if best is None or key > best[0]:
             best = (key, c, delta, fit, info)
