@@ -538,6 +538,7 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
                               "shift_mm": float(np.linalg.norm(T[:3, 3]))} for i, T in enumerate(poses)]
     # back from the centred frames: x_0 = c_0 + pose (x_i - c_i)
     poses = np.stack([_shift(centres[0]) @ T @ _shift(-c) for T, c in zip(poses, centres)])
+    poses[0] = np.eye(4)  # exactly: c_0 - c_0 leaves a rounding residue
     good = [r["final_rmse_mm"] for r in rows if r["status"] == "accepted"]
     report["rmse_mm"] = float(np.mean(good)) if good else None
     report["pairs"] = [_json_clean(row) for row in rows]

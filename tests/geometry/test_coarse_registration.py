@@ -80,6 +80,7 @@ def test_coarse_align_finds_the_pose_and_is_the_same_every_run(five_views):
     assert np.array_equal(T, again)
 
 
+@pytest.mark.slow  # 10 pairs, each with up to 8 RANSAC starts: 8 to 19 s on the shared VM
 def test_free_registration_recovers_the_relative_poses(five_views):
     views, frames = five_views
     poses, report = register_views_free(views, voxel=VOXEL)

@@ -250,3 +250,87 @@ def test_a_store_job_is_meshed_through_its_record(torus_job, tmp_path, capsys):
     # a job's mesh is sized by its vertex count: --edge is for folders and clouds
     code, _, err = _run(["mesh", str(folder), "--edge", "2"], capsys)
     assert code == InputError.exit_code and "--target-vertices" in err
+
+
+# --- views without a turntable: each in its own camera frame, merged by registration alone ------
+
+def _camera_views(views, elevations, seed):
+    """Views of the lumpy mesh seen from known cameras, each expressed in its camera's own frame
+    (as ``rig scan`` writes them without a turntable), with the object-to-camera transforms."""
+    V, F = vs.lumpy()
+    scans, _ = vs.scan(V, F, views=views, rng=np.random.default_rng(seed), elevations_deg=elevations,
+                       angle_error_deg=0.0, target=(0.0, 0.0, 0.0), **SMALL)
+    frames = [vs.camera_frame(s["camera"], (0.0, 0.0, 0.0)) for s in scans]
+    return [vs.moved_view(s, G) for s, G in zip(scans, frames)], frames, (V, F)
+
+
+@pytest.fixture(scope="module")
+def camera_views():
+    return _camera_views(5, (30.0, -10.0), seed=7)
+
+
+@pytest.mark.slow  # registration of 10 pairs, Poisson and remeshing: 20 to 35 s on the shared VM
+def test_camera_frame_views_merge_by_registration_alone(camera_views, tmp_path, capsys):
+    views, frames, (V, F) = camera_views
+    assert np.allclose(views[0]["camera"], 0.0)  # the contract: the camera centre is the origin
+    job = vs.write_camera_job(tmp_path / "job", views)
+    code, out, err = _run(["mesh", str(job), "--target-vertices", "3000", "--json"], capsys)
+    assert code == 0, err
+    summary = json.loads(out)
+    registration = summary["registration"]
+    assert registration["method"] == "free" and "view 00" in summary["frame"]
+    accepted = [p for p in registration["pairs"] if p["status"] == "accepted"]
+    assert len(accepted) >= 4
+    for p in registration["pairs"]:
+        assert {"scales", "starts", "chosen"} <= set(p["coarse"])
+        assert {"matches", "hypotheses", "candidates", "voxel_mm"} <= set(p["coarse"]["scales"][0])
+    # the mesh lies on the true surface as view 00's camera saw it
+    Vm, Fm = read_mesh(job / "mesh.ply")
+    G = frames[0]
+    d = vs.distances_to(V @ G[:3, :3].T + G[:3, 3], F, Vm)
+    assert d.mean() < 0.1 and np.percentile(d, 95) < 0.3, (d.mean(), np.percentile(d, 95))
+    assert json.loads((job / "mesh.json").read_text())["registration"]["method"] == "free"
+    from rig.commands.mesh import print_summary
+    print_summary(dict(summary, mesh=str(job / "mesh.ply")))
+    text = capsys.readouterr().out
+    assert "registration without a turntable" in text and "camera frame of view 00" in text
+
+
+def test_a_single_camera_view_meshes_alone_and_open(camera_views, tmp_path, capsys):
+    views, frames, (V, F) = camera_views
+    job = vs.write_camera_job(tmp_path / "job", views[:1])
+    code, out, err = _run(["mesh", str(job), "--target-vertices", "2000", "--json"], capsys)
+    assert code == 0, err
+    summary = json.loads(out)
+    assert summary["registration"]["method"] == "none" and summary["registration"]["pairs"] == []
+    # one side seen: an open surface (closing it would invent the far side)
+    assert summary["topology"]["boundaries"] >= 1 and not summary["closed"]
+    Vm, Fm = read_mesh(job / "mesh.ply")
+    G = frames[0]
+    d = vs.distances_to(V @ G[:3, :3].T + G[:3, 3], F, Vm)
+    assert d.mean() < 0.1, d.mean()
+
+
+def test_camera_frame_views_that_do_not_overlap_are_refused(tmp_path, capsys):
+    views, _, _ = _camera_views(2, (0.0,), seed=8)  # opposite sides: nothing in common
+    job = vs.write_camera_job(tmp_path / "job", views)
+    code, out, err = _run(["mesh", str(job)], capsys)
+    assert code == 3 and "Traceback" not in err
+    assert "without a turntable" in err and "view 01 cannot be joined to view 00" in err
+    assert not (job / "mesh.ply").exists()
+
+
+def test_a_camera_frame_pose_that_contradicts_itself(camera_views, tmp_path, capsys):
+    views, _, _ = camera_views
+    job = vs.write_camera_job(tmp_path / "job", views[:2])
+    pose_path = job / "views" / "01" / "pose.json"
+    pose = json.loads(pose_path.read_text())
+    pose["R_obj_from_cam"] = vs.rot_z(0.5).tolist()
+    pose_path.write_text(json.dumps(pose))
+    code, out, err = _run(["mesh", str(job)], capsys)
+    assert code == 3 and "R_obj_from_cam" in err and "pose.json" in err and "Traceback" not in err
+    pose["R_obj_from_cam"] = np.eye(3).tolist()
+    pose["T_turntable_from_cloud"] = np.eye(4).tolist()
+    pose_path.write_text(json.dumps(pose))
+    code, out, err = _run(["mesh", str(job)], capsys)
+    assert code == 3 and "T_turntable_from_cloud" in err
