@@ -165,13 +165,8 @@ def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, m
                                        reference=k)
     graph = graph[:k]
     poses = np.einsum("kij,kjl->kil", graph, priors)
-    # The honest figure: how well each pair fits at the final poses.
+    _final_fits(rows, graph, pyramid, trees, voxel)
     for row in rows:
-        s, t = row["source"], row["target"]
-        T = np.linalg.inv(graph[t]) @ graph[s]
-        _, row["final_fitness"], row["final_rmse_mm"], _ = prior_icp(
-            pyramid[s][-1], pyramid[t][-1], tree=trees[t][-1], init=T, max_distance=fine_distance,
-            tukey=0.5 * voxel, prior_info=np.zeros((6, 6)), max_iteration=0)
         del row["transform"]
     for i in range(k):
         report["corrections"].append({"view": i, "angle_deg": float(np.degrees(rotation_angle(graph[i]))),
@@ -184,6 +179,17 @@ def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, m
                        for row in rows]
     report["max_angle_deg"], report["max_shift_mm"] = float(max_angle_deg), float(max_shift)
     return poses, report
+
+
+def _final_fits(rows, poses, pyramid, trees, voxel):
+    """The honest figure: how well each pair fits at the final poses (``final_fitness`` and
+    ``final_rmse_mm`` of every row, at the finest level)."""
+    for row in rows:
+        s, t = row["source"], row["target"]
+        T = np.linalg.inv(poses[t]) @ poses[s]
+        _, row["final_fitness"], row["final_rmse_mm"], _ = prior_icp(
+            pyramid[s][-1], pyramid[t][-1], tree=trees[t][-1], init=T, max_distance=1.5 * voxel,
+            tukey=0.5 * voxel, prior_info=np.zeros((6, 6)), max_iteration=0)
 
 
 def prior_information(sigma_deg, sigma_mm):
@@ -325,8 +331,9 @@ def _register_pair(src_levels, tgt_levels, tgt_trees, src, tgt, levels, prior_in
             "method": method}
 
 
-def _check_connected(k, rows, min_overlap, names=None):
-    names = names or [f"view {i:02d}" for i in range(k)]
+def _union_find(k):
+    """``(parent, find)`` of a union-find forest over ``k`` views (``parent[find(a)] = find(b)``
+    joins two sets)."""
     parent = list(range(k))
 
     def find(i):
@@ -335,6 +342,12 @@ def _check_connected(k, rows, min_overlap, names=None):
             i = parent[i]
         return i
 
+    return parent, find
+
+
+def _check_connected(k, rows, min_overlap, names=None):
+    names = names or [f"view {i:02d}" for i in range(k)]
+    parent, find = _union_find(k)
     for row in rows:
         if row["status"] != "no overlap":
             parent[find(row["source"])] = find(row["target"])
@@ -527,12 +540,7 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
                       "uncertain": not row["in_tree"]})
     poses, _ = o3c.optimize_pose_graph(initial, edges, max_distance=fine_distance, reference=0)
     poses = np.einsum("ij,kjl->kil", np.linalg.inv(poses[0]), poses)  # the first view's frame, exactly
-    for row in rows:
-        s, t = row["source"], row["target"]
-        T = np.linalg.inv(poses[t]) @ poses[s]
-        _, row["final_fitness"], row["final_rmse_mm"], _ = prior_icp(
-            pyramid[s][-1], pyramid[t][-1], tree=trees[t][-1], init=T, max_distance=fine_distance,
-            tukey=0.5 * voxel, prior_info=np.zeros((6, 6)), max_iteration=0)
+    _final_fits(rows, poses, pyramid, trees, voxel)
     timings["graph"] = time.perf_counter() - clock
     report["corrections"] = [{"view": i, "angle_deg": float(np.degrees(rotation_angle(T))),
                               "shift_mm": float(np.linalg.norm(T[:3, 3]))} for i, T in enumerate(poses)]
@@ -660,14 +668,7 @@ def _fit_share(source, target, tree, delta, voxel, tolerance):
 def _spanning_tree(k, rows):
     """Accepted pairs of a maximum spanning forest by overlap (Kruskal): the best-fitting pairs
     that join every view, with no cycle a wrong pair could bend."""
-    parent = list(range(k))
-
-    def find(i):
-        while parent[i] != i:
-            parent[i] = parent[parent[i]]
-            i = parent[i]
-        return i
-
+    parent, find = _union_find(k)
     chosen = set()
     for row in sorted((r for r in rows if r["status"] == "accepted"), key=lambda r: -r["overlap"]):
         a, b = find(row["source"]), find(row["target"])

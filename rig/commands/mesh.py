@@ -22,8 +22,8 @@ def register(subparsers) -> None:
         "mesh", help="merge the views' point clouds into a mesh (filter, register, Poisson, remesh)",
         description="Merge point clouds into one clean triangle mesh: outlier removal, turntable-prior "
                     "ICP with a pose graph (views in their camera frames, scanned without a turntable: "
-                    "FPFH + RANSAC, then ICP and a pose graph), screened Poisson trimmed where no view looked, isotropic "
-                    "remeshing and repair. Writes mesh.ply and mesh.json (topology, triangle quality, "
+                    "FPFH + RANSAC, then ICP and a pose graph), screened Poisson trimmed where no view "
+                    "looked, isotropic remeshing and repair. Writes mesh.ply and mesh.json (topology, triangle quality, "
                     "registration figures, timings).")
     p.add_argument("job", nargs="?", metavar="JOB", help="job folder (or job id with --jobs) holding views/*/cloud.ply")
     p.add_argument("--clouds", nargs="+", metavar="PLY", help="merge these point clouds instead of a job's views")

@@ -226,19 +226,24 @@ def in_gauge(mesh, views):
     return V @ gauge(views).T, F
 
 
-def write_job(job_dir, views):
-    """Write views as ``JOB/views/NN/cloud.ply`` and ``pose.json``, the scanner's layout."""
+def _write_views(job_dir, views, pose):
+    """``JOB/views/NN/cloud.ply`` and ``pose.json`` (``pose(k, view)``) for every view."""
     from geometry.open3d_cloud import write_cloud
     job_dir = Path(job_dir)
     for k, view in enumerate(views):
         d = job_dir / "views" / f"{k:02d}"
         d.mkdir(parents=True, exist_ok=True)
         write_cloud(d / "cloud.ply", view["points"], view["normals"], view["colors"])
-        # the keys rig.scanning writes (the points are already in the turntable/object frame)
-        (d / "pose.json").write_text(json.dumps({
-            "view": k, "angle_rad": float(view["angle"]), "angle_deg": float(np.degrees(view["angle"])),
-            "camera_center_obj": [float(x) for x in view["camera"]]}))
+        (d / "pose.json").write_text(json.dumps(pose(k, view)))
     return job_dir
+
+
+def write_job(job_dir, views):
+    """Write views as ``JOB/views/NN/cloud.ply`` and ``pose.json``, the scanner's layout."""
+    # the keys rig.scanning writes (the points are already in the turntable/object frame)
+    return _write_views(job_dir, views, lambda k, view: {
+        "view": k, "angle_rad": float(view["angle"]), "angle_deg": float(np.degrees(view["angle"])),
+        "camera_center_obj": [float(x) for x in view["camera"]]})
 
 
 def rigid(R, t):
@@ -281,15 +286,9 @@ def write_camera_job(job_dir, views):
     ``views/NN/cloud.ply``, ``pose.json`` with ``"frame": "camera"``, ``"turntable": false``,
     identity ``R_obj_from_cam`` / zero ``t_obj_from_cam`` and the camera centre at the origin, and
     ``scan.json`` with ``"frame": "camera"``."""
-    from geometry.open3d_cloud import write_cloud
-    job_dir = Path(job_dir)
-    for k, view in enumerate(views):
-        d = job_dir / "views" / f"{k:02d}"
-        d.mkdir(parents=True, exist_ok=True)
-        write_cloud(d / "cloud.ply", view["points"], view["normals"], view["colors"])
-        (d / "pose.json").write_text(json.dumps({
-            "view": k, "frame": "camera", "turntable": False, "R_obj_from_cam": np.eye(3).tolist(),
-            "t_obj_from_cam": [0.0, 0.0, 0.0], "camera_center_obj": [0.0, 0.0, 0.0]}))
+    job_dir = _write_views(job_dir, views, lambda k, view: {
+        "view": k, "frame": "camera", "turntable": False, "R_obj_from_cam": np.eye(3).tolist(),
+        "t_obj_from_cam": [0.0, 0.0, 0.0], "camera_center_obj": [0.0, 0.0, 0.0]})
     (job_dir / "scan.json").write_text(json.dumps({"frame": "camera", "views": len(views)}))
     return job_dir
 
