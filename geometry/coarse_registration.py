@@ -11,8 +11,10 @@ rotation and a shift to each (Kabsch) and scores it.
 Why not Open3D's own ``registration_ransac_based_on_feature_matching``: it scores a hypothesis by
 the share of the whole source cloud that lands near the target, and on the smooth, rounded
 partial views of a scan the wrong poses that lay one cap over another score higher than the true
-one, whose overlap is only partial (measured on the test views: 1 of 15 pairs right at 1.5 voxel
-inlier distance, 2 of 15 at 0.5 voxel; the shared notes saw 1 of 6 on turntable views). Here a
+one, whose overlap is only partial (measured on 6 views of the test's lumpy mesh, with its
+edge-length, distance and normal checkers and mutual filter: 0 of 15 pairs within 10 degrees at
+an inlier distance of 1.5 voxels, 2 of 15 at 0.5 voxel; the shared notes saw 1 of 6 on turntable
+views). Here a
 hypothesis is scored by the feature matches it explains (with their normals agreeing), the
 classic RANSAC score, which the true pose wins; and several distinct hypotheses are kept, so that
 the caller can let a fine ICP decide between the best few. This sampler also draws from a numpy

@@ -30,7 +30,8 @@ def register(subparsers) -> None:
     p.add_argument("--out", metavar="MESH.ply", help="output mesh for --clouds (mesh.json is written beside it)")
     p.add_argument("--poses", metavar="JSON", help="for --clouds: a list of poses, one per cloud, each "
                    "{\"transform\": 4x4 cloud-to-common frame, \"camera\": [x, y, z]} (default: "
-                   "the clouds are already roughly aligned)")
+                   "the clouds are already roughly aligned), or {\"frame\": \"camera\", \"camera\": "
+                   "[0, 0, 0]} for clouds each in its own camera frame, merged by registration alone")
     size = p.add_mutually_exclusive_group()
     size.add_argument("--target-vertices", type=int, metavar="N", help="vertices of the mesh (default 30000)")
     size.add_argument("--edge", type=float, metavar="MM", help="target edge length in mm instead")

@@ -334,3 +334,16 @@ def test_a_camera_frame_pose_that_contradicts_itself(camera_views, tmp_path, cap
     pose_path.write_text(json.dumps(pose))
     code, out, err = _run(["mesh", str(job)], capsys)
     assert code == 3 and "T_turntable_from_cloud" in err
+
+
+def test_clouds_with_camera_frame_poses_take_the_free_registration(tmp_path, capsys):
+    views, _, _ = _camera_views(2, (0.0,), seed=8)  # opposite sides: refused, which shows the path taken
+    paths = []
+    for k, view in enumerate(views):
+        paths.append(str(tmp_path / f"cam_{k}.ply"))
+        write_cloud(paths[-1], view["points"], view["normals"])
+    (tmp_path / "poses.json").write_text(json.dumps([{"frame": "camera", "camera": [0, 0, 0]}] * 2))
+    code, out, err = _run(["mesh", "--clouds", *paths, "--out", str(tmp_path / "m.ply"), "--poses",
+                           str(tmp_path / "poses.json")], capsys)
+    assert code == 3 and "without a turntable" in err and "cam_1.ply cannot be joined to" in err
+    assert not (tmp_path / "m.ply").exists()
