@@ -1,4 +1,4 @@
-"""Multi-view registration: turntable prior, pairwise ICP coarse to fine, pose graph with loop closure.
+"""Multi-view registration: turntable prior (or none), pairwise ICP coarse to fine, pose graph.
 
 Views come from a turntable, so their stored poses are already close (a few degrees off at
 worst). Every pair of neighbouring views is refined by symmetric point-to-plane ICP (Gauss-Newton
@@ -12,8 +12,14 @@ loop closures) weighted by point-to-plane information matrices, together with th
 as weak edges to a fixed node that stands for the turntable frame, and Open3D's global
 optimisation solves it: the result sits where the turntable's angles agree best.
 
+Views without a turntable (each in its own camera frame) have no prior to start from:
+:func:`register_views_free` finds the starting poses from the geometry
+(:mod:`geometry.coarse_registration`: FPFH features and RANSAC), refines them with the same
+symmetric ICP without the prior term, and joins the views by a spanning tree of the pairs that fit
+to the noise and a pose graph, in the first view's frame.
+
 Transforms ``T : (4, 4)`` map column vectors: ``pose[i]`` maps view ``i``'s cloud frame to the
-common (turntable) frame.
+common (turntable, or first view's) frame.
 """
 from __future__ import annotations
 
@@ -440,7 +446,8 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
         ``"method"`` ("free"), ``"frame"`` (the first view's), ``"pairs"`` (per pair: source, target,
         loop_closure, coarse (per feature scale: voxel_mm, matches, hypotheses, candidates with
         their inliers, fitness, rmse_mm; ``starts``, the distinct poses of all scales refined by
-        ICP, and ``chosen``, which of them won), overlap, fitness, rmse_mm after fine ICP,
+        ICP, and ``chosen``: the start that won, its scale, candidate index and RANSAC figures
+        inliers, fitness, rmse_mm; None without any), overlap, fitness, rmse_mm after fine ICP,
         final_fitness, final_rmse_mm at the optimised poses, angle_deg (the relative turn) and
         shift_mm (how far the source's centroid lands from the target's), on_surface_tolerance_mm,
         in_tree, status: accepted, no overlap, poor fit or inconsistent), ``"corrections"`` (per
@@ -489,8 +496,10 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
         clock = time.perf_counter()
         found = [coarse_align(scale[s], scale[t], seed=seed) for scale in described]
         starts = np.concatenate([f[0] for f in found])
+        origin = [(scale, c) for scale, f in enumerate(found) for c in range(len(f[0]))]
         # the scales often find the same pose: refine each pose once
-        starts = starts[distinct_poses(starts, centre=np.zeros(3), shift=3.0 * coarse_voxel_mm)]
+        keep = distinct_poses(starts, centre=np.zeros(3), shift=3.0 * coarse_voxel_mm)
+        starts, origin = starts[keep], [origin[i] for i in keep]
         coarse = {"scales": [f[1] for f in found], "starts": int(len(starts))}
         timings["coarse"] += time.perf_counter() - clock
         clock = time.perf_counter()
@@ -504,7 +513,10 @@ def register_views_free(views, *, voxel, coarse_voxel_mm=None, min_overlap=0.15,
             coarse["chosen"] = None
         else:
             c, delta, fit, info = best
-            coarse["chosen"] = c
+            scale, candidate = origin[c]
+            # the RANSAC figures of the start that won, beside the fine ones of the row
+            coarse["chosen"] = {"scale": scale, "candidate": candidate,
+                                **found[scale][1]["candidates"][candidate]}
             row.update(overlap=fit["overlap"], fitness=fit["fitness"], rmse_mm=fit["rmse_mm"],
                        on_surface_tolerance_mm=fit["tolerance_mm"],
                        angle_deg=float(np.degrees(rotation_angle(delta))),
@@ -696,6 +708,18 @@ def _tree_poses(k, tree_edges, results):
     return np.stack(poses)
 
 
+def _why_apart(row):
+    """Why a pair did not join its views, in words: its overlap, and what else was wrong."""
+    text = f"overlap {100 * row['overlap']:.0f}%"
+    if row["status"] == "poor fit":
+        # the overlap of a pose that does not fit says little: say how badly it fits
+        text += (f", but its best pose fits only to {row['rmse_mm']:.2f} mm against the "
+                 f"{row['on_surface_tolerance_mm']:.2f} mm of the views' noise")
+    elif row["status"] == "inconsistent":
+        text += ", but its pose disagrees with the other pairs'"
+    return text
+
+
 def _check_joined(k, rows, tree_edges, min_overlap, names):
     """Raise InputError naming the views the accepted pairs leave apart from the first view."""
     joined = {0}
@@ -712,9 +736,7 @@ def _check_joined(k, rows, tree_edges, min_overlap, names):
     # the pairs across the split that came closest: the ones to re-scan with more overlap
     across = sorted((r for r in rows if (r["source"] in joined) != (r["target"] in joined)),
                     key=lambda r: -r["overlap"])
-    closest = ", ".join(f"{names[r['source']]} and {names[r['target']]} (overlap {100 * r['overlap']:.0f}%"
-                        + ("" if r["status"] in ("no overlap", "accepted") else f", {r['status']}") + ")"
-                        for r in across[:3])
+    closest = ", ".join(f"{names[r['source']]} and {names[r['target']]} ({_why_apart(r)})" for r in across[:3])
     raise InputError(f"the views do not overlap enough to register without a turntable: "
                      f"{', '.join(names[i] for i in apart)} cannot be joined to {names[0]}; closest pairs: "
                      f"{closest}; at least {100 * min_overlap:.0f}% is needed",

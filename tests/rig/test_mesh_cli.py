@@ -283,6 +283,8 @@ def test_camera_frame_views_merge_by_registration_alone(camera_views, tmp_path, 
     assert len(accepted) >= 4
     for p in registration["pairs"]:
         assert {"scales", "starts", "chosen"} <= set(p["coarse"])
+        if p["status"] == "accepted":
+            assert {"scale", "candidate", "inliers", "fitness", "rmse_mm"} <= set(p["coarse"]["chosen"])
         assert {"matches", "hypotheses", "candidates", "voxel_mm"} <= set(p["coarse"]["scales"][0])
     # the mesh lies on the true surface as view 00's camera saw it
     Vm, Fm = read_mesh(job / "mesh.ply")
