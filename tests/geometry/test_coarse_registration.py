@@ -116,3 +116,14 @@ def test_one_view_is_its_own_frame():
     poses, report = register_views_free(views[:1], voxel=VOXEL)
     assert np.array_equal(poses, np.eye(4)[None])
     assert report["pairs"] == []
+
+
+def test_the_same_views_register_the_same_way_every_run(five_views):
+    views, frames = five_views
+    pair = [views[0], views[4]]  # neighbours on the ring of cameras
+    poses, report = register_views_free(pair, voxel=VOXEL)
+    again, report_again = register_views_free(pair, voxel=VOXEL)
+    assert np.array_equal(poses, again)
+    assert report["pairs"] == report_again["pairs"]
+    angle, shift = _pose_errors(views[4], poses[1], frames[0] @ np.linalg.inv(frames[4]))
+    assert angle < 0.5 and shift < 0.2, (angle, shift)
