@@ -25,7 +25,7 @@ except ImportError as exc:  # pragma: no cover - depends on the machine
 __all__ = [
     "read_cloud", "write_cloud", "voxel_downsample", "statistical_inliers", "radius_inliers",
     "estimate_normals", "nearest_distances", "icp", "information_matrix", "optimize_pose_graph",
-    "poisson", "evaluate",
+    "poisson", "evaluate", "fpfh_features",
 ]
 
 _reg = o3d.pipelines.registration
@@ -315,3 +315,24 @@ def evaluate(source_points, target_points, *, transform, max_distance):
     result = _reg.evaluate_registration(_pcd(source_points), _pcd(target_points), float(max_distance),
                                         np.asarray(transform, np.float64))
     return float(result.fitness), float(result.inlier_rmse)
+
+
+def fpfh_features(P, N, *, radius, max_nn=100):
+    """Fast point feature histograms (Rusu et al. 2009) of an oriented cloud.
+
+    Parameters
+    ----------
+    P : (n, 3) float
+    N : (n, 3) float
+        Unit normals (FPFH is built from the angles between them).
+    radius : float
+        Neighbourhood radius (mm); at most ``max_nn`` neighbours.
+
+    Returns
+    -------
+    features : (n, 33) float64
+    """
+    feature = _reg.compute_fpfh_feature(_pcd(P, N), o3d.geometry.KDTreeSearchParamHybrid(
+        radius=float(radius), max_nn=int(max_nn)))
+    return np.asarray(feature.data, dtype=np.float64).T.copy()
+
