@@ -275,13 +275,16 @@ def subpixel_columns(images, maps: GrayCodeMaps, projector_size):
     h, w = maps.valid.shape
     nb = layout.n_col_bits
     f32 = np.float32
-    valid = maps.valid.ravel()
-    col = maps.column.ravel().astype(np.int64)
+    valid2 = maps.valid
+    col2 = maps.column.astype(np.int32)
+    step2 = np.abs(np.diff(col2, axis=1))
+    joined = valid2[:, :-1] & valid2[:, 1:]
+    # pairs (i, i + 1) along rows, both decoded, one column apart: a boundary lies between them
+    pairs = np.zeros((h, w), bool)
+    pairs[:, :-1] = joined & (step2 == 1)
+    i = np.flatnonzero(pairs)
     flat = stack.reshape(stack.shape[0], -1)
-    # pairs (i, i + 1) along rows, both valid, one column apart
-    i = np.flatnonzero(valid[:-1] & valid[1:] & ((np.arange(h * w - 1) % w) != w - 1))
-    dc = col[i + 1] - col[i]
-    i = i[np.abs(dc) == 1]
+    col = col2.ravel()
     c0, c1 = col[i], col[i + 1]
     flip = gray_code(c0) ^ gray_code(c1)  # one bit: which image pair crosses here
     bit = nb - 1 - np.log2(flip).astype(np.int64)
@@ -294,33 +297,34 @@ def subpixel_columns(images, maps: GrayCodeMaps, projector_size):
         d1[sel] = flat[2 * b, at + 1].astype(f32) - flat[2 * b + 1, at + 1]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = d0 / (d0 - d1)
-    good = (t >= 0) & (t <= 1)
+    good = (t >= 0) & (t < 1)
+    pairs.ravel()[i[~good]] = False
     i, t, c0, c1, d0, d1 = i[good], t[good], c0[good], c1[good], d0[good], d1[good]
     # noise of one image: pattern + inverse is the same light for every bit
     sums = flat[0:2 * nb:2, i].astype(f32) + flat[1:2 * nb:2, i]
     sigma_img = sums.std(axis=0) / f32(np.sqrt(2.0))
     sigma_t = sigma_img * f32(np.sqrt(2.0)) / np.abs(d0 - d1)
-    rows_i = i // w
     pos = (i % w) + t  # camera column of the crossing
     bound = np.maximum(c0, c1) - 0.5  # projector column of the boundary
     # runs: stretches of a row decoded without gaps or jumps; a crossing belongs to its run
-    run_start = np.ones(h * w, bool)
-    run_start[1:] = ~(valid[1:] & valid[:-1] & (np.abs(np.diff(col)) <= 1) & ((np.arange(1, h * w) % w) != 0))
-    run = np.cumsum(run_start)
-    run_of_crossing = run[i]
-    key = rows_i * (w + 1) + pos
-    pix = np.flatnonzero(valid)
-    pkey = (pix // w) * (w + 1) + (pix % w)
-    j = np.searchsorted(key, pkey, side="right")
-    prev, nxt = j - 1, j
-    ok = (prev >= 0) & (nxt < len(key))
-    prev_c, nxt_c = np.clip(prev, 0, max(len(key) - 1, 0)), np.clip(nxt, 0, max(len(key) - 1, 0))
+    run_start = np.ones((h, w), bool)
+    run_start[:, 1:] = ~(joined & (step2 <= 1))
+    run = np.cumsum(run_start.ravel(), dtype=np.int32)
+    # crossings before pixel p are those of pairs (i, i + 1) with i < p: a running count, in the
+    # order of the flattened image (rows one after the other), numbers them
+    before = np.cumsum(pairs.ravel(), dtype=np.int32) - pairs.ravel()
+    pix = np.flatnonzero(valid2)
     column = np.full(h * w, np.nan)
     std = np.full(h * w, np.inf, f32)
     column[pix] = col[pix]
     std[pix] = 0.5
     interpolated = np.zeros(h * w, bool)
-    if len(key):
+    if len(i):
+        nxt = before[pix]
+        prev = nxt - 1
+        ok = (prev >= 0) & (nxt < len(i))
+        prev_c, nxt_c = np.clip(prev, 0, len(i) - 1), np.clip(nxt, 0, len(i) - 1)
+        run_of_crossing = run[i]
         ok &= (run_of_crossing[prev_c] == run[pix]) & (run_of_crossing[nxt_c] == run[pix])
         span = pos[nxt_c] - pos[prev_c]
         ok &= span > 0
