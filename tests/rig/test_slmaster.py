@@ -189,3 +189,23 @@ def test_recording_errors_name_the_file(plaque_scan, tmp_path, capsys):
                  str(PLAQUE / "caliInfo.yml"), "--views", "1", "--out", str(tmp_path / "c")]) == 3
     assert "rig calibrate --import" in capsys.readouterr().err
     assert not (tmp_path / "a").exists() or not (tmp_path / "a" / "scan.json").exists()
+
+
+@needs_plaque
+@pytest.mark.slow
+def test_plaque_meshes_to_an_open_surface_in_the_camera_frame(plaque_scan, capsys):
+    """The real recording all the way to a mesh: one view, no turntable, so no registration."""
+    _, _, job = plaque_scan
+    capsys.readouterr()
+    assert main(["mesh", str(job), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["registration"]["method"] == "none" and "camera frame" in report["frame"]
+    topo = report["topology"]
+    assert topo["genus"] == 0 and topo["boundaries"] == 1 and topo["components"] == 1
+    import open3d as o3d
+
+    mesh = o3d.io.read_triangle_mesh(str(job / "mesh.ply"))
+    V = np.asarray(mesh.vertices)
+    # the cast, about 220 mm across at 0.7 m (530 pixels of a 1754-pixel focal length), as the scan saw it
+    assert np.all((V[:, 2] > 650) & (V[:, 2] < 850))
+    assert 180 < np.ptp(V[:, 0]) < 280 and 180 < np.ptp(V[:, 1]) < 280
