@@ -26,8 +26,8 @@ sys.path.insert(0, str(ROOT))
 
 from geometry.conformal import conformal_map  # noqa: E402
 from geometry.mesh_io import read_mesh  # noqa: E402
-from geometry.strip_bounds import rung_sag_bound  # noqa: E402
-from geometry.strip_set import build_strips  # noqa: E402
+from geometry.strips.bounds import rung_sag_bound  # noqa: E402
+from geometry.strips import build_strips  # noqa: E402
 from rig.strips_stage import write_strips  # noqa: E402
 
 MESHES = ROOT / ".." / "shared" / "data" / "meshes"
@@ -53,7 +53,7 @@ def main(argv=None):
     ap.add_argument("--out", type=Path, default=None, help="keep the written files here")
     ap.add_argument("--bound", action="store_true",
                     help="only the Kitten's rung bound for --strips h strips "
-                         "(geometry.strip_bounds.rung_sag_bound)")
+                         "(geometry.strips.bounds.rung_sag_bound)")
     args = ap.parse_args(argv)
     if args.bound:
         index = json.loads((MESHES / "index.json").read_text())

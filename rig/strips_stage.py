@@ -15,15 +15,15 @@ import numpy as np
 from geometry.conformal_result import ConformalMap
 from geometry.errors import InputError
 from geometry.files import atomic_path, atomic_write_json, atomic_write_text
-from geometry.strip_set import build_strips
-from geometry.strips_export import assembly_guide, strips_json, strips_svg
+from geometry.strips import build_strips
+from geometry.strips import assembly_guide, strips_json, strips_svg
 
 __all__ = ["write_strips", "scaled_to_size", "strip_options", "narrow_strips", "DEFAULT_STRIPS",
            "MIN_CUTTABLE_MM"]
 log = logging.getLogger(__name__)
 
 # Strips per family when only ``--size`` is given: the number the checks use (24 per
-# family keeps the quads within 1% of the diagonal on a face scan; see geometry.strip_set).
+# family keeps the quads within 1% of the diagonal on a face scan; see geometry.strips.build).
 DEFAULT_STRIPS = 24
 
 # Below this a strip of paper or card tears when it is woven (and a laser's kerf takes a good part
@@ -125,7 +125,7 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     equalize : {"sag", "mean", "max", False}
         Cut-line spacing: even mean widths except where the surface bends too much across a strip
         (default), even mean widths, even greatest widths, or the paper's even conformal steps;
-        see :func:`geometry.strip_set.build_strips`.
+        see :func:`geometry.strips.build.build_strips`.
 
     Returns
     -------
@@ -151,7 +151,7 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     timings["write"] = time.perf_counter() - t1
     t1 = time.perf_counter()
     say(0.8, "rendering strips.png")
-    from geometry.strips_render import render_weave
+    from geometry.strips import render_weave
     img = render_weave(ss)
     import cv2
     with atomic_path(out_dir / "strips.png") as tmp:

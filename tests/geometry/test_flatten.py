@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 from shapely.geometry import Polygon
 
-from geometry.flatten import flatten_chain, flatten_error, split_overlapping, strip_outline
-from geometry.quad_chains import nonplanarity
+from geometry.strips.flatten import flatten_chain, flatten_error, split_overlapping, strip_outline
+from geometry.strips.quads import nonplanarity
 
 
 def _chain_from_plane(P2):

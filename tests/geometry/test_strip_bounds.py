@@ -11,7 +11,7 @@ import pytest
 
 from geometry.conformal import conformal_map
 from geometry.errors import InputError
-from geometry.strip_bounds import rung_sag_bound
+from geometry.strips.bounds import rung_sag_bound
 from tests.geometry.meshes import flat_annulus, torus
 
 MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from geometry.errors import InputError
-from geometry.strip_set import build_strips
+from geometry.strips import build_strips
 from tests.geometry.strip_maps import (bent_point, bent_rectangle_map, flat_annulus_map, torus_angles,
                                        torus_map)
 
@@ -240,36 +240,37 @@ def test_crossings_outside_a_ragged_boundary_are_snapped_onto_it():
 
 
 def test_sag_density_on_a_cylinder_needs_narrow_strips_only_across_the_bend():
-    from geometry import strips as sp
+    from geometry.strips.frame import st_coordinates, strip_frame
+    from geometry.strips.levels import across_curvature, sag_density
     cmap, radius = bent_rectangle_map(2.0, 1.0, nu=80, nv=40)
-    frame = sp.strip_frame(cmap)
-    st = sp.st_coordinates(cmap, frame)
+    frame = strip_frame(cmap)
+    st = st_coordinates(cmap, frame)
     tol = 1e-3
     # s runs around the bend (across the v strips), t along the cylinder's axis (across the h strips).
-    k, grad = sp.across_curvature(cmap.V, cmap.F, st, axis=0, smooth=0)
+    k, grad = across_curvature(cmap.V, cmap.F, st, axis=0, smooth=0)
     # From vertex normals on this triangulation: within 10% (an overestimate, the safe side).
     assert np.median(k) == pytest.approx(1 / radius, rel=0.1)
     assert np.median(grad) == pytest.approx(1.0, rel=1e-3)
-    edges, rho = sp.sag_density(cmap.V, cmap.F, st, frame, 0, tol, bins=64)
+    edges, rho = sag_density(cmap.V, cmap.F, st, frame, 0, tol, bins=64)
     # A strip of width w on a cylinder of radius r stands w^2 / (8 r) off it: w <= sqrt(8 r tol).
     expected = 2.0 / np.sqrt(8 * radius * tol)
     assert expected <= float(np.sum(rho * np.diff(edges))) <= 1.25 * expected
-    edges, rho = sp.sag_density(cmap.V, cmap.F, st, frame, 1, tol, bins=64)
+    edges, rho = sag_density(cmap.V, cmap.F, st, frame, 1, tol, bins=64)
     assert float(np.sum(rho * np.diff(edges))) < 0.3 * expected  # straight across the h strips (vertex normals at the curved ends)
 
 
 def test_capped_density_evens_widths_except_where_the_sag_decides():
-    from geometry import strips as sp
+    from geometry.strips.levels import capped_density
     edges = np.linspace(0.0, 1.0, 101)
     w = np.ones(100)
     rho = np.where(np.arange(100) < 10, 30.0, 0.0)
-    d, needed, capped = sp.capped_density(10, edges, w, rho)
+    d, needed, capped = capped_density(10, edges, w, rho)
     assert needed == pytest.approx(3.0) and capped == pytest.approx(0.1)
     assert np.allclose(d[:10], 30.0) and np.allclose(d[10:], 7.0 / 0.9, rtol=1e-6)
     assert float(np.sum(d * np.diff(edges))) == pytest.approx(10.0, rel=1e-6)
     # Two strips cannot meet the tolerance (three are needed): the sag need is scaled to 80% of
     # the count and the rest spread evenly.
-    d, needed, capped = sp.capped_density(2, edges, w, rho)
+    d, needed, capped = capped_density(2, edges, w, rho)
     assert needed == pytest.approx(3.0)
     assert np.allclose(d[:10], 30.0 * 1.6 / 3.0) and np.allclose(d[10:], 0.4 / 0.9, rtol=1e-6)
 
@@ -295,30 +296,30 @@ def _circle(r, N, m=1):
 
 
 def test_chord_sag_table_is_the_sagitta_of_a_circle():
-    from geometry import strips as sp
+    from geometry.strips.measured_levels import chord_sag_table, sag_reach
     r, N = 2.0, 96
     lengths = np.array([1, 2, 4, 8, 16, 24, 48])
-    table = sp.chord_sag_table(_circle(r, N), True, lengths)
+    table = chord_sag_table(_circle(r, N), True, lengths)
     # The midpoint of an even-length arc is sampled: the sag is the sagitta r (1 - cos(theta / 2)).
     truth = r * (1 - np.cos(np.pi * lengths / N))
     assert np.all(table[0] == 0)  # one step: no point between the rung's ends
     assert np.allclose(table[1:], truth[1:, None], rtol=1e-5, atol=1e-6)
     # Bounded: strips that would pass the end are cut at it.
-    tb = sp.chord_sag_table(_circle(r, N)[:, : N // 2 + 1], False, lengths)
+    tb = chord_sag_table(_circle(r, N)[:, : N // 2 + 1], False, lengths)
     assert tb[-1, 0] == pytest.approx(r, rel=1e-5)  # the whole half circle: its sagitta is r
-    reach = sp.sag_reach(table, lengths, r * (1 - np.cos(np.pi * 6 / N)))
+    reach = sag_reach(table, lengths, r * (1 - np.cos(np.pi * 6 / N)))
     assert np.allclose(reach, 6.0, atol=0.3)  # between the listed lengths, by the sag
 
 
 def test_minimax_levels_even_on_a_circle_and_narrow_over_a_bump():
-    from geometry import strips as sp
+    from geometry.strips.measured_levels import chord_sag_table, minimax_levels
     r, N, n = 1.0, 240, 12
     lengths = np.unique(np.rint(np.geomspace(1, N // 2, 20)).astype(np.int64))
-    table = sp.chord_sag_table(_circle(r, N), True, lengths)
+    table = chord_sag_table(_circle(r, N), True, lengths)
     knots = np.linspace(0.0, 1.0, N + 1)
     cum = knots * 2 * np.pi * r
     best = r * (1 - np.cos(np.pi / n))  # n equal arcs
-    levels, info = sp.minimax_levels(table, lengths, knots, cum, n, True, 0.5 * best)
+    levels, info = minimax_levels(table, lengths, knots, cum, n, True, 0.5 * best)
     assert len(levels) == n and info["strips_needed"] > n
     assert info["tolerance_used"] == pytest.approx(best, rel=0.05)  # the minimax: equal arcs
     gaps = np.diff(np.append(levels, levels[0] + 1.0))
@@ -330,9 +331,9 @@ def test_minimax_levels_even_on_a_circle_and_narrow_over_a_bump():
     y = np.where(np.abs(x - 0.5) < 0.1, 0.05 * (1 + np.cos(np.pi * (x - 0.5) / 0.1)), 0.0)
     P = np.stack([x, y, np.zeros_like(x)], axis=1)[None]
     lengths = np.unique(np.rint(np.geomspace(1, N, 24)).astype(np.int64))
-    table = sp.chord_sag_table(P, False, lengths)
+    table = chord_sag_table(P, False, lengths)
     tol = 0.004
-    levels, info = sp.minimax_levels(table, lengths, x, x.copy(), 10, False, tol)
+    levels, info = minimax_levels(table, lengths, x, x.copy(), 10, False, tol)
     assert len(levels) == 11 and levels[0] == 0.0 and levels[-1] == 1.0
     assert info["tolerance_used"] == tol and 10 >= info["strips_needed"] > 2
     w = np.diff(levels)

@@ -10,9 +10,10 @@ from shapely.geometry import Polygon
 
 from geometry.conformal import conformal_map
 from geometry.mesh_io import read_mesh
-from geometry.strip_set import build_strips
-from geometry.strips_genus import genus_grid
-from geometry.quad_chains import point_triangle_distance, quad_areas, quad_triangles
+from geometry.strips import build_strips
+from geometry.strips.tracing import genus_grid
+from geometry.mesh_distance import point_triangle_distance
+from geometry.strips.quads import quad_areas, quad_triangles
 from tests.geometry.strip_checks import assert_crossings_paired
 from tests.geometry.strip_maps import flat_annulus_map, torus_map
 
@@ -94,7 +95,8 @@ def test_genus_two_strips_fork_at_the_two_zeros(eight):
     # left far from the quads of either family.
     assert rep["branching"]["capped"] == 2
     assert rep["coverage"]["h"] > 0.95 and rep["coverage"]["v"] > 0.95
-    from geometry.quad_chains import MeshDistance, quad_triangles
+    from geometry.mesh_distance import MeshDistance
+    from geometry.strips.quads import quad_triangles
     centroids = eight.V[eight.F].mean(axis=1)
     for fam in "hv":
         T = np.concatenate([quad_triangles(s.quads3d, s.diag02).reshape(-1, 3, 3)

@@ -9,7 +9,7 @@ import pytest
 
 from geometry.conformal import conformal_map
 from geometry.mesh_io import read_mesh
-from geometry.strip_set import build_strips
+from geometry.strips import build_strips
 from tests.geometry.strip_checks import assert_crossings_paired
 
 MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
@@ -122,7 +122,7 @@ def test_kitten_closed_loops(kitten):
 
 @pytest.mark.xfail(strict=True, reason="not reachable with 24 h strips: a strip's flat rungs span it from "
                    "leaf to leaf, and no placement of 24 h cut lines keeps every rung within 1% of the "
-                   "mesh (geometry.strip_bounds on a 256 x 768 grid of the surface: at least 26 h strips "
+                   "mesh (geometry.strips.bounds on a 256 x 768 grid of the surface: at least 26 h strips "
                    "are needed, and 24 cannot keep the rungs below 1.03% of the diagonal; "
                    "test_strip_bounds checks it); measured: h 1.28%, v 0.94%, p99 0.80%, coverage "
                    "h 0.976, v 0.985 (30 h x 24 v: 0.93%, see the next test)")

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from geometry.weave import crossing_marks, plain_weave
+from geometry.strips.weave import crossing_marks, plain_weave
 
 
 def _grid_chains(nv, nh, closed_h, closed_v):

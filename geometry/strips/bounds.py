@@ -12,10 +12,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from .conformal import ConformalMap
-from .errors import InputError
-from .quad_chains import MeshDistance, locate_crossings
-from .strips import smallest_feasible, st_coordinates, strip_frame
+from ..conformal_result import ConformalMap
+from ..errors import InputError
+from ..mesh_distance import MeshDistance
+from .crossings import locate_crossings
+from .frame import st_coordinates, strip_frame
+from .measured_levels import smallest_feasible
 
 _RUNG_FRACTIONS = np.array([0.25, 0.5, 0.75])
 

@@ -1,7 +1,7 @@
 """Strips of a higher-genus surface: leaves traced across the cut, branching at the zeros.
 
 On a surface of genus g >= 2 the holomorphic form has 2g - 2 zeros and its leaves need not close,
-so the period-adapted frame of :mod:`geometry.strips` does not exist. Here:
+so the period-adapted frame of :mod:`geometry.strips.frame` does not exist. Here:
 
 1. **Periods rounded to the strip spacing.** With cut-line spacings ``h_s`` (u) and ``h_t`` (v),
    the coordinates ``theta = (u / h_s, v / h_t)`` change across each cut edge by the period in
@@ -27,10 +27,10 @@ import scipy.sparse as sps
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-from .errors import InputError
-from .quad_chains import _bary2
+from ..errors import InputError
+from .crossings import bary2
 
-__all__ = ["genus_grid", "independent_periods"]
+__all__ = ["genus_grid", "independent_periods", "round_axis"]
 
 
 def _halfedges(F, uv):
@@ -97,8 +97,7 @@ def _consistent_rounding(T, periods, reach: int = 2):
     vals = N @ P
     uniq, inv = np.unique(np.round(T.real, 6) + 1j * np.round(T.imag, 6), return_inverse=True)
     out = np.empty((len(uniq), 2))
-    from .strip_set import _round_axis
-    ra, rb = _round_axis(P.real, P.imag)
+    ra, rb = round_axis(P.real, P.imag)
     Pr = ra + 1j * rb
     scale = max(1.0, float(np.abs(P).max()))
     for i, t in enumerate(uniq):
@@ -340,7 +339,7 @@ def _slope(V, F, corr):
 
 def _bary(p, tri):
     """Barycentric coordinates of 2D points ``p`` (k, 2) in triangles ``tri`` (k, 3, 2)."""
-    return _bary2(p, tri[:, 0], tri[:, 1], tri[:, 2])
+    return bary2(p, tri[:, 0], tri[:, 1], tri[:, 2])
 
 
 def _walk(V, F, X, nbr, shift, opp, face, start, d, ptree, diag, max_steps):
@@ -420,3 +419,16 @@ def _walk(V, F, X, nbr, shift, opp, face, start, d, ptree, diag, max_steps):
         came[k] = opp[cur[k], best_c] % 3
         cur[k] = g
     return result, hits, hit_edge
+
+
+def round_axis(a, b, ratio: float = 0.1):
+    """Round periods in cell units; a period within ``ratio`` of an axis is put on it.
+
+    A period of ``(18.2, 0.8)`` cells rounded to ``(18, 1)`` makes the leaves along it spiral
+    through every strip before closing (one endless strip); ``(18, 0)`` closes them after one turn,
+    for a correction of 0.8 cells spread over 18.
+    """
+    ra, rb = np.round(a), np.round(b)
+    ra = np.where(np.abs(a) < ratio * np.abs(b), 0.0, ra)
+    rb = np.where(np.abs(b) < ratio * np.abs(a), 0.0, rb)
+    return ra, rb

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .quad_chains import fold_diagonal
+from .quads import fold_diagonal
 
 __all__ = ["flatten_chain", "flatten_quads_local", "flatten_error", "strip_outline", "split_overlapping"]
 
@@ -37,7 +37,7 @@ def flatten_quads_local(Q, diag02=None):
     ----------
     Q : (n, 4, 3) float
     diag02 : (n,) bool, optional
-        The fold diagonal (default: the shorter one, :func:`geometry.quad_chains.fold_diagonal`).
+        The fold diagonal (default: the shorter one, :func:`geometry.strips.quads.fold_diagonal`).
 
     Returns
     -------

@@ -24,7 +24,7 @@ def _r(x, nd=4):
 
 
 def strips_json(strip_set, *, units: str = "mm") -> dict:
-    """The ``strips.json`` document of a :class:`geometry.strip_set.StripSet`."""
+    """The ``strips.json`` document of a :class:`geometry.strips.assembly.StripSet`."""
     out = []
     for s in strip_set.strips:
         q2 = s.quads2d

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .quad_chains import _count_le
+from .crossings import count_le
 
 __all__ = ["render_weave"]
 
@@ -18,7 +18,7 @@ _V = np.array([[0.30, 0.50, 0.80], [0.55, 0.74, 0.93]])  # v strips: two cool to
 
 
 def _cell_index(x, levels, periodic, n_cells):
-    g = _count_le(x, levels, periodic) - 1
+    g = count_le(x, levels, periodic) - 1
     if periodic:
         return np.mod(g, len(levels))
     return np.clip(g, 0, n_cells - 1)
@@ -62,8 +62,8 @@ def _directions(V, F):
 
 def _render_quads(strip_set, size):
     """The paper model itself: every cell drawn with the quads of the strip on top there."""
-    from .quad_chains import quad_triangles
-    from .raycast import RayScene
+    from .quads import quad_triangles
+    from ..raycast import RayScene
     tris, cols = [], []
     for s in strip_set.strips:
         top = strip_set.over_h[s.quad_cell] if s.family == "h" else ~strip_set.over_h[s.quad_cell]
@@ -94,7 +94,7 @@ def render_weave(strip_set, *, size: int = 512) -> np.ndarray:
 
     Parameters
     ----------
-    strip_set : geometry.strip_set.StripSet
+    strip_set : geometry.strips.assembly.StripSet
     size : int
         Pixels per view side.
 
@@ -106,7 +106,7 @@ def render_weave(strip_set, *, size: int = 512) -> np.ndarray:
         return _render_quads(strip_set, size)
     V, F, st = strip_set.V, strip_set.F, strip_set.st
     fr = strip_set.frame
-    from .raycast import RayScene
+    from ..raycast import RayScene
     scene = RayScene(V, F)
     dirs = _directions(V, F)
     views = []

@@ -1,0 +1,267 @@
+"""Strip chains made into strips: unfolded, split where they would overlap, woven, marked, measured.
+
+A chain is the quads of one strip in order (from :mod:`geometry.strips.build` or
+:mod:`geometry.strips.genus`); :func:`assemble` unfolds each (:mod:`geometry.strips.flatten`), cuts it
+where its flattening would overlap itself, chooses over and under for every crossing
+(:mod:`geometry.strips.weave`), places the crossing marks and measures the result for the report.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..mesh_distance import MeshDistance, closest_point_triangle
+from .crossings import Crossings
+from .flatten import flatten_chain, flatten_error, split_overlapping, strip_outline
+from .frame import StripFrame
+from .levels import face_areas
+from .quads import fold_diagonal, nonplanarity, quad_areas, quad_triangles
+from .weave import crossing_marks, plain_weave
+
+__all__ = ["Strip", "StripSet", "assemble"]
+
+
+@dataclass
+class Strip:
+    """One strip (or one piece of a strip split where its flattening would overlap itself).
+
+    Attributes
+    ----------
+    id : str
+        ``"h3"``, or ``"h3a"``, ``"h3b"`` for the pieces of a split strip.
+    family : str
+        ``"h"`` or ``"v"``.
+    index : int
+        The strip's index in its family (shared by its pieces).
+    cells : (c,) int
+        Crossing cells in order along the strip (cell ``j * n_h + k``: v strip ``j``, h strip ``k``).
+    quads3d : (n, 4, 3) float
+        ``n >= c``: a crossing cell much longer than wide is cut into several quads along the strip.
+    quads2d : (n, 4, 2) float
+    closed : bool
+        A closed-loop leaf, cut open at one rung to be flattened.
+    joins : list of dict
+        ``{"label", "end", "at2d", "across"}`` for each end that meets another end: ``end`` is
+        ``"start"`` (the first rung) or ``"end"`` (the last), ``across`` the rung's two corners in the
+        flattened strip, ``at2d`` its midpoint. The two ends that meet carry the same label:
+        ``h3.J0`` for the seam of a closed loop, ``h3.J1``, ... where a strip was split.
+    crossings : list of dict
+    """
+
+    id: str
+    family: str
+    index: int
+    cells: np.ndarray
+    quads3d: np.ndarray
+    quads2d: np.ndarray
+    closed: bool
+    joins: list
+    crossings: list = field(default_factory=list)
+    quad_cell: np.ndarray = None  # (n,) the crossing cell of each quad
+    diag02: np.ndarray = None  # (n,) bool: the quad folds along its diagonal 0-2 (else 1-3)
+
+    @property
+    def label(self) -> str:
+        return self.id
+
+    @property
+    def outline2d(self) -> np.ndarray:
+        return strip_outline(self.quads2d)
+
+
+@dataclass
+class StripSet:
+    """Both strip families of a conformal map, with what was measured on them."""
+
+    frame: StripFrame
+    levels_s: np.ndarray
+    levels_t: np.ndarray
+    crossings: Crossings
+    cells: np.ndarray  # (n_v, n_h, 4) point ids
+    strips: list
+    over_h: np.ndarray  # (n_v, n_h) bool: the h strip lies over the v strip
+    report: dict
+    V: np.ndarray
+    F: np.ndarray
+    st: np.ndarray
+    centres: np.ndarray  # (n_v, n_h, 3): the surface point at the conformal centre of each cell
+
+    @property
+    def n_h(self) -> int:
+        return int(self.report["h"])
+
+    @property
+    def n_v(self) -> int:
+        return int(self.report["v"])
+
+
+def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=None):
+    """Unfold, split, weave, mark and measure strip chains.
+
+    ``raw``: per chain ``(family, index, quads3d, quad -> cell, cells, centre quad per cell, first
+    quad per cell, closed[, forced folds: (n,) int8, -1 free, 1 along 0-2, 0 along 1-3])``;
+    ``centre_pts``: the mark point of every cell; ``ends``: optional
+    callable ``ends(family, index, q3_first_rung, q3_last_rung) -> (start_label, end_label)`` for
+    joins at the ends of open chains (branches at zeros).
+    """
+    pieces = []
+    side_errors, all_errors = [], []
+    surface = MeshDistance(V, F)
+    # Fold diagonals of every quad of both families at once (one batch of distance queries).
+    sizes = [len(r[2]) for r in raw]
+    folds = np.split(fold_diagonal(np.concatenate([r[2] for r in raw]), surface), np.cumsum(sizes)[:-1])
+    # An optional ninth entry fixes some folds (a fork's cap folds along its line to the zero).
+    folds = [d if len(r) < 9 or r[8] is None else np.where(r[8] >= 0, r[8] == 1, d) for r, d in zip(raw, folds)]
+    raw = [r[:8] for r in raw]
+    for (fam, idx, Q3, quad_cell, cells, mid, starts, closed), d02 in zip(raw, folds):
+        Q2 = flatten_chain(Q3, d02)
+        e_side, e_all = flatten_error(Q3, Q2)
+        side_errors.append(e_side)
+        all_errors.append(e_all)
+        rung = np.linalg.norm(Q2[:, 3] - Q2[:, 0], axis=1)
+        cuts = split_overlapping(Q2, clearance=0.02 * float(np.median(rung)), allowed=starts[1:])
+        bounds = [0] + cuts + [len(Q3)]
+        base = f"{fam}{idx}"
+        n_pieces = len(bounds) - 1
+        outer = ends(fam, idx, Q3[0][[0, 3]], Q3[-1][[1, 2]]) if ends and not closed else (None, None)
+        names = [base] if n_pieces == 1 else [f"{base}{_letters(p)}" for p in range(n_pieces)]
+        for p in range(n_pieces):
+            a, b = bounds[p], bounds[p + 1]
+            shift = Q2[a:b].reshape(-1, 2).min(axis=0) if p > 0 else np.zeros(2)
+            q2 = Q2[a:b] - shift
+            joins = []
+            # A join is a rung where two ends meet: the seam of a closed loop (J0) or a cut made
+            # where the flattening would overlap (J1, J2, ...). Both ends carry the same label.
+            if p > 0 or closed:
+                joins.append(_join(f"{base}.J{p}" if p > 0 else f"{base}.J0", "start", q2[0, 0], q2[0, 3]))
+            elif outer[0]:  # where the strip forks at a zero
+                joins.append(_join(outer[0], "start", q2[0, 0], q2[0, 3]))
+            if p + 1 < n_pieces or closed:
+                joins.append(_join(f"{base}.J{p + 1}" if p + 1 < n_pieces else f"{base}.J0", "end",
+                                   q2[-1, 1], q2[-1, 2]))
+            elif outer[1]:
+                joins.append(_join(outer[1], "end", q2[-1, 1], q2[-1, 2]))
+            inside = (starts >= a) & (starts < b)
+            piece = Strip(names[p], fam, idx, cells[inside], Q3[a:b], q2, bool(closed), joins,
+                          quad_cell=quad_cell[a:b], diag02=d02[a:b])
+            piece._mid = mid[inside] - a
+            pieces.append(piece)
+    timings["flatten"] = time.perf_counter() - t1
+    say(0.6, "weaving: over and under")
+    t1 = time.perf_counter()
+    chains = [r[4] for r in raw]
+    colour, conflicts, odd = plain_weave(n_cells, chains, [r[7] for r in raw], init)
+    owner = {"h": np.empty(n_cells, object), "v": np.empty(n_cells, object)}
+    for s in pieces:
+        owner[s.family][s.cells] = s.id
+    at3, at2 = _project_marks(centre_pts[np.concatenate([s.cells for s in pieces])],
+                              np.concatenate([s.quads3d[s._mid] for s in pieces]),
+                              np.concatenate([s.quads2d[s._mid] for s in pieces]),
+                              np.concatenate([s.diag02[s._mid] for s in pieces]))
+    start = 0
+    for s in pieces:
+        other = "v" if s.family == "h" else "h"
+        over = colour[s.cells] if s.family == "h" else ~colour[s.cells]
+        n = len(s.cells)
+        s.crossings = crossing_marks(s.cells, at3[start:start + n], at2[start:start + n], owner[other][s.cells], over)
+        start += n
+        del s._mid
+    timings["weave"] = time.perf_counter() - t1
+    say(0.8, "measuring the strips")
+    t1 = time.perf_counter()
+    report = _measure(V, F, pieces, side_errors, all_errors, surface)
+    timings["measure"] = time.perf_counter() - t1
+    return pieces, colour, conflicts, odd, report
+
+
+def _project_marks(points, Q3, Q2, diag02):
+    """Closest point of each quad (its two fold triangles) to each point, in 3D and flattened."""
+    T3 = quad_triangles(Q3, diag02)
+    T2 = quad_triangles(Q2, diag02)
+    best3 = np.zeros((len(points), 3))
+    best2 = np.zeros((len(points), 2))
+    best_d = np.full(len(points), np.inf)
+    for i in range(2):
+        X, lam = closest_point_triangle(points, T3[:, i, 0], T3[:, i, 1], T3[:, i, 2])
+        d = np.linalg.norm(X - points, axis=1)
+        better = d < best_d
+        best_d = np.where(better, d, best_d)
+        best3[better] = X[better]
+        best2[better] = np.einsum("pc,pcd->pd", lam, T2[:, i])[better]
+    return best3, best2
+
+
+def _join(label, end, a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return {"label": label, "end": end, "at2d": (0.5 * (a + b)).tolist(), "across": [a.tolist(), b.tolist()]}
+
+
+def _letters(p: int) -> str:
+    s = ""
+    p += 1
+    while p:
+        p, r = divmod(p - 1, 26)
+        s = chr(ord("a") + r) + s
+    return s
+
+
+def _measure(V, F, pieces, side_errors, all_errors, surface):
+    area_mesh = float(face_areas(V, F).sum())
+    area = {"h": 0.0, "v": 0.0}
+    samples, nonplanar, widths, lengths = [], [], [], 0.0
+    strip_widths = {"h": [], "v": []}
+    for s in pieces:
+        area[s.family] += float(quad_areas(s.quads3d, s.diag02).sum())
+        T = quad_triangles(s.quads3d, s.diag02)  # (n, 2, 3, 3)
+        # Samples on the folded paper, where it is farthest from the surface: the triangles'
+        # centroids and the midpoints of the long sides and the fold (the corners lie on the mesh;
+        # the rungs are the sides of the neighbouring quads too).
+        Q = s.quads3d
+        fold = np.where(s.diag02[:, None], 0.5 * (Q[:, 0] + Q[:, 2]), 0.5 * (Q[:, 1] + Q[:, 3]))
+        samples.append(np.concatenate([T.mean(axis=2), 0.5 * (Q[:, [0, 3]] + Q[:, [1, 2]]), fold[:, None]],
+                                      axis=1).reshape(-1, 3))
+        nonplanar.append(nonplanarity(s.quads3d))
+        q = s.quads2d
+        r0 = np.linalg.norm(q[:, 3] - q[:, 0], axis=1)
+        r1 = np.linalg.norm(q[:, 2] - q[:, 1], axis=1)
+        widths.append(0.5 * (r0 + r1))
+        lengths += float(np.linalg.norm(0.5 * (q[:, 1] + q[:, 2]) - 0.5 * (q[:, 0] + q[:, 3]), axis=1).sum())
+        strip_widths[s.family].append(float(np.concatenate([r0, r1[-1:]]).mean()))
+    fam_of = np.concatenate([np.full(len(x), s.family) for x, s in zip(samples, pieces)])
+    dist = surface(np.concatenate(samples))
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+    widths = np.concatenate(widths)
+    nonplanar = np.concatenate(nonplanar)
+    e_side = np.concatenate(side_errors)
+    e_all = np.concatenate(all_errors)
+
+    def spread(x):
+        x = np.asarray(x)
+        return float(x.max() / x.min()) if len(x) and x.min() > 0 else float("inf")
+
+    return {
+        "length_mm": lengths,
+        "width_mm": {"min": float(widths.min()), "mean": float(widths.mean()), "max": float(widths.max())},
+        # max/min over the strips of a family of their mean rung length (measured, flattened).
+        "strip_width_spread": {"h": spread(strip_widths["h"]), "v": spread(strip_widths["v"])},
+        # Relative error of the quads' edges (the four sides) in the flattening; the unfolded
+        # diagonal of a nonplanar quad changes by its nonplanarity (the paper bends there).
+        "flatten_error_max": float(e_side.max()),
+        "flatten_diagonal_error_max": float(e_all.max()),
+        "nonplanarity_max": float(nonplanar.max()),
+        "nonplanarity_mean": float(nonplanar.mean()),
+        "distance_to_mesh_mm": {"mean": float(dist.mean()), "p99": float(np.percentile(dist, 99)),
+                                "max": float(dist.max()), "max_rel_diagonal": float(dist.max() / diag)},
+        # The same per family: a family's quads lie over the other's, each should follow the surface.
+        "distance_by_family_mm": {f: {"mean": float(dist[fam_of == f].mean()),
+                                      "p99": float(np.percentile(dist[fam_of == f], 99)),
+                                      "max": float(dist[fam_of == f].max())}
+                                  for f in "hv" if np.any(fam_of == f)},
+        "coverage": {"h": area["h"] / area_mesh, "v": area["v"] / area_mesh},
+        "crossings": int(sum(len(s.cells) for s in pieces if s.family == "h")),
+        "quads": {"h": int(sum(len(s.quads3d) for s in pieces if s.family == "h")),
+                  "v": int(sum(len(s.quads3d) for s in pieces if s.family == "v"))},
+        "surface_area_mm2": area_mesh,
+    }

@@ -1,0 +1,307 @@
+"""From a conformal map to two woven families of flattened strips: the whole strips pipeline.
+
+``build_strips`` chains the steps: strip frame and cut-line levels (:mod:`geometry.strips.frame`,
+:mod:`geometry.strips.levels`, :mod:`geometry.strips.measured_levels`), the crossings and the shared
+quads (:mod:`geometry.strips.crossings`), then :func:`geometry.strips.assembly.assemble`: unfolding,
+over/under and crossing marks, and the measurements the report gives.
+Maps with up to two periods (quad, annulus, punctured sphere, torus) use the period-adapted frame,
+where every leaf closes or ends at the boundary and the cut lines are placed for even widths; maps
+with more (higher genus, bordered via the double cover) go through :mod:`geometry.strips.genus`:
+evenly spaced cut lines with the periods rounded, leaves traced across the cut, strips that fork
+at the zeros.
+Lengths are in the units of ``cmap.V`` (millimetres once the stage has scaled the model).
+"""
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from ..conformal_result import ConformalMap
+from ..errors import InputError
+from .assembly import StripSet, assemble
+from .crossings import cell_corners, locate_crossings
+from .frame import st_coordinates, strip_frame
+from .genus import genus_strips
+from .levels import (capped_density, estimated_widths, face_curvature, midpoints, place_levels, refine_levels,
+                     sag_density, shape_operator, width_density)
+from .measured_levels import sag_levels
+
+
+# The share of the sag tolerance the rungs get when the cut lines are placed by measured sag: a
+# quad's fold triangles also bend along the strip and twist, and on the Kitten they stood 7-10%
+# further off the surface than the sag of their rungs.
+RUNG_SHARE = 0.85
+
+__all__ = ["build_strips", "strip_counts"]
+
+
+def _extent(edges, w):
+    return float(np.sum(w * np.diff(edges)))
+
+
+def strip_counts(frame, dens_t, dens_s, strips=None, strips_v=None, width=None):
+    """The number of h and v strips from the user's counts or from a target width.
+
+    Without ``strips_v`` the v count gives the v strips the same mean width as the h strips. Counts
+    chosen from a width are made even where the other family's strips close up (a closed strip
+    crossing an odd number of strips cannot alternate over and under).
+
+    Returns
+    -------
+    n_h, n_v : int
+    """
+    ext_t, ext_s = _extent(*dens_t), _extent(*dens_s)
+    for name, value in (("--strips", strips), ("--strips-v", strips_v)):
+        if value is not None and int(value) < 1:
+            raise InputError(f"{name} must be at least 1, got {value}")
+    if width is not None and not width > 0:
+        raise InputError(f"--width must be positive, got {width}")
+
+    def from_width(extent, even):
+        n = max(1, int(round(extent / width)))
+        if even and n % 2:
+            n = n + 1 if extent / width >= n else max(2, n - 1)
+        return n
+
+    if strips is None and width is None:
+        raise InputError("give the number of strips or a strip width", hint="use --strips N or --width MM")
+    n_h = int(strips) if strips is not None else from_width(ext_t, frame.periodic_t)
+    if strips_v is not None:
+        n_v = int(strips_v)
+    elif width is not None:
+        n_v = from_width(ext_s, frame.periodic_s)
+    else:
+        n_v = max(1, int(round(ext_s / (ext_t / n_h))))
+        if frame.periodic_s and n_v % 2:
+            n_v += 1
+    for name, n, wraps in (("h", n_h, frame.periodic_t), ("v", n_v, frame.periodic_s)):
+        # A family whose strips follow each other around the surface (a periodic coordinate) needs
+        # at least 3: with fewer, its cut lines cut the surface into halves (or not at all), and the
+        # quads are chords across half the surface.
+        if wraps and n < 3:
+            raise InputError(f"{n} {name} strip(s) cannot go around this surface: a family that wraps "
+                             "around needs at least 3", hint="ask for at least 3 strips in each family")
+    if n_h * n_v > 250_000:
+        raise InputError(f"{n_h} x {n_v} strips make {n_h * n_v} crossings, more than anyone can weave",
+                         hint="use fewer strips or a larger --width")
+    return n_h, n_v
+
+
+def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize="sag",
+                 sag: float = 0.01, tolerance: float | None = 0.004, max_sub: int = 12,
+                 progress=None) -> StripSet:
+    """Cut a conformally mapped mesh into two woven families of flattened strips.
+
+    Parameters
+    ----------
+    cmap : ConformalMap
+        Its ``V`` in the units the results should have (millimetres).
+    strips, strips_v : int, optional
+        Number of h (v) strips. See :func:`strip_counts`.
+    width : float, optional
+        Target strip width, used for the counts not given.
+    equalize : {"sag", "mean", "max", False}
+        How the cut lines are spaced: ``"sag"`` (default) gives the strips even mean widths except
+        where the surface bends so much across a strip that its flat quads would stand more than
+        ``sag`` off it: there the strips are narrower (:func:`geometry.strips.levels.capped_density`; the
+        report's ``sag_limit`` says how many strips the tolerance needs and where it narrowed them);
+        ``"mean"`` even mean widths whatever the curvature;
+        ``"max"`` even greatest widths (narrower strips where the conformal map stretches most, so
+        the quads stay closer to the surface, at the price of a wider spread of mean widths);
+        False the paper's even conformal steps.
+    sag : float
+        For ``equalize="sag"``: the greatest estimated distance of a strip's quads from the surface
+        across the strip, as a fraction of the bounding-box diagonal. The estimate (curvature across
+        the strip times width squared over 8) leaves out the sag along the strip: 0.01 measured
+        0.69% on the Sophie face at 24 strips per family and 0.78% at 40. When the count cannot
+        meet the estimate, the estimate is no guide (it grows without bound where a strip is as
+        wide as the surface is round, while the true sag stays below the size of the feature): the
+        family's cut lines are then placed by the measured sag of the strips' rungs on a grid of
+        surface points (``sag_limit.placement == "measured"``): each strip within 85% of ``sag``
+        (the rest for the quads' bending along the strip) and otherwise as even as possible, or, if
+        the count cannot keep that, at the smallest sag it can keep (``tolerance_used_rel_diagonal``).
+        On the Kitten at 24 per family this took the quads from 2.9% to 1.3% of the diagonal.
+    tolerance : float or None
+        Cut crossing cells into quads short enough along the strip that each quad's chord stays
+        within about this fraction of the bounding-box diagonal from the surface (estimated from the
+        surface's curvature). None: only the aspect rule (quads at most 1.5 times as long as wide).
+    max_sub : int
+        At most this many quads per crossing cell along a strip (1: one quad per crossing, the
+        corners all at crossings).
+    progress : callable, optional
+        ``progress(fraction, message)``.
+
+    Returns
+    -------
+    strip_set : StripSet
+    """
+    say = progress or (lambda f, m: None)
+    if equalize is True:
+        equalize = "mean"
+    if equalize not in ("sag", "mean", "max", False, None):
+        raise InputError(f"equalize must be 'sag', 'mean', 'max' or False, got {equalize!r}")
+    if equalize == "sag" and not (sag is not None and sag > 0):
+        raise InputError(f"sag must be a positive fraction of the diagonal, got {sag!r}")
+    t0 = time.perf_counter()
+    timings = {}
+    V = np.asarray(cmap.V, float)
+    F = np.asarray(cmap.F, np.int64)
+    periods = np.asarray(cmap.periods, complex).ravel()
+    periods = periods[np.abs(periods) > 1e-12 * max(1.0, float(np.abs(cmap.uv).max()))]
+    # Two periods make a lattice (a torus) only when they are independent; two along one line
+    # (a bordered surface whose boundaries are all leaves, e.g. a pair of pants) have no frame in
+    # which both families close: trace those like higher genus.
+    collinear = len(periods) == 2 and abs((np.conj(periods[0]) * periods[1]).imag) < (
+        1e-6 * abs(periods[0]) * abs(periods[1]))
+    if len(periods) > 2 or collinear or cmap.case in ("higher_genus", "bordered"):
+        return genus_strips(cmap, strips, strips_v, width, say, t0)
+    frame = strip_frame(cmap)
+    st = st_coordinates(cmap, frame)
+    bins = int(np.clip(np.sqrt(len(F)) / 2, 32, 512))
+    dens_t = width_density(V, F, st, frame, axis=1, bins=bins)
+    dens_s = width_density(V, F, st, frame, axis=0, bins=bins)
+    n_h, n_v = strip_counts(frame, dens_t, dens_s, strips, strips_v, width)
+    levels = {}
+    width_spread = {}
+    diag = float(np.linalg.norm(np.ptp(V, axis=0)))
+    tol = None if tolerance is None else float(tolerance) * diag
+    kappa = face_curvature(V, F) if tol else None
+    sag_info = {}
+    shape = shape_operator(V, F) if equalize == "sag" else None
+    for fam, axis, n, (lo, hi), per, dens in (("h", 1, n_h, frame.t_range, frame.periodic_t, dens_t),
+                                             ("v", 0, n_v, frame.s_range, frame.periodic_s, dens_s)):
+        uniform = place_levels(lo, hi, n, per)
+        if equalize == "sag":
+            edges, rho = sag_density(V, F, st, frame, axis, float(sag) * diag, bins, S=shape)
+            d, needed, capped = capped_density(n, edges, dens[1], rho)
+            if needed <= n:
+                # The estimate is safe and can be met: even widths, narrowed where it says.
+                chosen = place_levels(lo, hi, n, per, edges, d)
+                sag_info[fam] = {"strips_needed": round(needed, 1), "narrowed_fraction": round(capped, 3),
+                                 "placement": "estimate"}
+            else:
+                # It cannot: the strips are as wide as the surface is round (a neck, a body on a
+                # thin handle), where k w^2 / 8 grows without bound while the true sag of a rung
+                # cannot exceed the size of the feature, so the estimate narrows the wrong strips.
+                # Place the cut lines by the measured sag of their rungs instead (minimax).
+                chosen, sag_info[fam] = sag_levels(V, F, st, frame, axis, n, RUNG_SHARE * float(sag) * diag,
+                                                    diag, dens)
+                sag_info[fam]["strips_needed_estimated"] = round(needed, 1)
+        elif equalize == "max":
+            chosen = place_levels(lo, hi, n, per, *width_density(V, F, st, frame, axis, bins, power=np.inf))
+        elif equalize:
+            chosen = place_levels(lo, hi, n, per, *dens)
+        else:
+            chosen = uniform
+        wu = estimated_widths(uniform, per, hi - lo, *dens)
+        wc = estimated_widths(chosen, per, hi - lo, *dens)
+        levels[fam] = chosen
+        width_spread[fam] = {"conformal_steps": float(wu.max() / max(wu.min(), 1e-300)),
+                             "placed": float(wc.max() / max(wc.min(), 1e-300))}
+    # The measured placement may put a closed family's first cut line anywhere in its period: move
+    # the frame's origin onto it, so the levels start at 0 as the crossings and the refinement expect.
+    shift = {fam: float(levels[fam][0] - lo) if per else 0.0
+             for fam, (lo, _), per in (("h", frame.t_range, frame.periodic_t), ("v", frame.s_range, frame.periodic_s))}
+    if shift["h"] or shift["v"]:
+        frame = dataclasses.replace(frame, origin=frame.origin + shift["v"] * frame.e1 + shift["h"] * frame.e2)
+        st = st_coordinates(cmap, frame)
+        for fam in "hv":
+            levels[fam] = levels[fam] - shift[fam]
+            levels[fam][0] = 0.0
+    timings["levels"] = time.perf_counter() - t0
+    say(0.2, "locating the crossings of the cut lines")
+    t1 = time.perf_counter()
+    ps, pt = frame.periodic_s, frame.periodic_t
+    cr = locate_crossings(V, F, st, frame, levels["v"], levels["h"])
+    C = cell_corners(cr.pid, ps, pt)
+    nv, nh = C.shape[:2]
+    centres = locate_crossings(V, F, st, frame, midpoints(levels["v"], ps), midpoints(levels["h"], pt))
+    if tol:
+        k_cell = np.maximum(kappa[cr.face[C]].max(axis=-1), kappa[centres.face[centres.pid]])
+        max_len = np.sqrt(8 * tol / np.maximum(k_cell, 1e-300))
+    else:
+        max_len = None
+    m_h, m_v = _subdivision(cr.points[C], max_sub, max_len)
+    sub_s, off_s = refine_levels(levels["v"], m_h, ps)
+    sub_t, off_t = refine_levels(levels["h"], m_v, pt)
+    # The h strips' quads end on the h cut lines at refined s; the v strips' on the v cut lines at
+    # refined t. The refined levels hold the crossing levels bit for bit, so both grids locate the
+    # very same crossing points: the corners the two families share.
+    grid_h = locate_crossings(V, F, st, frame, sub_s, levels["h"])
+    grid_v = locate_crossings(V, F, st, frame, levels["v"], sub_t)
+    timings["crossings"] = time.perf_counter() - t1
+    say(0.4, "unfolding the strips")
+    t1 = time.perf_counter()
+    Ch = cell_corners(grid_h.pid, ps, pt)  # (sum m_h, nh, 4)
+    Cv = cell_corners(grid_v.pid, ps, pt)  # (nv, sum m_v, 4)
+    parent_s = np.repeat(np.arange(nv), m_h)
+    parent_t = np.repeat(np.arange(nh), m_v)
+    mid_s = off_s[:nv] + m_h // 2  # the quad holding (or starting at) each cell's centre
+    mid_t = off_t[:nh] + m_v // 2
+    raw = []  # (family, index, quads3d, quad -> cell, cells, centre quads, cut points, closed)
+    for k in range(nh):
+        raw.append(("h", k, grid_h.points[Ch[:, k]], parent_s * nh + k, np.arange(nv) * nh + k, mid_s,
+                    off_s[:nv], ps))
+    for j in range(nv):
+        raw.append(("v", j, grid_v.points[Cv[j][:, [1, 2, 3, 0]]], j * nh + parent_t, j * nh + np.arange(nh),
+                    mid_t, off_t[:nh], pt))
+    centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
+    pieces, colour, conflicts, odd, report = assemble(V, F, raw, centre_pts, nv * nh, say, timings, t1)
+    report["subdivision"] = {"h": [int(x) for x in m_h], "v": [int(x) for x in m_v],
+                             "note": "quads per crossing cell along the h (v) strips, per cell column (row)"}
+    report.update({
+        "h": int(nh), "v": int(nv),
+        "pieces": {"h": sum(s.family == "h" for s in pieces), "v": sum(s.family == "v" for s in pieces)},
+        "closed": {"h": bool(frame.periodic_s), "v": bool(frame.periodic_t)},
+        "crossing_angle_deg": frame.crossing_angle_deg,
+        "width_spread": {**width_spread, "equalized": equalize if equalize else False,
+                         "note": "max/min of the strips' mean widths, estimated from the conformal factor, "
+                                 "for evenly spaced conformal levels and for the levels used"},
+        **({"sag_limit": {**sag_info, "tolerance_rel_diagonal": float(sag),
+                          "note": "even mean widths except where the surface bends so much across a strip "
+                                  "that it must be narrower to stay within the tolerance (estimated from "
+                                  "the curvature across the strips); strips_needed: the fewest strips that "
+                                  "keep every strip within it; narrowed_fraction: the share of the family's "
+                                  "range where the strips were narrowed. placement: 'estimate' where the "
+                                  "estimate can be met, else 'measured': the cut lines placed by the "
+                                  "measured sag of the strips' rungs (strips_needed then counts measured "
+                                  "strips within 85% of the tolerance, strips_needed_estimated what the "
+                                  "estimate asked; tolerance_used_rel_diagonal: the rungs' sag allowed, "
+                                  "raised when the count cannot keep the tolerance)"}} if sag_info else {}),
+        "weave": {"conflicts": len(conflicts), "odd_cycles": [raw[i][0] + str(raw[i][1]) for i in odd],
+                  "resolution": ("none needed" if not conflicts else
+                                 "each odd loop passes over (or under) two crossings in a row at its seam, "
+                                 "where it is cut open; both crossings are marked")},
+        "snapped_crossings": int(cr.snapped.sum()),
+    })
+    timings["total"] = time.perf_counter() - t0
+    report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
+    say(1.0, "strips ready")
+    return StripSet(frame, levels["v"], levels["h"], cr, C, pieces, colour.reshape(nv, nh), report, V, F, st,
+                    centre_pts.reshape(nv, nh, 3))
+
+
+def _subdivision(Qc, max_sub, max_len=None):
+    """Quads per crossing cell along the h strips (per column) and the v strips (per row).
+
+    A cell much longer than wide is cut so its quads are at most about 1.5 times as long as wide,
+    and (with ``max_len : (n_v, n_h)``) at most ``max_len`` long, where the surface bends: short
+    quads follow the surface and the leaf's length closely.
+    """
+    along_s = 0.5 * (np.linalg.norm(Qc[..., 1, :] - Qc[..., 0, :], axis=-1)
+                     + np.linalg.norm(Qc[..., 2, :] - Qc[..., 3, :], axis=-1))
+    along_t = 0.5 * (np.linalg.norm(Qc[..., 3, :] - Qc[..., 0, :], axis=-1)
+                     + np.linalg.norm(Qc[..., 2, :] - Qc[..., 1, :], axis=-1))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.where(along_t > 0, along_s / np.maximum(along_t, 1e-300), 1.0)
+    ratio = np.nan_to_num(ratio, nan=1.0, posinf=float(max_sub) * 1.5)
+    need_h = ratio / 1.5
+    need_v = 1.0 / np.maximum(ratio, 1e-12) / 1.5
+    if max_len is not None:
+        need_h = np.maximum(need_h, along_s / max_len)
+        need_v = np.maximum(need_v, along_t / max_len)
+    m_h = np.clip(np.ceil(need_h.max(axis=1)), 1, max_sub).astype(np.int64)
+    m_v = np.clip(np.ceil(need_v.max(axis=0)), 1, max_sub).astype(np.int64)
+    return m_h, m_v
