@@ -36,6 +36,7 @@ from typing import Callable
 
 from geometry.errors import DeviceError, InputError, LeafweaveError, SafetyStop
 
+from .gcode_reader import GcodeReader
 from .grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError, clean_line
 from .station_io import InterlockWatcher, StationIO
 
@@ -43,7 +44,6 @@ log = logging.getLogger(__name__)
 
 MAX_LINE = 80
 _ESTIMATE = re.compile(r"^\s*;\s*estimated_s\s*:\s*([0-9.eE+-]+)")
-_WORD = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -115,41 +115,12 @@ def resume_preamble(lines: list[tuple[int, str]], start: int) -> list[str]:
     through every line before ``start``; the preamble is ``M5``, a rapid there in absolute
     millimetres, then the state restored.
     """
-    mm, absolute = True, True
-    pos = [0.0, 0.0, 0.0]
-    feed = None
-    power = None
-    mode = "M5"
-    motion = 0
-    for number, text in lines:
-        if number >= start:
-            break
-        words = _WORD.findall(text)
-        values = {}
-        for letter, value in words:
-            v = float(value)
-            if letter == "G":
-                if v in (0, 1, 2, 3):
-                    motion = int(v)
-                elif v in (20, 21):
-                    mm = v == 21
-                elif v in (90, 91):
-                    absolute = v == 90
-            elif letter == "M" and v in (3, 4, 5):
-                mode = f"M{int(v)}"
-            elif letter == "M" and v in (2, 30):
-                mode, absolute = "M5", True
-            else:
-                values[letter] = v
-        scale = 1.0 if mm else 25.4
-        if "F" in values:
-            feed = values["F"]
-        if "S" in values:
-            power = values["S"]
-        if any(a in values for a in "XYZ") and motion in (0, 1, 2, 3):
-            for i, axis in enumerate("XYZ"):
-                if axis in values:
-                    pos[i] = values[axis] * scale if absolute else pos[i] + values[axis] * scale
+    reader = GcodeReader()
+    for _ in reader.blocks((number, text) for number, text in lines if number < start):
+        pass
+    state = reader.state
+    mm, absolute, pos, feed, power = state.mm, state.absolute, state.position, state.feed, state.power
+    mode = f"M{state.spindle}"
     out = ["M5", "G21G90", f"G0X{pos[0]:.3f}Y{pos[1]:.3f}"]
     if not mm:
         out.append("G20")

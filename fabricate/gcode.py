@@ -379,7 +379,7 @@ def sheet_gcode(arts, material: Material, *, machine: Machine = Machine(), job_n
 
 def estimate_gcode_seconds(text: str, machine: Machine = Machine()) -> float:
     """Planner-model time of a G-code program in the subset :mod:`fabricate.gcode_check` accepts."""
-    from .gcode_check import parse_moves
+    from .gcode_reader import parse_moves
     moves = parse_moves(text)
     if not moves["points"].size:
         return 0.0

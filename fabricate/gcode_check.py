@@ -16,7 +16,6 @@ Rules (each violation is reported with its line number):
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -25,12 +24,11 @@ from shapely.geometry import Polygon
 
 from geometry.errors import InputError
 
+from .gcode_reader import GcodeReader, operation
+
 MAX_LINE = 80
 ALLOWED_G = {0, 1, 17, 21, 90, 94}
 ALLOWED_M = {4, 5}
-_WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
-_LINE = re.compile(r"(?:\s*[A-Za-z]\s*[-+]?(?:\d+\.?\d*|\.\d+))+\s*")
-_OP = re.compile(r";\s*op:\s*(\w+)")
 
 
 @dataclass
@@ -51,108 +49,42 @@ class CheckResult:
         return [f"line {n}: {m}" if n else m for n, m in self.problems[:limit]]
 
 
-def _strip_comment(line: str) -> str:
-    if "(" in line:           # most lines hold no comment: skip the regular expression
-        line = re.sub(r"\([^)]*\)", "", line)
-    return line.split(";", 1)[0] if ";" in line else line
-
-
-def _parse(text: str):
-    """Yield (line number, raw line, words dict or error string)."""
-    for n, raw in enumerate(text.splitlines(), start=1):
-        code = _strip_comment(raw).strip()
-        if not code:
-            yield n, raw, {}
-            continue
-        if not _LINE.fullmatch(code):
-            rest = _WORD.sub("", code).strip()
-            yield n, raw, f"cannot read {rest!r}"
-            continue
-        yield n, raw, [(a.upper(), float(b)) for a, b in _WORD.findall(code)]
-
-
-def parse_moves(text: str) -> dict:
-    """The motion of a program: targets, feeds, rapid flags, laser state and synchronisations.
-
-    Returns
-    -------
-    dict with ``points (n, 2)``, ``feed (n,)`` mm/min, ``rapid (n,)`` bool, ``laser (n,)`` bool
-    (``M4`` in effect), ``sync (n,)`` bool (a laser state change came just before the move),
-    ``line (n,)`` int, ``op (n,)`` str (the ``; op:`` section).
-    """
-    pos = np.zeros(2)
-    feed, laser, mode, sync, op = 0.0, False, None, False, ""
-    pts, feeds, rapids, lasers, syncs, lines, ops = [], [], [], [], [], [], []
-    for n, raw, words in _parse(text):
-        m = _OP.search(raw)
-        if m:
-            op = m.group(1).lower()
-        if isinstance(words, str) or not words:
-            continue
-        target = pos.copy()
-        has_xy = False
-        for letter, value in words:
-            if letter == "G" and value in (0, 1):
-                mode = int(value)
-            elif letter == "M" and value == 4:
-                laser, sync = True, True
-            elif letter == "M" and value in (3, 5):
-                laser, sync = (value == 3), True
-            elif letter == "F":
-                feed = value
-            elif letter in "XY":
-                target["XY".index(letter)] = value
-                has_xy = True
-        if has_xy and mode is not None:
-            pts.append(target.copy())
-            feeds.append(feed)
-            rapids.append(mode == 0)
-            lasers.append(laser)
-            syncs.append(sync)
-            lines.append(n)
-            ops.append(op)
-            sync = False
-            pos = target
-    return {"points": np.array(pts, float).reshape(-1, 2), "feed": np.array(feeds, float),
-            "rapid": np.array(rapids, bool), "laser": np.array(lasers, bool),
-            "sync": np.array(syncs, bool), "line": np.array(lines, int), "op": ops}
-
-
 def check_gcode(text: str, *, bed=(600.0, 400.0), max_power: int = 1000) -> CheckResult:
-    """Check a laser program against the rules above; see :class:`CheckResult`."""
+    """Check a laser program against the rules above; see :class:`CheckResult`.
+
+    The words and the modal state (motion, feed, power, position) come from
+    :class:`fabricate.gcode_reader.GcodeReader`; this function only judges them.
+    """
     res = CheckResult()
     W, H = float(bed[0]), float(bed[1])
-    units = absolute = False
-    feed = None
+    units = absolute = False  # G21 and G90 stated (GRBL's defaults are not relied on)
     laser = False
     last_m = None
-    mode = None
-    pos = np.zeros(2)
     seen_cut_section = False
     sections = False
     section = ""
-    power = 0.0
     runs = []            # laser-on polylines: (first line number, points, section, power)
     current = None
     xs, ys = [], []
-    for n, raw, words in _parse(text):
+    reader = GcodeReader()
+    state = reader.state
+    for block in reader.blocks(text):
+        n, raw, words = block.number, block.text, block.words
         res.lines = n
         if len(raw) > MAX_LINE:
             res.problems.append((n, f"{len(raw)} characters, more than {MAX_LINE}"))
-        m = _OP.search(raw)
-        if m:
-            name = m.group(1).lower()
+        name = operation(raw)
+        if name:
             sections, section = True, name
             if name == "cut":
                 seen_cut_section = True
             elif seen_cut_section and name in ("engrave", "score"):
                 res.problems.append((n, f"{name} section after the cut section"))
-        if isinstance(words, str):
-            res.problems.append((n, words))
+        if block.error:
+            res.problems.append((n, block.error))
             continue
         if not words:
             continue
-        target = pos.copy()
         has_xy = False
         motion_words = 0
         for letter, value in words:
@@ -162,7 +94,6 @@ def check_gcode(text: str, *, bed=(600.0, 400.0), max_power: int = 1000) -> Chec
                     continue
                 g = int(value)
                 if g in (0, 1):
-                    mode = g
                     motion_words += 1
                 elif g == 21:
                     units = True
@@ -182,15 +113,12 @@ def check_gcode(text: str, *, bed=(600.0, 400.0), max_power: int = 1000) -> Chec
                         runs.append(current)
                     current = None
             elif letter == "S":
-                power = value
                 if not 0 <= value <= max_power:
                     res.problems.append((n, f"S{value:g} outside 0..{max_power}"))
             elif letter == "F":
                 if value <= 0:
                     res.problems.append((n, f"F{value:g} must be positive"))
-                feed = value
             elif letter in "XY":
-                target["XY".index(letter)] = value
                 has_xy = True
             else:
                 res.problems.append((n, f"unsupported word {letter}{value:g}"))
@@ -198,6 +126,7 @@ def check_gcode(text: str, *, bed=(600.0, 400.0), max_power: int = 1000) -> Chec
             res.problems.append((n, "more than one motion command on a line"))
         if not has_xy:
             continue
+        mode = state.motion
         if mode is None:
             res.problems.append((n, "coordinates without G0 or G1"))
             continue
@@ -207,20 +136,20 @@ def check_gcode(text: str, *, bed=(600.0, 400.0), max_power: int = 1000) -> Chec
         if not absolute:
             res.problems.append((n, "motion before G90 (absolute coordinates)"))
             absolute = True
+        pos, target = np.array(block.start[:2]), np.array(state.position[:2])
         if not (0.0 <= target[0] <= W and 0.0 <= target[1] <= H):
             res.problems.append((n, f"X{target[0]:g} Y{target[1]:g} outside the {W:g} x {H:g} mm bed"))
         if mode == 0 and laser:
             res.problems.append((n, "rapid (G0) with the laser on: M5 first"))
-        if mode == 1 and feed is None:
+        if mode == 1 and state.feed is None:
             res.problems.append((n, "G1 before any feed rate F"))
         if laser and mode == 1:
             if current is None:
-                current = (n, [pos.copy()], section, power)
-            current[1].append(target.copy())
+                current = (n, [pos], section, state.power or 0.0)
+            current[1].append(target)
         res.moves += 1
         xs.append(target[0])
         ys.append(target[1])
-        pos = target
     if current is not None and len(current[1]) >= 2:
         runs.append(current)
     if laser or last_m != 5:

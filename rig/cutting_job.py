@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import contextlib
 import math
-import re
 import signal
 import sys
 import threading
@@ -36,7 +35,6 @@ from geometry.errors import SafetyStop
 from geometry.files import atomic_write_json
 
 PLANNER_BLOCKS = 15  # GRBL 1.1 on an Uno; the handshake's $I may say otherwise for the live cut
-_WORD = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))")
 
 
 class OperatorAbort(KeyboardInterrupt):
@@ -45,35 +43,21 @@ class OperatorAbort(KeyboardInterrupt):
 
 def line_times(lines, *, max_rate_mm_min: float = 6000.0, accel: float = 1000.0) -> dict[int, float]:
     """Upper bounds of each motion line's run time (from rest to rest), ``{line_no: seconds}``."""
+    from fabricate.gcode_reader import GcodeReader
     from fabricate.planner import trapezoid_time
 
-    pos = [0.0, 0.0]
-    feed = None
-    motion = 0
-    absolute = True
+    reader = GcodeReader()
+    state = reader.state
     out = {}
-    for number, text in lines:
-        values = {}
-        for letter, value in _WORD.findall(text):
-            v = float(value)
-            if letter == "G" and v in (0, 1, 2, 3):
-                motion = int(v)
-            elif letter == "G" and v in (90, 91):
-                absolute = v == 90
-            elif letter != "G":
-                values[letter] = v
-        if "F" in values:
-            feed = values["F"]
-        if "X" in values or "Y" in values:
-            target = [values.get("X", pos[0] if absolute else 0.0), values.get("Y", pos[1] if absolute else 0.0)]
-            if not absolute:
-                target = [pos[0] + target[0], pos[1] + target[1]]
-            length = math.hypot(target[0] - pos[0], target[1] - pos[1])
-            speed = (max_rate_mm_min if motion == 0 or not feed else min(feed, max_rate_mm_min)) / 60.0
-            out[number] = trapezoid_time(length, speed, accel) if length > 0 else 0.0
-            pos = target
-        elif "P" in values and "G4" in text:
-            out[number] = values["P"]
+    for block in reader.blocks(lines):
+        if block.has("X") or block.has("Y"):
+            x0, y0, _ = block.start
+            length = math.hypot(state.position[0] - x0, state.position[1] - y0)
+            feed = state.feed_mm_min
+            speed = (max_rate_mm_min if not state.motion or not feed else min(feed, max_rate_mm_min)) / 60.0
+            out[block.number] = trapezoid_time(length, speed, accel) if length > 0 else 0.0
+        elif block.dwell is not None:
+            out[block.number] = block.dwell
     return out
 
 
@@ -106,24 +90,22 @@ def resume_point(row: dict, lines, *, kept_running: bool, blocks: int = PLANNER_
                   f"{acked} acknowledged), so it may run twice and no line is skipped")
 
 
-_SYNC = re.compile(r"(?:^|[^0-9.])(?:M0?[2345]|M30|G0?4)(?![0-9])")
-_MOTION = re.compile(r"[XYZ][-+.0-9]")
-
-
 def _first_unsure(lines, acked: int, blocks: int) -> int:
     """The first line that may not have run when the controller was stopped with ``acked`` the last
     line it acknowledged: ``blocks`` motion lines back (the planner, plus the block moving), or
     just after the last laser-state change or dwell, for which GRBL empties its planner first."""
+    from fabricate.gcode_reader import has_axes, parse_line, waits_for_planner
+
     numbers = [n for n, _ in lines]
     if acked not in numbers:
         return numbers[0]
     i = numbers.index(acked)
     motions = 0
     while i >= 0:
-        text = lines[i][1]
-        if _SYNC.search(text):
+        words, _ = parse_line(lines[i][1])
+        if waits_for_planner(words):
             return numbers[i + 1] if i + 1 < len(numbers) else numbers[i]
-        if _MOTION.search(text):
+        if has_axes(words):
             motions += 1
             if motions > blocks:
                 return numbers[i]

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import logging
-import re
 from pathlib import Path
 
 import numpy as np
@@ -296,30 +295,18 @@ def _weave(job_dir: Path, path: Path, size):
     return write_png(path, render_mesh(QV, QF, face_colors=QC, size=size))
 
 
-_MOVE = re.compile(r"([GXYSM])\s*([-+]?\d*\.?\d+)")
-
-
 def gcode_paths(text: str):
-    """Segments of a G-code program: ``[(x0, y0, x1, y1, laser_on)]`` (G0/G1 in absolute mm)."""
-    x = y = 0.0
-    motion, laser, power = 0, False, 0.0
+    """Segments of a G-code program: ``[(x0, y0, x1, y1, laser_on)]`` in absolute mm, burning where
+    a G1 runs with the laser on at a power above 0 (:mod:`fabricate.gcode_reader` reads the lines)."""
+    from fabricate.gcode_reader import GcodeReader
+
+    reader = GcodeReader()
+    state = reader.state
     segments = []
-    for raw in text.splitlines():
-        line = raw.split(";")[0].split("(")[0].upper()
-        words = dict((w, float(v)) for w, v in _MOVE.findall(line) if w in "XYS")
-        for w, v in _MOVE.findall(line):
-            if w == "G" and float(v) in (0.0, 1.0):
-                motion = int(float(v))
-            if w == "M" and float(v) in (3.0, 4.0):
-                laser = True
-            if w == "M" and float(v) == 5.0:
-                laser = False
-        if "S" in words:
-            power = words["S"]
-        if "X" in words or "Y" in words:
-            nx, ny = words.get("X", x), words.get("Y", y)
-            segments.append((x, y, nx, ny, bool(laser and motion == 1 and power > 0)))
-            x, y = nx, ny
+    for block in reader.blocks(text):
+        if block.has("X") or block.has("Y"):
+            burn = state.laser_on and state.motion == 1 and (state.power or 0.0) > 0
+            segments.append((block.start[0], block.start[1], state.position[0], state.position[1], bool(burn)))
     return segments
 
 

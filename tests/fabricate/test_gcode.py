@@ -13,7 +13,8 @@ from shapely.geometry import LineString, Polygon
 
 from fabricate.artwork import StripArt, strip_artwork, transform_art
 from fabricate.gcode import _Item, estimate_gcode_seconds, order_items, sheet_gcode, travel_length
-from fabricate.gcode_check import check_gcode, check_gcode_file, parse_moves
+from fabricate.gcode_check import check_gcode, check_gcode_file
+from fabricate.gcode_reader import parse_moves
 from fabricate.materials import get_material, load_materials
 from fabricate.nesting import nest_outlines
 from fabricate.planner import Machine

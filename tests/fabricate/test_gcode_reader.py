@@ -1,0 +1,69 @@
+"""The one G-code reader: words, the modal state, and its four users agreeing on a program."""
+from __future__ import annotations
+
+import pytest
+
+from fabricate.cutting import resume_preamble
+from fabricate.gcode_check import check_gcode
+from fabricate.gcode_reader import GcodeReader, has_axes, parse_line, parse_moves, waits_for_planner
+from rig.cutting_job import line_times
+from rig.pictures import gcode_paths
+
+
+def test_a_line_is_read_as_grbl_reads_it():
+    assert parse_line("g1 x 10.5 Y-2 (a note) f.5 ; the rest") == (
+        [("G", 1.0), ("X", 10.5), ("Y", -2.0), ("F", 0.5)], None)
+    assert parse_line("   ; only a comment") == ([], None)
+    words, error = parse_line("G1 X10 #5")
+    assert words == [("G", 1.0), ("X", 10.0)] and error == "cannot read '#5'"
+
+
+def test_the_planner_waits_for_laser_changes_program_ends_and_dwells_only():
+    for line in ("M3S100", "M4", "M05", "M30", "M2", "G4P0.5", "G04 P1"):
+        assert waits_for_planner(parse_line(line)[0]), line
+    for line in ("G1X5", "S200", "M8", "G40", "F600"):
+        assert not waits_for_planner(parse_line(line)[0]), line
+    assert has_axes(parse_line("G0 Z5")[0]) and not has_axes(parse_line("G4 P2")[0])
+
+
+def test_the_modal_state_follows_units_distance_mode_laser_and_program_end():
+    reader = GcodeReader()
+    s = reader.state
+    assert (s.motion, s.mm, s.absolute, s.spindle, s.feed) == (None, True, True, 5, None)  # GRBL's defaults
+    blocks = list(reader.blocks("G0 X10 Y10\nG91 G1 X5 F600\nG20 Y1\nM4 S300\nG4 P0.25\nM2\n"))
+    assert blocks[1].start == (10.0, 10.0, 0.0)
+    assert s.position == pytest.approx([15.0, 35.4, 0.0])  # the G20 line's Y is relative inches
+    assert (s.motion, s.mm, s.feed, s.feed_mm_min, s.power) == (1, False, 600.0, 600.0 * 25.4, 300.0)
+    assert blocks[4].dwell == 0.25 and blocks[3].dwell is None
+    assert s.absolute and s.spindle == 5 and not s.laser_on  # M2 ended the program
+
+
+PROGRAM = ["G21 G90", "G0 X10 Y10", "M4 S500", "G91", "G1 X5 F600", "G1 Y5", "G90", "G1 X10 Y10", "M5",
+           "G0 X0 Y0"]
+
+
+def test_pictures_time_bounds_and_resume_agree_on_where_the_machine_is():
+    lines = list(enumerate(PROGRAM, start=1))
+    segments = gcode_paths("\n".join(PROGRAM))
+    # the relative moves are drawn where they go, and burn
+    assert [s[:4] for s in segments] == [(0, 0, 10, 10), (10, 10, 15, 10), (15, 10, 15, 15), (15, 15, 10, 10),
+                                         (10, 10, 0, 0)]
+    assert [s[4] for s in segments] == [False, True, True, True, False]
+    times = line_times(lines)
+    assert set(times) == {2, 5, 6, 8, 10}
+    assert times[5] == pytest.approx(times[6])  # both 5 mm at 600 mm/min
+    for n, (x0, y0, x1, y1, _) in zip((2, 5, 6, 8, 10), segments):
+        # resuming at each motion line starts from the point the picture draws it from
+        assert resume_preamble(lines, n)[2] == f"G0X{x0:.3f}Y{y0:.3f}"
+    assert resume_preamble(lines, 6)[3:] == ["G91", "F600S500", "M4"]
+
+
+def test_the_checker_and_the_estimate_read_the_same_moves():
+    text = "\n".join(["G21", "G90", "G0 X10 Y10", "; op: cut", "M4 S500", "G1 X20 Y10 F1000", "G1 X20 Y20",
+                      "M5", "G0 X0 Y0"]) + "\n"
+    res = check_gcode(text, bed=(100.0, 100.0))
+    assert res.ok, res.messages()
+    mv = parse_moves(text)
+    assert res.moves == len(mv["points"]) == 4
+    assert res.bounds == (0.0, 0.0, 20.0, 20.0)
+    assert mv["op"] == ["", "cut", "cut", "cut"] and mv["line"].tolist() == [3, 6, 7, 9]
