@@ -11,17 +11,16 @@ from __future__ import annotations
 
 import json
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
 import pytest
 from shapely.geometry import Polygon
 
 from fabricate.gcode_check import check_gcode
+from tests.shared_data import MESHES, needs_shared_meshes, shared_mesh
 
-MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
 pytestmark = [pytest.mark.slow,
-              pytest.mark.skipif(not (MESHES / "index.json").exists(), reason="shared meshes not present")]
+              needs_shared_meshes]
 
 
 @pytest.fixture(scope="module")
@@ -29,7 +28,7 @@ def sophie_layout(tmp_path_factory):
     from fabricate.layout import layout_job
     from rig.foliating import foliate
 
-    entry = json.loads((MESHES / "index.json").read_text())["sophie_quad"]
+    _, _, entry = shared_mesh("sophie_quad")
     out = tmp_path_factory.mktemp("sophie")
     foliate(MESHES / entry["file"], out, corners=entry["corners"], strips=24, size=400.0)
     summary = layout_job(out / "strips.json", out / "sheets", sheet=(600.0, 400.0), margin=5.0,

@@ -1,24 +1,21 @@
 """The shared real meshes: every one maps, with the topology and case of index.json."""
-import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from geometry.conformal import conformal_map
-from geometry.mesh_io import read_mesh
 from geometry.quality import conformality
+from tests.shared_data import mesh_index, needs_shared_meshes, shared_mesh
 
-MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
-INDEX = json.loads((MESHES / "index.json").read_text()) if (MESHES / "index.json").exists() else {}
+INDEX = mesh_index()
 CASE = {(0, 1): "quad", (0, 2): "annulus", (1, 0): "torus", (0, 0): "sphere"}
 
 
-@pytest.mark.skipif(not INDEX, reason="shared meshes not present")
+@needs_shared_meshes
 @pytest.mark.parametrize("name", sorted(INDEX))
 def test_real_mesh(name):
     entry = INDEX[name]
-    V, F = read_mesh(MESHES / entry["file"])
+    V, F, _ = shared_mesh(name)
     cm = conformal_map(V, F, corners=entry.get("corners"))
     t = cm.info["topology"]
     assert (t["vertices"], t["faces"], t["euler"], t["boundaries"], t["genus"]) == (

@@ -1,8 +1,6 @@
 """Choosing the holomorphic form of a genus-2 surface for the most even strip widths."""
 from __future__ import annotations
 
-import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,19 +10,16 @@ from geometry.cut_graph import closed_form_basis, mesh_edges, tree_cotree
 from geometry.form_choice import choose_even_form, complex_basis, log_modulus_spread
 from geometry.harmonic import harmonic_forms, mesh_operators
 from geometry.holomorphic import choose_form, conjugate_matrix, form_geometry
-from geometry.mesh_io import read_mesh
 from geometry.topology import mesh_topology
 from tests.geometry import meshes
+from tests.shared_data import shared_mesh
 
-MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
 
 
 def _eight():
-    if not (MESHES / "index.json").exists():
-        pytest.skip("shared meshes not present")
-    entry = json.loads((MESHES / "index.json").read_text())["eight"]
+    V, F, entry = shared_mesh("eight")
     assert entry["genus"] == 2 and entry["boundaries"] == 0
-    return read_mesh(MESHES / entry["file"])
+    return V, F
 
 
 MESH = {"plate": meshes.double_plate, "eight": _eight}

@@ -2,9 +2,7 @@
 and what it says of the Kitten's 24 h strips."""
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,8 +11,8 @@ from geometry.conformal import conformal_map
 from geometry.errors import InputError
 from geometry.strips.bounds import rung_sag_bound
 from tests.geometry.meshes import flat_annulus, torus
+from tests.shared_data import needs_shared_meshes, shared_mesh
 
-MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
 R, r = 3.0, 1.0
 
 
@@ -67,11 +65,9 @@ def test_the_bound_needs_a_torus():
 
 
 @pytest.mark.slow
-@pytest.mark.skipif(not (MESHES / "index.json").exists(), reason="shared meshes not present")
+@needs_shared_meshes
 def test_no_placement_of_24_kitten_h_strips_is_within_one_percent():
-    from geometry.mesh_io import read_mesh
-    entry = json.loads((MESHES / "index.json").read_text())["kitten"]
-    V, F = read_mesh(MESHES / entry["file"])
+    V, F, _ = shared_mesh("kitten")
     b = rung_sag_bound(conformal_map(V, F), 24, family="h", along=128, across=384)
     # measured: the greedy cover needs 26 at 1% (27 on a 256 x 768 grid), so every placement
     # needs at least 25; no placement of 24 keeps the rungs within 1.08% of the diagonal

@@ -1,23 +1,20 @@
 """Higher genus: leaves traced across the cut, strips that fork at the zeros."""
 from __future__ import annotations
 
-import json
-from pathlib import Path
 
 import numpy as np
 import pytest
 from shapely.geometry import Polygon
 
 from geometry.conformal import conformal_map
-from geometry.mesh_io import read_mesh
 from geometry.strips import build_strips
 from geometry.strips.tracing import genus_grid
 from geometry.mesh_distance import point_triangle_distance
 from geometry.strips.quads import quad_areas, quad_triangles
 from tests.geometry.strip_checks import assert_crossings_paired
 from tests.geometry.strip_maps import flat_annulus_map, torus_map
+from tests.shared_data import shared_mesh
 
-MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
 
 
 def _euler_of_grid(g):
@@ -48,10 +45,7 @@ def test_traced_grid_of_a_torus_closes_into_quads(n_s, n_t):
 
 @pytest.fixture(scope="module")
 def eight():
-    if not (MESHES / "index.json").exists():
-        pytest.skip("shared meshes not present")
-    entry = json.loads((MESHES / "index.json").read_text())["eight"]
-    V, F = read_mesh(MESHES / entry["file"])
+    V, F, _ = shared_mesh("eight")
     return conformal_map(V, F)
 
 
@@ -108,10 +102,7 @@ def test_genus_two_strips_fork_at_the_two_zeros(eight):
 
 
 def test_genus_four_has_one_open_cell_per_zero():
-    if not (MESHES / "index.json").exists():
-        pytest.skip("shared meshes not present")
-    entry = json.loads((MESHES / "index.json").read_text())["fertility"]
-    V, F = read_mesh(MESHES / entry["file"])
+    V, F, _ = shared_mesh("fertility")
     cmap = conformal_map(V, F)
     even = []
     for n in (16, 24):

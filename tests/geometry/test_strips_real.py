@@ -1,24 +1,19 @@
 """Strips on the real meshes of ../shared/data/meshes, through the real conformal core."""
 from __future__ import annotations
 
-import json
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from geometry.conformal import conformal_map
-from geometry.mesh_io import read_mesh
 from geometry.strips import build_strips
 from tests.geometry.strip_checks import assert_crossings_paired
+from tests.shared_data import needs_shared_meshes, shared_mesh
 
-MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
-pytestmark = pytest.mark.skipif(not (MESHES / "index.json").exists(), reason="shared meshes not present")
+pytestmark = needs_shared_meshes
 
 
 def _map(name):
-    entry = json.loads((MESHES / "index.json").read_text())[name]
-    V, F = read_mesh(MESHES / entry["file"])
+    V, F, entry = shared_mesh(name)
     return conformal_map(V, F, corners=entry.get("corners"))
 
 
@@ -168,8 +163,7 @@ def test_sophie_annulus_with_a_hole_in_the_cheek():
     # cells follow the scanned boundary (coverage 0.846 before they did, measured 0.960 now; the
     # rest is the flat quads' area over the curve), without standing farther off the surface.
     from tests.geometry import meshes
-    entry = json.loads((MESHES / "index.json").read_text())["sophie_annulus"]
-    V, F = read_mesh(MESHES / entry["file"])
+    V, F, _ = shared_mesh("sophie_annulus")
     c = V[F].mean(axis=1)
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
     centre = V.mean(axis=0)

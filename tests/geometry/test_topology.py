@@ -1,6 +1,5 @@
 """Topology of meshes built in code and of the shared real meshes; checks for bad surfaces."""
 import json
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -10,8 +9,8 @@ from geometry.mesh_io import read_mesh
 from geometry.topology import (boundary_loops, check_mesh, connected_components, edges,
                                keep_largest_component, mesh_topology, orient_faces)
 from tests.geometry import meshes
+from tests.shared_data import shared_path
 
-MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
 
 
 @pytest.mark.parametrize("build, expect", [
@@ -118,9 +117,9 @@ def test_two_closed_fans_at_a_vertex_are_non_manifold():
 
 
 def test_real_meshes_topology():
-    index = json.loads((MESHES / "index.json").read_text())
+    index = json.loads(shared_path("meshes", "index.json").read_text())
     for name, entry in index.items():
-        V, F = read_mesh(MESHES / entry["file"])
+        V, F = read_mesh(shared_path("meshes", entry["file"]))
         check_mesh(V, F)
         t = mesh_topology(V, F)
         assert (t["vertices"], t["faces"], t["euler"], t["boundaries"], t["genus"]) == (

@@ -19,8 +19,8 @@ from pathlib import Path
 
 import numpy as np
 import open3d as o3d
+from tests.shared_data import shared_path
 
-MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
 
 
 # --- meshes with known geometry and topology -------------------------------------------------
@@ -74,7 +74,7 @@ def blob(radius=32.0, subdivisions=5):
 def eight(size=80.0):
     """The shared genus-2 'eight' mesh, scaled to ``size`` mm across and centred."""
     from geometry.mesh_io import read_mesh
-    V, F = read_mesh(MESHES / "eight.ply")
+    V, F = read_mesh(shared_path("meshes", "eight.ply"))
     V = V - V.mean(0)
     V *= size / np.ptp(V, axis=0).max()
     # lie it at an angle so its symmetries are not the turntable's
