@@ -67,3 +67,11 @@ def test_the_checker_and_the_estimate_read_the_same_moves():
     assert res.moves == len(mv["points"]) == 4
     assert res.bounds == (0.0, 0.0, 20.0, 20.0)
     assert mv["op"] == ["", "cut", "cut", "cut"] and mv["line"].tolist() == [3, 6, 7, 9]
+
+
+def test_parse_moves_marks_synchronisations():
+    mv = parse_moves("\n".join(["G21", "G90", "G0 X10 Y10", "M4 S500", "G1 X20 Y10 F1000", "G1 X30", "M5",
+                                 "G0 X0 Y0"]))
+    assert mv["rapid"].tolist() == [True, False, False, True]
+    assert mv["sync"].tolist() == [False, True, False, True]
+    assert mv["laser"].tolist() == [False, True, True, False]

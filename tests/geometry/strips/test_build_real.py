@@ -119,7 +119,7 @@ def test_kitten_closed_loops(kitten):
                    "leaf to leaf, and no placement of 24 h cut lines keeps every rung within 1% of the "
                    "mesh (geometry.strips.bounds on a 256 x 768 grid of the surface: at least 26 h strips "
                    "are needed, and 24 cannot keep the rungs below 1.03% of the diagonal; "
-                   "test_strip_bounds checks it); measured: h 1.28%, v 0.94%, p99 0.80%, coverage "
+                   "strips/test_bounds.py checks it); measured: h 1.28%, v 0.94%, p99 0.80%, coverage "
                    "h 0.976, v 0.985 (30 h x 24 v: 0.93%, see the next test)")
 def test_kitten_within_one_percent_at_24_strips(kitten):
     rep = build_strips(kitten, 24, 24).report

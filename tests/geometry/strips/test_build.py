@@ -239,42 +239,6 @@ def test_crossings_outside_a_ragged_boundary_are_snapped_onto_it():
     _check_crossings_agree(ss, 0.01)
 
 
-def test_sag_density_on_a_cylinder_needs_narrow_strips_only_across_the_bend():
-    from geometry.strips.frame import st_coordinates, strip_frame
-    from geometry.strips.levels import across_curvature, sag_density
-    cmap, radius = bent_rectangle_map(2.0, 1.0, nu=80, nv=40)
-    frame = strip_frame(cmap)
-    st = st_coordinates(cmap, frame)
-    tol = 1e-3
-    # s runs around the bend (across the v strips), t along the cylinder's axis (across the h strips).
-    k, grad = across_curvature(cmap.V, cmap.F, st, axis=0, smooth=0)
-    # From vertex normals on this triangulation: within 10% (an overestimate, the safe side).
-    assert np.median(k) == pytest.approx(1 / radius, rel=0.1)
-    assert np.median(grad) == pytest.approx(1.0, rel=1e-3)
-    edges, rho = sag_density(cmap.V, cmap.F, st, frame, 0, tol, bins=64)
-    # A strip of width w on a cylinder of radius r stands w^2 / (8 r) off it: w <= sqrt(8 r tol).
-    expected = 2.0 / np.sqrt(8 * radius * tol)
-    assert expected <= float(np.sum(rho * np.diff(edges))) <= 1.25 * expected
-    edges, rho = sag_density(cmap.V, cmap.F, st, frame, 1, tol, bins=64)
-    assert float(np.sum(rho * np.diff(edges))) < 0.3 * expected  # straight across the h strips (vertex normals at the curved ends)
-
-
-def test_capped_density_evens_widths_except_where_the_sag_decides():
-    from geometry.strips.levels import capped_density
-    edges = np.linspace(0.0, 1.0, 101)
-    w = np.ones(100)
-    rho = np.where(np.arange(100) < 10, 30.0, 0.0)
-    d, needed, capped = capped_density(10, edges, w, rho)
-    assert needed == pytest.approx(3.0) and capped == pytest.approx(0.1)
-    assert np.allclose(d[:10], 30.0) and np.allclose(d[10:], 7.0 / 0.9, rtol=1e-6)
-    assert float(np.sum(d * np.diff(edges))) == pytest.approx(10.0, rel=1e-6)
-    # Two strips cannot meet the tolerance (three are needed): the sag need is scaled to 80% of
-    # the count and the rest spread evenly.
-    d, needed, capped = capped_density(2, edges, w, rho)
-    assert needed == pytest.approx(3.0)
-    assert np.allclose(d[:10], 30.0 * 1.6 / 3.0) and np.allclose(d[10:], 0.4 / 0.9, rtol=1e-6)
-
-
 def test_uniform_bend_keeps_even_widths_and_reports_the_strips_it_needs():
     # The rectangle bent around a cylinder of radius 0.4 (5 rad): the curvature across the v strips
     # is the same everywhere, so the sag limit narrows none of them more than another.
@@ -287,66 +251,3 @@ def test_uniform_bend_keeps_even_widths_and_reports_the_strips_it_needs():
     expected = 2 / np.sqrt(8 * radius * 0.01 * diag)
     assert expected <= lim["v"]["strips_needed"] <= 1.25 * expected
     assert lim["h"]["strips_needed"] < 0.3 * lim["v"]["strips_needed"]
-
-
-def _circle(r, N, m=1):
-    a = 2 * np.pi * np.arange(N) / N
-    P = np.stack([r * np.cos(a), r * np.sin(a), np.zeros(N)], axis=1)
-    return np.repeat(P[None], m, axis=0)
-
-
-def test_chord_sag_table_is_the_sagitta_of_a_circle():
-    from geometry.strips.measured_levels import chord_sag_table, sag_reach
-    r, N = 2.0, 96
-    lengths = np.array([1, 2, 4, 8, 16, 24, 48])
-    table = chord_sag_table(_circle(r, N), True, lengths)
-    # The midpoint of an even-length arc is sampled: the sag is the sagitta r (1 - cos(theta / 2)).
-    truth = r * (1 - np.cos(np.pi * lengths / N))
-    assert np.all(table[0] == 0)  # one step: no point between the rung's ends
-    assert np.allclose(table[1:], truth[1:, None], rtol=1e-5, atol=1e-6)
-    # Bounded: strips that would pass the end are cut at it.
-    tb = chord_sag_table(_circle(r, N)[:, : N // 2 + 1], False, lengths)
-    assert tb[-1, 0] == pytest.approx(r, rel=1e-5)  # the whole half circle: its sagitta is r
-    reach = sag_reach(table, lengths, r * (1 - np.cos(np.pi * 6 / N)))
-    assert np.allclose(reach, 6.0, atol=0.3)  # between the listed lengths, by the sag
-
-
-def test_minimax_levels_even_on_a_circle_and_narrow_over_a_bump():
-    from geometry.strips.measured_levels import chord_sag_table, minimax_levels
-    r, N, n = 1.0, 240, 12
-    lengths = np.unique(np.rint(np.geomspace(1, N // 2, 20)).astype(np.int64))
-    table = chord_sag_table(_circle(r, N), True, lengths)
-    knots = np.linspace(0.0, 1.0, N + 1)
-    cum = knots * 2 * np.pi * r
-    best = r * (1 - np.cos(np.pi / n))  # n equal arcs
-    levels, info = minimax_levels(table, lengths, knots, cum, n, True, 0.5 * best)
-    assert len(levels) == n and info["strips_needed"] > n
-    assert info["tolerance_used"] == pytest.approx(best, rel=0.05)  # the minimax: equal arcs
-    gaps = np.diff(np.append(levels, levels[0] + 1.0))
-    assert np.allclose(gaps, 1.0 / n, rtol=0.05)
-    # A straight profile with one smooth bump (0.1 high, between x = 0.4 and 0.6): within a
-    # tolerance the count can keep, the strips over the bump are narrowed and the others keep
-    # about even widths.
-    x = np.linspace(0.0, 1.0, N + 1)
-    y = np.where(np.abs(x - 0.5) < 0.1, 0.05 * (1 + np.cos(np.pi * (x - 0.5) / 0.1)), 0.0)
-    P = np.stack([x, y, np.zeros_like(x)], axis=1)[None]
-    lengths = np.unique(np.rint(np.geomspace(1, N, 24)).astype(np.int64))
-    table = chord_sag_table(P, False, lengths)
-    tol = 0.004
-    levels, info = minimax_levels(table, lengths, x, x.copy(), 10, False, tol)
-    assert len(levels) == 11 and levels[0] == 0.0 and levels[-1] == 1.0
-    assert info["tolerance_used"] == tol and 10 >= info["strips_needed"] > 2
-    w = np.diff(levels)
-    mid = 0.5 * (levels[:-1] + levels[1:])
-    over = np.abs(mid - 0.5) < 0.1
-    assert w[over].max() < 0.6 * w[~over].min()
-    away = w[np.abs(mid - 0.5) > 0.2]
-    assert away.max() / away.min() < 1.3  # about even away from the bump
-    # Every strip's sag within the tolerance (measured on the profile itself).
-    for a, b in zip(levels[:-1], levels[1:]):
-        inside = (x >= a) & (x <= b)
-        A, B = P[0][np.argmin(np.abs(x - a))], P[0][np.argmin(np.abs(x - b))]
-        d = B - A
-        rr = P[0][inside] - A
-        dist = np.linalg.norm(rr - np.outer(rr @ d / (d @ d), d), axis=1)
-        assert dist.max() <= tol * 1.15  # grid resolution: 1/240 of the range

@@ -1,0 +1,43 @@
+"""Where the cut lines go: the sag density on a cylinder and the capped density, in closed form."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from tests.geometry.strip_maps import bent_rectangle_map
+
+
+def test_sag_density_on_a_cylinder_needs_narrow_strips_only_across_the_bend():
+    from geometry.strips.frame import st_coordinates, strip_frame
+    from geometry.strips.levels import across_curvature, sag_density
+    cmap, radius = bent_rectangle_map(2.0, 1.0, nu=80, nv=40)
+    frame = strip_frame(cmap)
+    st = st_coordinates(cmap, frame)
+    tol = 1e-3
+    # s runs around the bend (across the v strips), t along the cylinder's axis (across the h strips).
+    k, grad = across_curvature(cmap.V, cmap.F, st, axis=0, smooth=0)
+    # From vertex normals on this triangulation: within 10% (an overestimate, the safe side).
+    assert np.median(k) == pytest.approx(1 / radius, rel=0.1)
+    assert np.median(grad) == pytest.approx(1.0, rel=1e-3)
+    edges, rho = sag_density(cmap.V, cmap.F, st, frame, 0, tol, bins=64)
+    # A strip of width w on a cylinder of radius r stands w^2 / (8 r) off it: w <= sqrt(8 r tol).
+    expected = 2.0 / np.sqrt(8 * radius * tol)
+    assert expected <= float(np.sum(rho * np.diff(edges))) <= 1.25 * expected
+    edges, rho = sag_density(cmap.V, cmap.F, st, frame, 1, tol, bins=64)
+    assert float(np.sum(rho * np.diff(edges))) < 0.3 * expected  # straight across the h strips (vertex normals at the curved ends)
+
+
+def test_capped_density_evens_widths_except_where_the_sag_decides():
+    from geometry.strips.levels import capped_density
+    edges = np.linspace(0.0, 1.0, 101)
+    w = np.ones(100)
+    rho = np.where(np.arange(100) < 10, 30.0, 0.0)
+    d, needed, capped = capped_density(10, edges, w, rho)
+    assert needed == pytest.approx(3.0) and capped == pytest.approx(0.1)
+    assert np.allclose(d[:10], 30.0) and np.allclose(d[10:], 7.0 / 0.9, rtol=1e-6)
+    assert float(np.sum(d * np.diff(edges))) == pytest.approx(10.0, rel=1e-6)
+    # Two strips cannot meet the tolerance (three are needed): the sag need is scaled to 80% of
+    # the count and the rest spread evenly.
+    d, needed, capped = capped_density(2, edges, w, rho)
+    assert needed == pytest.approx(3.0)
+    assert np.allclose(d[:10], 30.0 * 1.6 / 3.0) and np.allclose(d[10:], 0.4 / 0.9, rtol=1e-6)
