@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 import open3d as o3d
-from tests.shared_data import shared_path
 
+from geometry.mesh_distance import distance_to_mesh
+from tests.shared_data import shared_path
 
 
 # --- meshes with known geometry and topology -------------------------------------------------
@@ -238,9 +239,7 @@ def surface_samples(V, F, per_face=3, rng=None):
 
 def distances_to(V, F, Q):
     """Unsigned distance from each point of Q to the mesh (V, F)."""
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
-    return scene.compute_distance(o3d.core.Tensor(np.asarray(Q, np.float32))).numpy().astype(np.float64)
+    return distance_to_mesh(V, F, Q)
 
 
 def face_areas(V, F):
