@@ -1,8 +1,8 @@
 """Strip chains made into strips: unfolded, split where they would overlap, woven, marked, measured.
 
 A chain is the quads of one strip in order (from :mod:`geometry.strips.build` or
-:mod:`geometry.strips.genus`); :func:`assemble` unfolds each (:mod:`geometry.strips.flatten`), cuts it
-where its flattening would overlap itself, chooses over and under for every crossing
+:mod:`geometry.strips.genus`); :func:`assemble` unfolds each (:mod:`geometry.strips.flatten`),
+cuts it where its flattening would overlap itself, chooses over and under for every crossing
 (:mod:`geometry.strips.weave`), places the crossing marks and measures the result for the report.
 """
 from __future__ import annotations

@@ -54,8 +54,8 @@ def cap_forks(raw, C, kind, P, zeros):
     Parameters
     ----------
     raw : list
-        Chains as :func:`assemble` takes them; their quads are ``P[C[cells]]`` (h: corners in cell
-        order, v: rotated by one).
+        Chains as :func:`geometry.strips.assembly.assemble` takes them; their quads are
+        ``P[C[cells]]`` (h: corners in cell order, v: rotated by one).
     C : (c, 4) int
         All cells (point ids); ``kind == 0`` marks the closed ones (the others are cut by a boundary).
     P : (p, 3) float

@@ -34,7 +34,7 @@ def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256, power
     V : (n, 3) float
     F : (m, 3) int
     st : (m, 3, 2) float
-        From :func:`st_coordinates`.
+        From :func:`geometry.strips.frame.st_coordinates`.
     frame : StripFrame
     axis : int
         1 for the h family (its strips lie between levels of ``t``), 0 for the v family (``s``).
@@ -230,7 +230,7 @@ def across_curvature(V, F, st, axis: int, smooth: int = 2, S=None):
     V : (n, 3) float
     F : (m, 3) int
     st : (m, 3, 2) float
-        From :func:`st_coordinates`.
+        From :func:`geometry.strips.frame.st_coordinates`.
     axis : int
         1 for the h family (across its leaves is the gradient of ``t``), 0 for the v family.
     smooth : int

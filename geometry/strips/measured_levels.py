@@ -212,7 +212,8 @@ def minimax_levels(table, lengths, knots, cum, n: int, periodic: bool, tol: floa
     knots : (bins + 1,) float
         The grid's levels, increasing (periodic: the last is the first plus the period).
     cum : (bins + 1,) float
-        The mean physical width from ``knots[0]`` to each knot (:func:`width_density`, integrated).
+        The mean physical width from ``knots[0]`` to each knot
+        (:func:`geometry.strips.levels.width_density`, integrated).
     n : int
     periodic : bool
     tol : float
