@@ -26,8 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 from geometry.conformal import conformal_map  # noqa: E402
 from geometry.mesh_io import read_mesh  # noqa: E402
-from geometry.strips.bounds import rung_sag_bound  # noqa: E402
-from geometry.strips import build_strips  # noqa: E402
+from geometry.strips import build_strips, rung_sag_bound  # noqa: E402
 from rig.strips_stage import write_strips  # noqa: E402
 
 MESHES = ROOT / ".." / "shared" / "data" / "meshes"

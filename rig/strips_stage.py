@@ -15,8 +15,7 @@ import numpy as np
 from geometry.conformal_result import ConformalMap
 from geometry.errors import InputError
 from geometry.files import atomic_path, atomic_write_json, atomic_write_text
-from geometry.strips import build_strips
-from geometry.strips import assembly_guide, strips_json, strips_svg
+from geometry.strips import assembly_guide, build_strips, strips_json, strips_svg
 
 __all__ = ["write_strips", "scaled_to_size", "strip_options", "narrow_strips", "DEFAULT_STRIPS",
            "MIN_CUTTABLE_MM"]
