@@ -20,7 +20,8 @@ from pathlib import Path
 import numpy as np
 import open3d as o3d
 
-MESHES = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "meshes"
+from geometry.mesh_distance import distance_to_mesh
+from tests.shared_data import shared_path
 
 
 # --- meshes with known geometry and topology -------------------------------------------------
@@ -94,7 +95,7 @@ def lumpy(radius=30.0, subdivisions=5, bumps=14, seed=4):
 def eight(size=80.0):
     """The shared genus-2 'eight' mesh, scaled to ``size`` mm across and centred."""
     from geometry.mesh_io import read_mesh
-    V, F = read_mesh(MESHES / "eight.ply")
+    V, F = read_mesh(shared_path("meshes", "eight.ply"))
     V = V - V.mean(0)
     V *= size / np.ptp(V, axis=0).max()
     # lie it at an angle so its symmetries are not the turntable's
@@ -310,9 +311,7 @@ def surface_samples(V, F, per_face=3, rng=None):
 
 def distances_to(V, F, Q):
     """Unsigned distance from each point of Q to the mesh (V, F)."""
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
-    return scene.compute_distance(o3d.core.Tensor(np.asarray(Q, np.float32))).numpy().astype(np.float64)
+    return distance_to_mesh(V, F, Q)
 
 
 def face_areas(V, F):
