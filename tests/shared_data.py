@@ -20,7 +20,12 @@ SHARED = Path(__file__).resolve().parents[1] / ".." / "shared" / "data"
 MESHES = SHARED / "meshes"
 ABSENT = "the shared data (../shared/data) is not present"
 
+CAPTURES = SHARED / "captures"
+
 needs_shared_meshes = pytest.mark.skipif(not (MESHES / "index.json").is_file(), reason=ABSENT)
+#: SLMaster's plaque recording (a real camera and projector): its images and caliInfo.yml.
+PLAQUE = CAPTURES / "slmaster_plaque"
+needs_plaque = pytest.mark.skipif(not (PLAQUE / "caliInfo.yml").is_file(), reason=ABSENT)
 
 
 def shared_path(*parts) -> Path:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from pathlib import Path
 
 import cv2
 import numpy as np
@@ -21,9 +20,8 @@ import pytest
 from geometry.errors import InputError
 from rig.cli import main
 from rig.slmaster import SinusCompleGrayCode, decode_slmaster, read_slmaster_calibration, slmaster_patterns
+from tests.shared_data import PLAQUE, needs_plaque
 
-PLAQUE = Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "captures" / "slmaster_plaque"
-needs_plaque = pytest.mark.skipif(not (PLAQUE / "caliInfo.yml").exists(), reason="shared captures not present")
 
 
 def test_patterns_decode_to_their_own_columns():
