@@ -92,8 +92,12 @@ class _Item:
         return _Item([np.vstack([R, R[:1]])], closed=True)
 
 
-def order_items(items, start, *, time_budget_s: float = 0.5):
-    """Order items for short travel: nearest neighbour, then 2-opt (segment reversals)."""
+def order_items(items, start):
+    """Order items for short travel: nearest neighbour, then 2-opt (segment reversals).
+
+    The 2-opt runs a fixed number of sweeps, never a time budget: the same sheet gives the same
+    G-code on an idle machine and on a loaded one.
+    """
     if not items:
         return [], np.asarray(start, float)
     pos = np.asarray(start, float)
@@ -122,12 +126,11 @@ def order_items(items, start, *, time_budget_s: float = 0.5):
             alive[i_e] = False
         tour.append(it)
         pos = it.exit()
-    tour = _two_opt(tour, np.asarray(start, float), time_budget_s)
+    tour = _two_opt(tour, np.asarray(start, float))
     return tour, tour[-1].exit()
 
 
-def _two_opt(tour, start, budget):
-    t0 = time.perf_counter()
+def _two_opt(tour, start):
     m = len(tour)
     if m < 3:
         return tour
@@ -137,7 +140,7 @@ def _two_opt(tour, start, budget):
     flipped = np.zeros(m, bool)
     improved = True
     sweeps = 0
-    while improved and sweeps < _TWO_OPT_SWEEPS and time.perf_counter() - t0 < budget:
+    while improved and sweeps < _TWO_OPT_SWEEPS:
         improved = False
         sweeps += 1
         for i in range(m - 1):
@@ -156,8 +159,6 @@ def _two_opt(tour, start, budget):
                 order[i:j + 1] = order[i:j + 1][::-1].copy()
                 flipped[i:j + 1] = ~flipped[i:j + 1][::-1]
                 improved = True
-            if time.perf_counter() - t0 > budget:
-                break
     return [tour[o].reversed() if f else tour[o] for o, f in zip(order, flipped)]
 
 

@@ -174,6 +174,27 @@ def test_two_opt_untangles_a_crossing_tour():
     assert length <= 39 * chord * 1.05
 
 
+def test_travel_order_does_not_depend_on_the_clock(monkeypatch):
+    """A loaded machine writes the same G-code: the 2-opt stops after its sweeps, not after a time."""
+    import time as _time
+
+    import fabricate.gcode as gcode
+
+    rng = np.random.default_rng(11)
+    items = [_Item([np.array([p, p + [0.5, 0.0]])]) for p in rng.uniform(0, 300, size=(60, 2))]
+    start = np.zeros(2)
+    calm, _ = order_items(items, start)
+    monkeypatch.setattr(gcode, "_TWO_OPT_SWEEPS", 0)
+    greedy, _ = order_items(items, start)
+    assert travel_length(calm, start) < travel_length(greedy, start) - 1.0  # the 2-opt did work here
+    monkeypatch.undo()
+    clock = iter(np.arange(0.0, 1e6, 10.0))  # every look at the clock: ten more seconds gone
+    monkeypatch.setattr(gcode, "time", type("SlowClock", (), {"perf_counter": staticmethod(lambda: next(clock)),
+                                                                "time": _time.time}))
+    busy, _ = order_items(items, start)
+    assert [it.entry().tolist() for it in busy] == [it.entry().tolist() for it in calm]
+
+
 def test_material_presets_and_user_file(tmp_path):
     mats = load_materials()
     assert {"paper", "card", "leather", "plywood"} <= set(mats)
