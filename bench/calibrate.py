@@ -32,9 +32,10 @@ from pathlib import Path
 import numpy as np
 
 from rig.board import Board
-from rig.calibrating import calibrate_captures, calibrate_sim, truth_errors
+from rig.calibrating import calibrate_captures, truth_errors
 from rig.camera_model import PinholeModel, RigGeometry, default_rig
 from sim.board_sim import simulate_calibration_captures
+from sim.calibration_bench import calibrate_sim
 
 
 def issue_rig() -> RigGeometry:
@@ -146,7 +147,7 @@ def merged_surface_rms(job: Path, mesh_path: str, scale: float) -> float:
     """RMS distance of every view's cloud (object frame) to the object's surface."""
     import open3d as o3d
 
-    from rig.scanning import load_object
+    from sim.scan_rig import load_object
 
     V, F = load_object(mesh_path)
     mesh = o3d.t.geometry.TriangleMesh()
@@ -188,7 +189,8 @@ def per_pixel_errors(calibration: Path, seed: int, obj: str = "sample:vase", ang
     from rig.calibration import load_calibration
     from rig.patterns import PhaseShiftSequence, default_periods, phase_patterns
     from rig.phase_decode import decode_phase
-    from rig.scanning import load_object, placement
+    from rig.scanning import placement
+    from sim.scan_rig import load_object
     from rig.triangulate import triangulate
     from sim.structured_light_sim import StructuredLightSim
 

@@ -144,31 +144,8 @@ def drain_wait(row: dict, lines, *, blocks: int = PLANNER_BLOCKS, now: float | N
     return max(0.0, row["at"] + bound - now)
 
 
-@contextlib.contextmanager
-def _sim_devices(params: dict, *, grbl: bool):
-    """Emulators for a simulated cut: the Modbus station always, GRBL unless a port was given."""
-    from sim.modbus_station import ModbusStationEmulator
-
-    station = ModbusStationEmulator()
-    emulator = None
-    try:
-        io = station.start()
-        port = None
-        if grbl:
-            from sim.grbl_emulator import GrblEmulator
-
-            emulator = GrblEmulator(time_scale=float(params.get("sim_time_scale", 50.0)),
-                                    settings={30: 1000, 32: 1, 130: 600.0, 131: 400.0})
-            port = emulator.start_socket()
-        yield port, io
-    finally:
-        if emulator is not None:
-            emulator.close()
-        station.close()
-
-
-def _stdin_resumer(control) -> None:
-    """With a terminal on stdin, Enter resumes a paused cut."""
+def stdin_resumes(control) -> None:
+    """With a terminal on stdin, Enter resumes a paused cut (a thread reads the lines)."""
     if not (sys.stdin and sys.stdin.isatty()):
         return
 
@@ -183,16 +160,16 @@ def _stdin_resumer(control) -> None:
     threading.Thread(target=loop, name="resume-on-enter", daemon=True).start()
 
 
-def cut_job(job, params: dict, config=None, *, progress=None, say=print, interrupted=None) -> dict:
+def cut_job(job, params: dict, config=None, *, devices=None, progress=None, say=print,
+            interrupted=None) -> dict:
     """Cut every sheet of ``job`` (its ``sheets/sheet_*.gcode``), resuming where it stopped.
 
-    ``interrupted`` is the state the job was left in by a process that died (None: it did not
-    die; it stopped through an abort, a fault or a pause). Returns the summary written to
-    ``JOB/cut.json``.
+    ``devices`` is the job's :class:`~rig.device_set.DeviceSet` (built from ``config`` and the
+    job's ``sim`` when None). ``interrupted`` is the state the job was left in by a process that
+    died (None: it did not die; it stopped through an abort, a fault or a pause). Returns the
+    summary written to ``JOB/cut.json``.
     """
     from fabricate.cutting import JobControl, cut_files, read_gcode, sigint_pauses
-
-    from .state_machine import State
 
     files = sorted((job.dir / "sheets").glob("sheet_*.gcode"))
     if not files:
@@ -210,24 +187,20 @@ def cut_job(job, params: dict, config=None, *, progress=None, say=print, interru
                     or "lost the connection" in (record.get("error") or ""))
     summary = {"sheets": [], "resumed": [], "port": None, "simulated": False}
     control = JobControl()
-    _stdin_resumer(control)
+    stdin_resumes(control)
 
     with contextlib.ExitStack() as stack:
-        port, io = params.get("port"), params.get("io")
-        port = None if port == "sim" else port  # `--port sim`: the emulator, as without --port
-        if params.get("sim", True) and (port is None or io is None):
-            sim_port, sim_io = stack.enter_context(_sim_devices(params, grbl=port is None))
-            port, io = port or sim_port, io or sim_io
-            summary["simulated"] = sim_port is not None
-        elif port is None:
-            port = config.devices.grbl_port if config is not None else None
-            io = io or (config.devices.modbus_host if config is not None else None)
-        io_map, io_device_id = None, 1
-        if config is not None and not summary["simulated"]:
-            from fabricate.modbus_io import RegisterMap
+        if devices is None:
+            from .config import load_config
+            from .device_set import DeviceSet
 
-            io_map = RegisterMap.from_mapping(config.io_map, path=config.path)
-            io_device_id = config.devices.modbus_device_id
+            devices = DeviceSet(config if config is not None else load_config(),
+                                simulated=params.get("sim", True),
+                                sim_time_scale=float(params.get("sim_time_scale", 50.0)))
+        cut_devices = stack.enter_context(devices.cut_devices(port=params.get("port"), io=params.get("io")))
+        port, io = cut_devices.port, cut_devices.io
+        io_map, io_device_id = cut_devices.io_map, cut_devices.io_device_id
+        summary["simulated"] = cut_devices.simulated
         if io is None:
             say("warning: no station I/O: no interlock is watched during this cut")
         summary["port"], summary["io"] = port, io
@@ -252,11 +225,11 @@ def cut_job(job, params: dict, config=None, *, progress=None, say=print, interru
             index = list(programs).index(rel)
 
             def on_progress(fraction, message, rel=rel, index=index):
-                if message.startswith("held:") and job.state is State.CUTTING:
-                    job.move(State.PAUSED, message[len("held:"):].split(";")[0].strip())
+                if message.startswith("held:") and job.state == "cutting":
+                    job.move("paused", message[len("held:"):].split(";")[0].strip())
                     say(f"cut: {message} (Enter resumes, Ctrl-C again aborts)")
-                elif message == "resumed" and job.state is State.PAUSED:
-                    job.move(State.CUTTING, "resumed by the operator")
+                elif message == "resumed" and job.state == "paused":
+                    job.move("cutting", "resumed by the operator")
                     say("cut: resumed")
                 if progress is not None:
                     progress((index + fraction) / len(programs), f"{Path(rel).name}: {message}")

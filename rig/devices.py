@@ -10,7 +10,8 @@ Errors: a device that fails or is gone raises :class:`geometry.errors.DeviceErro
 """
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+import dataclasses
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -64,6 +65,35 @@ class Turntable(Protocol):
 
     def close(self) -> None:
         """Release the device. Closing twice is harmless."""
+
+
+@dataclasses.dataclass
+class ScanDevices:
+    """The scanner's devices as a device factory built them (a simulated rig brings its truth).
+
+    Attributes
+    ----------
+    camera, projector, turntable : Camera, Projector, Turntable
+    rig : RigGeometry, optional
+        The geometry to triangulate with (the calibration, or the simulator's truth without one).
+    calibration_name : str, optional
+        What ``rig`` came from, for the scan summary.
+    world : optional
+        A simulator's scene, with ``truth(angle)`` (the true points of a view, to grade the scan).
+    turntable_from_object : (4, 4) array
+        Where the simulated object stands on the turntable (identity for a real object).
+    object_scale : float
+        The scale the simulated object was given (1 for a real object).
+    """
+
+    camera: Camera
+    projector: Projector
+    turntable: Turntable | None
+    rig: Any = None
+    calibration_name: str | None = None
+    world: Any = None
+    turntable_from_object: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+    object_scale: float = 1.0
 
 
 def check_projector_image(image, size) -> np.ndarray:

@@ -33,6 +33,8 @@ from pathlib import Path
 
 from geometry.errors import InputError, JobStateError
 
+from .stages import RENAMED_STATES, STAGE_NAMES
+from .stages import STAGES as _REGISTRY
 from .state_machine import State, StateMachine
 
 log = logging.getLogger(__name__)
@@ -40,16 +42,10 @@ log = logging.getLogger(__name__)
 DB_NAME = "jobs.sqlite"
 SCHEMA_VERSION = 1
 
-#: The stages a job runs, in order, and the state the station is in while doing each.
-STAGES = ("calibrate", "scan", "mesh", "foliate", "layout", "cut")
-STAGE_STATE = {
-    "calibrate": State.CALIBRATING,
-    "scan": State.SCANNING,
-    "mesh": State.MERGING,
-    "foliate": State.FOLIATING,
-    "layout": State.LAYING_OUT,
-    "cut": State.CUTTING,
-}
+#: The stages a job runs, in order (their records' names), and the state the station is in while
+#: doing each: both read from the stage registry.
+STAGES = STAGE_NAMES
+STAGE_STATE = {s.name: State(s.state) for s in _REGISTRY}
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -315,8 +311,9 @@ class Job:
 
     def history(self) -> list[dict]:
         rows = self.store.query("SELECT * FROM transitions WHERE job=? ORDER BY seq", (self.id,))
-        return [{"from": r["source"], "to": r["target"], "reason": r["reason"], "at": r["at"]}
-                for r in rows]
+        # states are shown by their names of today (an older job recorded ``merging``)
+        return [{"from": _state_name(r["source"]), "to": _state_name(r["target"]), "reason": r["reason"],
+                 "at": r["at"]} for r in rows]
 
     def last_fault_reason(self) -> str | None:
         rows = self.store.query("SELECT reason FROM transitions WHERE job=? AND target='fault' "
@@ -521,6 +518,10 @@ class Job:
             "cut": self.gcode_progress(),
             "history": self.history(),
         }
+
+
+def _state_name(value: str) -> str:
+    return RENAMED_STATES.get(value, value)
 
 
 def _check_stage(stage: str) -> None:

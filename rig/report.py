@@ -8,33 +8,20 @@ from __future__ import annotations
 import os
 import sys
 
-from .jobstore import STAGES, Job
-
-#: What each stage makes, for the "what was made" column: (path in the job folder, description).
-STAGE_OUTPUTS = {
-    "calibrate": [("calibration.json", "camera, projector and turntable calibration")],
-    "scan": [("views", "decoded views and point clouds"), ("scan.json", "per-view figures")],
-    "mesh": [("mesh.ply", "merged, remeshed surface"), ("mesh.json", "topology, quality, registration")],
-    "foliate": [("foliate/strips.json", "the strips, 3D and flattened"),
-                ("foliate/conformal.obj", "conformal map (mesh with uv)"),
-                ("foliate/report.json", "topology, modulus, strip figures"),
-                ("foliate/strips.svg", "every flattened strip, true size"),
-                ("foliate/assembly.md", "weaving guide")],
-    "layout": [("sheets", "sheets: SVG, DXF, PDF, G-code")],
-    "cut": [("cut.json", "stream record")],
-}
-
+from .jobstore import Job
+from .stages import STAGES
 
 def job_summary(job: Job, results=None, pictures=None) -> dict:
     """The summary of ``job`` (schema ``leafweave.job-summary/1``, docs/STATION.md)."""
     ran = {r.stage: r.status for r in (results or [])}
     stages = []
-    for stage in STAGES:
+    for declared in STAGES:
+        stage = declared.name
         record = job.stage(stage)
         if record is None:
             continue
         made = [{"path": str(job.dir / rel), "what": _describe(job.dir, rel, what)}
-                for rel, what in STAGE_OUTPUTS[stage] if (job.dir / rel).exists()]
+                for rel, what in declared.outputs if (job.dir / rel).exists()]
         stages.append({
             "stage": stage,
             "status": record["status"],

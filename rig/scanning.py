@@ -56,24 +56,6 @@ def load_rig(calibration) -> RigGeometry:
                      f"not {type(calibration).__name__}")
 
 
-def load_object(mesh_path):
-    """The object to simulate: a mesh file, or ``sample:NAME`` (see :mod:`sim.samples`)."""
-    from sim.samples import SAMPLE_NAMES, sample_object
-
-    if mesh_path is None:
-        raise InputError("the simulated scan needs an object mesh",
-                         hint=f"give --object MESH (a .ply/.obj/.off/.stl file) or sample:{SAMPLE_NAMES[0]}")
-    text = str(mesh_path)
-    if text.startswith("sample:"):
-        return sample_object(text.split(":", 1)[1])
-    path = Path(text)
-    if not path.exists() and text in SAMPLE_NAMES:
-        return sample_object(text)
-    from geometry.mesh_io import read_mesh
-
-    return read_mesh(path)
-
-
 def placement(V, *, fit_mm: float | None = None, mesh_path=None):
     """The similarity putting a mesh on the turntable: scaled to ``fit_mm`` (longest side) if given,
     its bounding-box centre on the axis at :data:`AIM_HEIGHT_MM` above the table.
@@ -269,7 +251,9 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         Randomness of the simulator (noise, turntable error).
     progress : callable, optional
         ``progress(fraction, message)``.
-    devices : dict or tuple, optional
+    devices : dict, tuple or rig.devices.ScanDevices, optional
+        With ``sim``: the simulated rig (:class:`~rig.devices.ScanDevices`) the station built with
+        its device factory; without it the factory is asked here, from the arguments below.
         Real devices ``{"camera", "projector", "turntable"}`` handed in by the station; without them
         they are opened from the station configuration (``config_path``): the OpenCV camera, the
         projector window (at the calibrated size, ``settle_s`` after each image) and, for several
@@ -333,27 +317,15 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
     T_tt_obj = np.eye(4)
     scale = 1.0
     if sim:
-        from sim.structured_light_sim import SimCamera, SimOptics, SimProjector, StructuredLightSim
-        from sim.turntable_sim import SimTurntable
+        if devices is None:  # the simulated rig, from the device factory (rig.device_registry)
+            from .device_registry import open_backend
 
-        V, F = load_object(mesh_path)
-        T_tt_obj, scale = placement(V, fit_mm=fit_mm, mesh_path=mesh_path)
-        cal_rig = None if calibration is None else load_rig(calibration)
-        if cal_rig is not None and camera_scale:
-            cal_rig = cal_rig.scaled(camera_scale)
-        true_rig = _true_sim_rig(cal_rig, None if cal_rig is not None else camera_scale)
-        rig = true_rig if cal_rig is None else cal_rig
-        optics = optics or SimOptics()
-        # The simulator holds the object in its own (scaled) frame and places it by translation only.
-        T_place = np.eye(4)
-        T_place[:3, 3] = T_tt_obj[:3, 3]
-        sim_world = StructuredLightSim(V * scale, F, true_rig, optics, turntable_from_object=T_place)
-        projector = SimProjector(true_rig.projector.size)
-        turntable = SimTurntable(angle_error_rad=math.radians(turntable_error_deg), rng=rng)
-        camera = SimCamera(sim_world, projector, turntable, rng=rng)
-        T_tt_obj = T_place
-        calibration_name = "simulator truth" if calibration is None else str(calibration) \
-            if isinstance(calibration, (str, Path)) else "given"
+            devices = open_backend("scan", "sim", mesh_path=mesh_path, calibration=calibration,
+                                   camera_scale=camera_scale, fit_mm=fit_mm, optics=optics,
+                                   turntable_error_deg=turntable_error_deg, rng=rng)
+        camera, projector, turntable = devices.camera, devices.projector, devices.turntable
+        rig, calibration_name, sim_world = devices.rig, devices.calibration_name, devices.world
+        T_tt_obj, scale = devices.turntable_from_object, devices.object_scale
     else:
         if calibration is None:
             raise InputError("no calibration: a real scan needs the rig's calibration.json",

@@ -4,9 +4,11 @@ The coordinator (:mod:`rig.station`) does the work of a stage and then moves the
 machine only decides whether a move is legal and remembers it. Every move carries a reason, and
 the history of moves is what the job store keeps with the job.
 
-Rules, all of them in :data:`TRANSITIONS`:
+The states and the forward moves come from the stage registry (:mod:`rig.stages`): each stage's
+state, entered from ``idle`` and from the stage before it. Rules, all of them in
+:data:`TRANSITIONS`:
 
-- the capture-to-cut chain runs idle -> calibrating -> scanning -> merging -> foliating ->
+- the capture-to-cut chain runs idle -> calibrating -> scanning -> meshing -> foliating ->
   laying_out -> ready_to_cut -> cutting -> done; a job may skip calibration (a calibration file
   exists) and may start from any stage whose inputs are on disk (re-run with changed parameters,
   resume after a crash), so ``idle`` leads to every stage;
@@ -22,46 +24,76 @@ import time
 
 from geometry.errors import JobStateError
 
+from .stages import RENAMED_STATES, STAGES
 
-class State(str, enum.Enum):
+
+class _StateBase(str, enum.Enum):
     """States of a job on the station (the value is what the job store and ``--json`` show)."""
 
-    IDLE = "idle"
-    CALIBRATING = "calibrating"
-    SCANNING = "scanning"
-    MERGING = "merging"
-    FOLIATING = "foliating"
-    LAYING_OUT = "laying_out"
-    READY_TO_CUT = "ready_to_cut"
-    CUTTING = "cutting"
-    PAUSED = "paused"
-    DONE = "done"
-    FAULT = "fault"
+    @classmethod
+    def _missing_(cls, value):
+        # a job written before a state was renamed (``merging`` is now ``meshing``)
+        renamed = RENAMED_STATES.get(value)
+        return cls(renamed) if renamed is not None else None
 
+
+def _members() -> list[tuple[str, str]]:
+    prepare = [s.state for s in STAGES if not s.after_ready]
+    cut = [s.state for s in STAGES if s.after_ready]
+    values = ["idle", *prepare, "ready_to_cut", *cut, "paused", "done", "fault"]
+    return [(v.upper(), v) for v in values]
+
+
+#: The states: ``idle``, each stage's state (:mod:`rig.stages`) with ``ready_to_cut`` before the
+#: stages that start from it, then ``paused``, ``done`` and ``fault``.
+State = _StateBase("State", _members(), module=__name__, qualname="State")
 
 S = State
 
 #: The stage states in pipeline order: the work the coordinator does in each of them.
-STAGE_STATES = (S.CALIBRATING, S.SCANNING, S.MERGING, S.FOLIATING, S.LAYING_OUT, S.CUTTING)
+STAGE_STATES = tuple(State(s.state) for s in STAGES)
 
 #: States in which the station is doing something (a process owns the job).
-WORKING_STATES = frozenset({S.CALIBRATING, S.SCANNING, S.MERGING, S.FOLIATING, S.LAYING_OUT,
-                            S.CUTTING, S.PAUSED})
+WORKING_STATES = frozenset(STAGE_STATES) | {S.PAUSED}
 
-_FORWARD = {
-    S.IDLE: {S.CALIBRATING: "calibrate", S.SCANNING: "scan", S.MERGING: "merge",
-             S.FOLIATING: "foliate", S.LAYING_OUT: "lay out", S.READY_TO_CUT: "sheets on disk"},
-    S.CALIBRATING: {S.SCANNING: "calibrated"},
-    S.SCANNING: {S.MERGING: "scanned"},
-    S.MERGING: {S.FOLIATING: "meshed"},
-    S.FOLIATING: {S.LAYING_OUT: "strips made"},
-    S.LAYING_OUT: {S.READY_TO_CUT: "sheets made"},
-    S.READY_TO_CUT: {S.CUTTING: "cut", S.DONE: "nothing to cut", S.IDLE: "re-run"},
-    S.CUTTING: {S.PAUSED: "feed hold", S.DONE: "all sheets cut"},
-    S.PAUSED: {S.CUTTING: "resume"},
-    S.DONE: {S.IDLE: "re-run"},
-    S.FAULT: {S.IDLE: "reset"},
-}
+
+def _forward() -> dict[State, dict[State, str]]:
+    """The forward moves: every stage from idle and from the stage before it (the stages after
+    ``ready_to_cut`` from it), a pausable stage to ``paused`` and back."""
+    forward: dict[State, dict[State, str]] = {
+        S.IDLE: {}, S.READY_TO_CUT: {S.DONE: "nothing to cut", S.IDLE: "re-run"},
+        S.DONE: {S.IDLE: "re-run"}, S.FAULT: {S.IDLE: "reset"}}
+    previous = S.IDLE
+    for stage in STAGES:
+        state = State(stage.state)
+        forward.setdefault(state, {})
+        if stage.after_ready:
+            if not _after_ready(previous):  # the first stage after the sheets are made
+                forward[previous][S.READY_TO_CUT] = _done_of(previous)
+                forward[S.IDLE][S.READY_TO_CUT] = "sheets on disk"
+                previous = S.READY_TO_CUT
+            forward[previous][state] = stage.name
+        else:
+            forward[S.IDLE][state] = stage.name
+            if previous is not S.IDLE:
+                forward[previous][state] = _done_of(previous)
+        if stage.pausable:
+            forward[state][S.PAUSED] = "feed hold"
+            forward.setdefault(S.PAUSED, {})[state] = "resume"
+        previous = state
+    forward[previous][S.DONE] = _done_of(previous)
+    return forward
+
+
+def _done_of(state: State) -> str:
+    return next(s.done for s in STAGES if s.state == state)
+
+
+def _after_ready(state: State) -> bool:
+    return state is S.READY_TO_CUT or any(s.after_ready for s in STAGES if s.state == state)
+
+
+_FORWARD = _forward()
 
 
 def _build_table() -> dict[State, dict[State, str]]:

@@ -29,46 +29,34 @@ import numpy as np
 from geometry.errors import InputError, JobStateError, LeafweaveError
 
 from .config import StationConfig
-from .jobstore import STAGE_STATE, STAGES, Job, JobStore
+from .device_set import DeviceSet
+from .jobstore import Job, JobStore
 from .progress import ProgressReporter
+from .stages import REQUIRED, STAGE_NAMES, STAGES, Stage, StageContext
+from .stages import stage as _stage
 from .state_machine import WORKING_STATES, State
 
 log = logging.getLogger(__name__)
 
-#: What each stage reads from the job folder (linked into its staging folder) and writes.
-STAGE_INPUTS = {
-    "calibrate": (),
-    "scan": ("calibration.json",),
-    "mesh": ("views", "scan.json"),
-    "foliate": ("mesh.ply",),
-    "layout": ("foliate",),
-    "cut": (),
-}
+#: Job parameters no stage depends on: whether to cut at all, and how fast an emulated laser runs
+#: (with --sim and no --port, machine time runs this much faster).
+JOB_DEFAULTS = {"cut": True, "sim_time_scale": 50.0}
 
-#: The job parameters each stage depends on: a change to any of them re-runs the stage.
-STAGE_PARAMS = {
-    "calibrate": ("sim", "seed", "calibration", "sim_calibration", "camera_scale"),
-    "scan": ("sim", "seed", "object", "object_sha256", "views", "sim_calibration", "camera_scale",
-             "scan_options"),
-    "mesh": ("target_vertices", "closed"),
-    "foliate": ("strips", "strips_v", "width_mm", "size_mm"),
-    "layout": ("sheet", "margin", "spacing", "material", "paper", "nest", "nest_seconds"),
-    "cut": ("port", "io", "check"),
-}
 
-DEFAULTS = {
-    "sim": True, "seed": 0, "calibration": None, "views": 8, "scan_options": {},
-    # With --sim: "calibrate" runs the simulated calibration as the job's first stage; "truth" scans
-    # with the simulator's true geometry (a perfect calibration; quick tests). camera_scale shrinks
-    # the simulated camera image (1 = the default rig's 1280 x 1024).
-    "sim_calibration": "calibrate", "camera_scale": 1.0,
-    "target_vertices": 8000, "closed": None, "strips": 12, "strips_v": 12, "width_mm": None,
-    "size_mm": 150.0, "sheet": "600x400", "margin": 5.0, "spacing": 3.0, "material": "card",
-    "paper": None, "nest": "fast", "nest_seconds": 60.0,
-    "cut": True, "port": None, "io": None, "check": False,
-    # With --sim and no --port, the emulated controller runs machine time this much faster.
-    "sim_time_scale": 50.0,
-}
+def _defaults() -> dict:
+    defaults = dict(JOB_DEFAULTS)
+    for stage in STAGES:
+        for key, value in stage.params.items():
+            if value is REQUIRED:
+                continue
+            if key in defaults and defaults[key] != value:
+                raise RuntimeError(f"stages disagree on the default of {key!r}")  # a registry bug
+            defaults[key] = value
+    return defaults
+
+
+#: Every job parameter with its default: the stages' declared parameters and :data:`JOB_DEFAULTS`.
+DEFAULTS = _defaults()
 
 
 def job_params(config: StationConfig, *, object_path, sim: bool = True, **overrides) -> dict:
@@ -106,22 +94,14 @@ def job_params(config: StationConfig, *, object_path, sim: bool = True, **overri
 
 def plan_stages(params: dict) -> list[str]:
     """The stages a job with ``params`` runs, in order."""
-    sim = params.get("sim", True)
-    plan = ["calibrate"] if sim and params.get("sim_calibration", "calibrate") == "calibrate" else []
-    plan += ["scan", "mesh", "foliate", "layout"]
-    if params.get("cut", True) and not params.get("paper"):
-        plan.append("cut")
-    return plan
+    return [s.name for s in STAGES if s.planned(params)]
 
 
 def stage_params(params: dict, stage: str) -> dict:
     """The parameters ``stage`` depends on, as recorded with its run and compared on the next."""
-    values = {key: params.get(key, DEFAULTS.get(key)) for key in STAGE_PARAMS[stage]}
-    if stage == "layout" and values["nest"] == "fast":
-        # the nesting options came after the first jobs: a fast layout records neither, so the
-        # layouts of older jobs stay complete, and the time only matters to a thorough nesting
-        del values["nest"], values["nest_seconds"]
-    return values
+    declared = _stage(stage)
+    values = {key: params.get(key, DEFAULTS.get(key)) for key in declared.params}
+    return declared.recorded(values) if declared.recorded is not None else values
 
 
 @dataclasses.dataclass
@@ -142,10 +122,14 @@ class Station:
     store : JobStore
     reporter : ProgressReporter, optional
         Progress bars and operator messages (quiet by default).
+    stages : sequence of Stage, optional
+        The stages, in order (default :data:`rig.stages.STAGES`; tests hand in stand-ins).
     """
 
-    def __init__(self, config: StationConfig, store: JobStore, reporter: ProgressReporter | None = None):
+    def __init__(self, config: StationConfig, store: JobStore, reporter: ProgressReporter | None = None,
+                 *, stages=None):
         self.config = config
+        self.stages: dict[str, Stage] = {s.name: s for s in (STAGES if stages is None else stages)}
         self.store = store
         self.reporter = reporter or ProgressReporter(False, quiet=True)
         self.interrupted: State | None = None  # the state a dead process left the job in
@@ -173,8 +157,8 @@ class Station:
             job is left idle with the later stages' records cleared, and ``rig resume`` goes on.
         """
         for name in (from_stage, stop_after):
-            if name is not None and name not in STAGES:
-                raise InputError(f"unknown stage {name!r}", hint="stages: " + ", ".join(STAGES))
+            if name is not None and name not in self.stages:
+                raise InputError(f"unknown stage {name!r}", hint="stages: " + ", ".join(self.stages))
         self._recover(job, resume=resume)
         job.claim()
         previous = _sigterm_raises()
@@ -184,7 +168,8 @@ class Station:
                 params.update({k: v for k, v in changes.items() if v is not None})
                 job.set_params(params)
             if from_stage is not None:
-                job.invalidate(STAGES[STAGES.index(from_stage):])
+                names = list(self.stages)
+                job.invalidate(names[names.index(from_stage):])
             return self._run(job, stop_after=stop_after)
         finally:
             if previous is not None:
@@ -222,8 +207,8 @@ class Station:
         for stage in plan:
             ok, why = job.stage_complete(stage, stage_params(params, stage))
             record = job.stage(stage)
-            if stage == "cut" and record and record["status"] == "running":
-                ok, why = False, "the cut was interrupted"
+            if self.stages[stage].resumable and record and record["status"] == "running":
+                ok, why = False, f"the {stage} was interrupted"
             if not ok:
                 first, first_why = stage, why
                 break
@@ -236,7 +221,7 @@ class Station:
             if state in (State.IDLE, State.READY_TO_CUT) and not partial:
                 self._finish(job, params)
             return results
-        if state is State.READY_TO_CUT and first == "cut":
+        if state is State.READY_TO_CUT and self.stages[first].after_ready:
             pass  # straight on to cutting
         elif state in (State.READY_TO_CUT, State.DONE):
             job.move(State.IDLE, f"re-run from {first}")
@@ -245,81 +230,104 @@ class Station:
         # What follows the first stage to run depends on it: its records no longer count. (An
         # interrupted cut keeps its record: it resumes inside its G-code.)
         later = full_plan[full_plan.index(first) + 1:]
-        job.invalidate(later if first == "cut" or first_why == "the cut was interrupted"
-                       else [first] + later)
-        for stage in plan[plan.index(first):]:
-            if stage == "cut":
-                if job.state is State.LAYING_OUT:
-                    job.move(State.READY_TO_CUT, "sheets made")
-                elif job.state is State.IDLE:
-                    job.move(State.READY_TO_CUT, "sheets on disk, their checksums match")
-                job.move(State.CUTTING, "cutting the sheets" if first_why == "not run yet" or first != "cut"
-                         else f"cutting the sheets: {first_why}")
+        resumes = self.stages[first].resumable
+        job.invalidate(later if resumes else [first] + later)
+        for name in plan[plan.index(first):]:
+            stage = self.stages[name]
+            if stage.after_ready:
+                self._to_ready(job)
+                reason = stage.start_reason or f"{name}: run"
+                job.move(stage.state, reason if first_why == "not run yet" or first != name
+                         else f"{reason}: {first_why}")
             elif job.state is State.IDLE:
                 how = "run" if first_why == "not run yet" else f"run again: {first_why}"
-                job.move(STAGE_STATE[stage], f"{stage}: {how}")
+                job.move(stage.state, f"{name}: {how}")
             else:
-                job.move(STAGE_STATE[stage], f"{_previous(plan, stage)} done")
-            results.append(self._run_stage(job, stage, params))
+                job.move(stage.state, f"{_previous(plan, name)} done")
+            results.append(self._run_stage(job, name, params))
         if partial:
             job.move(State.IDLE, f"stopped after {stop_after}, run on its own: `rig resume {job.id}` "
                                  "goes on")
             return results
-        if job.state is State.LAYING_OUT:
-            job.move(State.READY_TO_CUT, "sheets made")
+        if job.state == self._made.state:
+            job.move(State.READY_TO_CUT, self._made.done)
         self._finish(job, params)
         return results
 
+    @property
+    def _made(self) -> Stage:
+        """The last stage before ``ready_to_cut`` (the one that makes the sheets)."""
+        return [s for s in self.stages.values() if not s.after_ready][-1]
+
+    def _to_ready(self, job: Job) -> None:
+        if job.state == self._made.state:
+            job.move(State.READY_TO_CUT, self._made.done)
+        elif job.state is State.IDLE:
+            job.move(State.READY_TO_CUT, "sheets on disk, their checksums match")
+
     def _finish(self, job: Job, params: dict) -> None:
         state = job.state
-        if state is State.CUTTING:
-            job.move(State.DONE, "all sheets cut")
+        cutting = [s for s in self.stages.values() if s.after_ready and s.state == state]
+        if cutting:
+            job.move(State.DONE, cutting[0].done)
         elif state is State.READY_TO_CUT and params.get("paper"):
             job.move(State.DONE, "no cutting asked: sheets are for paper")
         elif state is State.IDLE:
             job.move(State.READY_TO_CUT, "sheets on disk, their checksums match")
-            if "cut" in self._plan(params):
+            if any(self.stages[name].after_ready for name in self._plan(params)):
                 job.move(State.DONE, "every stage complete already, the cut included")
 
     def _plan(self, params: dict) -> list[str]:
-        return plan_stages(params)
+        return [name for name, s in self.stages.items() if s.planned(params)]
 
     # --- one stage ------------------------------------------------------------------------------
-    def _run_stage(self, job: Job, stage: str, params: dict) -> StageResult:
-        sparams = stage_params(params, stage)
-        if stage != "cut" or not job.stage("cut") or job.stage("cut")["status"] != "running":
-            job.stage_started(stage, sparams)
-        self.reporter.message(f"{stage}: running")
+    def _run_stage(self, job: Job, name: str, params: dict) -> StageResult:
+        stage = self.stages[name]
+        sparams = stage_params(params, name)
+        record = job.stage(name)
+        if not stage.resumable or not record or record["status"] != "running":
+            job.stage_started(name, sparams)
+        self.reporter.message(f"{name}: running")
         start = time.perf_counter()
         try:
-            with self.reporter.stage(stage) as progress:
-                summary, artifacts = getattr(self, f"_stage_{stage}")(job, params, progress)
+            with self.reporter.stage(name) as progress:
+                context = StageContext(job=job, params=params, devices=self.devices(params),
+                                       config=self.config, progress=progress, say=self.reporter.message,
+                                       rng=self._rng(params, name), staging=lambda: self._staging(job, name),
+                                       interrupted=self.interrupted)
+                summary, artifacts = stage.run(context)
+                summary = _jsonable(summary)
         except KeyboardInterrupt as exc:
             how = str(exc) or "operator interrupted"
-            job.stage_failed(stage, f"{how} {stage}")
+            job.stage_failed(name, f"{how} {name}")
             if job.state in WORKING_STATES:
-                job.move(State.IDLE, f"abort: {how} {stage}")
+                job.move(State.IDLE, f"abort: {how} {name}")
             raise
         except LeafweaveError as exc:
-            job.stage_failed(stage, str(exc))
-            job.move(State.FAULT, f"{stage} failed: {exc.message}")
+            job.stage_failed(name, str(exc))
+            job.move(State.FAULT, f"{name} failed: {exc.message}")
             raise
         except Exception as exc:
             if _ABORTED.is_set():
                 # the abort's exception surfaced as another one (it hit an import or C code)
                 from .cutting_job import OperatorAbort
 
-                job.stage_failed(stage, f"rig abort during {stage}")
+                job.stage_failed(name, f"rig abort during {name}")
                 if job.state in WORKING_STATES:
-                    job.move(State.IDLE, f"abort: rig abort during {stage}")
+                    job.move(State.IDLE, f"abort: rig abort during {name}")
                 raise OperatorAbort("rig abort during") from exc
-            job.stage_failed(stage, f"internal error: {exc!r}")
-            job.move(State.FAULT, f"{stage} failed with an internal error: {exc!r}")
+            job.stage_failed(name, f"internal error: {exc!r}")
+            job.move(State.FAULT, f"{name} failed with an internal error: {exc!r}")
             raise
         seconds = time.perf_counter() - start
-        job.stage_finished(stage, artifacts=artifacts, summary=summary, seconds=seconds)
-        self.reporter.message(f"{stage}: done in {seconds:.1f} s")
-        return StageResult(stage, "ran", seconds, summary)
+        job.stage_finished(name, artifacts=artifacts, summary=summary, seconds=seconds)
+        self.reporter.message(f"{name}: done in {seconds:.1f} s")
+        return StageResult(name, "ran", seconds, summary)
+
+    def devices(self, params: dict) -> DeviceSet:
+        """The devices of a job with ``params``: simulated with ``sim``, else the configuration's."""
+        return DeviceSet(self.config, simulated=params.get("sim", True),
+                         sim_time_scale=float(params.get("sim_time_scale", DEFAULTS["sim_time_scale"])))
 
     @contextlib.contextmanager
     def _staging(self, job: Job, stage: str):
@@ -327,7 +335,7 @@ class Station:
         tmp = job.dir / f".stage-{stage}"
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
-        inputs = STAGE_INPUTS[stage]
+        inputs = self.stages[stage].inputs
         for name in inputs:
             if (job.dir / name).exists():
                 (tmp / name).symlink_to(job.dir / name)
@@ -341,84 +349,7 @@ class Station:
         shutil.rmtree(tmp, ignore_errors=True)
 
     def _rng(self, params: dict, stage: str) -> np.random.Generator:
-        return np.random.default_rng([int(params.get("seed", 0)), STAGES.index(stage)])
-
-    def _stage_calibrate(self, job: Job, params: dict, progress):
-        if not params.get("sim", True):
-            raise InputError("calibrating real devices is `rig calibrate --captures ...`",
-                             hint="run it, then name the file in the station configuration")
-        from . import calibrating
-
-        with self._staging(job, "calibrate") as (tmp, promoted):
-            summary = calibrating.calibrate_sim(tmp / "calibration.json", rng=self._rng(params, "calibrate"),
-                                                camera_scale=float(params.get("camera_scale", 1.0)),
-                                                progress=progress)
-        return _jsonable(summary), promoted
-
-    def _calibration_path(self, job: Job, params: dict) -> Path | None:
-        if params.get("sim", True):
-            if params.get("sim_calibration", "calibrate") == "truth":
-                return None
-            return job.dir / "calibration.json"
-        path = Path(params["calibration"])
-        if not path.is_file():
-            raise InputError("calibration file not found", path=path,
-                             hint="run `rig calibrate` or fix [calibration] file in the station configuration")
-        return path
-
-    def _stage_scan(self, job: Job, params: dict, progress):
-        from . import scanning
-
-        calibration = self._calibration_path(job, params)
-        options = dict(params.get("scan_options") or {})
-        if calibration is None and params.get("camera_scale", 1.0) != 1.0:
-            options["camera_scale"] = float(params["camera_scale"])  # a calibration brings its own size
-        if not params.get("sim", True):
-            options["config_path"] = self.config.path  # the real devices of this station
-        with self._staging(job, "scan") as (tmp, promoted):
-            summary = scanning.scan_job(tmp, params["object"], views=params["views"],
-                                        calibration=calibration, sim=params.get("sim", True),
-                                        rng=self._rng(params, "scan"), progress=progress, **options)
-        return _jsonable(summary), promoted
-
-    def _stage_mesh(self, job: Job, params: dict, progress):
-        from . import meshing
-
-        with self._staging(job, "mesh") as (tmp, promoted):
-            summary = meshing.mesh_job(tmp, target_vertices=params["target_vertices"], edge=None,
-                                       closed=params.get("closed"), progress=progress)
-        return _jsonable(summary), promoted
-
-    def _stage_foliate(self, job: Job, params: dict, progress):
-        from . import foliating
-
-        with self._staging(job, "foliate") as (tmp, promoted):
-            out = tmp / "foliate"
-            summary = foliating.foliate(tmp / "mesh.ply", out, corners=None, strips=params["strips"],
-                                        strips_v=params.get("strips_v"), width=params.get("width_mm"),
-                                        size=params.get("size_mm"), progress=progress,
-                                        keep_largest=True)  # a stray scrap of the scan must not stop the job
-        return _jsonable(summary), promoted
-
-    def _stage_layout(self, job: Job, params: dict, progress):
-        from fabricate import layout
-
-        with self._staging(job, "layout") as (tmp, promoted):
-            summary = layout.layout_job(tmp / "foliate" / "strips.json", tmp / "sheets",
-                                        sheet=params["sheet"], margin=params["margin"],
-                                        spacing=params["spacing"], material=params["material"],
-                                        paper=params.get("paper") or "a4", job_name=job.id,
-                                        nest=params.get("nest", DEFAULTS["nest"]),
-                                        nest_seconds=params.get("nest_seconds", DEFAULTS["nest_seconds"]),
-                                        progress=progress)
-        return _jsonable(summary), promoted
-
-    def _stage_cut(self, job: Job, params: dict, progress):
-        from .cutting_job import cut_job
-
-        summary = cut_job(job, params, self.config, progress=progress, say=self.reporter.message,
-                          interrupted=self.interrupted)
-        return _jsonable(summary), ["cut.json"]
+        return np.random.default_rng([int(params.get("seed", 0)), STAGE_NAMES.index(stage)])
 
 
 _ABORTED = threading.Event()  # set by the SIGTERM handler of `rig abort`

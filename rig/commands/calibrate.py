@@ -82,7 +82,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from rig.calibrating import calibrate_captures, calibrate_sim
+    from rig.calibrating import calibrate_captures
     from rig.calibration import export_filestorage, read_calibration
 
     out = Path(args.out)
@@ -101,11 +101,14 @@ def run(args) -> int:
             raise InputError(f"--camera-scale must be between 0.1 and 1, got {args.camera_scale}")
         from rig.board import Board, parse_corners
 
+        from rig.device_registry import open_backend
+
         board = Board(args.board, parse_corners(args.board_corners), args.square or 15.0, margin=args.board_margin)
+        bench = open_backend("calibration_bench", "sim")  # the simulated rig renders the board
         with reporter(args).stage("calibrate") as progress:
-            summary = calibrate_sim(out, rng=np.random.default_rng(args.seed), board=board, sequence=args.sequence,
-                                    camera_scale=args.camera_scale or 1.0, capture_dir=args.write_captures,
-                                    progress=progress)
+            summary = bench.calibrate(out, rng=np.random.default_rng(args.seed), board=board, sequence=args.sequence,
+                                      camera_scale=args.camera_scale or 1.0, capture_dir=args.write_captures,
+                                      progress=progress)
     else:
         if not args.captures and not args.turntable_captures:
             raise InputError("give --captures 'DIR/capture_*' (or --sim for the simulated rig)")

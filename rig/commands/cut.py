@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import sys
-import threading
 from pathlib import Path
 
 from ._common import print_json, reporter
@@ -80,38 +79,14 @@ def _bed(args):
     return DEFAULT_BED
 
 
-@contextlib.contextmanager
-def _simulators():
-    from sim.grbl_emulator import GrblEmulator
-    from sim.modbus_station import ModbusStationEmulator
-
-    emulator = GrblEmulator(time_scale=SIM_TIME_SCALE, settings={32: 1})
-    station = ModbusStationEmulator(time_scale=SIM_TIME_SCALE)
-    try:
-        yield emulator.start_socket(), station.start()
-    finally:
-        emulator.close()
-        station.close()
-
-
-def _enter_resumes(control, say):
-    """With a terminal on stdin, Enter resumes a held cut."""
-    if not (sys.stdin and sys.stdin.isatty()):
-        return
-
-    def loop():
-        for _ in iter(sys.stdin.readline, ""):
-            control.resume()
-
-    threading.Thread(target=loop, name="enter-resumes", daemon=True).start()
-
-
 def run(args) -> int:
     from fabricate.cutting import JobControl, cut_files, find_gcode, sigint_pauses
     from geometry.errors import InputError, SafetyStop
     from geometry.files import atomic_write_json
 
     from fabricate.gcode_check import check_gcode_file
+    from rig.cutting_job import stdin_resumes
+    from rig.device_registry import open_backend
 
     files = find_gcode(args.target)
     bed = _bed(args)
@@ -138,7 +113,8 @@ def run(args) -> int:
     with contextlib.ExitStack() as stack:
         port, io, device_id, io_map = args.port, args.io, 1, None
         if args.sim:
-            sim_port, sim_io = stack.enter_context(_simulators())
+            sim_port, sim_io = stack.enter_context(
+                open_backend("cut", "sim", time_scale=SIM_TIME_SCALE, bed_mm=bed))
             port, io = port or sim_port, io or sim_io
             say(f"simulated controller at {sim_port}, station I/O at {sim_io}")
         elif port is None or io is None:
@@ -152,7 +128,7 @@ def run(args) -> int:
         if io is None:
             say("warning: no station I/O (--io or a station configuration): no interlock is watched; "
                 "the lid and emergency stop are NOT monitored by this cut")
-        _enter_resumes(control, say)
+        stdin_resumes(control)
         stack.enter_context(sigint_pauses(control))
         with rep.stage("cut") as progress:
             try:

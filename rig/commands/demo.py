@@ -34,9 +34,9 @@ def sample_mesh(name: str, folder: Path) -> Path:
     """Build the sample object ``name`` in code and write it as PLY; return its path."""
     from geometry.files import atomic_path
     from geometry.mesh_io import write_ply
-    from sim.samples import sample_object
+    from rig.device_registry import open_backend
 
-    V, F = sample_object(name)
+    V, F = open_backend("sample_object", "sim", name=name)
     path = folder / f"{name}.ply"
     with atomic_path(path) as tmp:
         write_ply(tmp, V, F)

@@ -10,7 +10,7 @@ that was sent but is not known to have run (it says which and why).
 """
 from __future__ import annotations
 
-from rig.jobstore import STAGES
+from rig.stages import STAGE_NAMES
 
 from ._common import add_nest_options, add_station_options, open_job_arg, print_json, reporter
 
@@ -19,7 +19,7 @@ def register(subparsers) -> None:
     p = subparsers.add_parser("resume", help="finish a job (after a crash, abort or fault); redo nothing done",
                               description='Finish a job (after a crash, an abort or a fault); redo no stage that is complete. A cut resumes inside its G-code and says from which line and why.')
     p.add_argument("job", metavar="JOB", help="job id or job folder")
-    p.add_argument("--from", dest="from_stage", choices=STAGES, help="re-run from this stage")
+    p.add_argument("--from", dest="from_stage", choices=STAGE_NAMES, help="re-run from this stage")
     g = p.add_argument_group("changed job options (with --from, or they re-run the stages they affect)")
     g.add_argument("--views", type=int, metavar="K")
     g.add_argument("--strips", type=int, metavar="N")

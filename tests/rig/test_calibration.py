@@ -13,11 +13,12 @@ import pytest
 
 from geometry.errors import InputError
 from rig.board import Board, detect_board, parse_corners
-from rig.calibrating import calibrate_sim, local_homography_corners, truth_errors
+from rig.calibrating import local_homography_corners, truth_errors
 from rig.calibration import (export_filestorage, load_calibration, read_calibration, read_filestorage,
                              save_calibration)
 from rig.camera_model import RigGeometry, default_rig
 from sim.board_sim import BoardSim, board_on_turntable, board_pose_facing
+from sim.calibration_bench import calibrate_sim
 
 
 @pytest.fixture(scope="module")
@@ -213,7 +214,8 @@ def test_scan_with_recovered_calibration_as_accurate_as_with_truth(sim_run, tmp_
     to the object's surface with the recovered calibration as with the true one (within 10%)."""
     import open3d as o3d
 
-    from rig.scanning import load_object, scan_job
+    from rig.scanning import scan_job
+    from sim.scan_rig import load_object
 
     path, _ = sim_run
     obj = "sample:vase"

@@ -12,12 +12,12 @@ from rig.state_machine import TRANSITIONS, State, StateMachine, allowed_targets
 S = State
 
 # The spec, written out by hand from issue 7 (not derived from the table under test).
-PIPELINE = [S.IDLE, S.CALIBRATING, S.SCANNING, S.MERGING, S.FOLIATING, S.LAYING_OUT, S.READY_TO_CUT,
+PIPELINE = [S.IDLE, S.CALIBRATING, S.SCANNING, S.MESHING, S.FOLIATING, S.LAYING_OUT, S.READY_TO_CUT,
             S.CUTTING, S.DONE]
 LEGAL = {(a, b) for a, b in zip(PIPELINE, PIPELINE[1:])}
-LEGAL |= {(S.IDLE, s) for s in (S.SCANNING, S.MERGING, S.FOLIATING, S.LAYING_OUT, S.READY_TO_CUT)}
+LEGAL |= {(S.IDLE, s) for s in (S.SCANNING, S.MESHING, S.FOLIATING, S.LAYING_OUT, S.READY_TO_CUT)}
 LEGAL |= {(S.CUTTING, S.PAUSED), (S.PAUSED, S.CUTTING), (S.READY_TO_CUT, S.DONE)}
-LEGAL |= {(s, S.IDLE) for s in (S.CALIBRATING, S.SCANNING, S.MERGING, S.FOLIATING, S.LAYING_OUT,
+LEGAL |= {(s, S.IDLE) for s in (S.CALIBRATING, S.SCANNING, S.MESHING, S.FOLIATING, S.LAYING_OUT,
                                 S.CUTTING, S.PAUSED, S.READY_TO_CUT, S.DONE)}
 LEGAL |= {(s, S.FAULT) for s in State if s is not S.FAULT}
 LEGAL |= {(S.FAULT, S.IDLE)}
@@ -26,7 +26,7 @@ ALL_PAIRS = list(itertools.product(State, State))
 
 
 def test_spec_covers_the_eleven_states():
-    assert [s.value for s in State] == ["idle", "calibrating", "scanning", "merging", "foliating",
+    assert [s.value for s in State] == ["idle", "calibrating", "scanning", "meshing", "foliating",
                                         "laying_out", "ready_to_cut", "cutting", "paused", "done",
                                         "fault"]
 

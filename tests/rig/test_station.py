@@ -6,55 +6,65 @@ be checked in milliseconds.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 from geometry.errors import InputError, JobStateError
 from rig.config import load_config
 from rig.jobstore import JobStore
+from rig.stages import STAGES
 from rig.state_machine import State
 from rig.station import Station, job_params
 
 
 class CountingStation(Station):
-    """Stages that write one small artifact each (through the real staging) and count calls."""
+    """The registry's stages with stand-in work: each writes one small artifact (through the real
+    staging) and counts its calls."""
 
     def __init__(self, *a, fail=None, **k):
-        super().__init__(*a, **k)
+        super().__init__(*a, stages=[dataclasses.replace(s, run=self._stand_in(s.name)) for s in STAGES], **k)
         self.calls = []
         self.fail = fail
 
-    def _fake(self, job, stage, name, params):
+    def _stand_in(self, stage):
+        return lambda ctx: getattr(self, f"_fake_{stage}")(ctx)
+
+    def replace_run(self, stage, run):
+        self.stages[stage] = dataclasses.replace(self.stages[stage], run=run)
+
+    def _fake(self, ctx, stage, name):
         self.calls.append(stage)
         if self.fail == stage:
             raise InputError(f"{stage} broke on purpose")
-        with self._staging(job, stage) as (tmp, promoted):
+        with ctx.staging() as (tmp, promoted):
             if stage == "scan":
                 assert (tmp / "calibration.json").read_text().startswith("calibrate")  # inputs linked in
-            (tmp / name).write_text(f"{stage} {params.get('strips')} {len(self.calls)}")
+            (tmp / name).write_text(f"{stage} {ctx.params.get('strips')} {len(self.calls)}")
         return {"timings_s": {"total": 0.0}}, promoted
 
-    def _stage_calibrate(self, job, params, progress):
-        return self._fake(job, "calibrate", "calibration.json", params)
+    def _fake_calibrate(self, ctx):
+        return self._fake(ctx, "calibrate", "calibration.json")
 
-    def _stage_scan(self, job, params, progress):
-        return self._fake(job, "scan", "scan.json", params)
+    def _fake_scan(self, ctx):
+        return self._fake(ctx, "scan", "scan.json")
 
-    def _stage_mesh(self, job, params, progress):
-        return self._fake(job, "mesh", "mesh.ply", params)
+    def _fake_mesh(self, ctx):
+        return self._fake(ctx, "mesh", "mesh.ply")
 
-    def _stage_foliate(self, job, params, progress):
+    def _fake_foliate(self, ctx):
         self.calls.append("foliate")
-        with self._staging(job, "foliate") as (tmp, promoted):
+        with ctx.staging() as (tmp, promoted):
             (tmp / "foliate").mkdir()
-            (tmp / "foliate" / "strips.json").write_text(str(params["strips"]))
+            (tmp / "foliate" / "strips.json").write_text(str(ctx.params["strips"]))
         return {}, promoted
 
-    def _stage_layout(self, job, params, progress):
-        return self._fake(job, "layout", "sheets", params)
+    def _fake_layout(self, ctx):
+        return self._fake(ctx, "layout", "sheets")
 
-    def _stage_cut(self, job, params, progress):
+    def _fake_cut(self, ctx):
         self.calls.append("cut")
-        (job.dir / "cut.json").write_text("{}")
+        (ctx.dir / "cut.json").write_text("{}")
         return {}, ["cut.json"]
 
 
@@ -75,7 +85,7 @@ def test_full_run_then_nothing_redone(station):
     assert st.calls == ["calibrate", "scan", "mesh", "foliate", "layout"]
     assert [r.status for r in results] == ["ran"] * 5
     assert job.state is State.READY_TO_CUT
-    assert [h["to"] for h in job.history()] == ["calibrating", "scanning", "merging", "foliating",
+    assert [h["to"] for h in job.history()] == ["calibrating", "scanning", "meshing", "foliating",
                                                 "laying_out", "ready_to_cut"]
     assert (job.dir / "foliate" / "strips.json").read_text() == "12"
     assert not list(job.dir.glob(".stage-*"))
@@ -147,7 +157,7 @@ def test_interrupt_aborts_to_idle(station):
     def interrupted(*a):
         raise KeyboardInterrupt
 
-    st._stage_scan = interrupted
+    st.replace_run("scan", interrupted)
     with pytest.raises(KeyboardInterrupt):
         st.run(job)
     assert job.state is State.IDLE

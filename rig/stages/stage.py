@@ -1,0 +1,110 @@
+"""What a stage declares (:class:`Stage`) and what it is handed when it runs (:class:`StageContext`).
+
+A stage module holds one :class:`Stage`, named after its command: the name is also the job
+record's name and the module's name, and the station's state while it runs is ``state``. The stage
+declares what it reads and writes and which job parameters it depends on; its ``run`` does the
+work by calling the algorithm modules with the devices the station built for it.
+
+This module imports nothing of the station, so the state machine and the job store can build
+their tables from the stages without a circle.
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any
+
+#: A parameter the job gives (from the object, the station configuration), with no default.
+REQUIRED = object()
+
+
+@dataclasses.dataclass(frozen=True)
+class Stage:
+    """One stage of a job.
+
+    Attributes
+    ----------
+    name : str
+        The command (``rig NAME``), the module (``rig/stages/NAME.py``) and the job record.
+    state : str
+        The station's state while the stage runs (``meshing``).
+    run : callable(StageContext) -> (dict, list of str)
+        Does the work; returns the summary and the artifacts it wrote (paths in the job folder).
+    done : str
+        The reason of the move out of ``state`` when the stage finished (``meshed``).
+    inputs : tuple of str
+        What it reads from the job folder (linked into its staging folder).
+    outputs : tuple of (str, str)
+        What it writes: (path in the job folder, what it is), for the job summary.
+    params : mapping of str to default
+        The job parameters it depends on (a change re-runs it), with their defaults
+        (:data:`REQUIRED`: the job sets it).
+    planned : callable(params) -> bool
+        Whether a job with these parameters runs the stage.
+    recorded : callable(dict) -> dict, optional
+        Edits the parameters recorded with a run (and compared on the next).
+    after_ready : bool
+        The stage starts from ``ready_to_cut`` (the sheets are made) rather than from the
+        stage before it.
+    pausable : bool
+        The stage can be held (``paused``) and resumed.
+    resumable : bool
+        An interrupted run keeps its record and goes on from where it stopped (the cut resumes
+        inside its G-code) instead of starting over.
+    start_reason : str, optional
+        The reason recorded when the stage starts (default: ``"NAME: run"``).
+    """
+
+    name: str
+    state: str
+    run: Callable[["StageContext"], tuple[dict, list[str]]]
+    done: str
+    inputs: tuple[str, ...] = ()
+    outputs: tuple[tuple[str, str], ...] = ()
+    params: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    planned: Callable[[dict], bool] = lambda params: True
+    recorded: Callable[[dict], dict] | None = None
+    after_ready: bool = False
+    pausable: bool = False
+    resumable: bool = False
+    start_reason: str | None = None
+
+
+@dataclasses.dataclass
+class StageContext:
+    """What the station hands a running stage.
+
+    Attributes
+    ----------
+    job : rig.jobstore.Job
+    params : dict
+        The job's parameters.
+    devices : rig.device_set.DeviceSet
+        The station's devices (simulated or real, as its configuration names them).
+    config : rig.config.StationConfig
+    progress : callable(fraction, message)
+    say : callable(str)
+        A message for the operator.
+    rng : numpy.random.Generator
+        The stage's own random stream (from the job's seed and the stage).
+    staging : callable() -> context manager of (Path, list of str)
+        A fresh staging folder with the inputs linked in; what the stage leaves in it is moved
+        into the job folder when the block ends without an error.
+    interrupted : str, optional
+        The state a process that died left the job in (None: it did not die).
+    """
+
+    job: Any
+    params: dict
+    devices: Any
+    config: Any
+    progress: Callable[[float, str], None]
+    say: Callable[[str], None]
+    rng: Any
+    staging: Callable[[], Any]
+    interrupted: Any = None
+
+    @property
+    def dir(self) -> Path:
+        return self.job.dir
