@@ -143,3 +143,20 @@ def test_looking_never_creates_a_jobs_folder(tmp_path):
     with pytest.raises(InputError, match="no jobs here"):
         JobStore(tmp_path / "nowhere", create=False)
     assert not (tmp_path / "nowhere").exists()
+
+
+def test_a_job_recorded_in_a_renamed_state_still_loads(tmp_path):
+    """Older jobs say ``merging`` where the mesh stage's state is now ``meshing``."""
+    store = JobStore(tmp_path)
+    job = store.create("old")
+    job.move(State.SCANNING, "scan")
+    with store.transaction() as db:  # what the older code wrote
+        db.execute("UPDATE jobs SET state='merging' WHERE id='old'")
+        db.execute("INSERT INTO transitions VALUES ('old', 2, 'scanning', 'merging', 'scanned', 1.0)")
+    store.close()
+    job = JobStore(tmp_path).job("old")
+    assert job.state is State.MESHING
+    assert [h["to"] for h in job.history()] == ["scanning", "meshing"]
+    job.move(State.FOLIATING, "meshed")  # and it moves on as any other
+    assert job.status()["state"] == "foliating"
+
