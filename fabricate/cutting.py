@@ -20,6 +20,11 @@ soft reset, laser off. An ``error:N`` or an alarm stops the job the same way wit
 GRBL's message. A lost connection stops the job, switches laser enable off, and raises a
 :class:`~fabricate.grbl.ConnectionLost` that records the last acknowledged line.
 
+What happens is also streamed to ``listeners`` as typed events (:mod:`fabricate.cut_events`):
+lines sent and acknowledged, holds and resumes, a lost connection (with whether the controller
+may still be moving), an alarm, a rejected line, an abort. The station follows those, never the
+text of the progress messages.
+
 Resuming from a line (``start``) sends ``M5``, restores units and a rapid to the point that line
 starts from with the laser off, then restores feed, power and laser mode and streams on.
 """
@@ -36,6 +41,7 @@ from typing import Callable
 
 from geometry.errors import DeviceError, InputError, LeafweaveError, SafetyStop
 
+from . import cut_events as ev
 from .grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError, clean_line
 from .station_io import InterlockWatcher, StationIO
 
@@ -225,9 +231,10 @@ class _Cutter:
     """One job's streaming state: the controller, the station, holds and resumes."""
 
     def __init__(self, grbl: Grbl, io: StationIO | None, watcher: InterlockWatcher | None,
-                 control: JobControl, stop, notify: Callable[[str], None]):
+                 control: JobControl, stop, notify: Callable[[str], None], emit: ev.Listener):
         self.grbl, self.io, self.watcher, self.control, self.stop = grbl, io, watcher, control, stop
-        self.notify = notify
+        self.notify, self.emit = notify, emit
+        self.path: str | None = None  # the sheet being cut
         self.held: str | None = None  # why the job is held, or None
         self.pauses: list[dict] = []
 
@@ -251,8 +258,9 @@ class _Cutter:
                 log.error("laser enable off failed: %s", exc)
         self.held = reason
         self.pauses.append({"reason": reason, "t": time.monotonic()})
-        self.notify(f"held: {reason}; " + ("close it and resume" if self.watcher and self.watcher.trip_reason
-                                           else "resume to continue, interrupt again to abort"))
+        event = ev.Held(self.path, reason, interlock=bool(self.watcher and self.watcher.trip_reason))
+        self.emit(event)
+        self.notify(event.describe())
 
     def tick(self):
         """Called by the streamer every ~10 ms: act on trips and operator requests."""
@@ -266,6 +274,7 @@ class _Cutter:
             self.control._resume.clear()
             if self.watcher is not None and not self.watcher.clear_trip():
                 reason = (self.watcher.last.reason if self.watcher.last else None) or "station I/O not answering"
+                self.emit(ev.ResumeRefused(self.path, reason))
                 self.notify(f"cannot resume: {reason}")
                 return
             self.laser_enable(True)
@@ -275,6 +284,7 @@ class _Cutter:
             if self.pauses:
                 self.pauses[-1]["held_s"] = time.monotonic() - self.pauses[-1]["t"]
             self.held = None
+            self.emit(ev.Resumed(self.path))
             self.notify("resumed")
 
 
@@ -289,7 +299,7 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
               stop=None, progress: Callable[[float, str], None] | None = None,
               control: JobControl | None = None, before_sheet: Callable[[int, Path], None] | None = None,
               io_map=None, io_device_id: int = 1, poll_hz: float = 25.0,
-              grbl_options: dict | None = None) -> dict:
+              grbl_options: dict | None = None, listeners=()) -> dict:
     """Stream a job's G-code files to the GRBL controller at ``port``, sheet after sheet.
 
     Parameters
@@ -317,6 +327,10 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
         Called before every sheet after the first (load the next sheet).
     io_map : RegisterMap, optional
         The station's register map (the default map when None).
+    listeners : sequence of callable(CutEvent), optional
+        Called with every event of the cut (:mod:`fabricate.cut_events`): lines sent and
+        acknowledged, holds and resumes, a lost connection, an alarm. What the job's state and
+        its resume follow; the ``progress`` messages are for people.
 
     Returns
     -------
@@ -359,8 +373,11 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
         last_report[0] = now
         progress(done_lines / total_lines if total_lines else 1.0, message)
 
+    emit = ev.emit_to(listeners)
     station, owns_station = _open_io(io, io_map, io_device_id)
     watcher = None
+    cutter = None
+    sent_last = [None]  # the last line recorded as sent (file numbering)
     grbl = Grbl(port, **(grbl_options or {}))
     try:
         grbl.open()
@@ -368,7 +385,7 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
         if station is not None:
             station.all_off()
             watcher = InterlockWatcher(station, on_trip=lambda reason: grbl.feed_hold(), poll_hz=poll_hz).start()
-        cutter = _Cutter(grbl, station, watcher, control, stop, lambda m: report(m, force=True))
+        cutter = _Cutter(grbl, station, watcher, control, stop, lambda m: report(m, force=True), emit)
 
         if check:
             t_check = time.monotonic()
@@ -396,11 +413,16 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
             sheet = {"path": str(job["path"]), "lines": len(lines), "acknowledged": 0,
                      "estimated_s": job["estimated_s"], "start": start if index == 0 else 0}
             summary["sheets"].append(sheet)
+            cutter.path = sheet["path"]
             t_sheet = time.monotonic()
             estimate = job["estimated_s"]
 
-            def sent(line_no):
-                if line_no > 0 and on_sent is not None:
+            def sent(line_no, path=sheet["path"]):
+                if line_no <= 0:
+                    return  # a line of the resume preamble
+                sent_last[0] = line_no
+                emit(ev.LineSent(path, line_no))
+                if on_sent is not None:
                     on_sent(line_no)
 
             def acked(line_no, sheet=sheet, t_sheet=t_sheet, estimate=estimate, n_sheet=index):
@@ -410,6 +432,7 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
                 done_lines += 1
                 sheet["acknowledged"] += 1
                 summary["last_acked"] = {"path": sheet["path"], "line": line_no}
+                emit(ev.LineAcked(sheet["path"], line_no))
                 if on_ack is not None:
                     on_ack(line_no)
                 elapsed = time.monotonic() - t_sheet
@@ -431,6 +454,7 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
                 station.extraction(True)
                 station.set_laser_enable(True)
                 watcher.arm()
+            emit(ev.SheetStarted(sheet["path"], index, len(lines), sheet["start"]))
             try:
                 grbl.stream(stream_lines, on_sent=sent, on_ack=acked, tick=cutter.tick)
                 grbl.wait_idle(None, tick=cutter.tick)
@@ -440,6 +464,7 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
                 if station is not None:
                     station.all_off()
             sheet["elapsed_s"] = time.monotonic() - t_sheet
+            emit(ev.SheetDone(sheet["path"], index))
             report(f"sheet {index + 1}/{len(jobs)} done", force=True)
         summary["interlock_trips"] = [{"reason": r} for _, r in watcher.trips] if watcher else []
         summary["pauses"] = [{k: v for k, v in p.items() if k != "t"} for p in cutter.pauses]
@@ -448,6 +473,7 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
     except _Aborted:
         _safe_stop(grbl, station)
         last = summary["last_acked"]
+        emit(ev.Aborted(last["path"] if last else None, last["line"] if last else None))
         raise SafetyStop("the job was aborted by the operator"
                          + (f" after line {last['line']} of {last['path']}" if last else ""),
                          hint=(f"resume with --start {last['line'] + 1}" if last else None)) from None
@@ -456,10 +482,20 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
         last = summary["last_acked"]
         exc.last_acked = last
         exc.path = exc.path or (last["path"] if last else str(jobs[0]["path"]))
+        # A held controller sits in feed hold with its buffer unrun; otherwise it runs on through
+        # what it received, whatever became of the link.
+        held = (cutter is not None and cutter.held is not None) or bool(watcher is not None and watcher.trip_reason)
+        emit(ev.ConnectionLost(cutter.path if cutter is not None else exc.path, sent_last[0],
+                               last["line"] if last else None, may_still_move=not held))
         raise
     except (GrblJobError, GrblAlarm) as exc:
         _safe_stop(grbl, station)
         exc.path = exc.path or (summary["sheets"][-1]["path"] if summary["sheets"] else None)
+        last = summary["last_acked"]
+        if isinstance(exc, GrblAlarm):
+            emit(ev.Alarm(exc.path, exc.code, last["line"] if last else None))
+        else:
+            emit(ev.LineRejected(exc.path, exc.line_no, exc.code))
         raise
     except LeafweaveError:
         _safe_stop(grbl, station)

@@ -36,6 +36,8 @@ from geometry.errors import SafetyStop
 from geometry.files import atomic_write_json
 
 PLANNER_BLOCKS = 15  # GRBL 1.1 on an Uno; the handshake's $I may say otherwise for the live cut
+#: The job note holding the last :class:`fabricate.cut_events.ConnectionLost` of an unfinished cut.
+LINK_NOTE = "cut.connection_lost"
 _WORD = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))")
 
 
@@ -161,13 +163,14 @@ def stdin_resumes(control) -> None:
 
 
 def cut_job(job, params: dict, config=None, *, devices=None, progress=None, say=print,
-            interrupted=None) -> dict:
+            interrupted=None, listeners=()) -> dict:
     """Cut every sheet of ``job`` (its ``sheets/sheet_*.gcode``), resuming where it stopped.
 
     ``devices`` is the job's :class:`~rig.device_set.DeviceSet` (built from ``config`` and the
     job's ``sim`` when None). ``interrupted`` is the state the job was left in by a process that
-    died (None: it did not die; it stopped through an abort, a fault or a pause). Returns the
-    summary written to ``JOB/cut.json``.
+    died (None: it did not die; it stopped through an abort, a fault or a pause). ``listeners``
+    are called with every event of the cut (:mod:`fabricate.cut_events`), after the job's own
+    record of it. Returns the summary written to ``JOB/cut.json``.
     """
     from fabricate.cutting import JobControl, cut_files, read_gcode, sigint_pauses
 
@@ -181,10 +184,11 @@ def cut_job(job, params: dict, config=None, *, devices=None, progress=None, say=
     job.gcode_files([(rel, prog["lines"][-1][0]) for rel, prog in programs.items()])
     rows = {r["file"]: r for r in job.gcode_progress()}
     # The controller ran its whole buffer only if the host vanished while it was cutting (a crash,
-    # or a lost connection); an abort, an alarm or a hold stopped it with lines left unrun.
-    record = job.stage("cut") or {}
-    kept_running = (getattr(interrupted, "value", interrupted) == "cutting"
-                    or "lost the connection" in (record.get("error") or ""))
+    # or a lost connection while it was not held: the event says which); an abort, an alarm or a
+    # hold stopped it with lines left unrun.
+    lost = job.note(LINK_NOTE)
+    kept_running = getattr(interrupted, "value", interrupted) == "cutting" or bool(lost and lost["may_still_move"])
+    job.set_note(LINK_NOTE, None)  # read once: a later failure of this cut says its own
     summary = {"sheets": [], "resumed": [], "port": None, "simulated": False}
     control = JobControl()
     stdin_resumes(control)
@@ -225,21 +229,14 @@ def cut_job(job, params: dict, config=None, *, devices=None, progress=None, say=
             index = list(programs).index(rel)
 
             def on_progress(fraction, message, rel=rel, index=index):
-                if message.startswith("held:") and job.state == "cutting":
-                    job.move("paused", message[len("held:"):].split(";")[0].strip())
-                    say(f"cut: {message} (Enter resumes, Ctrl-C again aborts)")
-                elif message == "resumed" and job.state == "paused":
-                    job.move("cutting", "resumed by the operator")
-                    say("cut: resumed")
                 if progress is not None:
                     progress((index + fraction) / len(programs), f"{Path(rel).name}: {message}")
 
             try:
                 result = cut_files([job.dir / rel], port=port, io=io, check=bool(params.get("check")),
-                                   start=start, on_sent=lambda n, rel=rel: job.line_sent(rel, n),
-                                   on_ack=lambda n, rel=rel: job.line_acked(rel, n),
-                                   progress=on_progress, control=control, io_map=io_map,
-                                   io_device_id=io_device_id)
+                                   start=start, progress=on_progress, control=control, io_map=io_map,
+                                   io_device_id=io_device_id,
+                                   listeners=[_JobEvents(job, rel, say), *listeners])
             except SafetyStop:
                 if control.abort_requested:
                     raise OperatorAbort("aborted by the operator (laser off) during") from None
@@ -252,6 +249,33 @@ def cut_job(job, params: dict, config=None, *, devices=None, progress=None, say=
     summary["files"] = job.gcode_progress()
     atomic_write_json(job.dir / "cut.json", summary)
     return summary
+
+
+class _JobEvents:
+    """The job's record of a cut's events: lines sent and acknowledged, the state (cutting or
+    paused), and a lost connection with whether the controller may still be moving, which the
+    next run of the cut resumes by (:func:`resume_point`)."""
+
+    def __init__(self, job, rel: str, say):
+        self.job, self.rel, self.say = job, rel, say
+
+    def __call__(self, event) -> None:
+        from fabricate import cut_events as ev
+
+        job = self.job
+        if isinstance(event, ev.LineSent):
+            job.line_sent(self.rel, event.line)
+        elif isinstance(event, ev.LineAcked):
+            job.line_acked(self.rel, event.line)
+        elif isinstance(event, ev.Held) and job.state == "cutting":
+            job.move("paused", event.reason)
+            self.say(f"cut: {event.describe()} (Enter resumes, Ctrl-C again aborts)")
+        elif isinstance(event, ev.Resumed) and job.state == "paused":
+            job.move("cutting", "resumed by the operator")
+            self.say("cut: resumed")
+        elif isinstance(event, ev.ConnectionLost):
+            job.set_note(LINK_NOTE, {"file": self.rel, "last_sent": event.last_sent,
+                                     "last_acked": event.last_acked, "may_still_move": event.may_still_move})
 
 
 @contextlib.contextmanager

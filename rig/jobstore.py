@@ -68,6 +68,9 @@ CREATE TABLE IF NOT EXISTS artifacts (
     job TEXT NOT NULL, stage TEXT NOT NULL, path TEXT NOT NULL, sha256 TEXT NOT NULL,
     bytes INTEGER NOT NULL, PRIMARY KEY (job, path)
 );
+CREATE TABLE IF NOT EXISTS notes (
+    job TEXT NOT NULL, key TEXT NOT NULL, value TEXT NOT NULL, at REAL NOT NULL, PRIMARY KEY (job, key)
+);
 CREATE TABLE IF NOT EXISTS gcode (
     job TEXT NOT NULL, file TEXT NOT NULL, position INTEGER NOT NULL, lines INTEGER NOT NULL,
     last_sent INTEGER NOT NULL DEFAULT 0, last_acked INTEGER NOT NULL DEFAULT 0,
@@ -387,6 +390,7 @@ class Job:
             for stage in stages:
                 db.execute("DELETE FROM stages WHERE job=? AND stage=?", (self.id, stage))
                 db.execute("DELETE FROM artifacts WHERE job=? AND stage=?", (self.id, stage))
+                db.execute("DELETE FROM notes WHERE job=? AND key LIKE ?", (self.id, f"{stage}.%"))
                 if stage == "cut":
                     db.execute("DELETE FROM gcode WHERE job=?", (self.id,))
 
@@ -450,6 +454,25 @@ class Job:
                 raise JobStateError(f"artifact {item} does not exist", path=path)
             files.extend(str(p.resolve().relative_to(self.dir.resolve())) for p in found)
         return sorted(set(files))
+
+    # --- notes a stage keeps for its next run -------------------------------------------------
+    def set_note(self, key: str, value) -> None:
+        """Keep ``value`` (JSON) under ``key`` (``STAGE.what``) for the stage's next run; None forgets it.
+
+        A cut keeps the last lost connection here: whether the controller may still have been
+        moving decides the line it resumes from. Forgetting the stage's records forgets its notes.
+        """
+        with self.store.transaction() as db:
+            if value is None:
+                db.execute("DELETE FROM notes WHERE job=? AND key=?", (self.id, key))
+            else:
+                db.execute("INSERT OR REPLACE INTO notes VALUES (?,?,?,?)",
+                           (self.id, key, canonical_json(value), time.time()))
+
+    def note(self, key: str):
+        """The value kept under ``key``, or None."""
+        rows = self.store.query("SELECT value FROM notes WHERE job=? AND key=?", (self.id, key))
+        return json.loads(rows[0]["value"]) if rows else None
 
     # --- G-code streaming progress --------------------------------------------------------------
     def gcode_files(self, files) -> None:

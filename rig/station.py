@@ -124,12 +124,19 @@ class Station:
         Progress bars and operator messages (quiet by default).
     stages : sequence of Stage, optional
         The stages, in order (default :data:`rig.stages.STAGES`; tests hand in stand-ins).
+
+    Attributes
+    ----------
+    listeners : list of callable(event)
+        Subscribers to the typed events inside the stages (a console appends itself): the cut's
+        holds, resumes, lost connection, alarm and lines (:mod:`fabricate.cut_events`).
     """
 
     def __init__(self, config: StationConfig, store: JobStore, reporter: ProgressReporter | None = None,
                  *, stages=None):
         self.config = config
         self.stages: dict[str, Stage] = {s.name: s for s in (STAGES if stages is None else stages)}
+        self.listeners: list = []
         self.store = store
         self.reporter = reporter or ProgressReporter(False, quiet=True)
         self.interrupted: State | None = None  # the state a dead process left the job in
@@ -294,7 +301,7 @@ class Station:
                 context = StageContext(job=job, params=params, devices=self.devices(params),
                                        config=self.config, progress=progress, say=self.reporter.message,
                                        rng=self._rng(params, name), staging=lambda: self._staging(job, name),
-                                       interrupted=self.interrupted)
+                                       interrupted=self.interrupted, listeners=self.listeners)
                 summary, artifacts = stage.run(context)
                 summary = _jsonable(summary)
         except KeyboardInterrupt as exc:

@@ -8,7 +8,7 @@ def run(ctx: StageContext):
     from ..cutting_job import cut_job
 
     summary = cut_job(ctx.job, ctx.params, ctx.config, devices=ctx.devices, progress=ctx.progress,
-                      say=ctx.say, interrupted=ctx.interrupted)
+                      say=ctx.say, interrupted=ctx.interrupted, listeners=ctx.listeners)
     return summary, ["cut.json"]
 
 

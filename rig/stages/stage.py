@@ -93,6 +93,9 @@ class StageContext:
         into the job folder when the block ends without an error.
     interrupted : str, optional
         The state a process that died left the job in (None: it did not die).
+    listeners : list of callable(event)
+        The station's subscribers to what happens inside a stage (the cut's typed events,
+        :mod:`fabricate.cut_events`).
     """
 
     job: Any
@@ -104,6 +107,7 @@ class StageContext:
     rng: Any
     staging: Callable[[], Any]
     interrupted: Any = None
+    listeners: list = dataclasses.field(default_factory=list)
 
     @property
     def dir(self) -> Path:

@@ -1,6 +1,8 @@
 """Where an interrupted cut resumes, against hand-worked G-code."""
 from __future__ import annotations
 
+import pytest
+
 from rig.cutting_job import drain_wait, line_times, resume_point
 
 PROGRAM = [(1, "G21"), (2, "G90"), (3, "M5"), (4, "G0X10Y0"), (5, "M4S250"), (6, "G1X20Y0F600"),
@@ -35,3 +37,124 @@ def test_line_times_and_drain_wait():
     wait = drain_wait(row, PROGRAM, now=1000.0)
     assert abs(wait - (times[4] + times[6] + times[7] + times[8] + times[9] + 0.5)) < 1e-9
     assert drain_wait(row, PROGRAM, now=2000.0) == 0.0
+
+
+# --- a connection killed in the middle of a cut, both ways that matter -------------------------
+def _sheet(path, segments: int = 300) -> list[tuple[int, str]]:
+    """A laser job of 1 mm moves (``sheets/sheet_01.gcode``); returns its sendable lines."""
+    from fabricate.cutting import read_gcode
+
+    lines = ["; test sheet", "G21 G90", "M4 S500", "F1200"]
+    x = 0.0
+    for k in range(segments):
+        x += 1.0 if (k // 20) % 2 == 0 else -1.0
+        lines.append(f"G1 X{x:.3f} Y{k // 20:.3f}")
+    lines.append("M5")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text("\n".join(lines) + "\n")
+    return read_gcode(path)["lines"]
+
+
+@pytest.fixture
+def cut_rig(tmp_path):
+    """A job ready to cut on an emulated controller and station I/O, and the events it streams."""
+    from rig.config import load_config
+    from rig.jobstore import JobStore
+    from sim.grbl_emulator import GrblEmulator
+    from sim.modbus_station import ModbusStationEmulator
+
+    controller = GrblEmulator(time_scale=10.0, settings={32: 1})
+    station = ModbusStationEmulator(time_scale=20.0)
+    controller.start_socket()
+    address = station.start()
+    store = JobStore(tmp_path / "jobs")
+    job = store.create("j", params={})
+    lines = _sheet(job.dir / "sheets" / "sheet_01.gcode")
+    job.move("ready_to_cut", "sheets on disk")
+    job.move("cutting", "cutting the sheets")
+    job.stage_started("cut", {})
+    params = {"sim": False, "port": controller.url, "io": address, "check": False}
+    try:
+        yield job, params, load_config(), controller, station, lines
+    finally:
+        controller.close()
+        station.close()
+        store.close()
+
+
+def _cut_until_lost(job, params, config, trigger):
+    """Run the cut with ``trigger(event)`` listening; return the events once the link is lost."""
+    from fabricate.grbl import ConnectionLost
+    from rig.cutting_job import cut_job
+
+    events = []
+
+    def listen(event):
+        events.append(event)
+        trigger(event)
+
+    with pytest.raises(ConnectionLost):
+        cut_job(job, params, config, say=lambda m: None, listeners=[listen])
+    return events
+
+
+def test_connection_lost_while_cutting_resumes_from_the_line_in_flight(cut_rig):
+    """The controller goes on moving: it runs what it received, so the cut resumes from the last
+    line sent (and only that one may run twice), whatever the error message said."""
+    from fabricate import cut_events as ev
+    from rig.cutting_job import LINK_NOTE, cut_job
+
+    job, params, config, controller, station, lines = cut_rig
+    dropped = []
+
+    def drop_after_60_lines(event):
+        if isinstance(event, ev.LineAcked) and event.line >= 60 and not dropped:
+            dropped.append(event.line)
+            controller.drop_connection()
+
+    events = _cut_until_lost(job, params, config, drop_after_60_lines)
+    lost = [e for e in events if isinstance(e, ev.ConnectionLost)]
+    assert len(lost) == 1 and lost[0].may_still_move
+    row = job.gcode_progress()[0]
+    assert lost[0].last_sent == row["last_sent"] > row["last_acked"] >= 60
+    assert job.note(LINK_NOTE)["may_still_move"] is True
+    # The failed stage's message says nothing of a connection: the resume does not read it.
+    job.stage_failed("cut", "the stage failed")
+    resumed = []
+    summary = cut_job(job, params, config, say=lambda m: None, listeners=[resumed.append])
+    assert summary["resumed"][0]["line"] == row["last_sent"]
+    assert [e.start for e in resumed if isinstance(e, ev.SheetStarted)] == [row["last_sent"]]
+    assert job.note(LINK_NOTE) is None and job.gcode_progress()[0]["done"]
+
+
+def test_connection_lost_while_held_resumes_before_the_planner(cut_rig):
+    """The controller stops: held (the emergency stop) when the link went, it never ran its
+    buffer, so the cut resumes a planner's worth of lines before the last acknowledged one, even
+    though the message says the connection was lost."""
+    from fabricate import cut_events as ev
+    from rig.cutting_job import LINK_NOTE, PLANNER_BLOCKS, cut_job, resume_point
+
+    job, params, config, controller, station, lines = cut_rig
+    pressed = []
+
+    def estop_then_drop(event):
+        if isinstance(event, ev.LineAcked) and event.line >= 60 and not pressed:
+            pressed.append(event.line)
+            station.press_estop()
+        elif isinstance(event, ev.Held):
+            controller.drop_connection()
+
+    events = _cut_until_lost(job, params, config, estop_then_drop)
+    assert [type(e) for e in events if isinstance(e, (ev.Held, ev.ConnectionLost))] == [ev.Held, ev.ConnectionLost]
+    lost = events[-1]
+    assert not lost.may_still_move and job.state.value == "paused"
+    row = job.gcode_progress()[0]
+    expected, _ = resume_point(row, lines, kept_running=False)
+    assert expected <= row["last_acked"] - PLANNER_BLOCKS < row["last_sent"]
+    job.stage_failed("cut", "lost the connection to the controller")  # what older code looked for
+    assert job.note(LINK_NOTE)["may_still_move"] is False
+    station.release_estop()
+    job.move("cutting", "resumed")
+    summary = cut_job(job, params, config, say=lambda m: None)
+    assert summary["resumed"][0]["line"] == expected
+    assert job.gcode_progress()[0]["done"]

@@ -160,3 +160,16 @@ def test_a_job_recorded_in_a_renamed_state_still_loads(tmp_path):
     job.move(State.FOLIATING, "meshed")  # and it moves on as any other
     assert job.status()["state"] == "foliating"
 
+
+def test_notes_are_kept_until_their_stage_is_forgotten(tmp_path):
+    job = JobStore(tmp_path).create("n")
+    assert job.note("cut.connection_lost") is None
+    job.set_note("cut.connection_lost", {"may_still_move": True, "last_sent": 12})
+    assert JobStore(tmp_path).job("n").note("cut.connection_lost") == {"may_still_move": True, "last_sent": 12}
+    job.invalidate(["layout"])
+    assert job.note("cut.connection_lost") is not None  # another stage's records
+    job.invalidate(["cut"])
+    assert job.note("cut.connection_lost") is None
+    job.set_note("cut.x", 1)
+    job.set_note("cut.x", None)
+    assert job.note("cut.x") is None
