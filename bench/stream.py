@@ -22,7 +22,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fabricate.grbl import Grbl, clean_line  # noqa: E402
+from fabricate.drivers.grbl import Grbl, clean_line  # noqa: E402
 from sim.grbl_emulator import GrblEmulator  # noqa: E402
 
 

@@ -4,7 +4,7 @@
 
 1. reads and checks the G-code file (lines of at most 80 characters; the ``; estimated_s:`` header
    gives the time estimate for progress);
-2. opens the controller, checks it (:meth:`fabricate.grbl.Grbl.handshake`: laser mode on, no alarm)
+2. opens the controller, checks it (:meth:`fabricate.drivers.grbl.Grbl.handshake`: laser mode on, no alarm)
    and, with ``check=True``, first runs the whole job through GRBL's check mode;
 3. switches exhaust and air assist on, then laser enable once the interlocks read safe, and arms the
    interlock watcher: a lid opened or an emergency stop pressed mid-cut means feed hold at once and
@@ -18,7 +18,7 @@ Operator control (:class:`JobControl`, and :func:`sigint_pauses` for the console
 Ctrl-C pauses (feed hold, laser enable off), a second one aborts: feed hold, wait for the hold,
 soft reset, laser off. An ``error:N`` or an alarm stops the job the same way with the line number and
 GRBL's message. A lost connection stops the job, switches laser enable off, and raises a
-:class:`~fabricate.grbl.ConnectionLost` that records the last acknowledged line.
+:class:`~fabricate.drivers.grbl.ConnectionLost` that records the last acknowledged line.
 
 What happens is also streamed to ``listeners`` as typed events (:mod:`fabricate.cut_events`):
 lines sent and acknowledged, holds and resumes, a lost connection (with whether the controller
@@ -42,8 +42,8 @@ from typing import Callable
 from geometry.errors import DeviceError, InputError, LeafweaveError, SafetyStop
 
 from . import cut_events as ev
-from .grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError, clean_line
-from .station_io import InterlockWatcher, StationIO
+from .drivers.grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError, clean_line
+from .drivers.station_io import InterlockWatcher, StationIO
 
 log = logging.getLogger(__name__)
 
@@ -343,8 +343,8 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
     InputError
         Unreadable G-code, or check mode found bad lines.
     DeviceError
-        The controller or station failed (:class:`~fabricate.grbl.ConnectionLost` records the
-        last acknowledged line; :class:`~fabricate.grbl.GrblJobError` the rejected one).
+        The controller or station failed (:class:`~fabricate.drivers.grbl.ConnectionLost` records the
+        last acknowledged line; :class:`~fabricate.drivers.grbl.GrblJobError` the rejected one).
     SafetyStop
         Aborted by the operator, or a controller alarm.
     """

@@ -181,7 +181,7 @@ def parse_config(raw: dict, path) -> StationConfig:
     io_map = raw.get("io_map", {})
     if not isinstance(io_map, dict):
         raise InputError("'io_map' must be a table: [io_map] with NAME = ADDRESS lines", path=path)
-    from fabricate.modbus_io import RegisterMap
+    from fabricate.drivers.modbus_io import RegisterMap
 
     RegisterMap.from_mapping(io_map, path=path)  # unknown names or bad addresses: a clear error now
     return StationConfig(

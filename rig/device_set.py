@@ -24,7 +24,7 @@ class CutDevices:
 
     port: str | None
     io: str | None
-    io_map: object = None  # fabricate.modbus_io.RegisterMap of the configuration; None: the default
+    io_map: object = None  # fabricate.drivers.modbus_io.RegisterMap of the configuration; None: the default
     io_device_id: int = 1
     simulated: bool = False  # the controller is the emulator
 
@@ -72,7 +72,7 @@ class DeviceSet:
         or None: the configuration's). Simulated, the emulators run while inside."""
         port = None if port == SIM else port  # `--port sim`: the emulator, as without --port
         io = None if io == SIM else io
-        from fabricate.modbus_io import RegisterMap
+        from fabricate.drivers.modbus_io import RegisterMap
 
         devices = self.config.devices
         io_map = RegisterMap.from_mapping(self.config.io_map, path=self.config.path)

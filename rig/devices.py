@@ -1,9 +1,9 @@
 """The device roles of the scanner, as small Protocols.
 
-Real backends live in :mod:`rig.backends` (a camera through OpenCV's VideoCapture, a projector as a
-fullscreen pygame window); simulators in :mod:`sim` (``sim.structured_light_sim.SimCamera``,
+Real backends are drivers in :mod:`fabricate.drivers` (a camera through OpenCV's VideoCapture, a
+projector as a fullscreen pygame window); simulators in :mod:`sim` (``sim.structured_light_sim.SimCamera``,
 ``SimProjector``; ``sim.turntable_sim.SimTurntable``). One contract test suite
-(``tests/rig/test_device_contract.py``) runs against every backend.
+(``tests/rig/test_devices.py``) runs against every backend.
 
 Errors: a device that fails or is gone raises :class:`geometry.errors.DeviceError`; a wrong argument
 (an image of the wrong size) raises :class:`geometry.errors.InputError`.
@@ -15,6 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from fabricate.drivers.images import check_projector_image  # noqa: F401  (the Projector contract)
 from geometry.errors import DeviceError, InputError
 
 
@@ -94,17 +95,6 @@ class ScanDevices:
     world: Any = None
     turntable_from_object: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
     object_scale: float = 1.0
-
-
-def check_projector_image(image, size) -> np.ndarray:
-    """Validate an image for a projector of ``size = (width, height)``; returns it as uint8."""
-    image = np.asarray(image)
-    w, h = size
-    if image.shape[:2] != (h, w) or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
-        raise InputError(f"projector image has shape {image.shape}, the projector needs ({h}, {w}) or ({h}, {w}, 3)")
-    if image.dtype != np.uint8:
-        raise InputError(f"projector images must be uint8, got {image.dtype}")
-    return image
 
 
 def capture_sequence(camera: Camera, projector: Projector, patterns, *, progress=None) -> np.ndarray:

@@ -201,7 +201,7 @@ class _OwnedTurntable:
 
 def _open_real_devices(rig: RigGeometry, views: int, config_path=None, settle_s: float = 0.15):
     """Camera, projector and (for several views) turntable named by the station configuration."""
-    from .backends import open_camera, open_projector
+    from fabricate.drivers import open_camera, open_projector
     from .config import load_config
 
     config = load_config(config_path)
@@ -212,8 +212,8 @@ def _open_real_devices(rig: RigGeometry, views: int, config_path=None, settle_s:
                                      settle_s=settle_s))
         turntable = None
         if views > 1:
-            from fabricate.modbus_io import ModbusLink
-            from fabricate.station_io import ModbusTurntable
+            from fabricate.drivers.modbus_io import ModbusLink
+            from fabricate.drivers.station_io import ModbusTurntable
 
             link = ModbusLink.from_spec(config.devices.modbus_host, device_id=config.devices.modbus_device_id)
             turntable = _OwnedTurntable(ModbusTurntable(link), link)

@@ -59,7 +59,7 @@ def _station_devices(args):
     config = _station_config(args)
     if config is None:
         return None, None, 1, None
-    from fabricate.modbus_io import RegisterMap
+    from fabricate.drivers.modbus_io import RegisterMap
 
     devices = config.devices
     io_map = RegisterMap.from_mapping(config.io_map, path=config.path)

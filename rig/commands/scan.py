@@ -108,8 +108,8 @@ def run(args) -> int:
                              hint="run `rig calibrate`, or give --calibration FILE")
     devices = None
     if args.captures:
-        from rig.backends.opencv_camera import OpenCVCamera
-        from rig.backends.replay import ReplayProjector, ReplayTurntable
+        from fabricate.drivers.opencv_camera import OpenCVCamera
+        from fabricate.drivers.replay import ReplayProjector, ReplayTurntable
         from rig.scanning import load_rig
 
         rig = load_rig(calibration)

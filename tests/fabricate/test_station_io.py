@@ -14,9 +14,9 @@ import time
 import pytest
 
 from fabricate.cutting import JobControl, cut_files, resume_preamble, sigint_pauses
-from fabricate.grbl import ConnectionLost
-from fabricate.modbus_io import ModbusLink, RegisterMap, parse_endpoint
-from fabricate.station_io import InterlockWatcher, ModbusTurntable, StationIO
+from fabricate.drivers.grbl import ConnectionLost
+from fabricate.drivers.modbus_io import ModbusLink, RegisterMap, parse_endpoint
+from fabricate.drivers.station_io import InterlockWatcher, ModbusTurntable, StationIO
 from geometry.errors import DeviceError, InputError, SafetyStop
 from sim.grbl_emulator import GrblEmulator
 from sim.modbus_station import ModbusStationEmulator
@@ -69,7 +69,7 @@ def write_job(path, segments: int, *, feed: float = 1200.0) -> list[str]:
 
 
 def sent_lines(lines):
-    from fabricate.grbl import clean_line
+    from fabricate.drivers.grbl import clean_line
     return [clean_line(t) for t in lines if clean_line(t)]
 
 
@@ -428,7 +428,7 @@ def test_a_rejected_line_stops_the_cut_with_its_line_and_file(tmp_path, controll
     lines = write_job(tmp_path / "a.gcode", 200)
     lines.insert(30, "G5 X1")  # file line 31
     (tmp_path / "a.gcode").write_text("\n".join(lines) + "\n")
-    from fabricate.grbl import GrblJobError
+    from fabricate.drivers.grbl import GrblJobError
     with pytest.raises(GrblJobError) as info:
         cut_files([tmp_path / "a.gcode"], port=controller.url, io=station.address)
     assert info.value.line_no == 31 and info.value.path.endswith("a.gcode")

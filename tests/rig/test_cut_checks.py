@@ -39,7 +39,7 @@ def _station_file(tmp_path, io_map_lines):
 def test_io_map_overrides_the_default_addresses(tmp_path):
     config = load_config(_station_file(tmp_path, "lid_closed = 7\nexhaust = 5"))
     assert config.io_map == {"lid_closed": 7, "exhaust": 5}
-    from fabricate.modbus_io import RegisterMap
+    from fabricate.drivers.modbus_io import RegisterMap
 
     register_map = RegisterMap.from_mapping(config.io_map)
     assert (register_map.lid_closed, register_map.exhaust, register_map.laser_enable) == (7, 5, 0)

@@ -84,7 +84,7 @@ def cut_rig(tmp_path):
 
 def _cut_until_lost(job, params, config, trigger):
     """Run the cut with ``trigger(event)`` listening; return the events once the link is lost."""
-    from fabricate.grbl import ConnectionLost
+    from fabricate.drivers.grbl import ConnectionLost
     from rig.cutting_job import cut_job
 
     events = []

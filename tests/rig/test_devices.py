@@ -36,7 +36,7 @@ def _sim_camera(tmp_path):
 
 
 def _sequence_camera(tmp_path):
-    from rig.backends.opencv_camera import OpenCVCamera
+    from fabricate.drivers.opencv_camera import OpenCVCamera
 
     frames = _frames()
     for i, f in enumerate(frames):
@@ -45,7 +45,7 @@ def _sequence_camera(tmp_path):
 
 
 def _video_camera(tmp_path):
-    from rig.backends.opencv_camera import OpenCVCamera
+    from fabricate.drivers.opencv_camera import OpenCVCamera
 
     frames = _frames()
     path = tmp_path / "capture.avi"
@@ -94,7 +94,7 @@ def test_camera_contract(camera):
 
 
 def test_opencv_camera_that_cannot_open(tmp_path):
-    from rig.backends.opencv_camera import OpenCVCamera
+    from fabricate.drivers.opencv_camera import OpenCVCamera
 
     with pytest.raises(DeviceError, match="cannot open camera"):
         OpenCVCamera(str(tmp_path / "nothing_%03d.png"))
@@ -109,14 +109,14 @@ def _sim_projector(monkeypatch):
 
 def _pygame_projector(monkeypatch):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
-    from rig.backends.pygame_projector import PygameProjector
+    from fabricate.drivers.pygame_projector import PygameProjector
 
     p = PygameProjector(0, size=(W, H), settle_s=0.05, fullscreen=False)
     return p, lambda: p.screen_pixels()[..., 0]
 
 
 def _replay_projector(monkeypatch):
-    from rig.backends.replay import ReplayProjector
+    from fabricate.drivers.replay import ReplayProjector
 
     return ReplayProjector((W, H)), None  # shows nothing: a recording is being replayed
 
@@ -159,7 +159,7 @@ def test_projector_contract(projector):
 
 def test_pygame_projector_fullscreen_and_bad_display(monkeypatch):
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
-    from rig.backends.pygame_projector import PygameProjector
+    from fabricate.drivers.pygame_projector import PygameProjector
 
     p = PygameProjector(0, settle_s=0)  # fullscreen at the display's own size
     w, h = p.size
@@ -171,7 +171,7 @@ def test_pygame_projector_fullscreen_and_bad_display(monkeypatch):
 
 
 def test_turntable_contract():
-    from rig.backends.replay import ReplayTurntable
+    from fabricate.drivers.replay import ReplayTurntable
     from sim.turntable_sim import SimTurntable
 
     for table in (SimTurntable(), SimTurntable(angle_error_rad=0.01, rng=np.random.default_rng(2)),

@@ -20,7 +20,7 @@ import pytest
 import serial
 import serial.rfc2217
 
-from fabricate.grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError, clean_line, parse_status
+from fabricate.drivers.grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError, clean_line, parse_status
 from geometry.errors import DeviceError
 from sim.grbl_emulator import GrblEmulator
 

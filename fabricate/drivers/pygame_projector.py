@@ -12,7 +12,7 @@ import time
 import numpy as np
 
 from geometry.errors import DeviceError
-from rig.devices import check_projector_image
+from .images import check_projector_image
 
 
 class PygameProjector:

@@ -1,7 +1,7 @@
 """Station I/O: interlocks, laser enable, air assist, exhaust and the turntable, over Modbus.
 
 - :class:`StationIO` reads the lid, emergency-stop and chiller inputs and drives the laser-enable,
-  air-assist and exhaust coils (addresses from a :class:`~fabricate.modbus_io.RegisterMap`).
+  air-assist and exhaust coils (addresses from a :class:`~fabricate.drivers.modbus_io.RegisterMap`).
 - :class:`InterlockWatcher` polls the inputs on its own thread (25 Hz by default, never below 10 Hz).
   While armed (during a cut), an opened lid, a pressed emergency stop or a station that stops
   answering calls ``on_trip(reason)`` at once (the cutter's feed hold) and switches laser enable

@@ -18,8 +18,8 @@ Protocol, after GRBL's "Interfacing with Grbl" notes:
   :class:`GrblStatus`), ``!`` feed hold, ``~`` resume (sent only once the hold is complete,
   ``Hold:0``), 0x18 soft reset.
 - An ``error:N`` or ``ALARM:N`` stops the job with the file's line number and GRBL's own message for
-  the code (:mod:`fabricate.grbl_codes`); a lost connection raises :class:`ConnectionLost` carrying
-  the last acknowledged line.
+  the code (:mod:`fabricate.drivers.grbl_codes`); a lost connection raises :class:`ConnectionLost`
+  carrying the last acknowledged line.
 """
 from __future__ import annotations
 

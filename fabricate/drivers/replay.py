@@ -2,7 +2,7 @@
 
 ``rig scan --captures 'DIR/frame_%04d.png'`` decodes a capture recorded earlier (by
 ``rig scan --save-captures DIR`` or by another tool in the same order) with
-:class:`rig.backends.opencv_camera.OpenCVCamera` reading the files, a :class:`ReplayProjector`
+:class:`fabricate.drivers.opencv_camera.OpenCVCamera` reading the files, a :class:`ReplayProjector`
 that accepts the patterns without showing them, and a :class:`ReplayTurntable` that only keeps the
 commanded angle (the recording was made at those angles).
 """
@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 from geometry.errors import DeviceError, InputError
-from rig.devices import check_projector_image
+from .images import check_projector_image
 
 
 class ReplayProjector:
