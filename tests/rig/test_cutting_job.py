@@ -82,6 +82,20 @@ def cut_rig(tmp_path):
         store.close()
 
 
+def _once_after_line(line: int, action):
+    """A listener that calls ``action()`` once, when ``line`` (or a later one) is acknowledged."""
+    from fabricate import cut_events as ev
+
+    done = []
+
+    def listen(event):
+        if isinstance(event, ev.LineAcked) and event.line >= line and not done:
+            done.append(event.line)
+            action()
+
+    return listen
+
+
 def _cut_until_lost(job, params, config, trigger):
     """Run the cut with ``trigger(event)`` listening; return the events once the link is lost."""
     from fabricate.drivers.grbl import ConnectionLost
@@ -105,14 +119,7 @@ def test_connection_lost_while_cutting_resumes_from_the_line_in_flight(cut_rig):
     from rig.cutting_job import LINK_NOTE, cut_job
 
     job, params, config, controller, station, lines = cut_rig
-    dropped = []
-
-    def drop_after_60_lines(event):
-        if isinstance(event, ev.LineAcked) and event.line >= 60 and not dropped:
-            dropped.append(event.line)
-            controller.drop_connection()
-
-    events = _cut_until_lost(job, params, config, drop_after_60_lines)
+    events = _cut_until_lost(job, params, config, _once_after_line(60, controller.drop_connection))
     lost = [e for e in events if isinstance(e, ev.ConnectionLost)]
     assert len(lost) == 1 and lost[0].may_still_move
     row = job.gcode_progress()[0]
@@ -135,13 +142,11 @@ def test_connection_lost_while_held_resumes_before_the_planner(cut_rig):
     from rig.cutting_job import LINK_NOTE, PLANNER_BLOCKS, cut_job, resume_point
 
     job, params, config, controller, station, lines = cut_rig
-    pressed = []
+    estop = _once_after_line(60, station.press_estop)
 
     def estop_then_drop(event):
-        if isinstance(event, ev.LineAcked) and event.line >= 60 and not pressed:
-            pressed.append(event.line)
-            station.press_estop()
-        elif isinstance(event, ev.Held):
+        estop(event)
+        if isinstance(event, ev.Held):
             controller.drop_connection()
 
     events = _cut_until_lost(job, params, config, estop_then_drop)
