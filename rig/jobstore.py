@@ -10,6 +10,11 @@ parameters it ran with, its status, timings and summary, the SHA-256 checksums o
 it wrote, and per G-code file the last line SENT to the controller and the last line it
 ACKNOWLEDGED. Both matter after a crash: a controller keeps executing what it has buffered when its
 host dies, so "acknowledged" undercounts what ran and "sent" is what the job must resume from.
+Notes (``Job.set_note``) keep what a stage needs on its next run: the cut keeps its last lost
+connection, whose ``may_still_move`` decides the line it resumes from.
+
+Stage names are those of the stage registry (:mod:`rig.stages`); states recorded under a name since
+changed (``merging``, now ``meshing``) are read under the new one.
 
 WAL mode with ``synchronous=NORMAL``: a commit is durable against a killed process (the WAL is
 in the OS's hands) and cheap enough to record every G-code line as it is sent. Each write is one
