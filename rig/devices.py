@@ -1,19 +1,21 @@
 """The device roles of the scanner, as small Protocols.
 
-Real backends live in :mod:`rig.backends` (a camera through OpenCV's VideoCapture, a projector as a
-fullscreen pygame window); simulators in :mod:`sim` (``sim.structured_light_sim.SimCamera``,
+Real backends are drivers in :mod:`fabricate.drivers` (a camera through OpenCV's VideoCapture, a
+projector as a fullscreen pygame window); simulators in :mod:`sim` (``sim.structured_light_sim.SimCamera``,
 ``SimProjector``; ``sim.turntable_sim.SimTurntable``). One contract test suite
-(``tests/rig/test_device_contract.py``) runs against every backend.
+(``tests/rig/test_devices.py``) runs against every backend.
 
 Errors: a device that fails or is gone raises :class:`geometry.errors.DeviceError`; a wrong argument
 (an image of the wrong size) raises :class:`geometry.errors.InputError`.
 """
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+import dataclasses
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from fabricate.drivers.images import check_projector_image  # noqa: F401  (the Projector contract)
 from geometry.errors import DeviceError, InputError
 
 
@@ -66,15 +68,33 @@ class Turntable(Protocol):
         """Release the device. Closing twice is harmless."""
 
 
-def check_projector_image(image, size) -> np.ndarray:
-    """Validate an image for a projector of ``size = (width, height)``; returns it as uint8."""
-    image = np.asarray(image)
-    w, h = size
-    if image.shape[:2] != (h, w) or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
-        raise InputError(f"projector image has shape {image.shape}, the projector needs ({h}, {w}) or ({h}, {w}, 3)")
-    if image.dtype != np.uint8:
-        raise InputError(f"projector images must be uint8, got {image.dtype}")
-    return image
+@dataclasses.dataclass
+class ScanDevices:
+    """The scanner's devices as a device factory built them (a simulated rig brings its truth).
+
+    Attributes
+    ----------
+    camera, projector, turntable : Camera, Projector, Turntable
+    rig : RigGeometry, optional
+        The geometry to triangulate with (the calibration, or the simulator's truth without one).
+    calibration_name : str, optional
+        What ``rig`` came from, for the scan summary.
+    world : optional
+        A simulator's scene, with ``truth(angle)`` (the true points of a view, to grade the scan).
+    turntable_from_object : (4, 4) array
+        Where the simulated object stands on the turntable (identity for a real object).
+    object_scale : float
+        The scale the simulated object was given (1 for a real object).
+    """
+
+    camera: Camera
+    projector: Projector
+    turntable: Turntable | None
+    rig: Any = None
+    calibration_name: str | None = None
+    world: Any = None
+    turntable_from_object: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(4))
+    object_scale: float = 1.0
 
 
 def capture_sequence(camera: Camera, projector: Projector, patterns, *, progress=None) -> np.ndarray:

@@ -10,6 +10,11 @@ parameters it ran with, its status, timings and summary, the SHA-256 checksums o
 it wrote, and per G-code file the last line SENT to the controller and the last line it
 ACKNOWLEDGED. Both matter after a crash: a controller keeps executing what it has buffered when its
 host dies, so "acknowledged" undercounts what ran and "sent" is what the job must resume from.
+Notes (``Job.set_note``) keep what a stage needs on its next run: the cut keeps its last lost
+connection, whose ``may_still_move`` decides the line it resumes from.
+
+Stage names are those of the stage registry (:mod:`rig.stages`); states recorded under a name since
+changed (``merging``, now ``meshing``) are read under the new one.
 
 WAL mode with ``synchronous=NORMAL``: a commit is durable against a killed process (the WAL is
 in the OS's hands) and cheap enough to record every G-code line as it is sent. Each write is one
@@ -33,6 +38,8 @@ from pathlib import Path
 
 from geometry.errors import InputError, JobStateError
 
+from .stages import RENAMED_STATES, STAGE_NAMES
+from .stages import STAGES as _REGISTRY
 from .state_machine import State, StateMachine
 
 log = logging.getLogger(__name__)
@@ -40,16 +47,10 @@ log = logging.getLogger(__name__)
 DB_NAME = "jobs.sqlite"
 SCHEMA_VERSION = 1
 
-#: The stages a job runs, in order, and the state the station is in while doing each.
-STAGES = ("calibrate", "scan", "mesh", "foliate", "layout", "cut")
-STAGE_STATE = {
-    "calibrate": State.CALIBRATING,
-    "scan": State.SCANNING,
-    "mesh": State.MERGING,
-    "foliate": State.FOLIATING,
-    "layout": State.LAYING_OUT,
-    "cut": State.CUTTING,
-}
+#: The stages a job runs, in order (their records' names), and the state the station is in while
+#: doing each: both read from the stage registry.
+STAGES = STAGE_NAMES
+STAGE_STATE = {s.name: State(s.state) for s in _REGISTRY}
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -71,6 +72,9 @@ CREATE TABLE IF NOT EXISTS stages (
 CREATE TABLE IF NOT EXISTS artifacts (
     job TEXT NOT NULL, stage TEXT NOT NULL, path TEXT NOT NULL, sha256 TEXT NOT NULL,
     bytes INTEGER NOT NULL, PRIMARY KEY (job, path)
+);
+CREATE TABLE IF NOT EXISTS notes (
+    job TEXT NOT NULL, key TEXT NOT NULL, value TEXT NOT NULL, at REAL NOT NULL, PRIMARY KEY (job, key)
 );
 CREATE TABLE IF NOT EXISTS gcode (
     job TEXT NOT NULL, file TEXT NOT NULL, position INTEGER NOT NULL, lines INTEGER NOT NULL,
@@ -315,8 +319,9 @@ class Job:
 
     def history(self) -> list[dict]:
         rows = self.store.query("SELECT * FROM transitions WHERE job=? ORDER BY seq", (self.id,))
-        return [{"from": r["source"], "to": r["target"], "reason": r["reason"], "at": r["at"]}
-                for r in rows]
+        # states are shown by their names of today (an older job recorded ``merging``)
+        return [{"from": _state_name(r["source"]), "to": _state_name(r["target"]), "reason": r["reason"],
+                 "at": r["at"]} for r in rows]
 
     def last_fault_reason(self) -> str | None:
         rows = self.store.query("SELECT reason FROM transitions WHERE job=? AND target='fault' "
@@ -390,6 +395,7 @@ class Job:
             for stage in stages:
                 db.execute("DELETE FROM stages WHERE job=? AND stage=?", (self.id, stage))
                 db.execute("DELETE FROM artifacts WHERE job=? AND stage=?", (self.id, stage))
+                db.execute("DELETE FROM notes WHERE job=? AND key LIKE ?", (self.id, f"{stage}.%"))
                 if stage == "cut":
                     db.execute("DELETE FROM gcode WHERE job=?", (self.id,))
 
@@ -453,6 +459,25 @@ class Job:
                 raise JobStateError(f"artifact {item} does not exist", path=path)
             files.extend(str(p.resolve().relative_to(self.dir.resolve())) for p in found)
         return sorted(set(files))
+
+    # --- notes a stage keeps for its next run -------------------------------------------------
+    def set_note(self, key: str, value) -> None:
+        """Keep ``value`` (JSON) under ``key`` (``STAGE.what``) for the stage's next run; None forgets it.
+
+        A cut keeps the last lost connection here: whether the controller may still have been
+        moving decides the line it resumes from. Forgetting the stage's records forgets its notes.
+        """
+        with self.store.transaction() as db:
+            if value is None:
+                db.execute("DELETE FROM notes WHERE job=? AND key=?", (self.id, key))
+            else:
+                db.execute("INSERT OR REPLACE INTO notes VALUES (?,?,?,?)",
+                           (self.id, key, canonical_json(value), time.time()))
+
+    def note(self, key: str):
+        """The value kept under ``key``, or None."""
+        rows = self.store.query("SELECT value FROM notes WHERE job=? AND key=?", (self.id, key))
+        return json.loads(rows[0]["value"]) if rows else None
 
     # --- G-code streaming progress --------------------------------------------------------------
     def gcode_files(self, files) -> None:
@@ -521,6 +546,10 @@ class Job:
             "cut": self.gcode_progress(),
             "history": self.history(),
         }
+
+
+def _state_name(value: str) -> str:
+    return RENAMED_STATES.get(value, value)
 
 
 def _check_stage(stage: str) -> None:
