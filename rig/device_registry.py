@@ -4,7 +4,8 @@ The station configuration names a backend for each device (``"sim"`` for the sim
 backend is a factory registered under ``(kind, name)``. The way python-microscope's device server
 names its classes, a provider is a module named by a string: it is imported (with importlib, when a
 backend of that name is first asked for) and registers its factories with :func:`register`. So
-``rig/`` never imports ``sim/``; ``sim/devices.py`` registers the simulators under ``"sim"``.
+``rig/`` never imports ``sim/``; ``sim/devices.py`` registers the simulators under ``"sim"``, and
+``rig/station_devices.py`` the station's own camera, projector and turntable under ``"station"``.
 
 Kinds (what the factory returns):
 
@@ -23,7 +24,7 @@ from collections.abc import Callable
 from geometry.errors import InputError
 
 #: Backend name -> the module that registers that backend's factories when imported.
-PROVIDERS: dict[str, str] = {"sim": "sim.devices"}
+PROVIDERS: dict[str, str] = {"sim": "sim.devices", "station": "rig.station_devices"}
 
 _FACTORIES: dict[tuple[str, str], Callable] = {}
 

@@ -203,6 +203,8 @@ class RecordingCamera:
 
 
 def _unpack_devices(devices):
+    if hasattr(devices, "camera") and hasattr(devices, "projector"):
+        return devices.camera, devices.projector, getattr(devices, "turntable", None)
     if isinstance(devices, dict):
         return devices.get("camera"), devices.get("projector"), devices.get("turntable")
     try:
@@ -210,50 +212,6 @@ def _unpack_devices(devices):
     except (TypeError, ValueError):
         raise InputError("devices must be a dict with camera, projector and turntable, or a 3-tuple") from None
     return camera, projector, turntable
-
-
-class _OwnedTurntable:
-    """The station's Modbus turntable together with the link this scan opened for it."""
-
-    def __init__(self, table, link):
-        self._table, self._link = table, link
-
-    @property
-    def angle(self) -> float:
-        return self._table.angle
-
-    def move_to(self, angle: float) -> None:
-        self._table.move_to(angle)
-
-    def close(self) -> None:
-        self._table.close()
-        self._link.close()
-
-
-def _open_real_devices(rig: RigGeometry, views: int, config_path=None, settle_s: float = 0.15):
-    """Camera, projector and (for several views) turntable named by the station configuration."""
-    from fabricate.drivers import open_camera, open_projector
-    from .config import load_config
-
-    config = load_config(config_path)
-    opened = []
-    try:
-        opened.append(open_camera(config.devices.camera))
-        opened.append(open_projector(config.devices.projector_display, size=tuple(rig.projector.size),
-                                     settle_s=settle_s))
-        turntable = None
-        if views > 1:
-            from fabricate.drivers.modbus_io import ModbusLink
-            from fabricate.drivers.station_io import ModbusTurntable
-
-            link = ModbusLink.from_spec(config.devices.modbus_host, device_id=config.devices.modbus_device_id)
-            turntable = _OwnedTurntable(ModbusTurntable(link), link)
-            opened.append(turntable)
-    except BaseException:
-        for device in opened:
-            device.close()
-        raise
-    return opened[0], opened[1], turntable, opened
 
 
 #: The sequences a scan can project or a recording can hold (``rig scan --sequence``).
@@ -494,10 +452,13 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         rig = load_rig(calibration)
         calibration_name = str(calibration) if isinstance(calibration, (str, Path)) else "given"
         if recording is None:
-            if devices is not None:
-                camera, projector, turntable = _unpack_devices(devices)
-            else:
-                camera, projector, turntable, owned = _open_real_devices(rig, views, config_path, settle_s)
+            if devices is None:  # the station's own devices, from the device factory (rig.device_registry)
+                from .device_registry import open_backend
+
+                devices = open_backend("scan", "station", config_path=config_path,
+                                       projector_size=tuple(rig.projector.size), turntable=views > 1, settle_s=settle_s)
+                owned = [d for d in (devices.camera, devices.projector, devices.turntable) if d is not None]
+            camera, projector, turntable = _unpack_devices(devices)
             if camera is None or projector is None:
                 raise DeviceError("a real scan needs a camera and a projector")
             if turntable is None and views > 1:
