@@ -147,19 +147,12 @@ def merged_surface_rms(job: Path, mesh_path: str, scale: float) -> float:
     """RMS distance of every view's cloud (object frame) to the object's surface."""
     import open3d as o3d
 
+    from geometry.mesh_distance import MeshDistance
     from sim.scan_rig import load_object
 
     V, F = load_object(mesh_path)
-    mesh = o3d.t.geometry.TriangleMesh()
-    mesh.vertex.positions = o3d.core.Tensor((V * scale).astype(np.float32))
-    mesh.triangle.indices = o3d.core.Tensor(F.astype(np.int32))
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(mesh)
-    d2 = []
-    for ply in sorted((job / "views").glob("*/cloud.ply")):
-        P = _read_points(ply)
-        d = scene.compute_distance(o3d.core.Tensor(P.astype(np.float32))).numpy()
-        d2.append(d.astype(np.float64) ** 2)
+    distance = MeshDistance(V * scale, F)
+    d2 = [distance(_read_points(ply)) ** 2 for ply in sorted((job / "views").glob("*/cloud.ply"))]
     return float(np.sqrt(np.mean(np.concatenate(d2))))
 
 

@@ -222,19 +222,16 @@ def test_scan_with_recovered_calibration_as_accurate_as_with_truth(sim_run, tmp_
 
     path, _ = sim_run
     obj = "sample:vase"
+    from geometry.mesh_distance import distance_to_mesh
+
     V, F = load_object(obj)
     rms = {}
     for name, cal in (("truth", None), ("recovered", str(path))):
         job = tmp_path / name
         summary = scan_job(job, obj, views=2, calibration=cal, sim=True, rng=np.random.default_rng(2),
                            camera_scale=0.5 if cal is None else None, save_maps=False)
-        mesh = o3d.t.geometry.TriangleMesh()
-        mesh.vertex.positions = o3d.core.Tensor((V * summary["object_scale"]).astype(np.float32))
-        mesh.triangle.indices = o3d.core.Tensor(F.astype(np.int32))
-        scene = o3d.t.geometry.RaycastingScene()
-        scene.add_triangles(mesh)
-        d = [scene.compute_distance(o3d.core.Tensor(np.asarray(
-            o3d.io.read_point_cloud(str(ply)).points, np.float32))).numpy() for ply in sorted(job.glob("views/*/cloud.ply"))]
+        clouds = [np.asarray(o3d.io.read_point_cloud(str(ply)).points) for ply in sorted(job.glob("views/*/cloud.ply"))]
+        d = [distance_to_mesh(V * summary["object_scale"], F, P) for P in clouds]
         rms[name] = float(np.sqrt(np.mean(np.concatenate(d).astype(float) ** 2)))
     assert rms["truth"] < 0.1
     assert rms["recovered"] <= 1.1 * rms["truth"], rms

@@ -15,9 +15,9 @@ SCALE = 0.25  # 320 x 256 camera: enough points to check frames and coverage, fa
 
 
 def _distance_to_mesh(V, F, P):
-    scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(V.astype(np.float32)), o3d.core.Tensor(F.astype(np.uint32)))
-    return scene.compute_distance(o3d.core.Tensor(P.astype(np.float32))).numpy()
+    from geometry.mesh_distance import distance_to_mesh
+
+    return distance_to_mesh(V, F, P)
 
 
 def _read_cloud(path):
