@@ -145,8 +145,6 @@ def check_accuracy(err: dict) -> dict:
 
 def merged_surface_rms(job: Path, mesh_path: str, scale: float) -> float:
     """RMS distance of every view's cloud (object frame) to the object's surface."""
-    import open3d as o3d
-
     from geometry.mesh_distance import MeshDistance
     from sim.scan_rig import load_object
 
