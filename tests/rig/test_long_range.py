@@ -6,8 +6,10 @@ with the triangulation tuned on the desktop simulator: the column solve (Newton 
 fitted at 280 to 650 mm) failed where the projector's distortion is strong, a fixed 2 px row check
 refused a calibration off by a tenth of a degree, and a neighbour test of fixed pixel footprints
 refused the 10 mm treads of whole-pixel Gray code. Each case below is one of those, and each fails
-on that code (checked when this file was written: 233,466 of 1,310,720 pixels unsolved at 3.6 m with
-the strong distortion; every point refused by the row check with the 0.1 degree error).
+on that code (measured when this file was written): 233,466 of 1,310,720 pixels unsolved at 3.6 m
+with the strong distortion; every point refused by the row check with the 0.1 degree error; with
+the row check out of the way, 67% of the whole-pixel board kept (82,220 refused as outliers), and
+87.5% of the points left when 2% of the pixels fail to decode, against the 96.5% asked here.
 """
 from __future__ import annotations
 
