@@ -6,7 +6,8 @@ resumed. Reported, in wall-clock milliseconds of this machine: lid open to feed 
 the laser-enable coil off (the requirement for both: at most 100 ms) and feed hold to the head
 standing still (20 mm/s at 1000 mm/s^2 stops in 20 ms of machine time, 4 ms here). The tests check
 that all of it happens, in order; the times depend on the machine and its load, so they are
-measured here.
+measured here. Also the interlock watcher's poll rate over one second (asked: at least 10 Hz; it
+is configured for 20).
 
     .venv/bin/python bench/interlock.py [--repeat 3]
 """
@@ -66,6 +67,25 @@ def one_run(folder: Path) -> dict:
         station.close()
 
 
+def poll_rate_hz(seconds: float = 1.0) -> float:
+    """How often the interlock watcher reads the station, per wall-clock second."""
+    from fabricate.drivers.station_io import InterlockWatcher, StationIO
+
+    station = ModbusStationEmulator(time_scale=20.0)
+    station.start()
+    try:
+        with StationIO.open(station.address) as io:
+            watcher = InterlockWatcher(io, poll_hz=20).start()
+            try:
+                n0, t0 = station.requests, time.monotonic()
+                time.sleep(seconds)
+                return (station.requests - n0) / (time.monotonic() - t0)
+            finally:
+                watcher.stop()
+    finally:
+        station.close()
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=3)
@@ -75,8 +95,10 @@ def main(argv=None) -> int:
         with tempfile.TemporaryDirectory() as tmp:
             runs.append(one_run(Path(tmp)))
     worst = {k: max(r[k] for r in runs) for k in runs[0]}
-    ok = worst["lid_to_hold_ms"] <= LIMIT_MS and worst["lid_to_laser_off_ms"] <= LIMIT_MS
-    print(json.dumps({"runs": runs, "worst": worst, "limit_ms": LIMIT_MS, "within_limit": ok}, indent=2))
+    rate = poll_rate_hz()
+    ok = worst["lid_to_hold_ms"] <= LIMIT_MS and worst["lid_to_laser_off_ms"] <= LIMIT_MS and rate >= 10
+    print(json.dumps({"runs": runs, "worst": worst, "limit_ms": LIMIT_MS, "watcher_poll_hz": round(rate, 1),
+                      "within_limit": ok}, indent=2))
     return 0 if ok else 1
 
 
