@@ -16,6 +16,7 @@ from geometry.conformal_result import ConformalMap
 from geometry.errors import InputError
 from geometry.files import atomic_path, atomic_write_json, atomic_write_text
 from geometry.strips import assembly_guide, build_strips, strips_json, strips_svg
+from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM
 
 __all__ = ["write_strips", "scaled_to_size", "strip_options", "narrow_strips", "DEFAULT_STRIPS",
            "MIN_CUTTABLE_MM"]
@@ -48,7 +49,7 @@ def narrow_strips(strip_set, min_width: float = MIN_CUTTABLE_MM) -> list[tuple[s
     return sorted(out, key=lambda item: item[1])
 
 
-def strip_options(strips=None, strips_v=None, width=None, size=None) -> dict:
+def strip_options(strips=None, strips_v=None, width=None, size=None, min_width=None) -> dict:
     """Check the strip options before any work and settle the counts.
 
     Call it before the conformal map (it needs no mesh): a bad value is refused at once instead of
@@ -74,6 +75,9 @@ def strip_options(strips=None, strips_v=None, width=None, size=None) -> dict:
     for name, value in (("--width", width), ("--size", size)):
         if value is not None and not (np.isfinite(value) and value > 0):
             raise InputError(f"{name} must be a positive number of millimetres, got {value}")
+    if min_width is not None and not (np.isfinite(min_width) and min_width >= 0):
+        raise InputError(f"--min-width must be a number of millimetres, 0 or more, got {min_width}",
+                         hint=f"use --min-width {DEFAULT_MIN_WIDTH_MM:g} for paper, 0 for no minimum")
     default = strips is None and width is None
     if default and size is None:
         raise InputError("give the number of strips or a strip width", hint="use --strips N or --width MM")
@@ -104,7 +108,7 @@ def scaled_to_size(cmap: ConformalMap, size):
 
 
 def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, width=None, size=None,
-                 progress=None, equalize="sag") -> dict:
+                 progress=None, equalize="sag", min_width=None, quasi_conformal=None) -> dict:
     """Cut the surface into two woven strip families and write them to ``out_dir``.
 
     Parameters
@@ -125,6 +129,13 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
         Cut-line spacing: even mean widths except where the surface bends too much across a strip
         (default), even mean widths, even greatest widths, or the paper's even conformal steps;
         see :func:`geometry.strips.build.build_strips`.
+    min_width : float, optional
+        No strip narrower, in mm, except at its tips: where strips crowd, two end side by side and
+        their neighbours widen (:mod:`geometry.strips.widths`). None or 0: no minimum. The console
+        and the station give :data:`geometry.strips.widths.DEFAULT_MIN_WIDTH_MM` (3 mm, for paper).
+    quasi_conformal : float, optional
+        Degrees: even the widths along the leaves by a quasi-conformal change of the coordinates,
+        the leaves crossing at 90 plus or minus this (:mod:`geometry.strips.quasiconformal`). None: conformal.
 
     Returns
     -------
@@ -135,12 +146,13 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     """
     say = progress or (lambda f, m: None)
     t0 = time.perf_counter()
-    opts = strip_options(strips, strips_v, width, size)
+    opts = strip_options(strips, strips_v, width, size, min_width)
     strips, strips_v = opts["strips"], opts["strips_v"]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cmap, factor = scaled_to_size(cmap, size)
-    ss = build_strips(cmap, strips, strips_v, width=width, equalize=equalize,
+    ss = build_strips(cmap, strips, strips_v, width=width, equalize=equalize, min_width=min_width or None,
+                      quasi_conformal=quasi_conformal or None,
                       progress=lambda f, m: say(0.7 * f, m))
     timings = dict(ss.report["timings_s"])
     t1 = time.perf_counter()
@@ -161,10 +173,11 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     timings["stage_total"] = time.perf_counter() - t0
     summary = {k: v for k, v in ss.report.items() if k != "timings_s"}
     summary["scale"] = factor
-    narrow = narrow_strips(ss)
+    floor = min_width or MIN_CUTTABLE_MM
+    narrow = narrow_strips(ss, floor)
     if narrow:
         names = ", ".join(f"{sid} {w:.2f} mm" for sid, w in narrow[:6]) + (" ..." if len(narrow) > 6 else "")
-        warning = (f"{len(narrow)} of {len(ss.strips)} strips are narrower than {MIN_CUTTABLE_MM:g} mm somewhere "
+        warning = (f"{len(narrow)} of {len(ss.strips)} strips are narrower than {floor:g} mm somewhere "
                    f"({names}): too narrow to cut and weave reliably; fewer strips (or a larger --width) or a larger "
                    "--size widens them (the sag tolerance narrows strips where the surface is round)")
         log.warning(warning)

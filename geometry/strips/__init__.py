@@ -3,11 +3,16 @@
 Data moves one way through the modules (each imports only those above it)::
 
     frame          the strip frame: both families' cut lines are levels of (s, t)
+    quasiconformal the option that evens the widths along the leaves, the crossing angle bounded
     levels         where the cut lines go: even mean widths, narrowed where the surface bends
+    fallbacks      the even placement when a measured one cannot be used (said in the report)
     crossings      the crossings of the cut lines on the mesh, the cells between them
     measured_levels  cut lines placed by the measured sag of the rungs (where the estimate fails)
     quads          the quads of a strip and the two triangles each folds into
     flatten        unfolding a chain of quads into the plane
+    flatten_report what is cut against the quads, the folds, the crossings the paper must stretch over
+    marks          crossing marks where the surface normal pierces both strips (marks that meet)
+    widths         a minimum width: strips that end in pairs where they crowd; the width figures
     weave          over and under (a plain weave) and the crossing marks
     assembly       chains of quads made into strips: unfolded, split, woven, marked, measured
     tracing        higher genus: leaves traced across the cut on rounded periods

@@ -12,13 +12,17 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..mesh_distance import MeshDistance, closest_point_triangle
+from ..mesh_distance import MeshDistance
+from ..raycast import RayScene
 from .crossings import Crossings
 from .flatten import flatten_chain, flatten_error, split_overlapping, strip_outline
+from .flatten_report import flattening_report
 from .frame import StripFrame
 from .levels import face_areas
+from .marks import candidate_quads, marks_apart, meeting_marks
 from .quads import fold_diagonal, nonplanarity, quad_areas, quad_triangles
 from .weave import crossing_marks, plain_weave
+from .widths import width_figures
 
 __all__ = ["Strip", "StripSet", "assemble"]
 
@@ -97,14 +101,15 @@ class StripSet:
         return int(self.report["v"])
 
 
-def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=None):
+def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=None, strain=None):
     """Unfold, split, weave, mark and measure strip chains.
 
     ``raw``: per chain ``(family, index, quads3d, quad -> cell, cells, centre quad per cell, first
     quad per cell, closed[, forced folds: (n,) int8, -1 free, 1 along 0-2, 0 along 1-3])``;
     ``centre_pts``: the mark point of every cell; ``ends``: optional
     callable ``ends(family, index, q3_first_rung, q3_last_rung) -> (start_label, end_label)`` for
-    joins at the ends of open chains (branches at zeros).
+    joins at the ends of open chains (branches at zeros); ``strain``: the estimated strain of every
+    cell (:func:`geometry.strips.flatten_report.cell_strain`), for the flattening report.
     """
     pieces = []
     side_errors, all_errors = [], []
@@ -114,8 +119,11 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
     folds = np.split(fold_diagonal(np.concatenate([r[2] for r in raw]), surface), np.cumsum(sizes)[:-1])
     # An optional ninth entry fixes some folds (a fork's cap folds along its line to the zero).
     folds = [d if len(r) < 9 or r[8] is None else np.where(r[8] >= 0, r[8] == 1, d) for r, d in zip(raw, folds)]
+    # Optional tenth and eleventh entries: the chain's name (a strip cut into segments where it
+    # ends at junctions) and the labels of its two ends (geometry.strips.widths).
+    named = [(r[9] if len(r) > 9 else None, r[10] if len(r) > 10 else None) for r in raw]
     raw = [r[:8] for r in raw]
-    for (fam, idx, Q3, quad_cell, cells, mid, starts, closed), d02 in zip(raw, folds):
+    for (fam, idx, Q3, quad_cell, cells, mid, starts, closed), d02, (name, labels) in zip(raw, folds, named):
         Q2 = flatten_chain(Q3, d02)
         e_side, e_all = flatten_error(Q3, Q2)
         side_errors.append(e_side)
@@ -123,9 +131,11 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
         rung = np.linalg.norm(Q2[:, 3] - Q2[:, 0], axis=1)
         cuts = split_overlapping(Q2, clearance=0.02 * float(np.median(rung)), allowed=starts[1:])
         bounds = [0] + cuts + [len(Q3)]
-        base = f"{fam}{idx}"
+        base = name or f"{fam}{idx}"
         n_pieces = len(bounds) - 1
         outer = ends(fam, idx, Q3[0][[0, 3]], Q3[-1][[1, 2]]) if ends and not closed else (None, None)
+        if labels is not None and not closed:
+            outer = labels
         names = [base] if n_pieces == 1 else [f"{base}{_letters(p)}" for p in range(n_pieces)]
         for p in range(n_pieces):
             a, b = bounds[p], bounds[p + 1]
@@ -156,10 +166,19 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
     owner = {"h": np.empty(n_cells, object), "v": np.empty(n_cells, object)}
     for s in pieces:
         owner[s.family][s.cells] = s.id
-    at3, at2 = _project_marks(centre_pts[np.concatenate([s.cells for s in pieces])],
-                              np.concatenate([s.quads3d[s._mid] for s in pieces]),
-                              np.concatenate([s.quads2d[s._mid] for s in pieces]),
-                              np.concatenate([s.diag02[s._mid] for s in pieces]))
+    # Marks where the surface's normal at each crossing pierces the strip, so both partners' marks
+    # stand over one surface point (geometry.strips.marks).
+    scene = RayScene(V, F)
+    # Per mark, the five quads of its crossing cell on its strip nearest its point.
+    Q3 = np.concatenate([s.quads3d for s in pieces])
+    Q2 = np.concatenate([s.quads2d for s in pieces])
+    D02 = np.concatenate([s.diag02 for s in pieces])
+    piece_of = np.concatenate([np.full(len(s.quads3d), i) for i, s in enumerate(pieces)])
+    mark_cells = np.concatenate([s.cells for s in pieces])
+    mark_key = np.concatenate([i * n_cells + s.quad_cell[s._mid] for i, s in enumerate(pieces)])
+    near = candidate_quads(centre_pts[mark_cells], mark_key, piece_of * n_cells + np.concatenate(
+        [s.quad_cell for s in pieces]), quad_triangles(Q3, D02))
+    at3, at2, _ = meeting_marks(scene, mark_cells, centre_pts, Q3[near], Q2[near], D02[near])
     start = 0
     for s in pieces:
         other = "v" if s.family == "h" else "h"
@@ -172,25 +191,15 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
     say(0.8, "measuring the strips")
     t1 = time.perf_counter()
     report = _measure(V, F, pieces, side_errors, all_errors, surface)
+    apart = marks_apart(scene, pieces)
+    report["flattening"] = flattening_report(pieces, strain)
+    # The rungs' widths per family, tips apart (p5, p95 and their ratio, the spread).
+    report["rung_widths_mm"] = width_figures(pieces)
+    report["marks_apart_mm"] = {"max": float(apart.max()) if len(apart) else 0.0,
+                                "p99": float(np.percentile(apart, 99)) if len(apart) else 0.0,
+                                "note": "the two marks of each crossing carried to the mesh (closest points)"}
     timings["measure"] = time.perf_counter() - t1
     return pieces, colour, conflicts, odd, report
-
-
-def _project_marks(points, Q3, Q2, diag02):
-    """Closest point of each quad (its two fold triangles) to each point, in 3D and flattened."""
-    T3 = quad_triangles(Q3, diag02)
-    T2 = quad_triangles(Q2, diag02)
-    best3 = np.zeros((len(points), 3))
-    best2 = np.zeros((len(points), 2))
-    best_d = np.full(len(points), np.inf)
-    for i in range(2):
-        X, lam = closest_point_triangle(points, T3[:, i, 0], T3[:, i, 1], T3[:, i, 2])
-        d = np.linalg.norm(X - points, axis=1)
-        better = d < best_d
-        best_d = np.where(better, d, best_d)
-        best3[better] = X[better]
-        best2[better] = np.einsum("pc,pcd->pd", lam, T2[:, i])[better]
-    return best3, best2
 
 
 def _join(label, end, a, b):

@@ -22,11 +22,15 @@ from ..conformal_result import ConformalMap
 from ..errors import InputError
 from .assembly import StripSet, assemble
 from .crossings import cell_corners, locate_crossings
+from .fallbacks import guarded_levels
+from .flatten_report import cell_strain
 from .frame import st_coordinates, strip_frame
 from .genus import genus_strips
 from .levels import (capped_density, estimated_widths, face_curvature, midpoints, place_levels, refine_levels,
                      sag_density, shape_operator, width_density)
 from .measured_levels import sag_levels
+from .quasiconformal import even_area_coordinates
+from .widths import regroup, width_figures
 
 
 # The share of the sag tolerance the rungs get when the cut lines are placed by measured sag: a
@@ -91,6 +95,7 @@ def strip_counts(frame, dens_t, dens_s, strips=None, strips_v=None, width=None):
 
 def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize="sag",
                  sag: float = 0.01, tolerance: float | None = 0.004, max_sub: int = 12,
+                 min_width: float | None = None, quasi_conformal: float | None = None,
                  progress=None) -> StripSet:
     """Cut a conformally mapped mesh into two woven families of flattened strips.
 
@@ -130,6 +135,15 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     max_sub : int
         At most this many quads per crossing cell along a strip (1: one quad per crossing, the
         corners all at crossings).
+    min_width : float, optional
+        No strip narrower (length units of ``cmap.V``) except at tips: where a strip would be,
+        two neighbouring strips end side by side and the strips beside them widen
+        (:mod:`geometry.strips.widths`); the report's ``min_width`` says what was done and what
+        is left. Maps with more than two periods do not regroup yet (reported).
+    quasi_conformal : float, optional
+        Degrees: reparametrise both strip coordinates for even widths along the leaves, as far as
+        the leaves still cross at 90 degrees plus or minus this (:mod:`geometry.strips.quasiconformal`);
+        the report's ``quasi_conformal`` gives the blend and the angles. Maps with up to two periods.
     progress : callable, optional
         ``progress(fraction, message)``.
 
@@ -156,9 +170,15 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     collinear = len(periods) == 2 and abs((np.conj(periods[0]) * periods[1]).imag) < (
         1e-6 * abs(periods[0]) * abs(periods[1]))
     if len(periods) > 2 or collinear or cmap.case in ("higher_genus", "bordered"):
-        return genus_strips(cmap, strips, strips_v, width, say, t0)
+        ss = genus_strips(cmap, strips, strips_v, width, say, t0)
+        if min_width:  # traced leaves do not regroup yet: say so, and how narrow they are
+            ss.report["min_width"] = _min_width_report(ss.strips, float(min_width), None)
+        return ss
     frame = strip_frame(cmap)
     st = st_coordinates(cmap, frame)
+    qc_info = None
+    if quasi_conformal:  # even widths along the leaves, the crossing angle within the bound
+        st, qc_info = even_area_coordinates(V, F, st, frame, max_angle=float(quasi_conformal))
     bins = int(np.clip(np.sqrt(len(F)) / 2, 32, 512))
     dens_t = width_density(V, F, st, frame, axis=1, bins=bins)
     dens_s = width_density(V, F, st, frame, axis=0, bins=bins)
@@ -169,6 +189,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     tol = None if tolerance is None else float(tolerance) * diag
     kappa = face_curvature(V, F) if tol else None
     sag_info = {}
+    notes = []  # what was done instead of what was asked, for the report and the console
     shape = shape_operator(V, F) if equalize == "sag" else None
     for fam, axis, n, (lo, hi), per, dens in (("h", 1, n_h, frame.t_range, frame.periodic_t, dens_t),
                                              ("v", 0, n_v, frame.s_range, frame.periodic_s, dens_s)):
@@ -186,9 +207,17 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                 # thin handle), where k w^2 / 8 grows without bound while the true sag of a rung
                 # cannot exceed the size of the feature, so the estimate narrows the wrong strips.
                 # Place the cut lines by the measured sag of their rungs instead (minimax).
-                chosen, sag_info[fam] = sag_levels(V, F, st, frame, axis, n, RUNG_SHARE * float(sag) * diag,
-                                                    diag, dens)
+                try:
+                    chosen, sag_info[fam] = sag_levels(V, F, st, frame, axis, n, RUNG_SHARE * float(sag) * diag,
+                                                       diag, dens)
+                except InputError as exc:  # the operator asked for strips: place them another way
+                    chosen, sag_info[fam] = np.full(n + (0 if per else 1), np.nan), {"placement": "measured",
+                                                                                      "error": str(exc)}
                 sag_info[fam]["strips_needed_estimated"] = round(needed, 1)
+                chosen, note = guarded_levels(chosen, lo, hi, per, n, dens, f"{fam} strips: the measured placement")
+                if note:
+                    sag_info[fam]["placement"] = "even mean widths"
+                    notes.append(note)
         elif equalize == "max":
             chosen = place_levels(lo, hi, n, per, *width_density(V, F, st, frame, axis, bins, power=np.inf))
         elif equalize:
@@ -206,10 +235,11 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
              for fam, (lo, _), per in (("h", frame.t_range, frame.periodic_t), ("v", frame.s_range, frame.periodic_s))}
     if shift["h"] or shift["v"]:
         frame = dataclasses.replace(frame, origin=frame.origin + shift["v"] * frame.e1 + shift["h"] * frame.e2)
-        st = st_coordinates(cmap, frame)
+        st = st - np.array([shift["v"], shift["h"]])  # the same as the shifted frame's coordinates
         for fam in "hv":
-            levels[fam] = levels[fam] - shift[fam]
-            levels[fam][0] = 0.0
+            if shift[fam]:  # only a closed family moves; a bounded one keeps its boundary levels
+                levels[fam] = levels[fam] - shift[fam]
+                levels[fam][0] = 0.0
     timings["levels"] = time.perf_counter() - t0
     say(0.2, "locating the crossings of the cut lines")
     t1 = time.perf_counter()
@@ -241,14 +271,22 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     mid_s = off_s[:nv] + m_h // 2  # the quad holding (or starting at) each cell's centre
     mid_t = off_t[:nh] + m_v // 2
     raw = []  # (family, index, quads3d, quad -> cell, cells, centre quads, cut points, closed)
-    for k in range(nh):
+    centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
+    merge_info = None
+    if min_width:
+        # Widened strips keep to the rungs' share of the sag tolerance the placement used.
+        used = [sag_info.get(f, {}).get("tolerance_used_rel_diagonal", RUNG_SHARE * sag) for f in "hv"]
+        raw, centre_pts, _, merge_info = regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv, nh,
+                                                 ps, pt, float(min_width), max(used) * diag)
+    for k in range(nh if merge_info is None else 0):
         raw.append(("h", k, grid_h.points[Ch[:, k]], parent_s * nh + k, np.arange(nv) * nh + k, mid_s,
                     off_s[:nv], ps))
-    for j in range(nv):
+    for j in range(nv if merge_info is None else 0):
         raw.append(("v", j, grid_v.points[Cv[j][:, [1, 2, 3, 0]]], j * nh + parent_t, j * nh + np.arange(nh),
                     mid_t, off_t[:nh], pt))
-    centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
-    pieces, colour, conflicts, odd, report = assemble(V, F, raw, centre_pts, nv * nh, say, timings, t1)
+    strain, _ = cell_strain(V, F, st, frame, levels["v"], levels["h"], cr.points[C])
+    pieces, colour, conflicts, odd, report = assemble(V, F, raw, centre_pts, nv * nh, say, timings, t1,
+                                                      strain=strain)
     report["subdivision"] = {"h": [int(x) for x in m_h], "v": [int(x) for x in m_v],
                              "note": "quads per crossing cell along the h (v) strips, per cell column (row)"}
     report.update({
@@ -275,12 +313,30 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                                  "each odd loop passes over (or under) two crossings in a row at its seam, "
                                  "where it is cut open; both crossings are marked")},
         "snapped_crossings": int(cr.snapped.sum()),
+        **({"placement_notes": notes} if notes else {}),
+        **({"min_width": _min_width_report(pieces, float(min_width), merge_info)} if merge_info else {}),
+        **({"quasi_conformal": qc_info} if qc_info else {}),
     })
     timings["total"] = time.perf_counter() - t0
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}
     say(1.0, "strips ready")
     return StripSet(frame, levels["v"], levels["h"], cr, C, pieces, colour.reshape(nv, nh), report, V, F, st,
                     centre_pts.reshape(nv, nh, 3))
+
+
+def _min_width_report(pieces, min_width, info):
+    """What the minimum width did: junctions per family, and the rungs still narrower (tips apart)."""
+    fig = width_figures(pieces, min_width)  # an open strip's end rungs are its tips: left out
+    narrow = {f: fig[f]["narrow"] if f in fig else 0 for f in "hv"}
+    rungs = {f: fig[f]["rungs"] if f in fig else 0 for f in "hv"}
+    if info is None:
+        info = {"h": {"junctions": 0}, "v": {"junctions": 0}, "merged_cells": 0,
+                "applied": "no: the strips of a surface of genus 2 and more (traced leaves) do not regroup yet"}
+    return {"min_width_mm": min_width, **{f: info[f] for f in "hv"}, "merged_cells": info["merged_cells"],
+            "applied": info.get("applied", "yes"), "narrow_rungs": narrow, "rungs": rungs,
+            "note": "junctions: places where two neighbouring strips end side by side and the strips beside "
+                    "them widen; narrow_rungs: inner rungs still narrower than min_width (where a widened strip "
+                    "is still narrow, or no group of four could take the strip)"}
 
 
 def _subdivision(Qc, max_sub, max_len=None):

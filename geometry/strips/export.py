@@ -16,6 +16,8 @@ from xml.sax.saxutils import escape
 
 import numpy as np
 
+from .flatten_report import WRITTEN_DECIMALS
+
 __all__ = ["strips_json", "strips_svg", "piece_pose", "assembly_guide"]
 
 
@@ -38,9 +40,11 @@ def strips_json(strip_set, *, units: str = "mm") -> dict:
             "joins": [{**j, "at2d": _r(j["at2d"]), "across": _r(j["across"])} for j in s.joins],
             "length_mm": round(float(ln.sum()), 4),
             "width_mm": round(float(rung.mean()), 4),
-            "quads3d": _r(s.quads3d),
-            "quads2d": _r(q2),
-            "outline2d": _r(s.outline2d),
+            # What is cut is measured as written (geometry.strips.flatten_report): 4 decimals left a tip's
+            # 0.06 mm side 0.16% off its quad.
+            "quads3d": _r(s.quads3d, WRITTEN_DECIMALS),
+            "quads2d": _r(q2, WRITTEN_DECIMALS),
+            "outline2d": _r(s.outline2d, WRITTEN_DECIMALS),
             "crossings": [{"with": c["with"], "at3d": _r(c["at3d"]), "at2d": _r(c["at2d"]), "over": c["over"]}
                           for c in s.crossings],
         })
@@ -204,6 +208,9 @@ def assembly_guide(strip_set, *, picture: str = "strips.png", pattern: str = "st
                else "some loops of the surface cross an odd number of strips")
         lines += [f"Note: {who}, so the alternation cannot close everywhere: {weave['resolution']} "
                   f"({weave['conflicts']} such places; the marks say which way each crossing goes).", ""]
+    mw = rep.get("min_width")
+    if mw and (mw["h"]["junctions"] or mw["v"]["junctions"]):
+        lines += _junction_guide(mw)
     branching = rep.get("branching")
     if branching and branching.get("zeros"):
         lines += [
@@ -231,3 +238,24 @@ def assembly_guide(strip_set, *, picture: str = "strips.png", pattern: str = "st
         lines.append(f"| {step} | {s.id} | {seq} |")
     lines.append("")
     return "\n".join(lines)
+
+
+def _junction_guide(mw) -> list:
+    """How to weave where strips end in pairs (geometry.strips.widths): the assembly guide's part."""
+    n = mw["h"]["junctions"] + mw["v"]["junctions"]
+    return [
+        "## Where strips end and their neighbours widen",
+        "",
+        f"So that no strip is narrower than {mw['min_width_mm']:g} mm, strips end in pairs where they would "
+        f"crowd ({n} junction{'s' if n != 1 else ''}): two neighbouring strips end side by side in pointed "
+        "tips, and the strip on either side of them widens over a slanted edge to take their place. Both "
+        "tips of a junction carry the same label (`v.T3`): lay them side by side, their points at the "
+        "slanted edges of the widening strips, which fit against them.",
+        "",
+        "- A widened strip crosses each strip of the other family once where the two ending strips crossed "
+        "it twice: its marks say so (one mark, one partner). Over and under still alternate along every "
+        "strip, through the junction: weave it as anywhere else, following the marks.",
+        "- A tip lies in the crossing where it ends, on the same side of the crossing strip as the "
+        "widening strip beside it: tuck it in with that strip.",
+        "",
+    ]

@@ -79,10 +79,9 @@ def plain_weave(n_cells: int, chains, closed, init=None):
 def crossing_marks(cells, at3d, at2d, partner_ids, over):
     """The crossing marks of one strip: where each partner strip crosses it.
 
-    The mark of a crossing cell is the point of the strip nearest the surface point at the cell's
-    conformal centre, which is the same point for the h strip and the v strip that cross there (both
-    strips' quads lie on the surface at their corners, so the two marks agree to the quads' distance
-    from the surface).
+    The marks of a crossing cell are placed by :func:`geometry.strips.marks.meeting_marks`: where
+    the surface's normal through the crossing's surface point pierces each strip, so the h strip's
+    and the v strip's marks stand one over the other and, carried back to the mesh, land together.
 
     Parameters
     ----------

@@ -227,6 +227,18 @@ def icosphere(subdivisions=3, jitter=0.2, rng=None):
     return V, F.astype(np.int64)
 
 
+def dumbbell(length=2.0, neck=0.25, subdivisions=4, jitter=0.1, rng=None):
+    """A closed genus-0 dumbbell: two bulbs on a thin neck (long thin parts, where strips crowd).
+
+    The jittered icosphere with ``(x, y, z) -> (x s(z), y s(z), length z)``,
+    ``s(z) = neck + (1 - neck) sin^2(pi z)``: the bulbs' girth is that of the unit sphere at
+    ``|z| = 1/2``, the neck's ``neck`` times it at ``z = 0``.
+    """
+    V, F = icosphere(subdivisions, jitter=jitter, rng=rng)
+    sz = neck + (1 - neck) * np.sin(np.pi * V[:, 2]) ** 2
+    return np.stack([V[:, 0] * sz, V[:, 1] * sz, length * V[:, 2]], axis=1), F
+
+
 def cut_hole(V, F, centre, radius):
     """The mesh with the faces whose centroids lie within ``radius`` of ``centre`` removed (one
     more boundary where the disk is inside the surface)."""

@@ -1,0 +1,558 @@
+"""A minimum strip width: where a family's leaves crowd, strips end in pairs and their neighbours widen.
+
+A conformal map shrinks lengths by its conformal factor, so strips between evenly placed cut lines
+get narrow where the factor is small (the Kitten's thin handle: 0.14 mm). No placement of the cut
+lines cures it, since a leaf runs through wide and narrow parts alike. Here a family's strips are
+regrouped along their length: in a *group* of four neighbouring strips ``k .. k + 3``, over the
+crossing columns where one of them is narrower than the minimum, the two inner strips ``k + 1``
+and ``k + 2`` end in tapered tips side by side, and the outer two widen to take their place:
+``k`` across ``k, k + 1`` and ``k + 3`` across ``k + 2, k + 3`` (T-junctions, as in stripe patterns
+with singularities). The cut lines ``k + 1`` and ``k + 3`` stop there; line ``k + 2`` goes on.
+
+Why four, in pairs: in a plain weave every strip alternates over and under. A strip that ends alone
+(or two strips that merge into one piece) leaves a cycle of an odd number of crossings around the
+junction (the crossing strips on either side of it see one strip fewer), and an odd cycle cannot
+alternate. Two strips ending side by side take one crossing from each cycle's two sides: every
+cycle stays even, and over/under alternates along every strip, through the junction too.
+
+Where a widened strip is still too narrow, the block of eight around it regroups the same way
+(its outer two strips take four strips' width each, the six inside end), up to a set number of
+levels. No strip is widened where it would stand further off the surface than the sag tolerance
+(measured: :func:`half_sag`) or grow wider than a cap: there the narrow strip stays, and is reported.
+
+The taper: in the first sub-quad of a run the widening strip's quad goes from its narrow rung to
+its wide one, and the ending strip's last quad is the triangle left beside it (a tip); in the last
+sub-quad of the run the same backwards. Every piece of the surface stays covered once per family.
+
+Everything is on a family's grid of crossing points ``G[i, line]``: ``i`` the refined levels along
+the strips (the sub-quads' rungs), ``line`` the family's cut lines.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["cell_widths", "half_sag", "plan_merges", "square_blocks", "strip_lines", "strip_segments", "merged_cells",
+           "family_chains", "regroup", "inner_rungs", "width_figures", "DEFAULT_MIN_WIDTH_MM"]
+
+# Paper strips narrower than about 3 mm tear when woven and lose a good part of their width to the
+# kerf (0.1-0.2 mm a side) and to the engraved marks (a 1 mm tick at each edge): 3 mm is the
+# narrowest that weaves reliably in 80-160 g/m2 paper and card.
+DEFAULT_MIN_WIDTH_MM = 3.0
+
+
+def cell_widths(P, off, periodic_along: bool, periodic_across: bool):
+    """The narrowest rung of every strip in every crossing column.
+
+    Parameters
+    ----------
+    P : (A, L, 3) float
+        The family's grid of points: ``A`` rungs along the strips (refined levels), ``L`` cut lines.
+    off : (n_cols + 1,) int
+        ``off[j]``: the first rung of crossing column ``j`` (:func:`geometry.strips.levels.refine_levels`).
+    periodic_along, periodic_across : bool
+        Closed strips; a closed family (the lines wrap around).
+
+    Returns
+    -------
+    w : (n_cols, n_strips) float
+        The shortest rung between each column's rungs ``off[j] .. off[j + 1]`` (inclusive). At a
+        boundary (open strips) the end rung is left out where the column has others: a strip meets
+        a boundary at a slant and tapers to a tip there, which is allowed.
+    """
+    P = np.asarray(P, float)
+    A, L = P.shape[:2]
+    nxt = np.roll(P, -1, axis=1) if periodic_across else P[:, 1:]
+    rung = np.linalg.norm(nxt - P[:, :nxt.shape[1]], axis=-1)  # (A, n_strips)
+    n_cols = len(off) - 1
+    w = np.empty((n_cols, rung.shape[1]))
+    for j in range(n_cols):
+        r = np.arange(off[j], off[j + 1] + 1)
+        r = r % A if periodic_along else r[r < A]
+        if not periodic_along and len(r) > 1:
+            r = r[(r != 0) & (r != A - 1)] if len(r) > 2 else r
+        w[j] = rung[r].min(axis=0)
+    return w
+
+
+def half_sag(P, off, periodic_along: bool, periodic_across: bool, k0: int, u: int):
+    """How far the surface stands off a widened strip's rungs, per column.
+
+    The strip ``k0 .. k0 + u - 1`` widened into one: its rungs are chords from line ``k0`` to
+    line ``k0 + u``; the lines between cross the surface at the same rungs. Their greatest distance
+    from the chords, over the rungs of each column, is the widened strip's sag there (measured on
+    the surface's own points, not estimated).
+
+    Returns
+    -------
+    sag : (n_cols,) float
+    """
+    A, L = P.shape[:2]
+    lines = np.arange(k0, k0 + u + 1)
+    lines = lines % L if periodic_across else np.clip(lines, 0, L - 1)
+    a, b = P[:, lines[0]], P[:, lines[-1]]
+    d = b - a
+    dd = np.maximum((d * d).sum(-1), 1e-300)
+    r = P[:, lines[1:-1]] - a[:, None]
+    along = (r * d[:, None]).sum(-1)
+    dist = np.sqrt(np.maximum((r * r).sum(-1) - along ** 2 / dd[:, None], 0.0)).max(axis=1) if u > 1 else np.zeros(A)
+    return _column_max(dist, off, periodic_along)
+
+
+def _column_max(x, off, periodic_along):
+    """The largest of ``x`` over each column's rungs ``off[j] .. off[j + 1]`` (both ends)."""
+    A = len(x)
+    off = np.asarray(off, np.int64)
+    inner = np.maximum.reduceat(x, np.minimum(off[:-1], A - 1))
+    last = x[off[1:] % A] if periodic_along else x[np.minimum(off[1:], A - 1)]
+    return np.maximum(inner, last)
+
+
+def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: bool, levels: int = 2,
+                max_width: float | None = None, sag=None):
+    """Which blocks of strips regroup over which columns (see the module docstring).
+
+    Level 1 blocks are four strips ``k0 .. k0 + 3``: where one is narrower than ``min_width``, the
+    inner two end and the outer two take a half each. Where a half is still too narrow, the block
+    of eight around it (level 2) regroups the same way (its outer two strips take four strips'
+    width each, the inner six end), and so on up to ``levels`` (blocks of ``2 ** (levels + 1)``).
+    Blocks start at ``phase + size * q``; the phase is the one that leaves the fewest cells
+    narrower than ``min_width``, then merges the fewest. A run of one column whose single sub-quad
+    could not taper both ways is widened by a column.
+
+    Parameters
+    ----------
+    w : (n_cols, n_strips) float
+        :func:`cell_widths`.
+    min_width : float
+    m : (n_cols,) int
+        Sub-quads per column.
+    periodic_along, periodic_across : bool
+    levels : int
+    max_width : float, optional
+        No block regroups a column where one of its widened strips would be wider (default: three
+        times ``min_width`` or twice the median of ``w``, whichever is more).
+    sag : tuple, optional
+        ``(sag(k0, u) -> (n_cols,), tolerance)``: nor where a widened strip would stand further
+        off the surface (:func:`half_sag`).
+
+    Returns
+    -------
+    plan : dict
+        ``blocks``: list of ``(size, k0, active (n_cols,) bool)``, smallest first; ``phase``;
+        ``narrow_cells`` (cells narrower than ``min_width``); ``still_narrow`` (cells whose strip,
+        widened as far as the blocks go, is still narrower).
+    """
+    w = np.asarray(w, float)
+    n_cols, n = w.shape
+    sizes = [4 * 2 ** lv for lv in range(levels) if 4 * 2 ** lv <= n]
+    narrow = w < min_width
+    if not sizes or not narrow.any():
+        return {"blocks": [], "phase": 0, "narrow_cells": int(narrow.sum()), "still_narrow": int(narrow.sum())}
+    # The widest a widened strip may get: three times the minimum, or twice the family's median
+    # width where that is more.
+    cap = float(max_width) if max_width is not None else max(3.0 * min_width, 2.0 * float(np.median(w)))
+    if sag is not None:
+        sag, sag_tol = sag
+    best = None
+    for phase in range(sizes[-1]):
+        blocks = []
+        width = w.copy()  # the width each strip's cell has once widened (0 where it ended)
+        for size in sizes:
+            half = size // 2
+            starts = [k0 for k0 in range(phase % size, n, size) if periodic_across or k0 + size <= n]
+            if periodic_across:
+                starts = [k0 for k0 in starts if k0 + size <= n or n % size == 0]
+            for k0 in starts:
+                ks = np.arange(k0, k0 + size) % n
+                sub = width[:, ks]
+                total = w[:, ks]
+                active = ((sub > 0) & (sub < min_width)).any(axis=1)
+                # Not where a half would come out wider than the cap: strips that wide stand off a
+                # curved surface (a block across a body's flank next to a thin handle).
+                halves = np.maximum(total[:, :half].sum(axis=1), total[:, half:].sum(axis=1))
+                active &= halves <= cap
+                if sag is not None:  # nor where a widened strip would stand off the surface
+                    active &= np.maximum(sag(k0, half), sag(k0 + half, half)) <= sag_tol
+                if not active.any():
+                    continue
+                active = _widen_single_runs(active, m, periodic_along)
+                blocks.append((size, int(k0 % n), active))
+                width[np.ix_(active, ks)] = 0.0
+                width[active, ks[0]] = total[active, :half].sum(axis=1)
+                width[active, ks[-1]] = total[active, half:].sum(axis=1)
+        still = int(((width > 0) & (width < min_width)).sum())
+        cost = (still, sum(int(a.sum()) * size for size, _, a in blocks))
+        if best is None or cost < best[0]:
+            best = (cost, phase, blocks)
+    (still, _), phase, blocks = best
+    return {"blocks": blocks, "phase": int(phase), "narrow_cells": int(narrow.sum()), "still_narrow": still}
+
+
+def _widen_single_runs(active, m, periodic_along):
+    """Columns of a run: a run of one column with a single sub-quad takes its next column too."""
+    a = active.copy()
+    n = len(a)
+    for j in np.flatnonzero(active):
+        prev = a[(j - 1) % n] if (periodic_along or j > 0) else False
+        nxt = a[(j + 1) % n] if (periodic_along or j + 1 < n) else False
+        if not prev and not nxt and m[j] < 2 and not a.all():
+            if periodic_along or j + 1 < n:
+                a[(j + 1) % n] = True
+            elif j > 0:
+                a[j - 1] = True
+    return a
+
+
+def strip_lines(blocks, n_strips: int, col, periodic_along: bool, periodic_across: bool):
+    """The two cut lines bounding every strip at every rung, after the regrouping.
+
+    Parameters
+    ----------
+    blocks : list of (size, k0, active (n_cols,) bool)
+        Smallest first (:func:`plan_merges`).
+    n_strips : int
+    col : (Q,) int
+        The crossing column of each sub-quad along the strips (``Q = A`` closed, ``A - 1`` open).
+    periodic_along, periodic_across : bool
+
+    Returns
+    -------
+    lo, hi : (n_strips, A) int
+        Line indices (modulo ``n_strips`` for a closed family, whose line after the last is line 0).
+        A strip absent at a rung (collapsed onto its block's middle line) has ``lo == hi``.
+    """
+    Q = len(col)
+    A = Q if periodic_along else Q + 1
+    k = np.arange(n_strips)[:, None]
+    lo = np.repeat(k, A, axis=1)
+    hi = lo + 1
+    for size, k0, active in blocks:
+        run = active[col]  # (Q,) sub-quads in the run
+        if periodic_along:
+            wide = run & np.roll(run, 1)  # rung r between quads r - 1 and r
+        else:
+            wide = np.zeros(A, bool)
+            wide[1:-1] = run[:-1] & run[1:]
+            wide[0], wide[-1] = run[0], run[-1]  # a run reaching the boundary ends there, wide
+        mid = k0 + size // 2
+        # The first strip widens up to the block's middle line, the last down to it; the inner
+        # ones collapse onto it (their tips, where the run starts and ends).
+        for t in range(size):
+            kk = (k0 + t) % n_strips
+            if t > 0:
+                lo[kk, wide] = mid
+            if t < size - 1:
+                hi[kk, wide] = mid
+    if not periodic_across:
+        return lo, hi
+    return lo % n_strips, hi % n_strips
+
+
+def strip_segments(lo, hi, periodic_along: bool):
+    """The pieces of each strip: runs of sub-quads where it has some width at one rung at least.
+
+    Returns
+    -------
+    segments : list of list of (start, stop, closed)
+        Per strip, sub-quad ranges ``start .. stop - 1`` (``stop`` may pass ``Q`` for a closed strip
+        cut open at an absent stretch: indices are taken modulo ``Q``).
+    """
+    n, A = lo.shape
+    Q = A if periodic_along else A - 1
+    out = []
+    for k in range(n):
+        has = lo[k] != hi[k]  # rung with width
+        nxt = np.roll(has, -1) if periodic_along else has[1:]
+        present = has[:Q] | nxt[:Q]  # a quad exists unless both its rungs collapsed
+        if present.all():
+            out.append([(0, Q, bool(periodic_along))])
+            continue
+        # A closed strip is read from just after an absent quad, so no piece runs across the start.
+        first = int(np.argmin(present)) if periodic_along else 0
+        order = (first + np.arange(Q)) % Q
+        segs = [(int(order[i]), int(order[i]) + (j - i), False) for i, j in _runs(present[order])]
+        out.append(segs)
+    return out
+
+
+def _runs(mask):
+    """``(start, stop)`` of every run of True in a boolean array."""
+    m = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    edges = np.flatnonzero(np.diff(m.astype(np.int8)))
+    return list(zip(edges[0::2].tolist(), edges[1::2].tolist()))
+
+
+def merged_cells(nv: int, nh: int, blocks_h, blocks_v):
+    """The crossing cell each cell becomes part of, once both families regrouped.
+
+    Parameters
+    ----------
+    nv, nh : int
+    blocks_h : list of (size, k0, active (nv,) bool)
+        The h family's blocks over v columns ``j``.
+    blocks_v : list of (size, j0, active (nh,) bool)
+        The v family's blocks over h rows ``k``.
+
+    Returns
+    -------
+    rep : (nv * nh,) int
+        For cell ``j * nh + k``: the cell it is merged into (its own id if none); a block's half
+        is represented by the cell of the strip that widens over it.
+    """
+    parent = np.arange(nv * nh)
+
+    def find(x):
+        root = x
+        while parent[root] != root:
+            root = parent[root]
+        while parent[x] != root:
+            parent[x], x = root, parent[x]
+        return root
+
+    def union(keep, other):
+        a, b = find(keep), find(other)
+        if a != b:
+            parent[b] = a
+
+    for blocks, n, cell in ((blocks_h, nh, lambda j, k: j * nh + k), (blocks_v, nv, lambda k, j: j * nh + k)):
+        for size, k0, active in blocks:
+            half = size // 2
+            for j in np.flatnonzero(active):
+                for t in range(1, half):
+                    union(cell(j, k0 % n), cell(j, (k0 + t) % n))
+                for t in range(half, size - 1):
+                    union(cell(j, (k0 + size - 1) % n), cell(j, (k0 + t) % n))
+    return np.array([find(x) for x in range(nv * nh)], np.int64)
+
+
+def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool):
+    """Make the two families' regroupings meet in whole blocks.
+
+    Where an h block (strips ``k0 ..``, over columns) is active on one of a v block's columns
+    (its strips) and the v block on one of the h block's rows, both are made active over the
+    other's whole range: merged cells then are products of a block's halves, each crossed by one
+    h and one v strip. An L-shaped merge would leave a crossing between one v strip and two h
+    strips.
+
+    Returns
+    -------
+    blocks_h, blocks_v : lists of (size, k0, active) with the activity extended (copies).
+    """
+    gh = [(size, k0, a.copy()) for size, k0, a in blocks_h]
+    gv = [(size, j0, a.copy()) for size, j0, a in blocks_v]
+    for _ in range(4 * (nv + nh)):
+        changed = False
+        for sh, k0, ah in gh:
+            rows = np.arange(k0, k0 + sh) % nh if pt else np.arange(k0, min(k0 + sh, nh))
+            for sv, j0, av in gv:
+                cols = np.arange(j0, j0 + sv) % nv if ps else np.arange(j0, min(j0 + sv, nv))
+                if ah[cols].any() and av[rows].any() and not (ah[cols].all() and av[rows].all()):
+                    ah[cols] = True
+                    av[rows] = True
+                    changed = True
+        if not changed:
+            break
+    return gh, gv
+
+
+def family_chains(pid, lo, hi, col, owned, rep, cell_of, periodic_along: bool, periodic_across: bool,
+                  flip: bool):
+    """The quad chains of one family's strips after the regrouping.
+
+    Parameters
+    ----------
+    pid : (A, L) int
+        Point ids of the family's grid: rung ``i`` along the strips, cut line ``l``.
+    lo, hi : (n, A) int
+        :func:`strip_lines`.
+    col : (Q,) int
+        Crossing column (row, for the v family) of every sub-quad.
+    owned : (n, n_cols) bool
+        Whether strip ``k`` carries the crossing at column ``j`` (False where it ends or is absent).
+    rep : (n_cells,) int
+        :func:`merged_cells`.
+    cell_of : callable
+        ``cell_of(k, j) -> cell id`` before merging (``j * nh + k`` for h, ``k * nh + j`` for v).
+    periodic_along, periodic_across : bool
+    flip : bool
+        The v family's corner order: its first long side on the higher line.
+
+    Returns
+    -------
+    chains : list of dict
+        ``strip, name, span (start, stop)`` (sub-quads), ``corners (q, 4) int`` (point ids), ``quad_cell (q,)``, ``cells (c,)``,
+        ``mid (c,)``, ``starts (c,)``, ``closed``, ``tips (start, end) bool`` (an end that is a
+        junction's tip, not a boundary).
+    """
+    n, A = lo.shape
+    Q = len(col)
+    L = pid.shape[1]
+    segs = strip_segments(lo, hi, periodic_along)
+    out = []
+    for k in range(n):
+        for si, (a, b, closed) in enumerate(segs[k]):
+            i = np.arange(a, b) % Q
+            r0, r1 = i, (i + 1) % A
+            l0, l1, h0, h1 = lo[k, r0], lo[k, r1], hi[k, r0], hi[k, r1]
+            if periodic_across:
+                l0, l1, h0, h1 = l0 % L, l1 % L, h0 % L, h1 % L
+            P = pid[r0]  # (q, L)
+            Pn = pid[r1]
+            c_lo0, c_lo1 = P[np.arange(len(i)), l0], Pn[np.arange(len(i)), l1]
+            c_hi0, c_hi1 = P[np.arange(len(i)), h0], Pn[np.arange(len(i)), h1]
+            corners = (np.stack([c_hi0, c_hi1, c_lo1, c_lo0], 1) if flip
+                       else np.stack([c_lo0, c_lo1, c_hi1, c_hi0], 1))
+            cols = col[i]
+            qcell = rep[np.array([cell_of(k, j) for j in cols])] if len(cols) else np.zeros(0, np.int64)
+            own = owned[k, cols]
+            # The crossings it carries, in order: consecutive quads of one merged cell are one.
+            cells, starts, mids = [], [], []
+            q = 0
+            while q < len(i):
+                e = q
+                while e + 1 < len(i) and qcell[e + 1] == qcell[q]:
+                    e += 1
+                if own[q:e + 1].any():
+                    cells.append(int(qcell[q]))
+                    starts.append(q)
+                    mids.append((q + e + 1) // 2)
+                q = e + 1
+            if closed and len(cells) > 1 and cells[0] == cells[-1]:
+                cells, starts, mids = cells[:-1], starts[:-1], mids[:-1]  # one cell across the seam
+            name = f"{k}" if len(segs[k]) == 1 else f"{k}{'-' + str(si + 1)}"
+            out.append({"strip": k, "name": name, "span": (a, b), "corners": corners, "quad_cell": qcell,
+                        "cells": np.array(cells, np.int64), "mid": np.array(mids, np.int64),
+                        "starts": np.array(starts, np.int64), "closed": bool(closed),
+                        "tips": (not closed and (periodic_along or a > 0), not closed and (periodic_along or b < Q))})
+    return out
+
+
+def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int, ps: bool, pt: bool,
+            min_width: float, sag_tol: float | None = None):
+    """Both families' quad chains with no strip narrower than ``min_width`` where it can be helped.
+
+    Parameters
+    ----------
+    grid_h : Crossings
+        The h strips' grid: refined ``s`` levels (``len(off_s) - 1`` columns) by the h cut lines.
+    grid_v : Crossings
+        The v strips' grid: the v cut lines by refined ``t`` levels.
+    off_s, off_t : (nv + 1,), (nh + 1,) int
+        First refined level of each column (row).
+    m_h, m_v : (nv,), (nh,) int
+        Sub-quads per column (row).
+    centre_pts : (nv * nh, 3) float
+        The surface point of every cell's conformal centre (cell ``j * nh + k``).
+    nv, nh : int
+    ps, pt : bool
+        Closed h strips (``s`` periodic), closed v strips (``t`` periodic).
+    min_width : float
+    sag_tol : float, optional
+        No strip widens where its rungs would stand further off the surface (:func:`half_sag`).
+
+    Returns
+    -------
+    raw : list of tuple
+        Chains for :func:`geometry.strips.assembly.assemble`: ``(family, index, quads3d, quad_cell, cells,
+        mid, starts, closed, None, name, (start_label, end_label))``.
+    centres : (nv * nh, 3) float
+        Mark points: a merged cell's is the mean of its cells' centres.
+    n_cells : int
+    info : dict
+        Per family ``narrow_cells``, ``still_narrow``, ``blocks`` (how many of each size),
+        ``junctions``, ``phase``; and ``merged_cells``.
+    """
+    Ph = grid_h.points[grid_h.pid]  # (A_s, Lh, 3)
+    Pv = grid_v.points[grid_v.pid].transpose(1, 0, 2)  # (A_t, Lv, 3)
+    w_h = cell_widths(Ph, off_s, ps, pt)  # (nv, nh)
+    w_v = cell_widths(Pv, off_t, pt, ps)  # (nh, nv)
+    def sag(P, off, pa, pc):
+        return None if sag_tol is None else (lambda k0, u: half_sag(P, off, pa, pc, k0, u), sag_tol)
+
+    plan_h = plan_merges(w_h, min_width, m_h, ps, pt, sag=sag(Ph, off_s, ps, pt))
+    plan_v = plan_merges(w_v, min_width, m_v, pt, ps, sag=sag(Pv, off_t, pt, ps))
+    gh, gv = square_blocks(plan_h["blocks"], plan_v["blocks"], nv, nh, ps, pt)
+    rep = merged_cells(nv, nh, gh, gv)
+    members = np.bincount(rep, minlength=nv * nh).astype(float)
+    mean = np.stack([np.bincount(rep, centre_pts[:, d], nv * nh) for d in range(3)], 1)
+    mean = mean / np.maximum(members, 1)[:, None]
+    # A merged cell's mark: the centre of its member nearest the members' mean (the mean itself
+    # lies inside a curved surface, and its nearest surface point may be across a thin part).
+    d = np.linalg.norm(centre_pts - mean[rep], axis=1)
+    order = np.lexsort((d, rep))
+    first = order[np.r_[True, rep[order][1:] != rep[order][:-1]]]
+    centres = centre_pts.copy()
+    centres[rep[first]] = centre_pts[first]
+    raw = []
+    info = {}
+    for fam, grid_pid, groups, n, n_cols, m, per_along, per_across, flip, cell_of, plan in (
+            ("h", grid_h.pid, gh, nh, nv, m_h, ps, pt, False, lambda k, j: j * nh + k, plan_h),
+            ("v", grid_v.pid.T, gv, nv, nh, m_v, pt, ps, True, lambda k, j: k * nh + j, plan_v)):
+        col = np.repeat(np.arange(n_cols), m)
+        lo, hi = strip_lines(groups, n, col, per_along, per_across)
+        owned = np.ones((n, n_cols), bool)
+        top = {}  # each strip's largest block: tips ending together belong to one
+        for size, k0, active in groups:
+            for t in range(1, size - 1):
+                owned[(k0 + t) % n, active] = False
+            for t in range(size):
+                top[(k0 + t) % n] = k0
+        chains = family_chains(grid_pid, lo, hi, col, owned, rep, cell_of, per_along, per_across, flip)
+        Q = len(col)
+        # Strips end side by side in pairs at a junction: sorted across the block, consecutive
+        # tips share a label (h.T3 at both), so the pieces' labels pair up.
+        tips = {}
+        for c, ch in enumerate(chains):
+            for which, pos in ((0, ch["span"][0]), (1, ch["span"][1])):
+                if ch["tips"][which]:
+                    tips.setdefault((top.get(ch["strip"], -1), which, pos % Q), []).append((ch["strip"], c, which))
+        labels = {}
+        junctions = 0
+        for key in sorted(tips):
+            ends = sorted(tips[key], key=lambda e: (e[0] - key[0]) % n)
+            junctions += 1
+            for p in range(0, len(ends), 2):
+                name = f"{fam}.T{junctions}" + (f"{'abcdefgh'[p // 2]}" if len(ends) > 2 else "")
+                for e in ends[p:p + 2]:
+                    labels[(e[1], e[2])] = name
+        for c, ch in enumerate(chains):
+            pts = (grid_h if fam == "h" else grid_v).points
+            raw.append((fam, ch["strip"], pts[ch["corners"]], ch["quad_cell"], ch["cells"], ch["mid"],
+                        ch["starts"], ch["closed"], None, f"{fam}{ch['name']}",
+                        (labels.get((c, 0)), labels.get((c, 1)))))
+        info[fam] = {"narrow_cells": plan["narrow_cells"], "still_narrow": plan["still_narrow"],
+                     "blocks": {str(sz): sum(1 for b in groups if b[0] == sz) for sz in sorted({b[0] for b in groups})},
+                     "junctions": junctions, "phase": plan["phase"]}
+    info["merged_cells"] = int((members > 1).sum())
+    return raw, centres, nv * nh, info
+
+
+def inner_rungs(strip):
+    """A strip's flattened rung lengths, its tips left out: an open strip's two end rungs (where it
+    meets a boundary, a zero or a junction), ``(r,)``."""
+    q = np.asarray(strip.quads2d, float)
+    r = np.concatenate([np.linalg.norm(q[:, 3] - q[:, 0], axis=1), np.linalg.norm(q[-1:, 2] - q[-1:, 1], axis=1)])
+    return r if strip.closed else r[1:-1]
+
+
+def width_figures(strips, min_width: float | None = None):
+    """Width figures of both families: what issue 15 measures.
+
+    Returns
+    -------
+    figures : dict
+        Per family: ``p5``, ``p95`` (mm) and ``spread`` (p95 / p5) of its inner rungs,
+        ``rungs``; with ``min_width``, ``narrow``: how many are narrower.
+    """
+    out = {}
+    for fam in "hv":
+        r = [inner_rungs(s) for s in strips if s.family == fam]
+        r = np.concatenate(r) if r else np.zeros(0)
+        if not len(r):
+            continue
+        p5, p95 = np.percentile(r, [5, 95])
+        out[fam] = {"p5": float(p5), "p95": float(p95), "spread": float(p95 / p5) if p5 > 0 else float("inf"),
+                    "rungs": int(len(r))}
+        if min_width is not None:
+            out[fam]["narrow"] = int((r < min_width * (1 - 1e-9)).sum())
+    return out

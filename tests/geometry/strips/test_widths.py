@@ -1,0 +1,110 @@
+"""A minimum strip width by strips that end in pairs (geometry.strips.widths)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from geometry.conformal import conformal_map
+from geometry.errors import InputError
+from geometry.strips import build_strips
+from geometry.strips.widths import merged_cells, plan_merges, strip_lines, strip_segments
+from rig.strips_stage import scaled_to_size, strip_options
+from tests.geometry.meshes import dumbbell
+from tests.geometry.strip_checks import assert_crossings_paired
+
+
+def test_one_narrow_strip_regroups_its_block_of_four_there():
+    # 8 closed strips, 6 columns of one sub-quad; strip 5 is 1 wide in columns 2 and 3, all others 4.
+    w = np.full((6, 8), 4.0)
+    w[2:4, 5] = 1.0
+    plan = plan_merges(w, 3.0, np.full(6, 2), True, True)
+    assert plan["narrow_cells"] == 2 and plan["still_narrow"] == 0
+    ((size, k0, active),) = plan["blocks"]
+    assert size == 4 and 5 in (np.arange(k0, k0 + 4) % 8) and active.tolist() == [0, 0, 1, 1, 0, 0]
+    col = np.repeat(np.arange(6), 2)  # two sub-quads per column
+    lo, hi = strip_lines(plan["blocks"], 8, col, True, True)
+    # Rungs 5, 6 and 7 lie inside the run (sub-quads 4 to 7): the block's outer strips take its
+    # middle line there, the inner two collapse onto it; rungs 4 and 8 are the tapers' narrow ends.
+    mid = (k0 + 2) % 8
+    for r in (5, 6, 7):
+        assert hi[k0, r] == mid and lo[(k0 + 3) % 8, r] == mid
+        assert lo[(k0 + 1) % 8, r] == hi[(k0 + 1) % 8, r] == mid
+        assert lo[(k0 + 2) % 8, r] == hi[(k0 + 2) % 8, r] == mid
+    for r in (4, 8):
+        assert np.all((hi - lo)[:, r] % 8 == 1)  # every strip one line wide
+    # The inner two strips end at tips: quads 5 and 6 (both rungs collapsed) are gone, each is one
+    # open piece from quad 7 round to quad 4 (whose tips are the triangles beside the tapers).
+    segs = strip_segments(lo, hi, True)
+    for k in ((k0 + 1) % 8, (k0 + 2) % 8):
+        assert segs[k] == [(7, 17, False)]
+    assert segs[k0] == [(0, 12, True)]
+    # Their cells in the run merge into the outer strips' cells (cell j * nh + k).
+    rep = merged_cells(6, 8, plan["blocks"], [])
+    for j in (2, 3):
+        assert rep[j * 8 + (k0 + 1) % 8] == j * 8 + k0 and rep[j * 8 + (k0 + 2) % 8] == j * 8 + (k0 + 3) % 8
+
+
+def test_a_block_of_eight_where_a_pair_is_still_too_narrow():
+    w = np.full((4, 16), 5.0)
+    w[1, 4:12] = 1.0  # eight neighbours crowd: pairs of them are 2 wide, fours 4
+    plan = plan_merges(w, 3.0, np.full(4, 3), False, False)
+    assert plan["still_narrow"] == 0
+    ((size, k0, active),) = [b for b in plan["blocks"] if b[0] == 8]
+    assert k0 == 4 and active.tolist() == [False, True, False, False]
+
+
+@pytest.fixture(scope="module")
+def dumbbell_strips():
+    V, F = dumbbell()
+    cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
+    return build_strips(cmap, 24, 24, min_width=3.0), build_strips(cmap, 24, 24)
+
+
+def test_a_merge_is_woven_consistently(dumbbell_strips):
+    ss, _ = dumbbell_strips
+    mw = ss.report["min_width"]
+    assert mw["v"]["junctions"] > 0  # the neck and the poles crowd the meridians
+    # Over and under alternate along every strip, through the junctions too.
+    for s in ss.strips:
+        over = [c["over"] for c in s.crossings]
+        assert all(a != b for a, b in zip(over, over[1:])), s.id
+        if s.closed and len(over) > 1:
+            assert over[0] != over[-1], s.id
+    assert ss.report["weave"]["conflicts"] == 0
+    # Every crossing on both partners, once, on opposite sides; every join label on two ends.
+    assert_crossings_paired(ss)
+    labels = [j["label"] for s in ss.strips for j in s.joins]
+    assert labels and all(labels.count(x) == 2 for x in labels)
+    tips = [x for x in labels if ".T" in x]
+    assert len(tips) >= 2 * mw["v"]["junctions"]
+    # Strips that end at a junction end in a tip: their end rung has no width.
+    for s in ss.strips:
+        for j in s.joins:
+            if ".T" in j["label"]:
+                a, b = np.array(j["across"])
+                assert np.linalg.norm(a - b) < 1e-9
+
+
+def test_the_minimum_width_widens_the_dumbbell_meridians(dumbbell_strips):
+    ss, plain = dumbbell_strips
+
+    def p5(s_set, fam):
+        r = []
+        for s in s_set.strips:
+            if s.family == fam:
+                q = s.quads2d
+                x = np.linalg.norm(q[:, 3] - q[:, 0], axis=1)
+                r.append(x if s.closed else x[1:])
+        return float(np.percentile(np.concatenate(r), 5))
+
+    assert p5(plain, "v") < 0.5 and p5(ss, "v") > 1.5 * p5(plain, "v")
+    # Coverage and the distance to the surface hold.
+    for f in "hv":
+        assert 0.97 <= ss.report["coverage"][f] <= 1.03
+    assert ss.report["distance_to_mesh_mm"]["max_rel_diagonal"] <= 0.015
+
+
+def test_a_negative_minimum_width_is_refused():
+    with pytest.raises(InputError, match="--min-width"):
+        strip_options(24, 24, None, 200.0, -1.0)
+    assert strip_options(24, 24, None, 200.0, 0.0)["strips"] == 24
