@@ -60,7 +60,8 @@ def write_conformal_obj(path, cmap):
     return len(vt)
 
 
-def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, width=None, size=None,
+def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, width=None, size=None, min_width=None,
+            quasi_conformal=None,
             keep_largest=False, punctures=None, form="auto", progress=None) -> dict:
     """Conformal map of a mesh file, with its report, OBJ and preview (and strips when asked).
 
@@ -76,6 +77,10 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
         Number of strips in the two directions (handed to :mod:`rig.strips_stage`).
     width, size : float, optional
         Strip width and object size in millimetres (handed to :mod:`rig.strips_stage`).
+    min_width : float, optional
+        The narrowest strip in millimetres, tips apart (None or 0: no minimum).
+    quasi_conformal : float, optional
+        Degrees of crossing angle the strips may give up for even widths (None: conformal).
     keep_largest : bool
         Keep only the largest component instead of refusing a mesh of several.
     punctures : sequence of 2 int, optional
@@ -103,7 +108,7 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
     if wants_strips:
         from rig.strips_stage import strip_options
 
-        strip_options(strips, strips_v, width, size)  # refuse bad strip options before minutes of work
+        strip_options(strips, strips_v, width, size, min_width)  # refuse bad strip options before minutes of work
     timings = {}
     progress(0.0, "reading the mesh")
     t = time.perf_counter()
@@ -218,7 +223,8 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
         from rig.strips_stage import write_strips
 
         report["strips"] = write_strips(cmap, out_dir, strips=strips, strips_v=strips_v, width=width,
-                                        size=size, progress=None)
+                                        size=size, progress=None, min_width=min_width,
+                                        quasi_conformal=quasi_conformal)
         timings["strips"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t_start
     report["timings_s"] = {k: round(float(v), 4) for k, v in timings.items()}

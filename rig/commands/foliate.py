@@ -7,6 +7,8 @@ from __future__ import annotations
 
 import argparse
 
+from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM
+
 from ._common import positive, print_json, reporter
 
 
@@ -41,6 +43,12 @@ def register(subparsers) -> None:
     p.add_argument("--strips-v", type=positive(int), metavar="M", help="strips in the other direction")
     p.add_argument("--width", type=positive(float), metavar="MM", help="strip width in millimetres")
     p.add_argument("--size", type=positive(float), metavar="MM", help="size of the woven object in millimetres")
+    p.add_argument("--min-width", type=float, default=DEFAULT_MIN_WIDTH_MM, metavar="MM",
+                   help="no strip narrower, tips apart: where strips crowd, two end side by side and the strips "
+                        f"beside them widen (default {DEFAULT_MIN_WIDTH_MM:g} mm, for paper; 0: no minimum)")
+    p.add_argument("--quasi-conformal", type=positive(float), metavar="DEG",
+                   help="even the widths along the strips by a quasi-conformal map whose strips cross at 90 "
+                        "plus or minus DEG degrees (e.g. 15; default: conformal)")
     p.add_argument("--form", choices=("auto", "even", "uniform"), default="auto",
                    help="genus 2 and above: the holomorphic form with the most even strip widths, the most "
                         "uniform one, or auto (even on genus 2, uniform above; default)")
@@ -54,7 +62,8 @@ def run(args) -> int:
     rep = reporter(args)
     with rep.stage("foliate") as progress:
         report = foliate(args.mesh, args.out, corners=args.corners, strips=args.strips,
-                         strips_v=args.strips_v, width=args.width, size=args.size,
+                         strips_v=args.strips_v, width=args.width, size=args.size, min_width=args.min_width,
+                         quasi_conformal=args.quasi_conformal,
                          keep_largest=args.keep_largest, punctures=args.punctures, form=args.form,
                          progress=progress)
     if args.json:
@@ -124,6 +133,26 @@ def _strips_lines(s: dict) -> list:
             line += "; the placement keeps it with " + ", ".join(short) + " strips"
     out.append(line + ")")
     c = s["coverage"]
-    out.append(f"  coverage h {100 * c['h']:.1f}%, v {100 * c['v']:.1f}% of the surface; flattening edge "
-               f"error {s['flatten_error_max']:.1e}")
+    out.append(f"  coverage h {100 * c['h']:.1f}%, v {100 * c['v']:.1f}% of the surface")
+    fl = s.get("flattening")
+    if fl:  # what is cut against the quads, the paper's creases, where it must stretch
+        line = (f"  flattening: sides as written within {100 * fl['sides']['max']:.2g}% of the quads; free diagonals "
+                f"{100 * fl['diagonals']['fold']['max']:.2g}% longer flat than folded (folds up to "
+                f"{fl['diagonals']['fold_angle_deg']['max']:.0f} deg)")
+        st = fl.get("stretched_crossings")
+        if st:
+            line += (f"; {st['count']} crossings ({100 * st['share']:.0f}%) need the paper stretched over "
+                     f"{100 * st['threshold']:.2g}% (up to {100 * st['strain_max']:.2g}%)")
+        out.append(line)
+    mw = s.get("min_width")
+    if mw:  # what the minimum width did, and what it could not
+        still = sum(mw["narrow_rungs"].values())
+        out.append(f"  min width {mw['min_width_mm']:g} mm: {mw['h']['junctions']} h and {mw['v']['junctions']} v junctions "
+                   f"(strips ending in pairs, their neighbours widening); "
+                   + (f"{still} of {sum(mw['rungs'].values())} inner rungs still narrower" if still else
+                      "no strip narrower but at its tips"))
+    if "marks_apart_mm" in s:
+        out.append(f"  crossing marks: partners' marks at most {s['marks_apart_mm']['max']:.2g} mm apart on the surface")
+    # What was done instead of what was asked (a placement that could not be used, ...).
+    out += [f"  note: {note}" for note in s.get("placement_notes", [])]
     return out   # the stage's warnings (narrow strips) went to the log, on standard error

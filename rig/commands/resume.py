@@ -26,6 +26,7 @@ def register(subparsers) -> None:
     g.add_argument("--strips-v", type=int, metavar="M")
     g.add_argument("--width", type=float, metavar="MM")
     g.add_argument("--size", type=float, metavar="MM")
+    g.add_argument("--min-width", type=float, metavar="MM")
     g.add_argument("--target-vertices", type=int, metavar="N")
     g.add_argument("--sheet", metavar="PRESET")
     g.add_argument("--material", metavar="NAME")
@@ -46,7 +47,8 @@ def run(args) -> int:
 
     config, store, job = open_job_arg(args, args.job)
     changes = {"views": args.views, "strips": args.strips, "strips_v": args.strips_v,
-               "width_mm": args.width, "size_mm": args.size, "target_vertices": args.target_vertices,
+               "width_mm": args.width, "size_mm": args.size, "min_width_mm": args.min_width,
+               "target_vertices": args.target_vertices,
                "port": args.port, "cut": args.cut, "nest": args.nest,
                "nest_seconds": args.nest_seconds}
     if args.sheet:

@@ -13,6 +13,8 @@ def add_job_options(parser) -> None:
     g.add_argument("--strips-v", type=int, metavar="M", help="vertical strips")
     g.add_argument("--width", type=float, metavar="MM", help="target strip width (instead of counts)")
     g.add_argument("--size", type=float, metavar="MM", help="longest side of the woven object")
+    g.add_argument("--min-width", type=float, metavar="MM",
+                   help="narrowest strip, tips apart (default 3 mm, for paper; 0: no minimum)")
     g.add_argument("--target-vertices", type=int, metavar="N", help="vertices of the merged mesh")
     closed = g.add_mutually_exclusive_group()
     closed.add_argument("--closed", dest="closed", action="store_const", const=True,
@@ -40,7 +42,8 @@ def add_job_options(parser) -> None:
 def job_overrides(args) -> dict:
     return {
         "views": args.views, "strips": args.strips, "strips_v": args.strips_v, "width_mm": args.width,
-        "size_mm": args.size, "target_vertices": args.target_vertices, "closed": args.closed,
+        "size_mm": args.size, "min_width_mm": args.min_width, "target_vertices": args.target_vertices,
+        "closed": args.closed,
         "sheet_preset": args.sheet,
         "material_preset": args.material, "paper": args.paper, "nest": args.nest,
         "nest_seconds": args.nest_seconds, "cut": False if args.no_cut else None,

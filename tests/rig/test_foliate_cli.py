@@ -171,22 +171,28 @@ def test_errors(tmp_path, capsys, content, args, code, words):
 def test_strip_options_call_the_strips_stage(tmp_path, capsys, monkeypatch):
     calls = {}
 
-    def write_strips(cmap, out_dir, *, strips=None, strips_v=None, width=None, size=None, progress=None):
-        calls.update(case=cmap.case, out_dir=out_dir, strips=strips, strips_v=strips_v, width=width, size=size)
+    def write_strips(cmap, out_dir, *, strips=None, strips_v=None, width=None, size=None, progress=None,
+                     min_width=None, quasi_conformal=None):
+        calls.update(case=cmap.case, out_dir=out_dir, strips=strips, strips_v=strips_v, width=width, size=size,
+                     min_width=min_width)
         return {"count": 7}
 
     fake = types.ModuleType("rig.strips_stage")
     fake.write_strips = write_strips
-    fake.strip_options = lambda strips, strips_v, width, size: {}
+    fake.strip_options = lambda strips, strips_v, width, size, min_width: {}
     monkeypatch.setitem(sys.modules, "rig.strips_stage", fake)
     V, F, _ = meshes.flat_rectangle(n_vertices=300)
     write_ply(tmp_path / "r.ply", V, F)
     code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o"), "--strips", "5",
                            "--strips-v", "4", "--width", "12.5", "--size", "200", "--json"], capsys)
     assert code == 0, err
+    # The minimum width defaults to paper's 3 mm.
     assert calls == {"case": "quad", "out_dir": tmp_path / "o", "strips": 5, "strips_v": 4,
-                     "width": 12.5, "size": 200.0}
+                     "width": 12.5, "size": 200.0, "min_width": 3.0}
     assert json.loads(out)["strips"] == {"count": 7}
+    code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o1"), "--strips", "5",
+                           "--min-width", "0", "--json"], capsys)
+    assert code == 0 and calls["min_width"] == 0.0
     calls.clear()
     code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o2"), "--json"], capsys)
     assert code == 0 and calls == {} and "strips" not in json.loads(out)

@@ -277,3 +277,15 @@ def test_layout_nesting_options_rerun_only_the_layout(station):
     st.calls.clear()
     st.run(job, changes={"nest_seconds": 20.0})     # now it matters
     assert st.calls == ["layout"]
+
+
+def test_min_width_is_a_foliate_parameter(station):
+    from rig.station import stage_params
+    st, params = station
+    # Declared by rig/stages/foliate.py: paper's 3 mm by default, and a change re-runs the strips.
+    assert params["min_width_mm"] == 3.0 and stage_params(params, "foliate")["min_width_mm"] == 3.0
+    job = st.new_job(params, "w")
+    st.run(job)
+    st.calls.clear()
+    st.run(job, changes={"min_width_mm": 0.0})
+    assert st.calls == ["foliate", "layout"]
