@@ -1,0 +1,251 @@
+"""Issue 15 on the real meshes at --size 200 and 24 strips per family: every topology runs, marks
+meet, and the flattening report is honest. Truths: the meshes themselves (closest points by
+Open3D's own raycasting scene, not the pipeline's distance code)."""
+from __future__ import annotations
+
+
+import numpy as np
+import pytest
+
+from geometry.strips import build_strips
+from rig.strips_stage import scaled_to_size
+from tests.geometry.strip_checks import assert_crossings_paired
+from tests.geometry.strips.test_build_real import _map
+from tests.shared_data import needs_shared_meshes
+
+pytestmark = needs_shared_meshes
+
+
+def _strips(name, **kw):
+    cmap, _ = scaled_to_size(_map(name), 200.0)
+    return build_strips(cmap, 24, 24, **kw)
+
+
+def _closest_on_mesh(V, F, P):
+    import open3d as o3d
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor(np.asarray(V, np.float32)), o3d.core.Tensor(np.asarray(F, np.uint32)))
+    return scene.compute_closest_points(o3d.core.Tensor(np.asarray(P, np.float32)))["points"].numpy()
+
+
+def _marks_apart(ss):
+    """Per crossing, the distance between its two marks carried to the mesh by closest points."""
+    by_id = {s.id: s for s in ss.strips}
+    a, b = [], []
+    for s in ss.strips:
+        if s.family == "h":
+            for c in s.crossings:
+                (d,) = [d for d in by_id[c["with"]].crossings if d["cell"] == c["cell"]]
+                a.append(c["at3d"])
+                b.append(d["at3d"])
+    return np.linalg.norm(_closest_on_mesh(ss.V, ss.F, a) - _closest_on_mesh(ss.V, ss.F, b), axis=1)
+
+
+@pytest.fixture(scope="module")
+def kitten():
+    return _strips("kitten")
+
+
+@pytest.fixture(scope="module")
+def bimba():
+    return _strips("bimba")
+
+
+def test_bimba_closed_genus_0_runs_and_says_what_it_did(bimba):
+    rep = bimba.report
+    assert (rep["h"], rep["v"]) == (24, 24)
+    assert_crossings_paired(bimba)
+    # The measured placement leaves holes on this punctured sphere: the report says so, and what
+    # was done instead; the cut lines then give even mean widths within a family's closed loops.
+    notes = rep.get("placement_notes", [])
+    assert notes and all("instead" in n for n in notes)
+    for f in "hv":
+        if rep["sag_limit"][f]["placement"] == "even mean widths":
+            assert any(n.startswith(f"{f} strips") for n in notes)
+    assert 0.9 <= rep["coverage"]["h"] <= 1.03 and 0.9 <= rep["coverage"]["v"] <= 1.03
+
+
+def test_kitten_marks_meet_within_a_millimetre(kitten):
+    # Issue 15: 1.84 mm apart before (each strip marked its own quad's closest point).
+    apart = _marks_apart(kitten)
+    assert len(apart) == 24 * 24
+    assert apart.max() <= 1.0
+    assert kitten.report["marks_apart_mm"]["max"] == pytest.approx(apart.max(), abs=1e-3)
+    # Each mark stays on its own paper: its flattened point is inside the flattened strip.
+    from shapely.geometry import Point, Polygon
+    for s in kitten.strips:
+        poly = Polygon(s.outline2d).buffer(1e-6)
+        assert all(poly.contains(Point(c["at2d"])) for c in s.crossings)
+
+
+def test_bimba_marks_mostly_meet(bimba):
+    # Its quads stand up to 2.3% of the diagonal off the surface (the placement of even mean
+    # widths): the marks meet within a millimetre at 99% of its crossings, not at all.
+    apart = _marks_apart(bimba)
+    assert np.percentile(apart, 99) <= 1.0
+
+
+@pytest.fixture(scope="module")
+def sophie():
+    return _strips("sophie_quad")
+
+
+@pytest.mark.parametrize("name", ["kitten", "sophie"])
+def test_what_is_cut_keeps_the_quads_sides_within_a_tenth_of_a_percent(name, request):
+    from geometry.strips.export import strips_json
+    ss = request.getfixturevalue(name)
+    worst = 0.0
+    for s in strips_json(ss)["strips"]:
+        Q3, Q2 = np.array(s["quads3d"]), np.array(s["quads2d"])
+        for i, j in ((0, 1), (1, 2), (2, 3), (3, 0)):
+            l3 = np.linalg.norm(Q3[:, j] - Q3[:, i], axis=1)
+            l2 = np.linalg.norm(Q2[:, j] - Q2[:, i], axis=1)
+            real = l3 > 1e-3
+            worst = max(worst, float((np.abs(l2 - l3)[real] / l3[real]).max()))
+        # The outline is the quads' sides: its points are the written corners.
+        out = np.array(s["outline2d"])
+        corners = np.concatenate([Q2[:, 0], Q2[:, 1], Q2[:, 2], Q2[:, 3]])
+        assert np.abs(out[:, None] - corners[None]).max(axis=-1).min(axis=1).max() < 1e-9
+    assert worst <= 1e-3  # 0.16% on the Kitten at 4 decimals (issue 15)
+    fl = ss.report["flattening"]
+    assert fl["sides"]["within"] and fl["sides"]["max"] == pytest.approx(worst, rel=0.05, abs=1e-7)
+
+
+def test_sophie_reports_how_much_the_paper_must_fold(sophie):
+    # The free diagonal of each quad lies longer flat than in 3D by the quad's nonplanarity
+    # (issue 15: up to 6% on Sophie); computed here from the quads themselves.
+    worst = 0.0
+    for s in sophie.strips:
+        Q3, Q2 = s.quads3d, s.quads2d
+        a, b = np.where(s.diag02, 1, 0), np.where(s.diag02, 3, 2)
+        r = np.arange(len(Q3))
+        flat = np.linalg.norm(Q2[r, b] - Q2[r, a], axis=1)
+        ok = flat > 1e-3
+        worst = max(worst, float(((flat - np.linalg.norm(Q3[r, b] - Q3[r, a], axis=1))[ok] / flat[ok]).max()))
+    fold = sophie.report["flattening"]["diagonals"]["fold"]
+    assert fold["max"] == pytest.approx(worst, rel=1e-9)
+    assert 0.01 < worst < 0.1
+    st = sophie.report["flattening"]["stretched_crossings"]
+    assert 0 < st["count"] < 24 * 24 and st["strain_max"] > st["threshold"]
+
+
+# --- With the paper's minimum width (3 mm, the console's and the station's default) -----------------
+
+PAPER = {}
+
+
+def _paper(name):
+    if name not in PAPER:
+        PAPER[name] = _strips(name, min_width=3.0)
+    return PAPER[name]
+
+
+def _inner_rungs(ss, fam):
+    """Flattened rung lengths of a family, an open strip's two end rungs (its tips) left out."""
+    out = []
+    for s in ss.strips:
+        if s.family == fam:
+            q = np.asarray(s.quads2d)
+            r = np.concatenate([np.linalg.norm(q[:, 3] - q[:, 0], axis=1), np.linalg.norm(q[-1:, 2] - q[-1:, 1], axis=1)])
+            out.append(r if s.closed else r[1:-1])
+    return np.concatenate(out)
+
+
+def _coverage(ss, fam):
+    """Paper area of a family's folded quads over the mesh's area."""
+    def area(T):
+        return 0.5 * np.linalg.norm(np.cross(T[..., 1, :] - T[..., 0, :], T[..., 2, :] - T[..., 0, :]), axis=-1).sum()
+    total = 0.0
+    for s in ss.strips:
+        if s.family == fam:
+            Q, d = np.asarray(s.quads3d), np.asarray(s.diag02)
+            a = np.where(d[:, None, None], Q[:, [0, 1, 2]], Q[:, [0, 1, 3]])
+            b = np.where(d[:, None, None], Q[:, [0, 2, 3]], Q[:, [1, 2, 3]])
+            total += area(a) + area(b)
+    return total / area(np.asarray(ss.V)[np.asarray(ss.F)])
+
+
+def _xfail(reason):
+    return pytest.mark.xfail(strict=True, reason=reason)
+
+
+SHAPES = ["kitten", "bimba", "sophie_quad", "eight"]
+
+
+@pytest.mark.parametrize("name", SHAPES)
+def test_paper_strips_are_at_least_3_mm_at_the_5th_percentile(name):
+    ss = _paper(name)
+    for fam in "hv":
+        assert np.percentile(_inner_rungs(ss, fam), 5) >= 3.0, fam
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param("kitten", marks=_xfail("1.2% (h) and 1.5% (v) of the Kitten's inner rungs stay under 3 mm: where a "
+                                        "widened strip would stand off the surface beyond the sag tolerance, or a block "
+                                        "of eight is still too narrow (measured 39 of 3280 h, 58 of 3975 v)")),
+    pytest.param("bimba", marks=_xfail("0.7% of the Bimba's v rungs stay under 3 mm, next to the punctures, where all "
+                                       "24 meridians converge and blocks of eight still leave three strips")),
+    pytest.param("sophie_quad", marks=_xfail("3 of the face's 2408 inner rungs stay under 3 mm")),
+    "eight"])
+def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
+    ss = _paper(name)
+    for fam in "hv":
+        assert _inner_rungs(ss, fam).min() >= 3.0 * (1 - 1e-9), fam
+
+
+@pytest.mark.parametrize("name", [
+    pytest.param("kitten", marks=_xfail("spread h 7.8, v 4.1 (measured; mean widths + 3 mm: 5.2 / 3.8)")),
+    pytest.param("bimba", marks=_xfail("spread v 4.1: the meridians narrow toward the punctures")),
+    pytest.param("sophie_quad", marks=_xfail("spread 3.7 / 3.4 (even conformal steps + 3 mm: 2.2 / 2.1, but the quads "
+                                             "then stand 1.6% of the diagonal off the face)")),
+    "eight"])
+def test_paper_widths_within_a_family_spread_at_most_3(name):
+    ss = _paper(name)
+    for fam in "hv":
+        r = _inner_rungs(ss, fam)
+        p5, p95 = np.percentile(r, [5, 95])
+        assert p95 / p5 <= 3.0, (fam, p95 / p5)
+
+
+def _but_bimba(reason):
+    """The four shapes, the Bimba's figure expected to fail for ``reason`` (measured)."""
+    return ["kitten", pytest.param("bimba", marks=_xfail(reason)), "sophie_quad", "eight"]
+
+
+@pytest.mark.parametrize("name", _but_bimba("coverage 0.929 / 0.932: the even-mean-width placement it falls back "
+                                            "to leaves the caps round the punctures short"))
+def test_paper_strips_cover_the_surface_once_per_family(name):
+    ss = _paper(name)
+    for fam in "hv":
+        assert 0.97 <= _coverage(ss, fam) <= 1.03, fam
+
+
+@pytest.mark.parametrize("name", _but_bimba("2.34% of the diagonal: the placement's fallback (even mean widths) "
+                                            "does not narrow the strips where the bust is round"))
+def test_paper_quads_stay_within_1_5_percent_of_the_diagonal(name):
+    ss = _paper(name)
+    from geometry.strips.quads import quad_triangles
+    P = np.concatenate([quad_triangles(s.quads3d, s.diag02).mean(axis=2).reshape(-1, 3) for s in ss.strips])
+    d = np.linalg.norm(_closest_on_mesh(ss.V, ss.F, P) - P, axis=1)
+    assert d.max() <= 0.015 * np.linalg.norm(np.ptp(ss.V, axis=0))
+
+
+@pytest.mark.parametrize("name", _but_bimba("1.9 mm: its quads stand up to 7 mm off the bust"))
+def test_paper_marks_meet_within_a_millimetre(name):
+    ss = _paper(name)
+    assert _marks_apart(ss).max() <= 1.0
+
+
+@pytest.mark.parametrize("name", SHAPES)
+def test_paper_strips_weave_and_their_labels_pair(name):
+    ss = _paper(name)
+    assert_crossings_paired(ss)
+    for s in ss.strips:
+        over = [c["over"] for c in s.crossings]
+        floats = sum(a == b for a, b in zip(over, over[1:]))
+        assert floats == 0 or ss.report["weave"]["conflicts"] >= floats, s.id
+    if name != "eight":  # the Eight's fork labels (h.Z1) name a zero that several ends meet
+        labels = [j["label"] for s in ss.strips for j in s.joins]
+        assert all(labels.count(x) == 2 for x in labels)
+    fl = ss.report["flattening"]
+    assert fl["sides"]["within"]
