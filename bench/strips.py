@@ -10,6 +10,15 @@ For each mesh: the conformal map (for reference), then ``build_strips`` (cut lin
 quads, unfolding, weave, measurements) with the given number of strips per family, best of
 ``--repeat`` runs, per stage; then the whole ``write_strips`` stage (files and picture included).
 Target: ``build_strips`` under 2 s beyond the conformal map.
+
+With ``--levers``: the levers on even widths (issue 15) on the Kitten, the Bimba (closed genus 0)
+and a dumbbell (genus 0 with a thin neck, built in code), at 24 strips per family and 200 mm: the
+cut-line placement (``equalize``) and the quasi-conformal option (15 degrees) with and without the
+minimum width (3 mm), each with its rung
+widths (p5, spread p95/p5 per family), the share of inner rungs under 3 mm, coverage, distance,
+marks, floats and time::
+
+    .venv/bin/python bench/strips.py --levers
 """
 from __future__ import annotations
 
@@ -53,7 +62,11 @@ def main(argv=None):
     ap.add_argument("--bound", action="store_true",
                     help="only the Kitten's rung bound for --strips h strips "
                          "(geometry.strips.bounds.rung_sag_bound)")
+    ap.add_argument("--levers", action="store_true",
+                    help="each lever's width figures on the Kitten, the Bimba and a dumbbell (issue 15)")
     args = ap.parse_args(argv)
+    if args.levers:
+        return levers(args.repeat)
     if args.bound:
         index = json.loads((MESHES / "index.json").read_text())
         V, F = read_mesh(MESHES / index["kitten"]["file"])
@@ -94,6 +107,50 @@ def main(argv=None):
         print(json.dumps({name: results[name]}, indent=1), flush=True)
     peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(json.dumps({"peak_rss_mb": round(peak_mb, 1)}))
+    return results
+
+
+def _lever_meshes():
+    index = json.loads((MESHES / "index.json").read_text())
+    for name in ("kitten", "bimba"):
+        yield name, *read_mesh(MESHES / index[name]["file"])
+    from tests.geometry.meshes import dumbbell
+    yield "dumbbell", *dumbbell(subdivisions=5)
+
+
+def levers(repeat=1, min_width=3.0):
+    """Each lever's figures (see the module docstring), best time of ``repeat`` runs."""
+    from geometry.strips.widths import width_figures
+    from rig.strips_stage import scaled_to_size
+    results = {}
+    for name, V, F in _lever_meshes():
+        t = time.perf_counter()
+        cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
+        t_conf = time.perf_counter() - t
+        for eq, qc in (("sag", None), ("mean", None), ("max", None), (False, None), ("sag", 15.0)):
+            for mw in (None, min_width):
+                best, ss = None, None
+                for _ in range(repeat):
+                    t = time.perf_counter()
+                    s = build_strips(cmap, 24, 24, equalize=eq, min_width=mw, quasi_conformal=qc)
+                    dt = time.perf_counter() - t
+                    if best is None or dt < best:
+                        best, ss = dt, s
+                rep = ss.report
+                fig = width_figures(ss.strips, min_width)
+                key = f"{name} equalize={eq} min_width={mw} quasi_conformal={qc}"
+                results[key] = {
+                    "conformal_s": round(t_conf, 3), "build_strips_s": round(best, 3),
+                    **{f"p5_{f}_mm": round(fig[f]["p5"], 3) for f in fig},
+                    **{f"spread_{f}": round(fig[f]["spread"], 2) for f in fig},
+                    "under_min_width": round(sum(fig[f]["narrow"] for f in fig) / sum(fig[f]["rungs"] for f in fig), 4),
+                    "coverage": {k: round(v, 3) for k, v in rep["coverage"].items()},
+                    "distance_rel_max": round(rep["distance_to_mesh_mm"]["max_rel_diagonal"], 4),
+                    "marks_apart_mm": round(rep["marks_apart_mm"]["max"], 3),
+                    "floats": rep["weave"]["conflicts"],
+                    "notes": rep.get("placement_notes", []),
+                }
+                print(json.dumps({key: results[key]}), flush=True)
     return results
 
 
