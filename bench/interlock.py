@@ -26,7 +26,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from fabricate.cutting import JobControl, cut_files  # noqa: E402
 from sim.grbl_emulator import GrblEmulator  # noqa: E402
 from sim.modbus_station import ModbusStationEmulator  # noqa: E402
-from tests.fabricate.test_cutting import _wait, write_job  # noqa: E402
+from tests.fabricate.test_cutting import write_job  # noqa: E402
+from tests.waiting import wait_until  # noqa: E402
 
 LIMIT_MS = 100.0
 
@@ -45,11 +46,11 @@ def one_run(folder: Path) -> dict:
         thread = threading.Thread(target=lambda: out.update(result=cut_files(
             [job], port=controller.url, io=station.address, control=control)), daemon=True)
         thread.start()
-        if not _wait(lambda: len(controller.executed_lines("motion")) > 30, 10):
+        if not wait_until(lambda: len(controller.executed_lines("motion")) > 30, 10):
             raise RuntimeError("the cut did not start")
         t_open = time.monotonic()
         station.open_lid()
-        _wait(lambda: any(e == "hold complete" and t >= t_open for t, e in controller.events), 2.0)
+        wait_until(lambda: any(e == "hold complete" and t >= t_open for t, e in controller.events), 2.0)
         t_hold = next(t for t, e in controller.events if e == "hold" and t >= t_open)
         t_stopped = next(t for t, e in controller.events if e == "hold complete" and t >= t_hold)
         t_laser = next(t for t, v in station.coil_changes("laser_enable", t_open) if not v)

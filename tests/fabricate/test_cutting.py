@@ -15,21 +15,12 @@ import pytest
 from fabricate.cutting import JobControl, cut_files, resume_preamble, sigint_pauses
 from fabricate.drivers.grbl import ConnectionLost
 from geometry.errors import InputError, SafetyStop
-from sim.grbl_emulator import GrblEmulator
 from sim.modbus_station import ModbusStationEmulator
+from tests.waiting import wait_until
+from sim.grbl_emulator import GrblEmulator
 
 
 pytestmark = pytest.mark.usefixtures("nothing_left_running")  # see tests/conftest.py
-
-
-@pytest.fixture
-def station():
-    st = ModbusStationEmulator(time_scale=20.0)
-    st.start()
-    try:
-        yield st
-    finally:
-        st.close()
 
 
 @pytest.fixture
@@ -79,30 +70,21 @@ def _run_in_thread(fn, **kwargs):
     return thread, out
 
 
-def _wait(predicate, timeout, step=0.005):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return False
-
-
 def test_lid_opened_mid_job_holds_and_resumes_losing_nothing(tmp_path, controller, station):
     lines = write_job(tmp_path / "sheet_01.gcode", 240)
     control = JobControl()
     acked = []
     thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "sheet_01.gcode"], port=controller.url,
                                  io=station.address, control=control, on_ack=acked.append)
-    assert _wait(lambda: len(controller.executed_lines("motion")) > 30, 10)
+    assert wait_until(lambda: len(controller.executed_lines("motion")) > 30, 10)
     assert station.coil("air_assist") and station.coil("exhaust") and station.coil("laser_enable")
     t_open = time.monotonic()
     station.open_lid()
-    assert _wait(lambda: any(e == "hold" and t >= t_open for t, e in controller.events), 1.0)
+    assert wait_until(lambda: any(e == "hold" and t >= t_open for t, e in controller.events), 1.0)
     # how fast (at most 100 ms to the hold and to the laser off) is measured by bench/interlock.py
     t_hold = next(t for t, e in controller.events if e == "hold" and t >= t_open)
     laser_off = lambda: [t for t, v in station.coil_changes("laser_enable", t_open) if not v]
-    assert _wait(lambda: laser_off(), 1.0)
+    assert wait_until(lambda: laser_off(), 1.0)
     time.sleep(0.6)
     control.resume()  # the operator presses resume with the lid still open: refused
     time.sleep(0.3)
@@ -147,9 +129,9 @@ def test_estop_mid_job_holds_and_operator_can_abort(tmp_path, controller, statio
     control = JobControl()
     thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "a.gcode"], port=controller.url,
                                  io=station.address, control=control)
-    assert _wait(lambda: len(controller.executed_lines("motion")) > 20, 10)
+    assert wait_until(lambda: len(controller.executed_lines("motion")) > 20, 10)
     station.press_estop()
-    assert _wait(lambda: controller.snapshot()["state"] == "Hold:0", 2.0)
+    assert wait_until(lambda: controller.snapshot()["state"] == "Hold:0", 2.0)
     control.abort()
     thread.join(15)
     assert isinstance(out.get("error"), SafetyStop) and "aborted" in str(out["error"])
@@ -163,7 +145,7 @@ def test_disconnect_mid_job_faults_with_last_acknowledged_line(tmp_path, control
     acked = []
     thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "a.gcode"], port=controller.url,
                                  io=station.address, on_ack=acked.append)
-    assert _wait(lambda: len(acked) > 50, 10)
+    assert wait_until(lambda: len(acked) > 50, 10)
     controller.drop_connection()
     thread.join(15)
     error = out.get("error")
@@ -212,9 +194,9 @@ def test_first_ctrl_c_pauses_second_aborts(tmp_path, controller):
     control = JobControl()
 
     def interrupt_twice():
-        _wait(lambda: len(controller.executed_lines("motion")) > 20, 10)
+        wait_until(lambda: len(controller.executed_lines("motion")) > 20, 10)
         os.kill(os.getpid(), signal.SIGINT)
-        _wait(lambda: controller.snapshot()["state"] == "Hold:0", 2.0)
+        wait_until(lambda: controller.snapshot()["state"] == "Hold:0", 2.0)
         time.sleep(0.2)
         os.kill(os.getpid(), signal.SIGINT)
 
@@ -261,7 +243,7 @@ def test_a_stop_event_aborts_safely_and_an_open_lid_blocks_the_start(tmp_path, c
     stop = threading.Event()
     thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "a.gcode"], port=controller.url,
                                  io=station.address, stop=stop)
-    assert _wait(lambda: len(controller.executed_lines("motion")) > 20, 10)
+    assert wait_until(lambda: len(controller.executed_lines("motion")) > 20, 10)
     stop.set()
     thread.join(15)
     assert isinstance(out.get("error"), SafetyStop)
@@ -296,10 +278,10 @@ def test_losing_the_station_mid_cut_holds_the_job(tmp_path, controller):
     thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "a.gcode"], port=controller.url,
                                  io=station.address, control=control, progress=lambda f, m: messages.append(m))
     try:
-        assert _wait(lambda: len(controller.executed_lines("motion")) > 20, 10)
+        assert wait_until(lambda: len(controller.executed_lines("motion")) > 20, 10)
         station.close()  # the I/O module loses power
-        assert _wait(lambda: controller.snapshot()["state"] == "Hold:0", 5.0)
-        assert _wait(lambda: any(m.startswith("held: station I/O not answering") for m in messages), 2.0)
+        assert wait_until(lambda: controller.snapshot()["state"] == "Hold:0", 5.0)
+        assert wait_until(lambda: any(m.startswith("held: station I/O not answering") for m in messages), 2.0)
         control.resume()  # refused: the interlocks cannot be read
         time.sleep(0.3)
         assert controller.snapshot()["state"] == "Hold:0"

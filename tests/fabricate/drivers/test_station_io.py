@@ -13,33 +13,15 @@ from fabricate.drivers.modbus_io import ModbusLink, RegisterMap, parse_endpoint
 from fabricate.drivers.station_io import InterlockWatcher, ModbusTurntable, StationIO
 from geometry.errors import DeviceError, InputError
 from sim.modbus_station import ModbusStationEmulator
+from tests.waiting import wait_until
 
 pytestmark = pytest.mark.usefixtures("nothing_left_running")  # see tests/conftest.py
-
-
-@pytest.fixture
-def station():
-    st = ModbusStationEmulator(time_scale=20.0)
-    st.start()
-    try:
-        yield st
-    finally:
-        st.close()
 
 
 @pytest.fixture
 def io(station):
     with StationIO.open(station.address) as handle:
         yield handle
-
-
-def _wait(predicate, timeout, step=0.005):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(step)
-    return False
 
 
 def test_default_map_reads_inputs_and_drives_coils(station, io):
@@ -151,7 +133,7 @@ def test_watcher_polls_and_trips_once_per_opening(station, io):
     try:
         # it polls (how often, in wall-clock time, is measured by bench/interlock.py)
         n0 = station.requests
-        assert _wait(lambda: station.requests - n0 >= 3, 5.0)
+        assert wait_until(lambda: station.requests - n0 >= 3, 5.0)
         station.open_lid()
         time.sleep(0.2)
         assert trips == []  # not armed: no cut running
