@@ -22,7 +22,9 @@ Events, all frozen dataclasses with the sheet's G-code ``path`` and the wall-clo
 - :class:`Alarm`: the controller raised alarm ``code`` (motion stopped; ``line``: the last
   acknowledged one);
 - :class:`LineRejected`: the controller answered ``error:code`` to ``line``;
-- :class:`Aborted`: the operator aborted (hold, soft reset, laser off).
+- :class:`Aborted`: the operator aborted (hold, soft reset, laser off);
+- :class:`Position`: a new status report of the controller (``state``, machine ``x``, ``y`` in mm),
+  at the driver's polling rate (about 5 Hz): where the laser is, for a console's picture.
 """
 from __future__ import annotations
 
@@ -104,6 +106,13 @@ class LineRejected(CutEvent):
 @dataclasses.dataclass(frozen=True)
 class Aborted(CutEvent):
     last_acked: int | None
+
+
+@dataclasses.dataclass(frozen=True)
+class Position(CutEvent):
+    state: str
+    x: float
+    y: float
 
 
 Listener = Callable[[CutEvent], None]

@@ -208,6 +208,8 @@ class _Cutter:
         self.path: str | None = None  # the sheet being cut
         self.held: str | None = None  # why the job is held, or None
         self.pauses: list[dict] = []
+        self._reported = None  # the last status report passed on as a Position event
+        self.laser = True  # False: a frame, which never switches laser enable on
 
     def _stop_requested(self) -> bool:
         if self.control.abort_requested:
@@ -217,6 +219,8 @@ class _Cutter:
         return self.stop.is_set() if hasattr(self.stop, "is_set") else bool(self.stop())
 
     def laser_enable(self, on: bool):
+        if on and not self.laser:
+            return
         if self.io is not None:
             self.io.set_laser_enable(on)
 
@@ -237,6 +241,7 @@ class _Cutter:
         """Called by the streamer every ~10 ms: act on trips and operator requests."""
         if self._stop_requested():
             raise _Aborted()
+        self._report_position()
         if self.watcher is not None and self.watcher.trip_reason and self.held is None:
             self.hold(self.watcher.trip_reason, already_held=True)  # the watcher held and cut the laser
         if self.held is None and self.control._pause.is_set():
@@ -259,6 +264,14 @@ class _Cutter:
             self.notify("resumed")
 
 
+    def _report_position(self):
+        status = self.grbl.status
+        if status is None or status is self._reported or not status.mpos:
+            return
+        self._reported = status
+        self.emit(ev.Position(self.path, status.state, float(status.mpos[0]), float(status.mpos[1])))
+
+
 def _open_io(io, io_map, device_id):
     if io is None or isinstance(io, StationIO):
         return io, False
@@ -270,7 +283,7 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
               stop=None, progress: Callable[[float, str], None] | None = None,
               control: JobControl | None = None, before_sheet: Callable[[int, Path], None] | None = None,
               io_map=None, io_device_id: int = 1, poll_hz: float = 25.0,
-              grbl_options: dict | None = None, listeners=()) -> dict:
+              grbl_options: dict | None = None, listeners=(), laser: bool = True) -> dict:
     """Stream a job's G-code files to the GRBL controller at ``port``, sheet after sheet.
 
     Parameters
@@ -302,6 +315,9 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
         Called with every event of the cut (:mod:`fabricate.cut_events`): lines sent and
         acknowledged, holds and resumes, a lost connection, an alarm. What the job's state and
         its resume follow; the ``progress`` messages are for people.
+    laser : bool
+        False: laser enable stays off throughout (a frame traces the outline with the beam off,
+        :mod:`fabricate.framing`); the interlocks are watched as for a cut.
 
     Returns
     -------
@@ -357,6 +373,7 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
             station.all_off()
             watcher = InterlockWatcher(station, on_trip=lambda reason: grbl.feed_hold(), poll_hz=poll_hz).start()
         cutter = _Cutter(grbl, station, watcher, control, stop, lambda m: report(m, force=True), emit)
+        cutter.laser = bool(laser)
 
         if check:
             t_check = time.monotonic()
@@ -423,7 +440,7 @@ def cut_files(gcode_paths, *, port: str, io=None, check: bool = False, start: in
                     log.warning("the chiller does not report OK")
                     summary.setdefault("warnings", []).append("chiller not OK at the start of a sheet")
                 station.extraction(True)
-                station.set_laser_enable(True)
+                cutter.laser_enable(True)
                 watcher.arm()
             emit(ev.SheetStarted(sheet["path"], index, len(lines), sheet["start"]))
             try:

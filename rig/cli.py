@@ -48,6 +48,7 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2
+    _ignore_cut_signals()
     try:
         code = args.func(args)
     except LeafweaveError as exc:
@@ -57,6 +58,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"rig {args.command}: interrupted", file=sys.stderr)
         return 130
     return 0 if code is None else int(code)
+
+
+def _ignore_cut_signals() -> None:
+    """A pause or resume signal (``rig.aborting``: SIGUSR1, SIGUSR2) for a job that is not
+    streaming yet must not end the process, as their default action would: ignored until the cut
+    installs its handlers."""
+    import signal
+
+    from rig.aborting import PAUSE_SIGNAL, RESUME_SIGNAL
+
+    for signum in (PAUSE_SIGNAL, RESUME_SIGNAL):
+        signal.signal(signum, signal.SIG_IGN)
 
 
 def run() -> None:

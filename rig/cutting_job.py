@@ -192,6 +192,7 @@ def cut_job(job, params: dict, config=None, *, devices=None, progress=None, say=
         summary["port"], summary["io"] = port, io
         stack.enter_context(sigint_pauses(control))
         stack.enter_context(_sigterm_aborts(control))
+        stack.enter_context(_sigusr_pauses(control))
         for rel, program in programs.items():
             row = rows[rel]
             if row["done"]:
@@ -271,3 +272,21 @@ def _sigterm_aborts(control):
         yield
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
+def _sigusr_pauses(control):
+    """SIGUSR1 pauses and SIGUSR2 resumes the cut (:func:`rig.aborting.signal_cut`: the web
+    console's pause and resume buttons, for a cut run by another process)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    from .aborting import PAUSE_SIGNAL, RESUME_SIGNAL
+
+    previous = (signal.signal(PAUSE_SIGNAL, lambda signum, frame: control.pause()),
+                signal.signal(RESUME_SIGNAL, lambda signum, frame: control.resume()))
+    try:
+        yield
+    finally:
+        signal.signal(PAUSE_SIGNAL, previous[0])
+        signal.signal(RESUME_SIGNAL, previous[1])

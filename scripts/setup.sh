@@ -7,8 +7,9 @@ cd "$(dirname "$0")/.."
 
 # libusb-1.0-0: open3d will not import without it. libgl1, libgomp1: open3d and pymeshlab load them.
 # libsuitesparse-dev: CHOLMOD for scikit-sparse (the fast sparse Cholesky). librsvg2-bin: rsvg-convert,
-# used by the tests to check that every SVG we write renders.
-DEBIAN_PACKAGES="libusb-1.0-0 libgl1 libgomp1 libegl1 libsuitesparse-dev librsvg2-bin"
+# used by the tests to check that every SVG we write renders. chromium: the headless browser of the web
+# console's tests (tests/rig/web/), driven by Playwright at /usr/bin/chromium.
+DEBIAN_PACKAGES="libusb-1.0-0 libgl1 libgomp1 libegl1 libsuitesparse-dev librsvg2-bin chromium"
 if command -v dpkg-query >/dev/null 2>&1; then
     missing=""
     for p in $DEBIAN_PACKAGES; do

@@ -7,12 +7,6 @@ a working state by a process that has died goes to ``idle`` directly.
 """
 from __future__ import annotations
 
-import os
-import signal
-import time
-
-from geometry.errors import JobStateError
-
 from ._common import add_station_options, open_job_arg, print_json
 
 
@@ -27,31 +21,12 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from rig.state_machine import WORKING_STATES, State
+    from rig.aborting import abort_job
 
     _, store, job = open_job_arg(args, args.job)
-    state = job.state
-    owner = job.owner()
-    if owner is not None:
-        os.kill(owner, signal.SIGTERM)
-        deadline = time.monotonic() + args.timeout
-        while job.owner() is not None and time.monotonic() < deadline:
-            time.sleep(0.05)
-        if job.owner() is not None:
-            raise JobStateError(f"process {owner} did not stop within {args.timeout:g} s",
-                                hint="check the machine; run `rig abort` again or stop the process")
-        how = f"process {owner} stopped"
-    elif state in WORKING_STATES:
-        job.move(State.IDLE, f"aborted by the operator (the process working on it during {state.value} had ended)")
-        how = "no process was working on it"
-    elif state is State.FAULT:
-        raise JobStateError(f"job {job.id} is in fault ({job.last_fault_reason()}): nothing runs to abort",
-                            hint=f"fix the cause, then `rig resume {job.id}` resets and finishes it")
-    else:
-        raise JobStateError(f"job {job.id} is {state.value}: nothing runs to abort")
-    result = {"job": job.id, "state": job.state.value, "was": state.value, "how": how}
+    result = abort_job(job, timeout=args.timeout)
     if args.json:
         print_json(result)
     else:
-        print(f"job {job.id}: {state.value} -> {job.state.value} ({how})")
+        print(f"job {job.id}: {result['was']} -> {result['state']} ({result['how']})")
     return 0
