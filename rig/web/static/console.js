@@ -91,7 +91,9 @@ const Leafweave = (() => {
     function draw() {
       const canvas = $("sheet"), ctx = canvas.getContext("2d");
       ctx.clearRect(0, 0, canvas.width, canvas.height);
-      const size = (status && status.params.sheet) || [600, 400];
+      // the sheet's size as the job records it: "600x400" (mm), or [600, 400]
+      const raw = (status && status.params.sheet) || "600x400";
+      const size = Array.isArray(raw) ? raw : String(raw).split("x").map(Number);
       const k = Math.min(canvas.width / size[0], canvas.height / size[1]);
       const X = (x) => x * k, Y = (y) => canvas.height - y * k;  // G-code y grows upwards
       const cut = status && status.cut.length ? status.cut[0] : null;
