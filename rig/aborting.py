@@ -18,10 +18,10 @@ import time
 
 from geometry.errors import JobStateError
 
+from .cutting_job import PAUSE_SIGNAL, RESUME_SIGNAL
 from .state_machine import WORKING_STATES, State
 
-PAUSE_SIGNAL = signal.SIGUSR1
-RESUME_SIGNAL = signal.SIGUSR2
+__all__ = ["PAUSE_SIGNAL", "RESUME_SIGNAL", "abort_job", "signal_cut"]
 
 
 def abort_job(job, *, timeout: float = 30.0) -> dict:

@@ -66,7 +66,7 @@ def _ignore_cut_signals() -> None:
     installs its handlers."""
     import signal
 
-    from rig.aborting import PAUSE_SIGNAL, RESUME_SIGNAL
+    from rig.cutting_job import PAUSE_SIGNAL, RESUME_SIGNAL
 
     for signum in (PAUSE_SIGNAL, RESUME_SIGNAL):
         signal.signal(signum, signal.SIG_IGN)

@@ -34,6 +34,9 @@ from pathlib import Path
 from geometry.errors import SafetyStop
 from geometry.files import atomic_write_json
 
+#: Signals that pause and resume a cut from another process (:func:`rig.aborting.signal_cut`).
+PAUSE_SIGNAL = signal.SIGUSR1
+RESUME_SIGNAL = signal.SIGUSR2
 PLANNER_BLOCKS = 15  # GRBL 1.1 on an Uno; the handshake's $I may say otherwise for the live cut
 #: The job note holding the last :class:`fabricate.cut_events.ConnectionLost` of an unfinished cut.
 LINK_NOTE = "cut.connection_lost"
@@ -281,8 +284,6 @@ def _sigusr_pauses(control):
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    from .aborting import PAUSE_SIGNAL, RESUME_SIGNAL
-
     previous = (signal.signal(PAUSE_SIGNAL, lambda signum, frame: control.pause()),
                 signal.signal(RESUME_SIGNAL, lambda signum, frame: control.resume()))
     try:

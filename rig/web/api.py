@@ -11,6 +11,7 @@ from geometry.errors import InputError
 
 from . import live as _live
 from .errors import NotFound
+from .documents import job_row, job_status
 from .events import event_stream
 
 
@@ -25,22 +26,6 @@ def _job(request):
         return store.job(job_id)
     except InputError:
         raise NotFound(f"no job {job_id!r}") from None
-
-
-def job_status(job) -> dict:
-    """Exactly ``rig status --json``'s document (schema ``leafweave.job-status/1``)."""
-    from ..station import plan_stages
-
-    return json.loads(json.dumps(job.status(plan=plan_stages(job.params)), default=str))
-
-
-def job_row(job) -> dict:
-    """One line of the jobs page: the job, its state, its stage, when it last moved."""
-    status = job_status(job)
-    running = [s["stage"] for s in status["stages"] if s["status"] == "running"]
-    return {"job": status["job"], "state": status["state"], "stage": running[0] if running else None,
-            "updated": status["updated"], "created": status["created"], "owner_pid": status["owner_pid"],
-            "object": status["params"].get("object")}
 
 
 async def list_jobs(request):

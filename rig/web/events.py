@@ -3,7 +3,7 @@
 The server looks at the job store a few times a second (it is shared with other processes: a
 worker, or ``rig run`` in a terminal, so polling is the one way to see every change) and sends:
 
-- ``jobs``: the jobs' rows (:func:`rig.web.api.job_row`) whenever one of them changed;
+- ``jobs``: the jobs' rows (:func:`rig.web.documents.job_row`) whenever one of them changed;
 - ``job``: with ``?job=ID``, that job's ``rig status --json`` document when it changed;
 - ``live``: with ``?job=ID``, its progress, laser position and pictures when they changed;
 - ``station``: the interlocks and whether a frame is being traced, when they changed.
@@ -24,7 +24,7 @@ KEEPALIVE_S = 15.0
 
 
 def _snapshot(console, job_id):
-    from .api import job_row, job_status
+    from .documents import job_row, job_status
     from .live import live
 
     out = {"jobs": {"jobs": [job_row(j) for j in console.store.jobs()]},

@@ -52,8 +52,13 @@ def test_an_interlock_hold_and_resume_arrive_as_events_in_order(tmp_path, device
                   listeners=[listen])
     finally:
         guard.cancel()
-    kinds = [type(e) for e in events if not isinstance(e, (ev.LineSent, ev.LineAcked))]
+    # lines and positions are the stream's samples; the rest is what happened, in order
+    kinds = [type(e) for e in events if not isinstance(e, (ev.LineSent, ev.LineAcked, ev.Position))]
     assert kinds == [ev.SheetStarted, ev.Held, ev.Resumed, ev.SheetDone]
+    # the controller's status reports arrive as positions: moving, held at the lid, and back
+    positions = [e for e in events if isinstance(e, ev.Position)]
+    assert {"Run", "Hold"} <= {e.state for e in positions}
+    assert all(0.0 <= e.x <= 21.0 and 0.0 <= e.y <= 6.0 for e in positions)
     held = next(e for e in events if isinstance(e, ev.Held))
     assert held.interlock and held.reason == "lid open" and held.path.endswith("sheet_01.gcode")
     # every line is announced before it is written, and acknowledged once, in file order
