@@ -95,9 +95,16 @@ def _state(page) -> str:
     return page.get_by_test_id("job-state").inner_text()
 
 
-def _shot(page, name: str) -> None:
+def _shot(page, name: str, width: int = 800) -> None:
+    """A screenshot for the README, shrunk to ``width`` pixels so the committed PNGs stay small."""
+    import cv2
+    import numpy as np
+
+    image = cv2.imdecode(np.frombuffer(page.screenshot(full_page=True), np.uint8), cv2.IMREAD_COLOR)
+    scale = width / image.shape[1]
+    small = cv2.resize(image, (width, round(image.shape[0] * scale)), interpolation=cv2.INTER_AREA)
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(SCREENSHOTS / name), full_page=True)
+    assert cv2.imwrite(str(SCREENSHOTS / name), small, [cv2.IMWRITE_PNG_COMPRESSION, 9])
 
 
 def _rig_status_json(store, job_id: str) -> dict:
@@ -143,6 +150,8 @@ def test_an_operator_runs_pauses_frames_and_aborts_from_the_browser(station, bro
     assert store.job("web-1").state.value == "paused"
     assert not io.coil("laser_enable")  # a hold switches laser enable off
     _wait(lambda: "Hold" in page.locator("#laser").inner_text(), 5, "the laser's status on the page")
+    _wait(lambda: "laser-enable: off" in page.get_by_test_id("interlocks").inner_text(), 5,
+          "the page to show laser enable off")
     _shot(page, "job-paused.png")
     _wait(lambda: not page.get_by_test_id("resume").is_disabled(), 5, "the resume button")
     page.get_by_test_id("resume").click()
