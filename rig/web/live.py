@@ -28,6 +28,8 @@ def pictures(job: Job) -> list[dict]:
     for stage, patterns in STAGE_PICTURES.items():
         for pattern in patterns:
             for path in sorted(job.dir.glob(pattern)):
+                if path.name.startswith("."):
+                    continue  # a picture being written (geometry.files.atomic_path's temporary name)
                 rel = path.relative_to(job.dir).as_posix()
                 if rel not in seen:
                     seen.add(rel)

@@ -106,11 +106,14 @@ const Leafweave = (() => {
           ctx.beginPath(); ctx.moveTo(X(x0), Y(y0)); ctx.lineTo(X(x1), Y(y1)); ctx.stroke();
         }
       }
+      // the last status report is the laser's position only while it streams this job
       const pos = live && live.position;
-      if (pos) {
+      if (pos && status && ["cutting", "paused"].includes(status.state)) {
         ctx.fillStyle = "#0057d9";
         ctx.beginPath(); ctx.arc(X(pos.x), Y(pos.y), 5, 0, 2 * Math.PI); ctx.fill();
         text($("laser"), `laser: ${pos.state} at X ${pos.x.toFixed(1)} Y ${pos.y.toFixed(1)} mm`);
+      } else {
+        text($("laser"), "laser: not streaming this job");
       }
     }
 

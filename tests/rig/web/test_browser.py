@@ -153,6 +153,10 @@ def test_an_operator_runs_pauses_frames_and_aborts_from_the_browser(station, bro
     _wait(lambda: "laser-enable: off" in page.get_by_test_id("interlocks").inner_text(), 5,
           "the page to show laser enable off")
     _shot(page, "job-paused.png")
+    second = browser.new_page()  # a second browser sees the same state
+    second.goto(url + "/jobs/web-1")
+    _wait(lambda: _state(second) == "paused", 5, "the second page to say paused")
+    second.close()  # and closing it changes nothing
     _wait(lambda: not page.get_by_test_id("resume").is_disabled(), 5, "the resume button")
     page.get_by_test_id("resume").click()
     _wait(lambda: grbl.snapshot()["state"] == "Run", 10, "the controller to run again")

@@ -107,3 +107,20 @@ def test_the_api_and_rig_status_give_the_same_document(store, tmp_path, capsys):
     from_web = client.get("/api/jobs/same").json()
     assert from_web == from_cli and from_web["schema"] == "leafweave.job-status/1"
     assert client.post("/api/jobs/same/pause").status_code == 409  # calibrating: nothing to pause
+
+
+def test_pictures_being_written_are_not_listed(store, tmp_path):
+    from rig.web.live import pictures
+
+    job = store.create("pics", params={})
+    (job.dir / "pictures").mkdir()
+    (job.dir / "pictures" / "mesh.png").write_bytes(b"png")
+    (job.dir / "pictures" / ".mesh.png.tmp-x1").write_bytes(b"half")
+    (job.dir / "views" / "00").mkdir(parents=True)
+    (job.dir / "views" / "00" / "quality.png").write_bytes(b"png")
+    assert pictures(job) == [{"stage": "scan", "path": "views/00/quality.png"},
+                             {"stage": "mesh", "path": "pictures/mesh.png"}]
+    client = _client(store)
+    assert client.get("/api/jobs/pics/files/pictures/mesh.png").content == b"png"
+    assert client.get("/api/jobs/pics/files/pictures/.mesh.png.tmp-x1").status_code == 404
+    assert client.get("/api/jobs/pics/files/../jobs.sqlite").status_code == 404
