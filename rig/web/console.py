@@ -200,7 +200,8 @@ class Console:
         from fabricate.drivers.station_io import StationIO
 
         station = None
-        while not self._stop.wait(INTERLOCK_POLL_S if station is not None else 1.0):
+        delay = 0.0  # the first reading at once: start and frame are refused until it is known
+        while not self._stop.wait(delay):
             if self.io is None:
                 self.interlocks = {"known": False, "reason": "no station I/O configured"}
                 return
@@ -217,6 +218,7 @@ class Console:
                     with contextlib.suppress(Exception):
                         station.close()
                 station = None
+            delay = INTERLOCK_POLL_S if station is not None else 1.0  # a failing link: retried gently
 
 
 def _wait_state(job: Job, state: State, timeout: float = 3.0) -> None:
