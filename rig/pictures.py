@@ -136,7 +136,9 @@ def existing_pictures(job_dir) -> list[dict]:
             if path in seen or any(part.startswith(".") for part in path.relative_to(job_dir).parts):
                 continue
             seen.add(path)
-            found.append({"path": str(path), "what": f"{what}: {path.stem}", "by": "stage"})
+            # a view's pictures are named by their view (views/03/quality.png: "view 03")
+            name = f"view {path.parent.name}" if pattern.startswith("views/") else path.stem
+            found.append({"path": str(path), "what": f"{what}: {name}", "by": "stage"})
     return found
 
 
