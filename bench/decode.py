@@ -167,7 +167,6 @@ PLAQUE = os.path.join(os.path.dirname(__file__), "..", "..", "shared", "data", "
 
 def run_real(repeat):
     """The plaque: ours (decode + triangulate) and OpenCV's 3-step decoder on the same view."""
-    from rig.calibration import calibration_document  # noqa: F401  (the import path the scanner uses)
     from rig.camera_model import RigGeometry
     from rig.recording import read_recording, recording_files
     from rig.slmaster import SinusCompleGrayCode, decode_slmaster, read_slmaster_calibration
@@ -202,7 +201,7 @@ def run_real(repeat):
     for _ in range(repeat):
         t0 = time.perf_counter()
         wrapped, shadow = sp.computePhaseMap(three)
-        unwrapped = sp.unwrapPhaseMap(wrapped, (w, h), shadowMask=shadow)
+        sp.unwrapPhaseMap(wrapped, (w, h), shadowMask=shadow)  # timed: part of its decoding
         t_cv.append(time.perf_counter() - t0)
     wrapped = np.asarray(wrapped, np.float64)
     both = maps.valid & (np.asarray(shadow) > 0)

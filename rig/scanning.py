@@ -223,7 +223,8 @@ class _Sequence:
 
     def __init__(self, name, projector_size, *, steps=None, rows=False, gamma=1.0, cycles=32):
         self.name = name
-        pw, ph = projector_size
+        self.projector_size = (int(projector_size[0]), int(projector_size[1]))
+        pw, ph = self.projector_size
         self.phase = None
         self.layout = None
         if name == "phase":
@@ -263,7 +264,7 @@ class _Sequence:
 
     def decode(self, captures, exposures, full_scale):
         if self.name in ("graycode", "graycode-columns"):
-            return graycode_maps(captures[0], self.images.shape[:0:-1], full_scale=full_scale,
+            return graycode_maps(captures[0], self.projector_size, full_scale=full_scale,
                                  rows=self.name == "graycode")
         if self.name == "slmaster":
             from .slmaster import decode_slmaster
@@ -591,7 +592,7 @@ def _scan_view(job_dir, k, angle, views, captures, capture_s, rig, sequence, exp
                sim_world, camera, save_maps, progress, triangulation, camera_frame, calibration_name):
     from geometry.mesh_io import write_ply
 
-    from .scan_quality import pixel_reasons, write_quality_image
+    from .scan_quality import pixel_reasons, reason_counts, write_quality_image
 
     base = k / views
     step = 1.0 / views
@@ -663,8 +664,6 @@ def _scan_view(job_dir, k, angle, views, captures, capture_s, rig, sequence, exp
     atomic_write_json(view_dir / "pose.json", pose)
     timings["write"] = time.perf_counter() - t0
     progress(base + step, f"view {k + 1}/{views}: {len(cloud)} points")
-    rejected = {key: value for key, value in cloud_cam.stats["rejected"].items()}
-    from .scan_quality import reason_counts
 
     out = {
         "view": k,
@@ -676,7 +675,7 @@ def _scan_view(job_dir, k, angle, views, captures, capture_s, rig, sequence, exp
         "unwrap_failures": maps.stats["unwrap_failures"],
         "unwrap_failure_fraction": maps.stats["unwrap_failure_fraction"],
         "saturated_pixels": maps.stats["saturated_pixels"],
-        "rejected": rejected,
+        "rejected": dict(cloud_cam.stats["rejected"]),
         "pixels": reason_counts(reasons),
         "quality_image": str(Path("views") / f"{k:02d}" / "quality.png"),
         "depth_mm": None if not len(cloud_cam) else

@@ -172,10 +172,7 @@ def even_area_coordinates(V, F, st, frame, *, max_angle: float = 15.0, families=
     st = np.asarray(st, float)
     e1 = V[F[:, 1]] - V[F[:, 0]]
     area = 0.5 * np.linalg.norm(np.cross(e1, V[F[:, 2]] - V[F[:, 0]]), axis=1)
-    order = None
-
     def deviation(x):
-        nonlocal order
         d = np.abs(crossing_angles(V, F, x) - 90.0)
         d = np.where(np.isfinite(d), d, 0.0)
         idx = np.argsort(d)
