@@ -30,7 +30,7 @@ from .levels import (capped_density, estimated_widths, face_curvature, midpoints
                      sag_density, shape_operator, width_density)
 from .measured_levels import sag_levels
 from .quasiconformal import even_area_coordinates
-from .widths import regroup, width_figures
+from .widths import SPREAD_TARGET, finer_levels, regroup, width_figures
 
 
 # The share of the sag tolerance the rungs get when the cut lines are placed by measured sag: a
@@ -244,46 +244,37 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     say(0.2, "locating the crossings of the cut lines")
     t1 = time.perf_counter()
     ps, pt = frame.periodic_s, frame.periodic_t
-    cr = locate_crossings(V, F, st, frame, levels["v"], levels["h"])
-    C = cell_corners(cr.pid, ps, pt)
-    nv, nh = C.shape[:2]
-    centres = locate_crossings(V, F, st, frame, midpoints(levels["v"], ps), midpoints(levels["h"], pt))
-    if tol:
-        k_cell = np.maximum(kappa[cr.face[C]].max(axis=-1), kappa[centres.face[centres.pid]])
-        max_len = np.sqrt(8 * tol / np.maximum(k_cell, 1e-300))
-    else:
-        max_len = None
-    m_h, m_v = _subdivision(cr.points[C], max_sub, max_len)
-    sub_s, off_s = refine_levels(levels["v"], m_h, ps)
-    sub_t, off_t = refine_levels(levels["h"], m_v, pt)
-    # The h strips' quads end on the h cut lines at refined s; the v strips' on the v cut lines at
-    # refined t. The refined levels hold the crossing levels bit for bit, so both grids locate the
-    # very same crossing points: the corners the two families share.
-    grid_h = locate_crossings(V, F, st, frame, sub_s, levels["h"])
-    grid_v = locate_crossings(V, F, st, frame, levels["v"], sub_t)
+    g = _grids(V, F, st, frame, levels, tol, kappa, max_sub)
     timings["crossings"] = time.perf_counter() - t1
     say(0.4, "unfolding the strips")
     t1 = time.perf_counter()
-    Ch = cell_corners(grid_h.pid, ps, pt)  # (sum m_h, nh, 4)
-    Cv = cell_corners(grid_v.pid, ps, pt)  # (nv, sum m_v, 4)
-    parent_s = np.repeat(np.arange(nv), m_h)
-    parent_t = np.repeat(np.arange(nh), m_v)
-    mid_s = off_s[:nv] + m_h // 2  # the quad holding (or starting at) each cell's centre
-    mid_t = off_t[:nh] + m_v // 2
-    raw = []  # (family, index, quads3d, quad -> cell, cells, centre quads, cut points, closed)
-    centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
     merge_info = None
+    asked = {"h": len(levels["h"]) - (0 if pt else 1), "v": len(levels["v"]) - (0 if ps else 1)}
     if min_width:
         # Widened strips keep to the rungs' share of the sag tolerance the placement used.
         used = [sag_info.get(f, {}).get("tolerance_used_rel_diagonal", RUNG_SHARE * sag) for f in "hv"]
-        raw, centre_pts, _, merge_info = regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv, nh,
-                                                 ps, pt, float(min_width), max(used) * diag)
-    for k in range(nh if merge_info is None else 0):
-        raw.append(("h", k, grid_h.points[Ch[:, k]], parent_s * nh + k, np.arange(nv) * nh + k, mid_s,
-                    off_s[:nv], ps))
-    for j in range(nv if merge_info is None else 0):
-        raw.append(("v", j, grid_v.points[Cv[j][:, [1, 2, 3, 0]]], j * nh + parent_t, j * nh + np.arange(nh),
-                    mid_t, off_t[:nh], pt))
+        sag_tol = max(used) * diag
+        raw, centre_pts, _, merge_info = regroup(*g.regroup_args, float(min_width), sag_tol)
+        # A family whose widths cannot be evened at the asked count (a body on a thin handle: wide
+        # flat strips where sag allows, narrow ones where the surface is round) gets a line halfway
+        # between each two: its strips split in two where they would be too wide, and stay whole
+        # (regrouped in fours) elsewhere. Kept where it evens the widths more.
+        finer = {f: merge_info[f]["spread"] > SPREAD_TARGET for f in "hv"}
+        if any(finer.values()):
+            levels2 = {f: finer_levels(levels[f], per) if finer[f] else levels[f]
+                       for f, per in (("h", pt), ("v", ps))}
+            g2 = _grids(V, F, st, frame, levels2, tol, kappa, max_sub)
+            raw2, centre2, _, info2 = regroup(*g2.regroup_args, float(min_width), sag_tol,
+                                              finer=(int(finer["h"]), int(finer["v"])))
+            worst = max(merge_info[f]["spread"] for f in "hv")
+            if max(info2[f]["spread"] for f in "hv") < worst:
+                levels, g, raw, centre_pts, merge_info = levels2, g2, raw2, centre2, info2
+                for f in "hv":
+                    merge_info[f]["refined"] = bool(finer[f])
+    cr, C, nv, nh = g.cr, g.C, g.nv, g.nh
+    m_h, m_v = g.m_h, g.m_v
+    if merge_info is None:
+        raw, centre_pts = g.plain_chains(), g.centre_pts
     strain, _ = cell_strain(V, F, st, frame, levels["v"], levels["h"], cr.points[C])
     pieces, colour, conflicts, odd, report = assemble(V, F, raw, centre_pts, nv * nh, say, timings, t1,
                                                       strain=strain)
@@ -361,3 +352,71 @@ def _subdivision(Qc, max_sub, max_len=None):
     m_h = np.clip(np.ceil(need_h.max(axis=1)), 1, max_sub).astype(np.int64)
     m_v = np.clip(np.ceil(need_v.max(axis=0)), 1, max_sub).astype(np.int64)
     return m_h, m_v
+
+
+@dataclasses.dataclass
+class _Grids:
+    """The crossings of a set of cut lines, their refined levels and the two families' grids."""
+    cr: object
+    C: np.ndarray
+    centre_pts: np.ndarray
+    m_h: np.ndarray
+    m_v: np.ndarray
+    off_s: np.ndarray
+    off_t: np.ndarray
+    grid_h: object
+    grid_v: object
+    ps: bool
+    pt: bool
+
+    @property
+    def nv(self):
+        return self.C.shape[0]
+
+    @property
+    def nh(self):
+        return self.C.shape[1]
+
+    @property
+    def regroup_args(self):
+        return (self.grid_h, self.grid_v, self.off_s, self.off_t, self.m_h, self.m_v, self.centre_pts, self.nv,
+                self.nh, self.ps, self.pt)
+
+    def plain_chains(self):
+        """Every strip one chain of quads, as the cut lines make them (no regrouping)."""
+        nv, nh, m_h, m_v = self.nv, self.nh, self.m_h, self.m_v
+        Ch = cell_corners(self.grid_h.pid, self.ps, self.pt)  # (sum m_h, nh, 4)
+        Cv = cell_corners(self.grid_v.pid, self.ps, self.pt)  # (nv, sum m_v, 4)
+        parent_s = np.repeat(np.arange(nv), m_h)
+        parent_t = np.repeat(np.arange(nh), m_v)
+        mid_s = self.off_s[:nv] + m_h // 2  # the quad holding (or starting at) each cell's centre
+        mid_t = self.off_t[:nh] + m_v // 2
+        raw = [("h", k, self.grid_h.points[Ch[:, k]], parent_s * nh + k, np.arange(nv) * nh + k, mid_s,
+                self.off_s[:nv], self.ps) for k in range(nh)]
+        raw += [("v", j, self.grid_v.points[Cv[j][:, [1, 2, 3, 0]]], j * nh + parent_t, j * nh + np.arange(nh),
+                 mid_t, self.off_t[:nh], self.pt) for j in range(nv)]
+        return raw
+
+
+def _grids(V, F, st, frame, levels, tol, kappa, max_sub):
+    """Locate the crossings of ``levels`` (``{"h": (K,), "v": (J,)}``), cut the cells into quads
+    along the strips and locate both families' grids (:class:`_Grids`)."""
+    ps, pt = frame.periodic_s, frame.periodic_t
+    cr = locate_crossings(V, F, st, frame, levels["v"], levels["h"])
+    C = cell_corners(cr.pid, ps, pt)
+    centres = locate_crossings(V, F, st, frame, midpoints(levels["v"], ps), midpoints(levels["h"], pt))
+    if tol:
+        k_cell = np.maximum(kappa[cr.face[C]].max(axis=-1), kappa[centres.face[centres.pid]])
+        max_len = np.sqrt(8 * tol / np.maximum(k_cell, 1e-300))
+    else:
+        max_len = None
+    m_h, m_v = _subdivision(cr.points[C], max_sub, max_len)
+    sub_s, off_s = refine_levels(levels["v"], m_h, ps)
+    sub_t, off_t = refine_levels(levels["h"], m_v, pt)
+    # The h strips' quads end on the h cut lines at refined s; the v strips' on the v cut lines at
+    # refined t. The refined levels hold the crossing levels bit for bit, so both grids locate the
+    # very same crossing points: the corners the two families share.
+    grid_h = locate_crossings(V, F, st, frame, sub_s, levels["h"])
+    grid_v = locate_crossings(V, F, st, frame, levels["v"], sub_t)
+    centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
+    return _Grids(cr, C, centre_pts, m_h, m_v, off_s, off_t, grid_h, grid_v, ps, pt)

@@ -253,6 +253,26 @@ def meeting_marks(scene: RayScene, cell, centres, Q3, Q2, diag02, rounds: int = 
         far[cell[order]] = order
         target = np.where((far >= 0)[:, None], C[np.maximum(far, 0)], mean)
         X, N = surface_points(scene, target)
+    # Where the marks still land apart (a fold over a tight bend, where aiming at the far paper's
+    # landing overshoots), try the other landings as well, on those crossings alone: the nearer
+    # paper's, and each point a quarter of the way between the two (over 0.1% of the diagonal apart).
+    diag = float(np.linalg.norm(np.ptp(scene.V, axis=0)))
+    bad = np.flatnonzero((count == 2) & (best_apart > 1e-3 * diag))
+    if len(bad):
+        sel = np.flatnonzero(np.isin(cell, bad))
+        pair = sel[np.argsort(cell[sel], kind="stable")].reshape(-1, 2)  # the two marks of each bad crossing
+        C, _ = surface_points(scene, best3[pair.ravel()])
+        Ca, Cb = C[0::2], C[1::2]
+        for f in (0.0, 0.25, 0.5, 0.75, 1.0):
+            X, N = surface_points(scene, (1 - f) * Ca + f * Cb)
+            at3, at2, _ = pierce_marks(np.repeat(X, 2, axis=0), np.repeat(N, 2, axis=0), Q3[pair.ravel()],
+                                       Q2[pair.ravel()], diag02[pair.ravel()], scene)
+            L, _ = surface_points(scene, at3)
+            apart = np.linalg.norm(L[0::2] - L[1::2], axis=1)
+            better = apart < best_apart[cell[pair[:, 0]]]
+            take = pair[better].ravel()
+            best3[take], best2[take] = at3[np.repeat(better, 2)], at2[np.repeat(better, 2)]
+            best_apart[cell[pair[better, 0]]] = apart[better]
     return best3, best2, np.where(count > 0, best_apart, np.nan)
 
 

@@ -32,12 +32,17 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["cell_widths", "half_sag", "plan_merges", "square_blocks", "strip_lines", "strip_segments", "merged_cells",
-           "family_chains", "regroup", "inner_rungs", "width_figures", "DEFAULT_MIN_WIDTH_MM"]
+           "family_chains", "regroup", "inner_rungs", "width_figures", "rung_widths", "even_plan", "finer_levels",
+           "DEFAULT_MIN_WIDTH_MM", "SPREAD_TARGET"]
 
 # Paper strips narrower than about 3 mm tear when woven and lose a good part of their width to the
 # kerf (0.1-0.2 mm a side) and to the engraved marks (a 1 mm tick at each edge): 3 mm is the
 # narrowest that weaves reliably in 80-160 g/m2 paper and card.
 DEFAULT_MIN_WIDTH_MM = 3.0
+
+# Even widths: within a family, the 95th percentile of the strips' rung widths at most this many
+# times the 5th (issue 15). The regrouping aims for it; where it cannot, it takes the least spread.
+SPREAD_TARGET = 3.0
 
 
 def cell_widths(P, off, periodic_along: bool, periodic_across: bool):
@@ -108,7 +113,7 @@ def _column_max(x, off, periodic_along):
 
 
 def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: bool, levels: int = 2,
-                max_width: float | None = None, sag=None):
+                max_width: float | None = None, sag=None, floor: float | None = None, phase_step: int = 1):
     """Which blocks of strips regroup over which columns (see the module docstring).
 
     Level 1 blocks are four strips ``k0 .. k0 + 3``: where one is narrower than ``min_width``, the
@@ -134,6 +139,12 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     sag : tuple, optional
         ``(sag(k0, u) -> (n_cols,), tolerance)``: nor where a widened strip would stand further
         off the surface (:func:`half_sag`).
+    floor : float, optional
+        The width ``narrow_cells`` and ``still_narrow`` count against (default ``min_width``):
+        :func:`even_plan` regroups below a higher threshold than the paper's minimum.
+    phase_step : int
+        Phases tried: multiples of it (2 for a family with a line halfway between each two given
+        ones, :func:`finer_levels`: its blocks of four then regroup into the given strips).
 
     Returns
     -------
@@ -145,16 +156,21 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     w = np.asarray(w, float)
     n_cols, n = w.shape
     sizes = [4 * 2 ** lv for lv in range(levels) if 4 * 2 ** lv <= n]
+    floor = min_width if floor is None else float(floor)
     narrow = w < min_width
     if not sizes or not narrow.any():
-        return {"blocks": [], "phase": 0, "narrow_cells": int(narrow.sum()), "still_narrow": int(narrow.sum())}
+        few = int((w < floor).sum())
+        return {"blocks": [], "phase": 0, "narrow_cells": few, "still_narrow": few}
     # The widest a widened strip may get: three times the minimum, or twice the family's median
     # width where that is more.
     cap = float(max_width) if max_width is not None else max(3.0 * min_width, 2.0 * float(np.median(w)))
+    # A cell under the paper's floor regroups up to the floor's own cap even where the even-width
+    # cap is lower: a strip too narrow to weave is worse than one a little too wide.
+    floor_cap = max(cap, 3.0 * floor, 2.0 * float(np.median(w)))
     if sag is not None:
         sag, sag_tol = sag
     best = None
-    for phase in range(sizes[-1]):
+    for phase in range(0, sizes[-1], phase_step):
         blocks = []
         width = w.copy()  # the width each strip's cell has once widened (0 where it ended)
         for size in sizes:
@@ -170,8 +186,12 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
                 # Not where a half would come out wider than the cap: strips that wide stand off a
                 # curved surface (a block across a body's flank next to a thin handle).
                 halves = np.maximum(total[:, :half].sum(axis=1), total[:, half:].sum(axis=1))
-                active &= halves <= cap
-                if sag is not None:  # nor where a widened strip would stand off the surface
+                too_narrow = ((sub > 0) & (sub < floor)).any(axis=1)
+                active &= (halves <= cap) | (too_narrow & (halves <= floor_cap))
+                # Nor where a widened strip would stand off the surface; but the blocks that
+                # regroup into the asked strips (of four, in a family with lines halfway,
+                # ``phase_step`` 2) make the placement's own strips, whose sag it already chose.
+                if sag is not None and not size <= 2 * phase_step:
                     active &= np.maximum(sag(k0, half), sag(k0 + half, half)) <= sag_tol
                 if not active.any():
                     continue
@@ -183,9 +203,9 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
         still = int(((width > 0) & (width < min_width)).sum())
         cost = (still, sum(int(a.sum()) * size for size, _, a in blocks))
         if best is None or cost < best[0]:
-            best = (cost, phase, blocks)
-    (still, _), phase, blocks = best
-    return {"blocks": blocks, "phase": int(phase), "narrow_cells": int(narrow.sum()), "still_narrow": still}
+            best = (cost, phase, blocks, int(((width > 0) & (width < floor)).sum()))
+    _, phase, blocks, still = best
+    return {"blocks": blocks, "phase": int(phase), "narrow_cells": int((w < floor).sum()), "still_narrow": still}
 
 
 def _widen_single_runs(active, m, periodic_along):
@@ -325,18 +345,29 @@ def merged_cells(nv: int, nh: int, blocks_h, blocks_v):
     return np.array([find(x) for x in range(nv * nh)], np.int64)
 
 
-def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool):
+def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_widen=None):
     """Make the two families' regroupings meet in whole blocks.
 
     Where an h block (strips ``k0 ..``, over columns) is active on one of a v block's columns
     (its strips) and the v block on one of the h block's rows, both are made active over the
     other's whole range: merged cells then are products of a block's halves, each crossed by one
     h and one v strip. An L-shaped merge would leave a crossing between one v strip and two h
-    strips.
+    strips. Where making them whole would widen a strip beyond what ``may_widen`` allows (too
+    wide, or too far off the surface), the block that regroups fewer cells there gives up the
+    overlap instead.
+
+    Parameters
+    ----------
+    blocks_h, blocks_v : list of (size, k0, active)
+    nv, nh : int
+    ps, pt : bool
+    may_widen : callable, optional
+        ``may_widen(family, size, k0, columns (c,) int) -> (c,) bool``: whether the block may
+        regroup over those columns (rows). Default: anywhere.
 
     Returns
     -------
-    blocks_h, blocks_v : lists of (size, k0, active) with the activity extended (copies).
+    blocks_h, blocks_v : lists of (size, k0, active) with the activity made whole (copies).
     """
     gh = [(size, k0, a.copy()) for size, k0, a in blocks_h]
     gv = [(size, j0, a.copy()) for size, j0, a in blocks_v]
@@ -347,8 +378,15 @@ def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool):
             for sv, j0, av in gv:
                 cols = np.arange(j0, j0 + sv) % nv if ps else np.arange(j0, min(j0 + sv, nv))
                 if ah[cols].any() and av[rows].any() and not (ah[cols].all() and av[rows].all()):
-                    ah[cols] = True
-                    av[rows] = True
+                    grow_h, grow_v = cols[~ah[cols]], rows[~av[rows]]
+                    if may_widen is None or (may_widen("h", sh, k0, grow_h).all()
+                                             and may_widen("v", sv, j0, grow_v).all()):
+                        ah[cols] = True
+                        av[rows] = True
+                    elif ah[cols].sum() * sh <= av[rows].sum() * sv:
+                        ah[cols] = False  # the h block gives up the v block's columns: the fewer cells
+                    else:
+                        av[rows] = False
                     changed = True
         if not changed:
             break
@@ -428,7 +466,8 @@ def family_chains(pid, lo, hi, col, owned, rep, cell_of, periodic_along: bool, p
 
 
 def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int, ps: bool, pt: bool,
-            min_width: float, sag_tol: float | None = None):
+            min_width: float, sag_tol: float | None = None, target: float = SPREAD_TARGET, levels: int = 2,
+            finer=(0, 0)):
     """Both families' quad chains with no strip narrower than ``min_width`` where it can be helped.
 
     Parameters
@@ -449,6 +488,13 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
     min_width : float
     sag_tol : float, optional
         No strip widens where its rungs would stand further off the surface (:func:`half_sag`).
+    target : float
+        The spread of widths within a family to aim for (:func:`even_plan`).
+    levels : int
+        Blocks of up to ``2 ** (levels + 1)`` strips.
+    finer : (int, int)
+        1 where the h (v) cut lines hold a line halfway between each two asked ones
+        (:func:`finer_levels`): their blocks then start at even lines, and regroup one level further.
 
     Returns
     -------
@@ -467,11 +513,37 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
     w_h = cell_widths(Ph, off_s, ps, pt)  # (nv, nh)
     w_v = cell_widths(Pv, off_t, pt, ps)  # (nh, nv)
     def sag(P, off, pa, pc):
-        return None if sag_tol is None else (lambda k0, u: half_sag(P, off, pa, pc, k0, u), sag_tol)
+        if sag_tol is None:
+            return None
+        seen = {}  # the plans for every threshold ask for the same blocks' sag
 
-    plan_h = plan_merges(w_h, min_width, m_h, ps, pt, sag=sag(Ph, off_s, ps, pt))
-    plan_v = plan_merges(w_v, min_width, m_v, pt, ps, sag=sag(Pv, off_t, pt, ps))
-    gh, gv = square_blocks(plan_h["blocks"], plan_v["blocks"], nv, nh, ps, pt)
+        def measured(k0, u):
+            if (k0, u) not in seen:
+                seen[k0, u] = half_sag(P, off, pa, pc, k0, u)
+            return seen[k0, u]
+        return measured, sag_tol
+
+    sag_h, sag_v = sag(Ph, off_s, ps, pt), sag(Pv, off_t, pt, ps)
+    plan_h, plan_v = (even_plan(P, off, w, m, min_width, pa, pc, levels + fine, sag=checker, target=target,
+                                phase_step=2 ** fine)
+                      for P, off, w, m, pa, pc, checker, fine in ((Ph, off_s, w_h, m_h, ps, pt, sag_h, finer[0]),
+                                                                  (Pv, off_t, w_v, m_v, pt, ps, sag_v, finer[1])))
+    def may_widen(fam, size, k0, cols):
+        """Whether a block may regroup over more columns: its halves within the plan's cap and
+        its widened strips within the sag tolerance there."""
+        w, plan, checker = (w_h, plan_h, sag_h) if fam == "h" else (w_v, plan_v, sag_v)
+        if not len(cols):
+            return np.ones(0, bool)
+        n, half = w.shape[1], size // 2
+        ks = np.arange(k0, k0 + size) % n
+        sub = w[np.ix_(cols, ks)]
+        ok = np.maximum(sub[:, :half].sum(axis=1), sub[:, half:].sum(axis=1)) <= 0.95 * target * plan["threshold"]
+        if checker is not None:
+            measured, tol = checker
+            ok &= np.maximum(measured(k0, half), measured(k0 + half, half))[cols] <= tol
+        return ok
+
+    gh, gv = square_blocks(plan_h["blocks"], plan_v["blocks"], nv, nh, ps, pt, may_widen)
     rep = merged_cells(nv, nh, gh, gv)
     members = np.bincount(rep, minlength=nv * nh).astype(float)
     mean = np.stack([np.bincount(rep, centre_pts[:, d], nv * nh) for d in range(3)], 1)
@@ -490,6 +562,7 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
             ("v", grid_v.pid.T, gv, nv, nh, m_v, pt, ps, True, lambda k, j: k * nh + j, plan_v)):
         col = np.repeat(np.arange(n_cols), m)
         lo, hi = strip_lines(groups, n, col, per_along, per_across)
+        spread = _spread(rung_widths(Ph if fam == "h" else Pv, lo, hi, per_along))
         owned = np.ones((n, n_cols), bool)
         top = {}  # each strip's largest block: tips ending together belong to one
         for size, k0, active in groups:
@@ -522,9 +595,126 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
                         (labels.get((c, 0)), labels.get((c, 1)))))
         info[fam] = {"narrow_cells": plan["narrow_cells"], "still_narrow": plan["still_narrow"],
                      "blocks": {str(sz): sum(1 for b in groups if b[0] == sz) for sz in sorted({b[0] for b in groups})},
-                     "junctions": junctions, "phase": plan["phase"]}
+                     "junctions": junctions, "phase": plan["phase"], "threshold_mm": round(plan["threshold"], 3),
+                     "spread": round(spread, 3)}
     info["merged_cells"] = int((members > 1).sum())
     return raw, centres, nv * nh, info
+
+
+def rung_widths(P, lo, hi, periodic_along: bool):
+    """The inner rung widths a family's strips get from the regrouping, before any unfolding.
+
+    Parameters
+    ----------
+    P : (A, L, 3) float
+        The family's grid (:func:`cell_widths`).
+    lo, hi : (n, A) int
+        :func:`strip_lines`.
+    periodic_along : bool
+
+    Returns
+    -------
+    widths : (r,) float
+        The length of every rung a strip has (``lo != hi``), an open strip's end rungs at the
+        boundary left out: the rungs :func:`inner_rungs` measures on the flattened strips (the
+        unfolding keeps every side within 0.1%; a junction's tips have no width).
+    """
+    P = np.asarray(P, float)
+    r = np.broadcast_to(np.arange(P.shape[0]), lo.shape)
+    has = lo != hi
+    if not periodic_along:
+        has = has.copy()
+        has[:, [0, -1]] = False
+    return np.linalg.norm(P[r[has], hi[has]] - P[r[has], lo[has]], axis=-1)
+
+
+def _spread(r):
+    if len(r) < 2:
+        return 1.0
+    p5, p95 = np.percentile(r, [5, 95])
+    return float(p95 / p5) if p5 > 0 else float("inf")
+
+
+def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across: bool, levels: int = 2,
+              sag=None, target: float = SPREAD_TARGET, steps: int = 8, phase_step: int = 1):
+    """The regrouping that evens a family's widths: the lowest threshold that meets ``target``.
+
+    Strips regroup where narrower than a threshold ``a`` (:func:`plan_merges`, at least
+    ``floor``, the paper's minimum), and no widened strip grows wider than ``0.95 target a``: so
+    the widths lie between ``a`` and about ``target a`` where the sag lets strips widen. The
+    thresholds tried run from ``floor`` up to the family's 95th percentile cell width over 1.5 in
+    ``steps`` even ratios; each plan's spread is measured on the rungs it gives
+    (:func:`rung_widths`). Rungs under ``floor`` come first: of the plans that leave at most 1% of
+    the rungs more under it than the fewest, the lowest threshold whose spread (95th over 5th
+    percentile) meets ``target`` is taken (the fewest junctions), else the least spread.
+
+    Parameters
+    ----------
+    P : (A, L, 3) float
+    off : (n_cols + 1,) int
+    w : (n_cols, n_strips) float
+        :func:`cell_widths` of ``P``.
+    m : (n_cols,) int
+    floor : float
+    periodic_along, periodic_across : bool
+    levels : int
+    sag : tuple, optional
+    target : float
+    steps : int
+    phase_step : int
+        As for :func:`plan_merges`.
+
+    Returns
+    -------
+    plan : dict
+        :func:`plan_merges`' plan (``narrow_cells`` and ``still_narrow`` against ``floor``) with
+        ``threshold`` (``a``), ``spread`` (the planned rungs' p95 / p5) and ``narrow_rungs`` (the
+        planned rungs narrower than ``floor``).
+    """
+    w = np.asarray(w, float)
+    n = w.shape[1]
+    col = np.repeat(np.arange(len(m)), m)
+    top = max(float(floor), float(np.percentile(w, 95)) / 1.5)
+    thresholds = float(floor) * (top / float(floor)) ** (np.arange(steps) / max(steps - 1, 1))
+    plans = []
+    for a in thresholds:
+        plan = plan_merges(w, a, m, periodic_along, periodic_across, levels=levels, max_width=0.95 * target * a,
+                           sag=sag, floor=floor, phase_step=phase_step)
+        lo, hi = strip_lines(plan["blocks"], n, col, periodic_along, periodic_across)
+        r = rung_widths(P, lo, hi, periodic_along)
+        plan.update(threshold=float(a), spread=_spread(r), narrow_rungs=int((r < floor * (1 - 1e-9)).sum()),
+                    rungs=len(r))
+        if plan["spread"] <= target and not plan["narrow_rungs"]:
+            return plan
+        plans.append(plan)
+    # Rungs under the paper's floor first: only plans within 1% of the rungs of the fewest any
+    # threshold leaves; among them the lowest threshold that meets the target (the fewest
+    # junctions), else the least spread.
+    fewest = min(p["narrow_rungs"] for p in plans)
+    ok = [p for p in plans if p["narrow_rungs"] <= fewest + 0.01 * max(p["rungs"], 1)]
+    met = [p for p in ok if p["spread"] <= target]
+    return met[0] if met else min(ok, key=lambda p: p["spread"])
+
+
+def finer_levels(levels, periodic: bool):
+    """A family's cut lines with a line halfway (conformally) between each two: twice the strips.
+
+    Regrouped in blocks of four from line 0 (:func:`plan_merges`), the finer family's strips are
+    the given ones again; where a given strip would be too wide for even widths, its two halves
+    stay (two strips begin side by side between it and its neighbour, the mirror of two ending).
+
+    Returns
+    -------
+    finer : (2 n,) or (2 n + 1,) float
+        ``levels`` at the even indices.
+    """
+    from .levels import midpoints
+    levels = np.asarray(levels, float)
+    mid = midpoints(levels, periodic)
+    out = np.empty(len(levels) + len(mid))
+    out[0::2] = levels
+    out[1::2] = mid
+    return out
 
 
 def inner_rungs(strip):

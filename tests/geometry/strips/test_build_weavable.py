@@ -180,9 +180,9 @@ def test_paper_strips_are_at_least_3_mm_at_the_5th_percentile(name):
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("1.2% (h) and 1.5% (v) of the Kitten's inner rungs stay under 3 mm: where a "
+    pytest.param("kitten", marks=_xfail("2.6% (h) and 1.6% (v) of the Kitten's inner rungs stay under 3 mm: where a "
                                         "widened strip would stand off the surface beyond the sag tolerance, or a block "
-                                        "of eight is still too narrow (measured 39 of 3280 h, 58 of 3975 v)")),
+                                        "of eight is still too narrow (measured 265 of 10071 h, 189 of 11688 v)")),
     pytest.param("bimba", marks=_xfail("0.7% of the Bimba's v rungs stay under 3 mm, next to the punctures, where all "
                                        "24 meridians converge and blocks of eight still leave three strips")),
     pytest.param("sophie_quad", marks=_xfail("3 of the face's 2408 inner rungs stay under 3 mm")),
@@ -194,11 +194,10 @@ def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("spread h 7.8, v 4.1 (measured; mean widths + 3 mm: 5.2 / 3.8)")),
-    pytest.param("bimba", marks=_xfail("spread v 4.1: the meridians narrow toward the punctures")),
-    pytest.param("sophie_quad", marks=_xfail("spread 3.7 / 3.4 (even conformal steps + 3 mm: 2.2 / 2.1, but the quads "
-                                             "then stand 1.6% of the diagonal off the face)")),
-    "eight"])
+    pytest.param("kitten", marks=_xfail("spread h 4.7, v 2.5 (7.5 / 4.0 before the even-width regrouping): the h "
+                                        "strips the sag keeps narrow on the round parts cannot widen, and the "
+                                        "body's strips, halved, are still 17 mm at the 95th percentile")),
+    "bimba", "sophie_quad", "eight"])
 def test_paper_widths_within_a_family_spread_at_most_3(name):
     ss = _paper(name)
     for fam in "hv":
@@ -230,7 +229,7 @@ def test_paper_quads_stay_within_1_5_percent_of_the_diagonal(name):
     assert d.max() <= 0.015 * np.linalg.norm(np.ptp(ss.V, axis=0))
 
 
-@pytest.mark.parametrize("name", _but_bimba("1.9 mm: its quads stand up to 7 mm off the bust"))
+@pytest.mark.parametrize("name", SHAPES)  # the Bimba's were 1.9 mm apart before the tight bends' retries
 def test_paper_marks_meet_within_a_millimetre(name):
     ss = _paper(name)
     assert _marks_apart(ss).max() <= 1.0
