@@ -13,8 +13,9 @@ Target: ``build_strips`` under 2 s beyond the conformal map.
 
 With ``--levers``: the levers on even widths (issue 15) on the Kitten, the Bimba (closed genus 0)
 and a dumbbell (genus 0 with a thin neck, built in code), at 24 strips per family and 200 mm: the
-cut-line placement (``equalize``) and the quasi-conformal option (15 degrees) with and without the
-minimum width (3 mm), each with its rung
+cut-line placement (``equalize``) and the quasi-conformal option (15 degrees), each without the
+minimum width, with the minimum width (3 mm) alone, and with it and the regrouping for even widths
+(``even_widths``, the default: spread target 3), each with its rung
 widths (p5, spread p95/p5 per family), the share of inner rungs under 3 mm, coverage, distance,
 marks, floats and time::
 
@@ -36,6 +37,7 @@ sys.path.insert(0, str(ROOT))
 from geometry.conformal import conformal_map  # noqa: E402
 from geometry.mesh_io import read_mesh  # noqa: E402
 from geometry.strips import build_strips, rung_sag_bound  # noqa: E402
+from geometry.strips.widths import SPREAD_TARGET  # noqa: E402
 from rig.strips_stage import write_strips  # noqa: E402
 
 MESHES = ROOT / ".." / "shared" / "data" / "meshes"
@@ -128,17 +130,18 @@ def levers(repeat=1, min_width=3.0):
         cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
         t_conf = time.perf_counter() - t
         for eq, qc in (("sag", None), ("mean", None), ("max", None), (False, None), ("sag", 15.0)):
-            for mw in (None, min_width):
+            # The paper's minimum alone, then with the regrouping for even widths (the default).
+            for mw, even in ((None, None), (min_width, None), (min_width, SPREAD_TARGET)):
                 best, ss = None, None
                 for _ in range(repeat):
                     t = time.perf_counter()
-                    s = build_strips(cmap, 24, 24, equalize=eq, min_width=mw, quasi_conformal=qc)
+                    s = build_strips(cmap, 24, 24, equalize=eq, min_width=mw, quasi_conformal=qc, even_widths=even)
                     dt = time.perf_counter() - t
                     if best is None or dt < best:
                         best, ss = dt, s
                 rep = ss.report
                 fig = width_figures(ss.strips, min_width)
-                key = f"{name} equalize={eq} min_width={mw} quasi_conformal={qc}"
+                key = f"{name} equalize={eq} min_width={mw} even_widths={even} quasi_conformal={qc}"
                 results[key] = {
                     "conformal_s": round(t_conf, 3), "build_strips_s": round(best, 3),
                     **{f"p5_{f}_mm": round(fig[f]["p5"], 3) for f in fig},
@@ -148,6 +151,8 @@ def levers(repeat=1, min_width=3.0):
                     "distance_rel_max": round(rep["distance_to_mesh_mm"]["max_rel_diagonal"], 4),
                     "marks_apart_mm": round(rep["marks_apart_mm"]["max"], 3),
                     "floats": rep["weave"]["conflicts"],
+                    "junctions": {f: rep["min_width"][f]["junctions"] for f in "hv"} if "min_width" in rep else None,
+                    "lines": {f: rep[f] for f in "hv"},
                     "notes": rep.get("placement_notes", []),
                 }
                 print(json.dumps({key: results[key]}), flush=True)

@@ -96,7 +96,7 @@ def strip_counts(frame, dens_t, dens_s, strips=None, strips_v=None, width=None):
 def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize="sag",
                  sag: float = 0.01, tolerance: float | None = 0.004, max_sub: int = 12,
                  min_width: float | None = None, quasi_conformal: float | None = None,
-                 progress=None) -> StripSet:
+                 even_widths: float | None = SPREAD_TARGET, progress=None) -> StripSet:
     """Cut a conformally mapped mesh into two woven families of flattened strips.
 
     Parameters
@@ -140,6 +140,13 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         two neighbouring strips end side by side and the strips beside them widen
         (:mod:`geometry.strips.widths`); the report's ``min_width`` says what was done and what
         is left. Maps with more than two periods do not regroup yet (reported).
+    even_widths : float or None
+        With ``min_width``: regroup the strips for even widths as well, aiming for the 95th
+        percentile of a family's rung widths at most this many times the 5th
+        (:func:`geometry.strips.widths.even_plan`); a family that cannot get there at the asked
+        count gets a cut line halfway between each two, kept where that evens its widths more
+        (said in ``placement_notes``). None: regroup only where strips are narrower than
+        ``min_width``.
     quasi_conformal : float, optional
         Degrees: reparametrise both strip coordinates for even widths along the leaves, as far as
         the leaves still cross at 90 degrees plus or minus this (:mod:`geometry.strips.quasiconformal`);
@@ -191,40 +198,50 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     sag_info = {}
     notes = []  # what was done instead of what was asked, for the report and the console
     shape = shape_operator(V, F) if equalize == "sag" else None
-    for fam, axis, n, (lo, hi), per, dens in (("h", 1, n_h, frame.t_range, frame.periodic_t, dens_t),
-                                             ("v", 0, n_v, frame.s_range, frame.periodic_s, dens_s)):
-        uniform = place_levels(lo, hi, n, per)
+    def place(fam, n, frame, st):
+        """The family's ``n`` strips' cut lines, what the placement says, and a note when it
+        placed them another way than asked."""
+        axis, (lo, hi), per, dens = ((1, frame.t_range, frame.periodic_t, dens_t) if fam == "h"
+                                     else (0, frame.s_range, frame.periodic_s, dens_s))
+        info, note = None, None
         if equalize == "sag":
             edges, rho = sag_density(V, F, st, frame, axis, float(sag) * diag, bins, S=shape)
             d, needed, capped = capped_density(n, edges, dens[1], rho)
             if needed <= n:
                 # The estimate is safe and can be met: even widths, narrowed where it says.
                 chosen = place_levels(lo, hi, n, per, edges, d)
-                sag_info[fam] = {"strips_needed": round(needed, 1), "narrowed_fraction": round(capped, 3),
-                                 "placement": "estimate"}
+                info = {"strips_needed": round(needed, 1), "narrowed_fraction": round(capped, 3),
+                        "placement": "estimate"}
             else:
                 # It cannot: the strips are as wide as the surface is round (a neck, a body on a
                 # thin handle), where k w^2 / 8 grows without bound while the true sag of a rung
                 # cannot exceed the size of the feature, so the estimate narrows the wrong strips.
                 # Place the cut lines by the measured sag of their rungs instead (minimax).
                 try:
-                    chosen, sag_info[fam] = sag_levels(V, F, st, frame, axis, n, RUNG_SHARE * float(sag) * diag,
-                                                       diag, dens)
+                    chosen, info = sag_levels(V, F, st, frame, axis, n, RUNG_SHARE * float(sag) * diag, diag, dens)
                 except InputError as exc:  # the operator asked for strips: place them another way
-                    chosen, sag_info[fam] = np.full(n + (0 if per else 1), np.nan), {"placement": "measured",
-                                                                                      "error": str(exc)}
-                sag_info[fam]["strips_needed_estimated"] = round(needed, 1)
+                    chosen, info = np.full(n + (0 if per else 1), np.nan), {"placement": "measured",
+                                                                             "error": str(exc)}
+                info["strips_needed_estimated"] = round(needed, 1)
                 chosen, note = guarded_levels(chosen, lo, hi, per, n, dens, f"{fam} strips: the measured placement")
                 if note:
-                    sag_info[fam]["placement"] = "even mean widths"
-                    notes.append(note)
+                    info["placement"] = "even mean widths"
         elif equalize == "max":
             chosen = place_levels(lo, hi, n, per, *width_density(V, F, st, frame, axis, bins, power=np.inf))
         elif equalize:
             chosen = place_levels(lo, hi, n, per, *dens)
         else:
-            chosen = uniform
-        wu = estimated_widths(uniform, per, hi - lo, *dens)
+            chosen = place_levels(lo, hi, n, per)
+        return chosen, info, note
+
+    for fam, n, (lo, hi), per, dens in (("h", n_h, frame.t_range, frame.periodic_t, dens_t),
+                                        ("v", n_v, frame.s_range, frame.periodic_s, dens_s)):
+        chosen, info, note = place(fam, n, frame, st)
+        if info is not None:
+            sag_info[fam] = info
+        if note:
+            notes.append(note)
+        wu = estimated_widths(place_levels(lo, hi, n, per), per, hi - lo, *dens)
         wc = estimated_widths(chosen, per, hi - lo, *dens)
         levels[fam] = chosen
         width_spread[fam] = {"conformal_steps": float(wu.max() / max(wu.min(), 1e-300)),
@@ -254,23 +271,30 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         # Widened strips keep to the rungs' share of the sag tolerance the placement used.
         used = [sag_info.get(f, {}).get("tolerance_used_rel_diagonal", RUNG_SHARE * sag) for f in "hv"]
         sag_tol = max(used) * diag
-        raw, centre_pts, _, merge_info = regroup(*g.regroup_args, float(min_width), sag_tol)
+        raw, centre_pts, _, merge_info = regroup(*g.regroup_args, float(min_width), sag_tol, target=even_widths)
         # A family whose widths cannot be evened at the asked count (a body on a thin handle: wide
         # flat strips where sag allows, narrow ones where the surface is round) gets a line halfway
         # between each two: its strips split in two where they would be too wide, and stay whole
         # (regrouped in fours) elsewhere. Kept where it evens the widths more.
-        finer = {f: merge_info[f]["spread"] > SPREAD_TARGET for f in "hv"}
+        finer = {f: even_widths is not None and merge_info[f]["spread"] > even_widths for f in "hv"}
         if any(finer.values()):
-            levels2 = {f: finer_levels(levels[f], per) if finer[f] else levels[f]
-                       for f, per in (("h", pt), ("v", ps))}
-            g2 = _grids(V, F, st, frame, levels2, tol, kappa, max_sub)
-            raw2, centre2, _, info2 = regroup(*g2.regroup_args, float(min_width), sag_tol,
-                                              finer=(int(finer["h"]), int(finer["v"])))
-            worst = max(merge_info[f]["spread"] for f in "hv")
-            if max(info2[f]["spread"] for f in "hv") < worst:
-                levels, g, raw, centre_pts, merge_info = levels2, g2, raw2, centre2, info2
+            pick = _finer_strips(place, levels, asked, finer, frame, st, lambda fr, s_, lv, fine: _regrouped(
+                V, F, s_, fr, lv, tol, kappa, max_sub, fine, float(min_width), sag_tol, even_widths))
+            if max(pick[4][3][f]["spread"] for f in "hv") < max(
+                    merge_info[f]["spread"] for f in "hv"):
+                how, frame, st, levels2, (g2, raw2, centre2, info2) = pick
                 for f in "hv":
-                    merge_info[f]["refined"] = bool(finer[f])
+                    info2[f]["refined"] = how[f]
+                    if how[f]:
+                        lo_, hi_ = info2[f]["side_by_side"]
+                        what = ("a cut line was added halfway between each two" if how[f] == "halfway" else
+                                f"the cut lines were placed for {2 * asked[f]} strips")
+                        notes.append(f"{f} strips: {asked[f]} asked, but their widths could not be kept within "
+                                     f"{even_widths:g} times each other at that count: {what} instead, and the "
+                                     f"strips regroup in fours into {asked[f]} where they are not too wide "
+                                     f"({lo_} to {hi_} side by side; widths {merge_info[f]['spread']:.1f} -> "
+                                     f"{info2[f]['spread']:.1f} times)")
+                levels, g, raw, centre_pts, merge_info = levels2, g2, raw2, centre2, info2
     cr, C, nv, nh = g.cr, g.C, g.nv, g.nh
     m_h, m_v = g.m_h, g.m_v
     if merge_info is None:
@@ -281,7 +305,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     report["subdivision"] = {"h": [int(x) for x in m_h], "v": [int(x) for x in m_v],
                              "note": "quads per crossing cell along the h (v) strips, per cell column (row)"}
     report.update({
-        "h": int(nh), "v": int(nv),
+        "h": int(nh), "v": int(nv), "asked": asked,
         "pieces": {"h": sum(s.family == "h" for s in pieces), "v": sum(s.family == "v" for s in pieces)},
         "closed": {"h": bool(frame.periodic_s), "v": bool(frame.periodic_t)},
         "crossing_angle_deg": frame.crossing_angle_deg,
@@ -330,12 +354,14 @@ def _min_width_report(pieces, min_width, info):
                     "is still narrow, or no group of four could take the strip)"}
 
 
-def _subdivision(Qc, max_sub, max_len=None):
+def _subdivision(Qc, max_sub, max_len=None, aspect=(1.5, 1.5)):
     """Quads per crossing cell along the h strips (per column) and the v strips (per row).
 
-    A cell much longer than wide is cut so its quads are at most about 1.5 times as long as wide,
-    and (with ``max_len : (n_v, n_h)``) at most ``max_len`` long, where the surface bends: short
-    quads follow the surface and the leaf's length closely.
+    A cell much longer than wide is cut so its quads are at most about ``aspect`` (h, v) times as
+    long as wide (1.5; 3 for a family with a line halfway between each two asked ones, whose
+    strips are mostly the asked ones again), and (with ``max_len : (n_v, n_h)``) at most
+    ``max_len`` long, where the surface bends: short quads follow the surface and the leaf's
+    length closely.
     """
     along_s = 0.5 * (np.linalg.norm(Qc[..., 1, :] - Qc[..., 0, :], axis=-1)
                      + np.linalg.norm(Qc[..., 2, :] - Qc[..., 3, :], axis=-1))
@@ -344,14 +370,76 @@ def _subdivision(Qc, max_sub, max_len=None):
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.where(along_t > 0, along_s / np.maximum(along_t, 1e-300), 1.0)
     ratio = np.nan_to_num(ratio, nan=1.0, posinf=float(max_sub) * 1.5)
-    need_h = ratio / 1.5
-    need_v = 1.0 / np.maximum(ratio, 1e-12) / 1.5
+    need_h = ratio / aspect[0]
+    need_v = 1.0 / np.maximum(ratio, 1e-12) / aspect[1]
     if max_len is not None:
         need_h = np.maximum(need_h, along_s / max_len)
         need_v = np.maximum(need_v, along_t / max_len)
     m_h = np.clip(np.ceil(need_h.max(axis=1)), 1, max_sub).astype(np.int64)
     m_v = np.clip(np.ceil(need_v.max(axis=0)), 1, max_sub).astype(np.int64)
     return m_h, m_v
+
+
+def _regrouped(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width, sag_tol, target):
+    """The grids of ``levels`` and their regrouping: ``(grids, raw, centre_pts, info)``."""
+    g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]))
+    raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target,
+                                       finer=(int(bool(finer["h"])), int(bool(finer["v"]))))
+    return g, raw, centre_pts, info
+
+
+def _finer_strips(place, levels, asked, finer, frame, st, run):
+    """Twice the cut lines for the families in ``finer``, the way that evens their widths most.
+
+    Two ways: a line halfway between each two (:func:`geometry.strips.widths.finer_levels`), or
+    the family's placement asked for twice the strips (on the Kitten's h strips it narrows the
+    body's strips where the halfway lines only halve them; on its v strips the sag placement at
+    48 narrows the round parts to 1.5 mm, and the halfway lines do better). Both are regrouped
+    (``run(frame, st, levels, finer) -> (grids, raw, centres, info)``); each family takes the way
+    with the least spread, and the two ways' families are run together if they differ.
+
+    Returns
+    -------
+    pick : tuple
+        ``(how {"h", "v": False, "halfway" or "placed"}, frame, st, levels, run's result)``.
+    """
+    closed = {"h": frame.periodic_t, "v": frame.periodic_s}
+    ways = {"halfway": ({f: finer_levels(levels[f], closed[f]) if finer[f] else levels[f] for f in "hv"},
+                        {"h": 0.0, "v": 0.0})}
+
+    def moved(shift):
+        """The frame and coordinates with closed families' origins moved by ``shift``."""
+        fr = dataclasses.replace(frame, origin=frame.origin + shift["v"] * frame.e1 + shift["h"] * frame.e2)
+        return fr, st - np.array([shift["v"], shift["h"]])
+
+    placed, shift = dict(levels), {"h": 0.0, "v": 0.0}
+    for f in "hv":
+        if not finer[f]:
+            continue
+        chosen, _, note = place(f, 2 * asked[f], frame, st)
+        if note:  # the placement could not take twice the strips: only the halfway lines
+            placed = None
+            break
+        if closed[f]:  # a closed family's first line at 0, as the crossings expect
+            shift[f] = float(chosen[0])
+            chosen = chosen - shift[f]
+            chosen[0] = 0.0
+        placed[f] = chosen
+    if placed is not None:
+        ways["placed"] = (placed, shift)
+    fine = {f: bool(finer[f]) for f in "hv"}
+    done = {name: run(*moved(sh), lv, fine) for name, (lv, sh) in ways.items()}
+    best = {f: min(done, key=lambda name: done[name][3][f]["spread"]) if finer[f] else None for f in "hv"}
+    named = {b for b in best.values() if b}
+    how = {f: best[f] or False for f in "hv"}
+    if len(named) == 1:
+        (name,) = named
+        return how, *moved(ways[name][1]), ways[name][0], done[name]
+    # h one way, v the other: each family with its own lines and its own shift.
+    lv = {f: ways[best[f]][0][f] for f in "hv"}
+    sh = {f: ways[best[f]][1][f] for f in "hv"}
+    fr, st2 = moved(sh)
+    return how, fr, st2, lv, run(fr, st2, lv, fine)
 
 
 @dataclasses.dataclass
@@ -398,9 +486,10 @@ class _Grids:
         return raw
 
 
-def _grids(V, F, st, frame, levels, tol, kappa, max_sub):
+def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False)):
     """Locate the crossings of ``levels`` (``{"h": (K,), "v": (J,)}``), cut the cells into quads
-    along the strips and locate both families' grids (:class:`_Grids`)."""
+    along the strips and locate both families' grids (:class:`_Grids`); ``finer`` (h, v): the
+    family's lines hold a line halfway between each two asked ones."""
     ps, pt = frame.periodic_s, frame.periodic_t
     cr = locate_crossings(V, F, st, frame, levels["v"], levels["h"])
     C = cell_corners(cr.pid, ps, pt)
@@ -410,7 +499,7 @@ def _grids(V, F, st, frame, levels, tol, kappa, max_sub):
         max_len = np.sqrt(8 * tol / np.maximum(k_cell, 1e-300))
     else:
         max_len = None
-    m_h, m_v = _subdivision(cr.points[C], max_sub, max_len)
+    m_h, m_v = _subdivision(cr.points[C], max_sub, max_len, tuple(3.0 if f else 1.5 for f in finer))
     sub_s, off_s = refine_levels(levels["v"], m_h, ps)
     sub_t, off_t = refine_levels(levels["h"], m_v, pt)
     # The h strips' quads end on the h cut lines at refined s; the v strips' on the v cut lines at

@@ -20,6 +20,15 @@ Where a widened strip is still too narrow, the block of eight around it regroups
 levels. No strip is widened where it would stand further off the surface than the sag tolerance
 (measured: :func:`half_sag`) or grow wider than a cap: there the narrow strip stays, and is reported.
 
+Even widths (:func:`even_plan`): the same regrouping, below a threshold higher than the paper's
+minimum, evens a family's widths: strips narrower than ``a`` regroup, none widens past about three
+times ``a``, and ``a`` is the lowest of a few tried that keeps the 95th percentile of the rungs
+within three times the 5th (else the one with the least spread). Where the asked count cannot get
+there (the Kitten: strips the sag keeps at 3 mm on its round parts, 30 mm ones on its flat body),
+the family gets a line halfway between each two (:func:`finer_levels`): in blocks of four from an
+even line these regroup into the asked strips, and where a block stays apart, an asked strip too
+wide for even widths is split in two: two strips begin side by side, the mirror of two ending.
+
 The taper: in the first sub-quad of a run the widening strip's quad goes from its narrow rung to
 its wide one, and the ending strip's last quad is the triangle left beside it (a tip); in the last
 sub-quad of the run the same backwards. Every piece of the surface stays covered once per family.
@@ -290,7 +299,13 @@ def strip_segments(lo, hi, periodic_along: bool):
         # A closed strip is read from just after an absent quad, so no piece runs across the start.
         first = int(np.argmin(present)) if periodic_along else 0
         order = (first + np.arange(Q)) % Q
-        segs = [(int(order[i]), int(order[i]) + (j - i), False) for i, j in _runs(present[order])]
+        segs = []
+        for i, j in _runs(present[order]):
+            # A rung with no width between two quads (a run of blocks two sub-quads long, or two
+            # runs meeting) is a tip of both: the piece ends there and the next one starts.
+            cuts = [c for c in range(i + 1, j) if not has[order[c]]]
+            for a, b in zip([i] + cuts, cuts + [j]):
+                segs.append((int(order[a]), int(order[a]) + (b - a), False))
         out.append(segs)
     return out
 
@@ -488,8 +503,9 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
     min_width : float
     sag_tol : float, optional
         No strip widens where its rungs would stand further off the surface (:func:`half_sag`).
-    target : float
-        The spread of widths within a family to aim for (:func:`even_plan`).
+    target : float or None
+        The spread of widths within a family to aim for (:func:`even_plan`); None: regroup only
+        below ``min_width``.
     levels : int
         Blocks of up to ``2 ** (levels + 1)`` strips.
     finer : (int, int)
@@ -537,7 +553,9 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
         n, half = w.shape[1], size // 2
         ks = np.arange(k0, k0 + size) % n
         sub = w[np.ix_(cols, ks)]
-        ok = np.maximum(sub[:, :half].sum(axis=1), sub[:, half:].sum(axis=1)) <= 0.95 * target * plan["threshold"]
+        cap = (0.95 * target * plan["threshold"] if target is not None
+               else max(3.0 * min_width, 2.0 * float(np.median(w))))
+        ok = np.maximum(sub[:, :half].sum(axis=1), sub[:, half:].sum(axis=1)) <= cap
         if checker is not None:
             measured, tol = checker
             ok &= np.maximum(measured(k0, half), measured(k0 + half, half))[cols] <= tol
@@ -563,6 +581,7 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
         col = np.repeat(np.arange(n_cols), m)
         lo, hi = strip_lines(groups, n, col, per_along, per_across)
         spread = _spread(rung_widths(Ph if fam == "h" else Pv, lo, hi, per_along))
+        across = (lo != hi).sum(axis=0)  # strips side by side at each rung
         owned = np.ones((n, n_cols), bool)
         top = {}  # each strip's largest block: tips ending together belong to one
         for size, k0, active in groups:
@@ -588,15 +607,19 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
                 name = f"{fam}.T{junctions}" + (f"{'abcdefgh'[p // 2]}" if len(ends) > 2 else "")
                 for e in ends[p:p + 2]:
                     labels[(e[1], e[2])] = name
+        # Names count the strips there are: with lines halfway (``finer``) or strips that end
+        # for good, the line indices skip, and an operator looks for h3 after h2.
+        rank = {k: i for i, k in enumerate(sorted({ch["strip"] for ch in chains}))}
         for c, ch in enumerate(chains):
             pts = (grid_h if fam == "h" else grid_v).points
+            ch["name"] = str(rank[ch["strip"]]) + ch["name"][len(str(ch["strip"])):]
             raw.append((fam, ch["strip"], pts[ch["corners"]], ch["quad_cell"], ch["cells"], ch["mid"],
                         ch["starts"], ch["closed"], None, f"{fam}{ch['name']}",
                         (labels.get((c, 0)), labels.get((c, 1)))))
         info[fam] = {"narrow_cells": plan["narrow_cells"], "still_narrow": plan["still_narrow"],
                      "blocks": {str(sz): sum(1 for b in groups if b[0] == sz) for sz in sorted({b[0] for b in groups})},
                      "junctions": junctions, "phase": plan["phase"], "threshold_mm": round(plan["threshold"], 3),
-                     "spread": round(spread, 3)}
+                     "spread": round(spread, 3), "side_by_side": [int(across.min()), int(across.max())]}
     info["merged_cells"] = int((members > 1).sum())
     return raw, centres, nv * nh, info
 
@@ -659,7 +682,8 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
     periodic_along, periodic_across : bool
     levels : int
     sag : tuple, optional
-    target : float
+    target : float or None
+        None: regroup only where strips are narrower than ``floor`` (no evening).
     steps : int
     phase_step : int
         As for :func:`plan_merges`.
@@ -674,6 +698,13 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
     w = np.asarray(w, float)
     n = w.shape[1]
     col = np.repeat(np.arange(len(m)), m)
+    if target is None:  # only the paper's minimum: regroup below it alone
+        plan = plan_merges(w, floor, m, periodic_along, periodic_across, levels=levels, sag=sag,
+                           phase_step=phase_step)
+        lo, hi = strip_lines(plan["blocks"], n, col, periodic_along, periodic_across)
+        r = rung_widths(P, lo, hi, periodic_along)
+        return {**plan, "threshold": float(floor), "spread": _spread(r),
+                "narrow_rungs": int((r < floor * (1 - 1e-9)).sum()), "rungs": len(r)}
     top = max(float(floor), float(np.percentile(w, 95)) / 1.5)
     thresholds = float(floor) * (top / float(floor)) ** (np.arange(steps) / max(steps - 1, 1))
     plans = []
