@@ -26,7 +26,8 @@ def face_areas(V, F):
     return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
 
 
-def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256, power: float = 1.0):
+def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256, power: float = 1.0,
+                  skip: float = 0.0):
     """Mean physical width per unit of one strip coordinate, as a histogram.
 
     Parameters
@@ -42,6 +43,12 @@ def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256, power
     power : float
         Which mean of the width along each leaf to use: 1, the length-weighted mean (area /
         length); larger values weigh the widest parts more (``inf``: the widest point).
+    skip : float
+        With ``power=inf``: the widest point once this share of each leaf's length, its widest
+        parts, is left out (a weighted quantile of the faces' widths along the leaf). A face of
+        a scan folded or crushed in the conformal image (the Bimba's ear holds five with 10**4
+        times the median conformal factor, and almost no area) has no width of its own; the
+        plain maximum would take it for the widest band of the surface.
 
     Returns
     -------
@@ -75,7 +82,15 @@ def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256, power
     if not ok.any():
         raise InputError("the conformal map has no area: all faces are degenerate in the conformal image")
     wf = scale * det / abs(along)  # each face's physical width per unit of the coordinate
-    if np.isinf(power):
+    if np.isinf(power) and skip > 0:
+        # Faces in order of bin, then width; per bin the first face where the leaf length so far
+        # reaches (1 - skip) of the bin's: all but the widest ``skip`` of the leaf is no wider.
+        order = np.lexsort((wf, idx))
+        run = np.cumsum(leaf[order])
+        before = np.concatenate([[0.0], np.cumsum(L)])[:-1]
+        at = np.searchsorted(run, before + (1.0 - skip) * L, side="left")
+        M = np.where(ok, wf[order][np.minimum(at, len(order) - 1)], 0.0)
+    elif np.isinf(power):
         M = np.zeros(bins)
         np.maximum.at(M, idx, wf)
     else:

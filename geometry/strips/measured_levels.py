@@ -17,6 +17,11 @@ from .levels import midpoints, place_levels, width_density
 
 __all__ = ["chord_sag_table", "sag_reach", "minimax_levels", "smallest_feasible", "sag_levels"]
 
+# The share of a leaf's length, its widest, that the grid's greatest width leaves out
+# (:func:`geometry.strips.levels.width_density`): no band of the surface, but a few faces folded or
+# crushed in the conformal image, whose conformal factor is no width.
+SKIP = 1e-3
+
 
 def chord_sag_table(P, periodic: bool, lengths):
     """Measured sag of every strip of a family on a grid of surface points, by start and length.
@@ -278,15 +283,18 @@ def sag_levels(V, F, st, frame, axis, n, tol, diag, dens, curves: int = 128, per
     pper = frame.periodic_s if axis == 1 else frame.periodic_t
     bins = int(np.clip(per_strip * n, 96, 768))
     # Grid levels spaced by the greatest width along each level as much as by the mean: fine where
-    # some leaf crosses a region of large conformal factor, where the narrow strips go.
-    e_a, a_max = width_density(V, F, st, frame, axis, 4 * bins, power=np.inf)
+    # some leaf crosses a region of large conformal factor, where the narrow strips go. The greatest
+    # width leaves out the widest SKIP of each leaf: on the Bimba five crushed faces of the ear (10**4
+    # times the median conformal factor) took half the grid into one point, and the rest of the
+    # surface, sampled 5 inner points to a rung, passed as flat.
+    e_a, a_max = width_density(V, F, st, frame, axis, 4 * bins, power=np.inf, skip=SKIP)
     _, a_mean = width_density(V, F, st, frame, axis, 4 * bins)
     knots = place_levels(lo, hi, bins, False, e_a, a_max / a_max.sum() + a_mean / a_mean.sum())
     across = knots[:-1] if per else knots
     # The curves along the leaves, spaced by the leaves' greatest length (the widest point of the
     # other family's density) as much as by their mean: where the conformal factor peaks (a body on
     # a thin handle is a small disk of the conformal image) the strips are widest and sag most.
-    e_o, w_max = width_density(V, F, st, frame, 1 - axis, 4 * curves, power=np.inf)
+    e_o, w_max = width_density(V, F, st, frame, 1 - axis, 4 * curves, power=np.inf, skip=SKIP)
     _, w_mean = width_density(V, F, st, frame, 1 - axis, 4 * curves)
     mix = w_max / w_max.sum() + w_mean / w_mean.sum()
     along = place_levels(plo, phi_, curves, pper, e_o, mix)

@@ -41,3 +41,21 @@ def test_capped_density_evens_widths_except_where_the_sag_decides():
     d, needed, capped = capped_density(2, edges, w, rho)
     assert needed == pytest.approx(3.0)
     assert np.allclose(d[:10], 30.0 * 1.6 / 3.0) and np.allclose(d[10:], 0.4 / 0.9, rtol=1e-6)
+
+
+def test_greatest_width_leaves_out_a_crushed_face():
+    # A scan's face crushed in the conformal image (the Bimba's ear holds a few) has an enormous
+    # conformal factor and no length: the plain maximum takes it for the widest band, the maximum
+    # that leaves out the widest thousandth of each leaf does not.
+    from geometry.strips.frame import st_coordinates, strip_frame
+    from geometry.strips.levels import width_density
+    cmap, _ = bent_rectangle_map(2.0, 1.0, nu=80, nv=40)
+    frame = strip_frame(cmap)
+    st = st_coordinates(cmap, frame).copy()
+    _, plain = width_density(cmap.V, cmap.F, st, frame, 0, 16, power=np.inf)
+    f = len(st) // 2
+    st[f] = st[f].mean(axis=0) + 1e-4 * (st[f] - st[f].mean(axis=0))  # its image shrunk 10**4 times
+    _, crushed = width_density(cmap.V, cmap.F, st, frame, 0, 16, power=np.inf)
+    _, robust = width_density(cmap.V, cmap.F, st, frame, 0, 16, power=np.inf, skip=1e-3)
+    assert crushed.max() > 100 * plain.max()
+    assert np.allclose(robust, plain, rtol=0.05)
