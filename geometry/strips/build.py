@@ -28,7 +28,7 @@ from .frame import st_coordinates, strip_frame
 from .genus import genus_strips
 from .levels import (capped_density, estimated_widths, face_curvature, midpoints, place_levels, refine_levels,
                      sag_density, shape_operator, width_density)
-from .measured_levels import sag_levels
+from .measured_levels import sag_levels, strip_sags
 from .quasiconformal import even_area_coordinates
 from .widths import regroup, width_figures
 
@@ -214,7 +214,13 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                     chosen, sag_info[fam] = np.full(n + (0 if per else 1), np.nan), {"placement": "measured",
                                                                                       "error": str(exc)}
                 sag_info[fam]["strips_needed_estimated"] = round(needed, 1)
-                chosen, note = guarded_levels(chosen, lo, hi, per, n, dens, f"{fam} strips: the measured placement")
+                # A strip much wider than even widths is measured, not refused: wide where the
+                # surface is flat (a bust's base) it is sound, within the quads' whole tolerance.
+                used = sag_info[fam].get("tolerance_used_rel_diagonal")
+                chosen, note = guarded_levels(
+                    chosen, lo, hi, per, n, dens, f"{fam} strips: the measured placement",
+                    sag_check=lambda which, lv=chosen, ax=axis: strip_sags(V, F, st, frame, ax, lv, which),
+                    sag_tol=None if used is None else used * diag / RUNG_SHARE)
                 if note:
                     sag_info[fam]["placement"] = "even mean widths"
                     notes.append(note)

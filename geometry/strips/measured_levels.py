@@ -15,7 +15,7 @@ import numpy as np
 from .crossings import locate_crossings
 from .levels import midpoints, place_levels, width_density
 
-__all__ = ["chord_sag_table", "sag_reach", "minimax_levels", "smallest_feasible", "sag_levels"]
+__all__ = ["chord_sag_table", "sag_reach", "minimax_levels", "smallest_feasible", "sag_levels", "strip_sags"]
 
 # The share of a leaf's length, its widest, that the grid's greatest width leaves out
 # (:func:`geometry.strips.levels.width_density`): no band of the surface, but a few faces folded or
@@ -269,40 +269,61 @@ def minimax_levels(table, lengths, knots, cum, n: int, periodic: bool, tol: floa
                     "narrowed_fraction": by_sag / float(cuts[-1] - cuts[0])}
 
 
+def _grid_densities(V, F, st, frame, axis, bins: int, curves: int):
+    """Where the sag grid samples one family: its levels' density and the curves along its leaves.
+
+    Grid levels are spaced by the greatest width along each level as much as by the mean: fine
+    where some leaf crosses a region of large conformal factor, where the narrow strips go. The
+    curves along the leaves are spaced by the leaves' greatest length (the widest point of the other
+    family's density) as much as by their mean: where the conformal factor peaks (a body on a thin
+    handle, an ear, is a small disk of the conformal image) the strips are widest and sag most. The
+    greatest widths leave out the widest ``SKIP`` of each leaf: on the Bimba five crushed faces of
+    the ear (10**4 times the median conformal factor) took half the grid into one point, and the
+    rest of the surface, sampled 5 inner points to a rung, passed as flat.
+
+    Returns
+    -------
+    e_a, d_a : (4 bins + 1,), (4 bins,) float
+        The density of the grid's levels across the family (for :func:`place_levels`).
+    along : (curves,) float
+        The other coordinate's levels of the curves (inside a bounded range, off its ends).
+    """
+    plo, phi_ = frame.s_range if axis == 1 else frame.t_range
+    pper = frame.periodic_s if axis == 1 else frame.periodic_t
+    e_a, a_max = width_density(V, F, st, frame, axis, 4 * bins, power=np.inf, skip=SKIP)
+    _, a_mean = width_density(V, F, st, frame, axis, 4 * bins)
+    e_o, w_max = width_density(V, F, st, frame, 1 - axis, 4 * curves, power=np.inf, skip=SKIP)
+    _, w_mean = width_density(V, F, st, frame, 1 - axis, 4 * curves)
+    along = place_levels(plo, phi_, curves, pper, e_o, w_max / w_max.sum() + w_mean / w_mean.sum())
+    if not pper:
+        along = midpoints(along, False)
+    return e_a, a_max / a_max.sum() + a_mean / a_mean.sum(), along
+
+
+def _curves(V, F, st, frame, axis, along, across):
+    """The surface points of the curves ``along`` at the levels ``across``: ``(curves, levels, 3)``."""
+    if axis == 1:
+        g = locate_crossings(V, F, st, frame, along, across)
+        return g.points[g.pid]
+    g = locate_crossings(V, F, st, frame, across, along)
+    return g.points[g.pid].transpose(1, 0, 2)
+
+
 def sag_levels(V, F, st, frame, axis, n, tol, diag, dens, curves: int = 128, per_strip: int = 12):
     """Cut lines of one family: even mean widths except where the measured sag needs narrower strips.
 
     The surface is sampled on a grid: ``per_strip`` levels per strip across the family (spaced by
-    the mean and the greatest width along each level) at ``curves`` places along its leaves;
-    :func:`geometry.strips.measured_levels.chord_sag_table` measures how far the surface stands off the rungs of
-    every strip of the grid, and :func:`geometry.strips.measured_levels.minimax_levels` places the cut lines.
+    the mean and the greatest width along each level) at ``curves`` places along its leaves
+    (:func:`_grid_densities`); :func:`geometry.strips.measured_levels.chord_sag_table` measures how
+    far the surface stands off the rungs of every strip of the grid, and
+    :func:`geometry.strips.measured_levels.minimax_levels` places the cut lines.
     """
     per = frame.periodic_t if axis == 1 else frame.periodic_s
     lo, hi = frame.t_range if axis == 1 else frame.s_range
-    plo, phi_ = frame.s_range if axis == 1 else frame.t_range
-    pper = frame.periodic_s if axis == 1 else frame.periodic_t
     bins = int(np.clip(per_strip * n, 96, 768))
-    # Grid levels spaced by the greatest width along each level as much as by the mean: fine where
-    # some leaf crosses a region of large conformal factor, where the narrow strips go. The greatest
-    # width leaves out the widest SKIP of each leaf: on the Bimba five crushed faces of the ear (10**4
-    # times the median conformal factor) took half the grid into one point, and the rest of the
-    # surface, sampled 5 inner points to a rung, passed as flat.
-    e_a, a_max = width_density(V, F, st, frame, axis, 4 * bins, power=np.inf, skip=SKIP)
-    _, a_mean = width_density(V, F, st, frame, axis, 4 * bins)
-    knots = place_levels(lo, hi, bins, False, e_a, a_max / a_max.sum() + a_mean / a_mean.sum())
-    across = knots[:-1] if per else knots
-    # The curves along the leaves, spaced by the leaves' greatest length (the widest point of the
-    # other family's density) as much as by their mean: where the conformal factor peaks (a body on
-    # a thin handle is a small disk of the conformal image) the strips are widest and sag most.
-    e_o, w_max = width_density(V, F, st, frame, 1 - axis, 4 * curves, power=np.inf, skip=SKIP)
-    _, w_mean = width_density(V, F, st, frame, 1 - axis, 4 * curves)
-    mix = w_max / w_max.sum() + w_mean / w_mean.sum()
-    along = place_levels(plo, phi_, curves, pper, e_o, mix)
-    if not pper:  # the curves inside the bounded range, off its ends
-        along = midpoints(along, False)
-    g = locate_crossings(V, F, st, frame, along, across) if axis == 1 else \
-        locate_crossings(V, F, st, frame, across, along)
-    P = g.points[g.pid] if axis == 1 else g.points[g.pid].transpose(1, 0, 2)  # (curves, levels, 3)
+    e_a, d_a, along = _grid_densities(V, F, st, frame, axis, bins, curves)
+    knots = place_levels(lo, hi, bins, False, e_a, d_a)
+    P = _curves(V, F, st, frame, axis, along, knots[:-1] if per else knots)
     lengths = np.unique(np.rint(np.geomspace(1, min(8 * per_strip, bins // 2 if per else bins), 14)).astype(np.int64))
     table = chord_sag_table(P, per, lengths)
     edges, w = dens
@@ -311,3 +332,56 @@ def sag_levels(V, F, st, frame, axis, n, tol, diag, dens, curves: int = 128, per
     levels, info = minimax_levels(table, lengths, knots, cum, n, per, tol)
     return levels, {"strips_needed": info["strips_needed"], "narrowed_fraction": round(info["narrowed_fraction"], 3),
                     "placement": "measured", "tolerance_used_rel_diagonal": round(info["tolerance_used"] / diag, 5)}
+
+
+def strip_sags(V, F, st, frame, axis, levels, which, curves: int = 256, across: int = 32):
+    """Measured sag of chosen strips of a placement, sampled finer than the placement's grid.
+
+    Each strip between its cut lines is sampled at ``across`` levels (spaced by the grid's density,
+    :func:`_grid_densities`) on ``curves`` curves along its leaves; its sag is the greatest distance
+    of those points from the chords between the strip's two cut lines: how far its rungs stand
+    off the surface, checked independently of the grid the placement was made on.
+
+    Parameters
+    ----------
+    levels : (k,) float
+        A placement of the family's cut lines (as :func:`sag_levels` returns them).
+    which : (q,) int
+        Strips to measure: strip ``i`` lies between ``levels[i]`` and the next cut line.
+
+    Returns
+    -------
+    sag : (q,) float
+        Length units of the mesh.
+    """
+    per = frame.periodic_t if axis == 1 else frame.periodic_s
+    lo, hi = frame.t_range if axis == 1 else frame.s_range
+    lv = np.asarray(levels, float)
+    nxt = np.append(lv[1:], lv[0] + (hi - lo)) if per else lv[1:]
+    which = np.asarray(which, np.int64)
+    e_a, d_a, along = _grid_densities(V, F, st, frame, axis, across * len(lv), curves)
+    W = np.concatenate([[0.0], np.cumsum(d_a * np.diff(e_a))])
+    period = hi - lo
+
+    def cum(x):  # the grid density's integral, continued over the turns of a closed family
+        turns = np.floor((x - lo) / period) if per else np.zeros_like(x)
+        return np.interp(x - turns * period, e_a, W) + turns * W[-1]
+
+    def inv(c):
+        turns = np.floor(c / W[-1]) if per else np.zeros_like(c)
+        return np.interp(c - turns * W[-1], W, e_a) + turns * period
+
+    frac = np.linspace(0.0, 1.0, across + 1)
+    x = inv(cum(lv[which])[:, None] + (cum(nxt[which]) - cum(lv[which]))[:, None] * frac)  # (q, across + 1)
+    x[:, 0], x[:, -1] = lv[which], nxt[which]
+    flat = np.unique(np.mod(x - lo, period) + lo if per else x)
+    P = _curves(V, F, st, frame, axis, along, flat)  # (curves, levels, 3)
+    col = np.searchsorted(flat, np.mod(x - lo, period) + lo if per else x)
+    col = np.minimum(col, len(flat) - 1)
+    Q = P[:, col]  # (curves, q, across + 1, 3)
+    A, d = Q[:, :, :1], Q[:, :, -1:] - Q[:, :, :1]
+    r = Q - A
+    dd = np.maximum((d * d).sum(-1), 1e-30)
+    along_ = (r * d).sum(-1)
+    d2 = (r * r).sum(-1) - along_ ** 2 / dd  # distance from the chord's line, squared
+    return np.sqrt(np.maximum(d2.max(axis=(0, 2)), 0.0))

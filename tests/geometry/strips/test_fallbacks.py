@@ -33,3 +33,20 @@ def test_levels_out_of_order_or_outside_are_problems():
     assert placement_problem([0.0, np.nan, 1.0], 0.0, 1.0, False, 2) == "cut lines that are not numbers"
     out, note = guarded_levels([0.0, 0.3, 1.2], 0.0, 1.0, True, 3, _density(), "p")
     assert np.allclose(out, [0.0, 1 / 3, 2 / 3]) and "outside the surface" in note
+
+
+def test_a_wide_strip_that_stays_on_the_surface_is_kept():
+    # The same placement, its wide strip measured: flat there (within the tolerance), it is kept;
+    # standing off the surface, it is a hole, and the note says by how much.
+    levels = np.concatenate([np.linspace(0.0, 0.1, 8), [1.0]])
+    asked = []
+
+    def flat(which):
+        asked.append(list(which))
+        return np.full(len(which), 0.5)
+
+    out, note = guarded_levels(levels, 0.0, 1.0, False, 8, _density(), "p", sag_check=flat, sag_tol=1.0)
+    assert note is None and np.array_equal(out, levels) and asked == [[7]]  # only the wide strip
+    out, note = guarded_levels(levels, 0.0, 1.0, False, 8, _density(), "p",
+                               sag_check=lambda which: np.full(len(which), 3.0), sag_tol=1.0)
+    assert np.allclose(out, np.linspace(0.0, 1.0, 9)) and "7.2 times" in note and "stands 3 off" in note

@@ -66,3 +66,19 @@ def test_minimax_levels_even_on_a_circle_and_narrow_over_a_bump():
         rr = P[0][inside] - A
         dist = np.linalg.norm(rr - np.outer(rr @ d / (d @ d), d), axis=1)
         assert dist.max() <= tol * 1.15  # grid resolution: 1/240 of the range
+
+
+def test_strip_sags_are_the_sagitta_of_a_cylinder():
+    # The rectangle bent half a turn onto a cylinder of radius r: a strip across the bend (s) from
+    # x0 to x1 stands r (1 - cos((x1 - x0) / (2 r))) off it; along the axis (t) it is straight.
+    from geometry.strips.frame import st_coordinates, strip_frame
+    from geometry.strips.measured_levels import strip_sags
+    from tests.geometry.strip_maps import bent_rectangle_map
+    cmap, r = bent_rectangle_map(2.0, 1.0, nu=120, nv=30)
+    frame = strip_frame(cmap)
+    st = st_coordinates(cmap, frame)
+    levels = np.array([0.0, 0.2, 0.7, 1.5, 2.0])
+    sag = strip_sags(cmap.V, cmap.F, st, frame, 0, levels, [0, 1, 2, 3])
+    assert np.allclose(sag, r * (1 - np.cos(np.diff(levels) / (2 * r))), rtol=0.02)
+    # (the facets of the mesh stand about 5e-5 off the cylinder)
+    assert strip_sags(cmap.V, cmap.F, st, frame, 1, np.array([0.0, 0.5, 1.0]), [0, 1]).max() < 1e-3 * r
