@@ -122,7 +122,7 @@ def _on_paper(P, T3):
     return best, lam.reshape(p, j, 3)[np.arange(p), best]
 
 
-def pierce_marks(X, N, Q3, Q2, diag02, scene: RayScene | None = None, steps: int = 2):
+def pierce_marks(X, N, Q3, Q2, diag02, scene: RayScene | None = None, steps: int = 4):
     """The marks of crossings on their strips: where the normal line at each crossing meets the strip.
 
     Parameters
@@ -145,6 +145,10 @@ def pierce_marks(X, N, Q3, Q2, diag02, scene: RayScene | None = None, steps: int
         longer the paper's point nearest ``X``, and the closest point of the mesh is how a mark is
         carried back to the surface.
     steps : int
+        Where the paper stands far off a tightly curved surface, the carried point follows the
+        mark much less than one for one and each step closes only part of the miss: on the Bimba's
+        ear the worst crossing's marks landed 2.1 mm apart after 2 steps, 1.1 after 3, 0.9 after 4
+        (and no nearer after 8).
 
     Returns
     -------
