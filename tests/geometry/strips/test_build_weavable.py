@@ -55,13 +55,16 @@ def test_bimba_closed_genus_0_runs_and_says_what_it_did(bimba):
     rep = bimba.report
     assert (rep["h"], rep["v"]) == (24, 24)
     assert_crossings_paired(bimba)
-    # The measured placement leaves holes on this punctured sphere: the report says so, and what
-    # was done instead; the cut lines then give even mean widths within a family's closed loops.
+    # Both families are placed by the measured sag (its grid no longer drawn into the crushed faces
+    # of the ear, its h strip on the flat base measured, not refused for being wide); a placement
+    # that could not be used would be named in a note that says what was done instead.
     notes = rep.get("placement_notes", [])
-    assert notes and all("instead" in n for n in notes)
+    assert all("instead" in n for n in notes)
     for f in "hv":
+        assert rep["sag_limit"][f]["placement"] in ("measured", "even mean widths")
         if rep["sag_limit"][f]["placement"] == "even mean widths":
             assert any(n.startswith(f"{f} strips") for n in notes)
+    assert [rep["sag_limit"][f]["placement"] for f in "hv"] == ["measured", "measured"]
     assert 0.9 <= rep["coverage"]["h"] <= 1.03 and 0.9 <= rep["coverage"]["v"] <= 1.03
 
 
@@ -79,8 +82,10 @@ def test_kitten_marks_meet_within_a_millimetre(kitten):
 
 
 def test_bimba_marks_mostly_meet(bimba):
-    # Its quads stand up to 2.3% of the diagonal off the surface (the placement of even mean
-    # widths): the marks meet within a millimetre at 99% of its crossings, not at all.
+    # Without the minimum width its quads stand up to 1.3% of the diagonal off the bust: the marks
+    # meet within a millimetre at all but one crossing (measured: 1.03 mm in the first h strip, the
+    # cap round the puncture away from the base, whose paper stands 2 mm off there, and a mark must
+    # stay in its cell). With the paper's minimum width all of them do (below).
     apart = _marks_apart(bimba)
     assert np.percentile(apart, 99) <= 1.0
 
@@ -183,8 +188,10 @@ def test_paper_strips_are_at_least_3_mm_at_the_5th_percentile(name):
     pytest.param("kitten", marks=_xfail("1.2% (h) and 1.5% (v) of the Kitten's inner rungs stay under 3 mm: where a "
                                         "widened strip would stand off the surface beyond the sag tolerance, or a block "
                                         "of eight is still too narrow (measured 39 of 3280 h, 58 of 3975 v)")),
-    pytest.param("bimba", marks=_xfail("0.7% of the Bimba's v rungs stay under 3 mm, next to the punctures, where all "
-                                       "24 meridians converge and blocks of eight still leave three strips")),
+    pytest.param("bimba", marks=_xfail("61 of the Bimba's 2784 inner v rungs and 11 of its 3456 h rungs stay under 3 mm "
+                                       "(measured; 35 v and no h with the even mean widths it used to fall back to): "
+                                       "the strips the measured placement narrows for the sag are not all widened "
+                                       "back, and next to the punctures all 24 meridians converge")),
     pytest.param("sophie_quad", marks=_xfail("3 of the face's 2408 inner rungs stay under 3 mm")),
     "eight"])
 def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
@@ -195,7 +202,10 @@ def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
 
 @pytest.mark.parametrize("name", [
     pytest.param("kitten", marks=_xfail("spread h 7.8, v 4.1 (measured; mean widths + 3 mm: 5.2 / 3.8)")),
-    pytest.param("bimba", marks=_xfail("spread v 4.1: the meridians narrow toward the punctures")),
+    pytest.param("bimba", marks=_xfail("spread h 7.1, v 5.4 (measured): the measured placement narrows the strips "
+                                       "over the ear (h strips of 2 to 5 mm mean width) and widens them on the flat "
+                                       "base (35 mm), and the meridians narrow toward the punctures; with even mean "
+                                       "widths 1.8 / 3.5, but the quads then stand 2.3% of the diagonal off the bust")),
     pytest.param("sophie_quad", marks=_xfail("spread 3.7 / 3.4 (even conformal steps + 3 mm: 2.2 / 2.1, but the quads "
                                              "then stand 1.6% of the diagonal off the face)")),
     "eight"])
@@ -212,17 +222,20 @@ def _but_bimba(reason):
     return ["kitten", pytest.param("bimba", marks=_xfail(reason)), "sophie_quad", "eight"]
 
 
-@pytest.mark.parametrize("name", _but_bimba("coverage 0.929 / 0.932: the even-mean-width placement it falls back "
-                                            "to leaves the caps round the punctures short"))
+@pytest.mark.parametrize("name", _but_bimba(
+    "coverage 0.947 / 0.945 (measured; 0.929 / 0.932 with even mean widths): not the caps round the punctures "
+    "(their bands miss 0.2% of the area) but the flat rungs across the whole bust, which at 24 strips stand up "
+    "to 1.2% (h) and 1.5% (v) of the diagonal off it, and the scan's fine relief (a Taubin smoothing takes 1% "
+    "of its area, 0.1% of the Kitten's); 36 strips per family cover 0.961, 48 0.966, 72 0.972"))
 def test_paper_strips_cover_the_surface_once_per_family(name):
     ss = _paper(name)
     for fam in "hv":
         assert 0.97 <= _coverage(ss, fam) <= 1.03, fam
 
 
-@pytest.mark.parametrize("name", _but_bimba("2.34% of the diagonal: the placement's fallback (even mean widths) "
-                                            "does not narrow the strips where the bust is round"))
+@pytest.mark.parametrize("name", SHAPES)
 def test_paper_quads_stay_within_1_5_percent_of_the_diagonal(name):
+    # Bimba: 1.32% measured (2.34% when its placement fell back to even mean widths).
     ss = _paper(name)
     from geometry.strips.quads import quad_triangles
     P = np.concatenate([quad_triangles(s.quads3d, s.diag02).mean(axis=2).reshape(-1, 3) for s in ss.strips])
@@ -230,8 +243,9 @@ def test_paper_quads_stay_within_1_5_percent_of_the_diagonal(name):
     assert d.max() <= 0.015 * np.linalg.norm(np.ptp(ss.V, axis=0))
 
 
-@pytest.mark.parametrize("name", _but_bimba("1.9 mm: its quads stand up to 7 mm off the bust"))
+@pytest.mark.parametrize("name", SHAPES)
 def test_paper_marks_meet_within_a_millimetre(name):
+    # Bimba: 0.89 mm measured (1.94 when its quads stood up to 7 mm off the bust).
     ss = _paper(name)
     assert _marks_apart(ss).max() <= 1.0
 
