@@ -2,16 +2,16 @@
 
 A placement of cut lines (:func:`geometry.strips.measured_levels.sag_levels`, :func:`geometry.strips.levels.place_levels`)
 can come out unusable on shapes it was not tuned on: levels that do not increase, fall outside the
-family's range, or leave a few strips far wider than even widths would (the measured placement on a
-punctured sphere such as the Bimba bust, whose sag grid misses the widest bands near the punctures,
-left h strips 8.4 times as wide as even mean widths would, and quads 11% of the diagonal off the
-surface: five faces of its ear, crushed in the conformal image, had drawn half the grid into one
-point). A strip may also be wide and sound, where the surface is flat (the Bimba's h strip on the
-flat base of the bust, 2.6 times as wide as even widths, stands 1% of the diagonal off it): a wide
-strip is a hole only when it stands off the surface, which is measured when the placement's sag can
-be (``sag_check``). The operator asked for strips, not for an error: this
-module checks a placement and, when it is unusable, gives the even-mean-width placement instead,
-with a sentence saying what was done, for ``report.json`` and the console.
+family's range, or leave a few strips far wider than even widths would (the measured placement on
+the Bimba bust once left h strips 8.4 times as wide as even mean widths would, and quads 11% of the
+diagonal off the surface: five faces of its ear, crushed in the conformal image, had drawn half its
+sag grid into one point, and the grid passed the rest as flat). A strip may also be wide and sound
+where the surface is flat (the Bimba's h strip on the flat base of the bust, 2.6 times as wide as
+even widths, stands 1% of the diagonal off it): a wide strip is a hole only when it stands off the
+surface, which is measured when the placement's sag can be (``sag_check``). The operator asked for
+strips, not for an error: this module checks a placement and, when it is unusable, gives the
+even-mean-width placement instead, with a sentence saying what was done, for ``report.json`` and
+the console.
 """
 from __future__ import annotations
 
