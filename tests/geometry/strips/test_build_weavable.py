@@ -225,8 +225,10 @@ def _but_bimba(reason):
 @pytest.mark.parametrize("name", _but_bimba(
     "coverage 0.947 / 0.945 (measured; 0.929 / 0.932 with even mean widths): not the caps round the punctures "
     "(their bands miss 0.2% of the area) but the flat rungs across the whole bust, which at 24 strips stand up "
-    "to 1.2% (h) and 1.5% (v) of the diagonal off it, and the scan's fine relief (a Taubin smoothing takes 1% "
-    "of its area, 0.1% of the Kitten's); 36 strips per family cover 0.961, 48 0.966, 72 0.972"))
+    "to 1.2% (h) and 1.5% (v) of the diagonal off it: paper over mesh within 1 mm of it has 1.03 / 1.01 times "
+    "that mesh's area, over mesh 1 to 3 mm off (38% / 30% of the bust) 0.84 / 0.86 times, further off 0.70 / "
+    "0.68 times; and the scan's fine relief (a Taubin smoothing takes 1% of its area, 0.1% of the Kitten's); "
+    "36 strips per family cover 0.961, 48 0.966, 72 0.972"))
 def test_paper_strips_cover_the_surface_once_per_family(name):
     ss = _paper(name)
     for fam in "hv":
