@@ -22,7 +22,7 @@ from ..conformal_result import ConformalMap
 from ..errors import InputError
 from .assembly import StripSet, assemble
 from .crossings import cell_corners, locate_crossings
-from .fallbacks import guarded_levels
+from .fallbacks import WIDE_FACTOR, guarded_levels
 from .flatten_report import cell_strain
 from .frame import st_coordinates, strip_frame
 from .genus import genus_strips
@@ -217,10 +217,18 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                 # A strip much wider than even widths is measured, not refused: wide where the
                 # surface is flat (a bust's base) it is sound, within the quads' whole tolerance.
                 used = sag_info[fam].get("tolerance_used_rel_diagonal")
-                chosen, note = guarded_levels(
-                    chosen, lo, hi, per, n, dens, f"{fam} strips: the measured placement",
-                    sag_check=lambda which, lv=chosen, ax=axis: strip_sags(V, F, st, frame, ax, lv, which),
-                    sag_tol=None if used is None else used * diag / RUNG_SHARE)
+                wide = {}
+
+                def check(which, lv=chosen, ax=axis, out=wide):
+                    out["which"], out["sag"] = which, strip_sags(V, F, st, frame, ax, lv, which)
+                    return out["sag"]
+
+                chosen, note = guarded_levels(chosen, lo, hi, per, n, dens, f"{fam} strips: the measured placement",
+                                              sag_check=check, sag_tol=None if used is None else used * diag / RUNG_SHARE)
+                if wide:
+                    sag_info[fam]["wide_strips_measured"] = {
+                        "strips": [int(i) for i in wide["which"]],
+                        "sag_rel_diagonal": [round(float(x) / diag, 5) for x in wide["sag"]]}
                 if note:
                     sag_info[fam]["placement"] = "even mean widths"
                     notes.append(note)
@@ -313,7 +321,9 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                                   "measured sag of the strips' rungs (strips_needed then counts measured "
                                   "strips within 85% of the tolerance, strips_needed_estimated what the "
                                   "estimate asked; tolerance_used_rel_diagonal: the rungs' sag allowed, "
-                                  "raised when the count cannot keep the tolerance)"}} if sag_info else {}),
+                                  "raised when the count cannot keep the tolerance; wide_strips_measured: "
+                                  f"strips more than {WIDE_FACTOR:g} times as wide as even widths, kept only if their "
+                                  "measured sag stays within the tolerance)"}} if sag_info else {}),
         "weave": {"conflicts": len(conflicts), "odd_cycles": [raw[i][0] + str(raw[i][1]) for i in odd],
                   "resolution": ("none needed" if not conflicts else
                                  "each odd loop passes over (or under) two crossings in a row at its seam, "
