@@ -89,7 +89,11 @@ def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256, power
         run = np.cumsum(leaf[order])
         before = np.concatenate([[0.0], np.cumsum(L)])[:-1]
         at = np.searchsorted(run, before + (1.0 - skip) * L, side="left")
-        M = np.where(ok, wf[order][np.minimum(at, len(order) - 1)], 0.0)
+        # Within the bin's own faces, whatever the rounding of the running sum.
+        first = np.searchsorted(idx[order], np.arange(bins), side="left")
+        last = np.searchsorted(idx[order], np.arange(bins), side="right") - 1
+        at = np.minimum(np.clip(at, first, np.maximum(last, first)), len(order) - 1)  # (empty bins: not ok)
+        M = np.where(ok, wf[order][at], 0.0)
     elif np.isinf(power):
         M = np.zeros(bins)
         np.maximum.at(M, idx, wf)
