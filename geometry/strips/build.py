@@ -22,13 +22,13 @@ from ..conformal_result import ConformalMap
 from ..errors import InputError
 from .assembly import StripSet, assemble
 from .crossings import cell_corners, locate_crossings
-from .fallbacks import guarded_levels
+from .fallbacks import WIDE_FACTOR, guarded_levels
 from .flatten_report import cell_strain
 from .frame import st_coordinates, strip_frame
 from .genus import genus_strips
 from .levels import (capped_density, estimated_widths, face_curvature, midpoints, place_levels, refine_levels,
                      sag_density, shape_operator, width_density)
-from .measured_levels import sag_levels
+from .measured_levels import sag_levels, strip_sags
 from .quasiconformal import even_area_coordinates
 from .widths import SPREAD_TARGET, finer_levels, regroup, width_figures
 
@@ -223,7 +223,21 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                     chosen, info = np.full(n + (0 if per else 1), np.nan), {"placement": "measured",
                                                                              "error": str(exc)}
                 info["strips_needed_estimated"] = round(needed, 1)
-                chosen, note = guarded_levels(chosen, lo, hi, per, n, dens, f"{fam} strips: the measured placement")
+                # A strip much wider than even widths is measured, not refused: wide where the
+                # surface is flat (a bust's base) it is sound, within the quads' whole tolerance.
+                used = info.get("tolerance_used_rel_diagonal")
+                wide = {}
+
+                def check(which, lv=chosen, ax=axis, out=wide):
+                    out["which"], out["sag"] = which, strip_sags(V, F, st, frame, ax, lv, which)
+                    return out["sag"]
+
+                chosen, note = guarded_levels(chosen, lo, hi, per, n, dens, f"{fam} strips: the measured placement",
+                                              sag_check=check, sag_tol=None if used is None else used * diag / RUNG_SHARE)
+                if wide:
+                    info["wide_strips_measured"] = {
+                        "strips": [int(i) for i in wide["which"]],
+                        "sag_rel_diagonal": [round(float(x) / diag, 5) for x in wide["sag"]]}
                 if note:
                     info["placement"] = "even mean widths"
         elif equalize == "max":
@@ -322,7 +336,9 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                                   "measured sag of the strips' rungs (strips_needed then counts measured "
                                   "strips within 85% of the tolerance, strips_needed_estimated what the "
                                   "estimate asked; tolerance_used_rel_diagonal: the rungs' sag allowed, "
-                                  "raised when the count cannot keep the tolerance)"}} if sag_info else {}),
+                                  "raised when the count cannot keep the tolerance; wide_strips_measured: "
+                                  f"strips more than {WIDE_FACTOR:g} times as wide as even widths, kept only if their "
+                                  "measured sag stays within the tolerance)"}} if sag_info else {}),
         "weave": {"conflicts": len(conflicts), "odd_cycles": [raw[i][0] + str(raw[i][1]) for i in odd],
                   "resolution": ("none needed" if not conflicts else
                                  "each odd loop passes over (or under) two crossings in a row at its seam, "
@@ -384,7 +400,7 @@ def _regrouped(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width, s
     """The grids of ``levels`` and their regrouping: ``(grids, raw, centre_pts, info)``."""
     g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]))
     raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target,
-                                       finer=(int(bool(finer["h"])), int(bool(finer["v"]))))
+                                       finer=(finer["h"], finer["v"]))
     return g, raw, centre_pts, info
 
 
@@ -427,8 +443,7 @@ def _finer_strips(place, levels, asked, finer, frame, st, run):
         placed[f] = chosen
     if placed is not None:
         ways["placed"] = (placed, shift)
-    fine = {f: bool(finer[f]) for f in "hv"}
-    done = {name: run(*moved(sh), lv, fine) for name, (lv, sh) in ways.items()}
+    done = {name: run(*moved(sh), lv, {f: finer[f] and name for f in "hv"}) for name, (lv, sh) in ways.items()}
     best = {f: min(done, key=lambda name: done[name][3][f]["spread"]) if finer[f] else None for f in "hv"}
     named = {b for b in best.values() if b}
     how = {f: best[f] or False for f in "hv"}
@@ -439,7 +454,7 @@ def _finer_strips(place, levels, asked, finer, frame, st, run):
     lv = {f: ways[best[f]][0][f] for f in "hv"}
     sh = {f: ways[best[f]][1][f] for f in "hv"}
     fr, st2 = moved(sh)
-    return how, fr, st2, lv, run(fr, st2, lv, fine)
+    return how, fr, st2, lv, run(fr, st2, lv, how)
 
 
 @dataclasses.dataclass

@@ -122,7 +122,8 @@ def _column_max(x, off, periodic_along):
 
 
 def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: bool, levels: int = 2,
-                max_width: float | None = None, sag=None, floor: float | None = None, phase_step: int = 1):
+                max_width: float | None = None, sag=None, floor: float | None = None, phase_step: int = 1,
+                trusted: int = 0):
     """Which blocks of strips regroup over which columns (see the module docstring).
 
     Level 1 blocks are four strips ``k0 .. k0 + 3``: where one is narrower than ``min_width``, the
@@ -154,6 +155,10 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     phase_step : int
         Phases tried: multiples of it (2 for a family with a line halfway between each two given
         ones, :func:`finer_levels`: its blocks of four then regroup into the given strips).
+    trusted : int
+        Blocks of this size skip the sag check: they regroup into the strips the placement chose
+        (blocks of four from an even line, on lines halfway between the asked ones), whose sag it
+        already measured its own way.
 
     Returns
     -------
@@ -198,9 +203,8 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
                 too_narrow = ((sub > 0) & (sub < floor)).any(axis=1)
                 active &= (halves <= cap) | (too_narrow & (halves <= floor_cap))
                 # Nor where a widened strip would stand off the surface; but the blocks that
-                # regroup into the asked strips (of four, in a family with lines halfway,
-                # ``phase_step`` 2) make the placement's own strips, whose sag it already chose.
-                if sag is not None and not size <= 2 * phase_step:
+                # regroup into the asked strips (``trusted``) make the placement's own strips.
+                if sag is not None and size != trusted:
                     active &= np.maximum(sag(k0, half), sag(k0 + half, half)) <= sag_tol
                 if not active.any():
                     continue
@@ -482,7 +486,7 @@ def family_chains(pid, lo, hi, col, owned, rep, cell_of, periodic_along: bool, p
 
 def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int, ps: bool, pt: bool,
             min_width: float, sag_tol: float | None = None, target: float = SPREAD_TARGET, levels: int = 2,
-            finer=(0, 0)):
+            finer=(False, False)):
     """Both families' quad chains with no strip narrower than ``min_width`` where it can be helped.
 
     Parameters
@@ -508,9 +512,11 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
         below ``min_width``.
     levels : int
         Blocks of up to ``2 ** (levels + 1)`` strips.
-    finer : (int, int)
-        1 where the h (v) cut lines hold a line halfway between each two asked ones
-        (:func:`finer_levels`): their blocks then start at even lines, and regroup one level further.
+    finer : (str or False, str or False)
+        How the h (v) cut lines were made twice as many: ``"halfway"`` (a line halfway between each
+        two asked ones, :func:`finer_levels`) or ``"placed"`` (the placement asked for twice the
+        strips); their blocks then start at even lines and regroup one level further, and the
+        halfway lines' blocks of four, the asked strips again, keep the placement's sag.
 
     Returns
     -------
@@ -540,8 +546,8 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
         return measured, sag_tol
 
     sag_h, sag_v = sag(Ph, off_s, ps, pt), sag(Pv, off_t, pt, ps)
-    plan_h, plan_v = (even_plan(P, off, w, m, min_width, pa, pc, levels + fine, sag=checker, target=target,
-                                phase_step=2 ** fine)
+    plan_h, plan_v = (even_plan(P, off, w, m, min_width, pa, pc, levels + bool(fine), sag=checker, target=target,
+                                phase_step=2 if fine else 1, trusted=4 if fine == "halfway" else 0)
                       for P, off, w, m, pa, pc, checker, fine in ((Ph, off_s, w_h, m_h, ps, pt, sag_h, finer[0]),
                                                                   (Pv, off_t, w_v, m_v, pt, ps, sag_v, finer[1])))
     def may_widen(fam, size, k0, cols):
@@ -659,7 +665,7 @@ def _spread(r):
 
 
 def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across: bool, levels: int = 2,
-              sag=None, target: float = SPREAD_TARGET, steps: int = 8, phase_step: int = 1):
+              sag=None, target: float = SPREAD_TARGET, steps: int = 8, phase_step: int = 1, trusted: int = 0):
     """The regrouping that evens a family's widths: the lowest threshold that meets ``target``.
 
     Strips regroup where narrower than a threshold ``a`` (:func:`plan_merges`, at least
@@ -685,7 +691,7 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
     target : float or None
         None: regroup only where strips are narrower than ``floor`` (no evening).
     steps : int
-    phase_step : int
+    phase_step, trusted : int
         As for :func:`plan_merges`.
 
     Returns
@@ -700,7 +706,7 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
     col = np.repeat(np.arange(len(m)), m)
     if target is None:  # only the paper's minimum: regroup below it alone
         plan = plan_merges(w, floor, m, periodic_along, periodic_across, levels=levels, sag=sag,
-                           phase_step=phase_step)
+                           phase_step=phase_step, trusted=trusted)
         lo, hi = strip_lines(plan["blocks"], n, col, periodic_along, periodic_across)
         r = rung_widths(P, lo, hi, periodic_along)
         return {**plan, "threshold": float(floor), "spread": _spread(r),
@@ -710,7 +716,7 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
     plans = []
     for a in thresholds:
         plan = plan_merges(w, a, m, periodic_along, periodic_across, levels=levels, max_width=0.95 * target * a,
-                           sag=sag, floor=floor, phase_step=phase_step)
+                           sag=sag, floor=floor, phase_step=phase_step, trusted=trusted)
         lo, hi = strip_lines(plan["blocks"], n, col, periodic_along, periodic_across)
         r = rung_widths(P, lo, hi, periodic_along)
         plan.update(threshold=float(a), spread=_spread(r), narrow_rungs=int((r < floor * (1 - 1e-9)).sum()),

@@ -55,13 +55,16 @@ def test_bimba_closed_genus_0_runs_and_says_what_it_did(bimba):
     rep = bimba.report
     assert (rep["h"], rep["v"]) == (24, 24)
     assert_crossings_paired(bimba)
-    # The measured placement leaves holes on this punctured sphere: the report says so, and what
-    # was done instead; the cut lines then give even mean widths within a family's closed loops.
+    # Both families are placed by the measured sag (its grid no longer drawn into the crushed faces
+    # of the ear, its h strip on the flat base measured, not refused for being wide); a placement
+    # that could not be used would be named in a note that says what was done instead.
     notes = rep.get("placement_notes", [])
-    assert notes and all("instead" in n for n in notes)
+    assert all("instead" in n for n in notes)
     for f in "hv":
+        assert rep["sag_limit"][f]["placement"] in ("measured", "even mean widths")
         if rep["sag_limit"][f]["placement"] == "even mean widths":
             assert any(n.startswith(f"{f} strips") for n in notes)
+    assert [rep["sag_limit"][f]["placement"] for f in "hv"] == ["measured", "measured"]
     assert 0.9 <= rep["coverage"]["h"] <= 1.03 and 0.9 <= rep["coverage"]["v"] <= 1.03
 
 
@@ -79,8 +82,10 @@ def test_kitten_marks_meet_within_a_millimetre(kitten):
 
 
 def test_bimba_marks_mostly_meet(bimba):
-    # Its quads stand up to 2.3% of the diagonal off the surface (the placement of even mean
-    # widths): the marks meet within a millimetre at 99% of its crossings, not at all.
+    # Without the minimum width its quads stand up to 1.3% of the diagonal off the bust: the marks
+    # meet within a millimetre at all but one crossing (measured: 1.03 mm in the first h strip, the
+    # cap round the puncture away from the base, whose paper stands 2 mm off there, and a mark must
+    # stay in its cell). With the paper's minimum width all of them do (below).
     apart = _marks_apart(bimba)
     assert np.percentile(apart, 99) <= 1.0
 
@@ -180,12 +185,16 @@ def test_paper_strips_are_at_least_3_mm_at_the_5th_percentile(name):
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("2.6% (h) and 1.6% (v) of the Kitten's inner rungs stay under 3 mm: where a "
-                                        "widened strip would stand off the surface beyond the sag tolerance, or a block "
-                                        "of eight is still too narrow (measured 265 of 10071 h, 189 of 11688 v)")),
-    pytest.param("bimba", marks=_xfail("0.7% of the Bimba's v rungs stay under 3 mm, next to the punctures, where all "
-                                       "24 meridians converge and blocks of eight still leave three strips")),
-    pytest.param("sophie_quad", marks=_xfail("3 of the face's 2408 inner rungs stay under 3 mm")),
+    pytest.param("kitten", marks=_xfail("0.5% (h) and 3.5% (v) of the Kitten's inner rungs stay under 3 mm: where a "
+                                        "widened strip would stand off the surface beyond the sag tolerance, or the "
+                                        "largest block is still too narrow (measured 27 of 5144 h, 325 of 9364 v; "
+                                        "39 of 3280 and 58 of 3975 without the even-width regrouping)")),
+    pytest.param("bimba", marks=_xfail("71 of the Bimba's 6799 inner v rungs and 9 of its 6854 h rungs stay under 3 mm "
+                                       "(measured; 35 v and no h with the even mean widths it used to fall back to): "
+                                       "the strips the measured placement narrows for the sag are not all widened "
+                                       "back, and next to the punctures all the meridians converge")),
+    pytest.param("sophie_quad", marks=_xfail("13 of the face's 2166 inner h rungs and 23 of its 2170 v rungs stay under 3 "
+                                             "mm (3 of 2408 without the even-width regrouping)")),
     "eight"])
 def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
     ss = _paper(name)
@@ -194,9 +203,9 @@ def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("spread h 4.7, v 2.5 (7.5 / 4.0 before the even-width regrouping): the h "
-                                        "strips the sag keeps narrow on the round parts cannot widen, and the "
-                                        "body's strips, halved, are still 17 mm at the 95th percentile")),
+    pytest.param("kitten", marks=_xfail("spread h 3.17, v 2.92 (7.49 / 3.95 before the even-width regrouping; the h "
+                                        "strips placed for 48, regrouped in fours where not too wide): the h strips "
+                                        "the sag keeps narrow on the round parts cannot all widen")),
     "bimba", "sophie_quad", "eight"])
 def test_paper_widths_within_a_family_spread_at_most_3(name):
     ss = _paper(name)
@@ -211,17 +220,23 @@ def _but_bimba(reason):
     return ["kitten", pytest.param("bimba", marks=_xfail(reason)), "sophie_quad", "eight"]
 
 
-@pytest.mark.parametrize("name", _but_bimba("coverage 0.929 / 0.932: the even-mean-width placement it falls back "
-                                            "to leaves the caps round the punctures short"))
+@pytest.mark.parametrize("name", _but_bimba(
+    "coverage 0.964 / 0.963 with the even-width regrouping (its strips split where wide), 0.947 / 0.945 "
+    "without it, 0.929 / 0.932 with even mean widths (all measured): not the caps round the punctures "
+    "(their bands miss 0.2% of the area) but the flat rungs across the whole bust, which at 24 strips stand up "
+    "to 1.2% (h) and 1.5% (v) of the diagonal off it: paper over mesh within 1 mm of it has 1.03 / 1.01 times "
+    "that mesh's area, over mesh 1 to 3 mm off (38% / 30% of the bust) 0.84 / 0.86 times, further off 0.70 / "
+    "0.68 times; and the scan's fine relief (a Taubin smoothing takes 1% of its area, 0.1% of the Kitten's); "
+    "36 strips per family (no minimum width) cover 0.961, 48 0.966, 72 0.972"))
 def test_paper_strips_cover_the_surface_once_per_family(name):
     ss = _paper(name)
     for fam in "hv":
         assert 0.97 <= _coverage(ss, fam) <= 1.03, fam
 
 
-@pytest.mark.parametrize("name", _but_bimba("2.34% of the diagonal: the placement's fallback (even mean widths) "
-                                            "does not narrow the strips where the bust is round"))
+@pytest.mark.parametrize("name", SHAPES)
 def test_paper_quads_stay_within_1_5_percent_of_the_diagonal(name):
+    # Bimba: 1.32% measured (2.34% when its placement fell back to even mean widths).
     ss = _paper(name)
     from geometry.strips.quads import quad_triangles
     P = np.concatenate([quad_triangles(s.quads3d, s.diag02).mean(axis=2).reshape(-1, 3) for s in ss.strips])
@@ -229,8 +244,9 @@ def test_paper_quads_stay_within_1_5_percent_of_the_diagonal(name):
     assert d.max() <= 0.015 * np.linalg.norm(np.ptp(ss.V, axis=0))
 
 
-@pytest.mark.parametrize("name", SHAPES)  # the Bimba's were 1.9 mm apart before the tight bends' retries
+@pytest.mark.parametrize("name", SHAPES)
 def test_paper_marks_meet_within_a_millimetre(name):
+    # Bimba: 0.89 mm measured (1.94 when its quads stood up to 7 mm off the bust).
     ss = _paper(name)
     assert _marks_apart(ss).max() <= 1.0
 
