@@ -30,7 +30,7 @@ from .levels import (capped_density, estimated_widths, face_curvature, midpoints
                      sag_density, shape_operator, width_density)
 from .measured_levels import sag_levels, strip_sags
 from .quasiconformal import even_area_coordinates
-from .widths import SPREAD_TARGET, finer_levels, regroup, width_figures
+from .widths import SPREAD_TARGET, finer_levels, merged_subdivision, regroup, width_figures
 
 
 # The share of the sag tolerance the rungs get when the cut lines are placed by measured sag: a
@@ -275,7 +275,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     say(0.2, "locating the crossings of the cut lines")
     t1 = time.perf_counter()
     ps, pt = frame.periodic_s, frame.periodic_t
-    g = _grids(V, F, st, frame, levels, tol, kappa, max_sub)
+    g = None if min_width else _grids(V, F, st, frame, levels, tol, kappa, max_sub)
     timings["crossings"] = time.perf_counter() - t1
     say(0.4, "unfolding the strips")
     t1 = time.perf_counter()
@@ -285,7 +285,8 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         # Widened strips keep to the rungs' share of the sag tolerance the placement used.
         used = [sag_info.get(f, {}).get("tolerance_used_rel_diagonal", RUNG_SHARE * sag) for f in "hv"]
         sag_tol = max(used) * diag
-        raw, centre_pts, _, merge_info = regroup(*g.regroup_args, float(min_width), sag_tol, target=even_widths)
+        g, raw, centre_pts, merge_info = _regrouped(V, F, st, frame, levels, tol, kappa, max_sub,
+                                                    {"h": False, "v": False}, float(min_width), sag_tol, even_widths)
         # A family whose widths cannot be evened at the asked count (a body on a thin handle: wide
         # flat strips where sag allows, narrow ones where the surface is round) gets a line halfway
         # between each two: its strips split in two where they would be too wide, and stay whole
@@ -379,15 +380,16 @@ def _subdivision(Qc, max_sub, max_len=None, aspect=(1.5, 1.5)):
     ``max_len`` long, where the surface bends: short quads follow the surface and the leaf's
     length closely.
     """
-    along_s = 0.5 * (np.linalg.norm(Qc[..., 1, :] - Qc[..., 0, :], axis=-1)
-                     + np.linalg.norm(Qc[..., 2, :] - Qc[..., 3, :], axis=-1))
-    along_t = 0.5 * (np.linalg.norm(Qc[..., 3, :] - Qc[..., 0, :], axis=-1)
-                     + np.linalg.norm(Qc[..., 2, :] - Qc[..., 1, :], axis=-1))
+    s_sides = np.stack([np.linalg.norm(Qc[..., 1, :] - Qc[..., 0, :], axis=-1),
+                        np.linalg.norm(Qc[..., 2, :] - Qc[..., 3, :], axis=-1)])
+    t_sides = np.stack([np.linalg.norm(Qc[..., 3, :] - Qc[..., 0, :], axis=-1),
+                        np.linalg.norm(Qc[..., 2, :] - Qc[..., 1, :], axis=-1)])
+    along_s, along_t = s_sides.mean(axis=0), t_sides.mean(axis=0)
+    # A strip's width in a cell is its wider rung: a cell that tapers to a point (at a pole, where
+    # all the strips of a family meet) is a tip, not a cell ever longer than wide.
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = np.where(along_t > 0, along_s / np.maximum(along_t, 1e-300), 1.0)
-    ratio = np.nan_to_num(ratio, nan=1.0, posinf=float(max_sub) * 1.5)
-    need_h = ratio / aspect[0]
-    need_v = 1.0 / np.maximum(ratio, 1e-12) / aspect[1]
+        need_h = np.nan_to_num(along_s / t_sides.max(axis=0), nan=1.0, posinf=float(max_sub) * 1.5) / aspect[0]
+        need_v = np.nan_to_num(along_t / s_sides.max(axis=0), nan=1.0, posinf=float(max_sub) * 1.5) / aspect[1]
     if max_len is not None:
         need_h = np.maximum(need_h, along_s / max_len)
         need_v = np.maximum(need_v, along_t / max_len)
@@ -401,6 +403,12 @@ def _regrouped(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width, s
     g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]))
     raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target,
                                        finer=(finer["h"], finer["v"]))
+    # The quads again, as long as the regrouped strips are wide (not the cells they were planned on).
+    m = merged_subdivision(g.cr.points[g.cr.pid], *info["plan"][:2], g.ps, g.pt, g.need_len_h, g.need_len_v,
+                           max_sub)
+    if not (np.array_equal(m[0], g.m_h) and np.array_equal(m[1], g.m_v)):
+        g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]), m=m)
+        raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target, plan=info["plan"])
     return g, raw, centre_pts, info
 
 
@@ -471,6 +479,8 @@ class _Grids:
     grid_v: object
     ps: bool
     pt: bool
+    need_len_h: np.ndarray  # quads per column (row) the surface's bending asks for, whatever the width
+    need_len_v: np.ndarray
 
     @property
     def nv(self):
@@ -501,10 +511,11 @@ class _Grids:
         return raw
 
 
-def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False)):
+def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False), m=None):
     """Locate the crossings of ``levels`` (``{"h": (K,), "v": (J,)}``), cut the cells into quads
     along the strips and locate both families' grids (:class:`_Grids`); ``finer`` (h, v): the
-    family's lines hold a line halfway between each two asked ones."""
+    family's lines hold a line halfway between each two asked ones; ``m``: the quads per column
+    and row, if already known (:func:`geometry.strips.widths.merged_subdivision`)."""
     ps, pt = frame.periodic_s, frame.periodic_t
     cr = locate_crossings(V, F, st, frame, levels["v"], levels["h"])
     C = cell_corners(cr.pid, ps, pt)
@@ -515,12 +526,17 @@ def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False)):
     else:
         max_len = None
     m_h, m_v = _subdivision(cr.points[C], max_sub, max_len, tuple(3.0 if f else 1.5 for f in finer))
-    sub_s, off_s = refine_levels(levels["v"], m_h, ps)
-    sub_t, off_t = refine_levels(levels["h"], m_v, pt)
+    need_len = _subdivision(cr.points[C], max_sub, max_len, (np.inf, np.inf))  # the bending's share alone
+    if m is not None:
+        m_h, m_v = m
+    # Sub-quads even in length along the strips (not in the conformal coordinate).
+    bins = int(np.clip(np.sqrt(len(F)) / 2, 32, 512))
+    sub_s, off_s = refine_levels(levels["v"], m_h, ps, *width_density(V, F, st, frame, axis=0, bins=bins))
+    sub_t, off_t = refine_levels(levels["h"], m_v, pt, *width_density(V, F, st, frame, axis=1, bins=bins))
     # The h strips' quads end on the h cut lines at refined s; the v strips' on the v cut lines at
     # refined t. The refined levels hold the crossing levels bit for bit, so both grids locate the
     # very same crossing points: the corners the two families share.
     grid_h = locate_crossings(V, F, st, frame, sub_s, levels["h"])
     grid_v = locate_crossings(V, F, st, frame, levels["v"], sub_t)
     centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
-    return _Grids(cr, C, centre_pts, m_h, m_v, off_s, off_t, grid_h, grid_v, ps, pt)
+    return _Grids(cr, C, centre_pts, m_h, m_v, off_s, off_t, grid_h, grid_v, ps, pt, *need_len)

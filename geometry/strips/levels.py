@@ -359,11 +359,36 @@ def capped_density(n: int, edges, w, rho, reach: float = 0.8):
     return d, needed, float(np.sum(dx[rho > lo_c * w]) / np.sum(dx))
 
 
-def refine_levels(levels, m, periodic):
-    """Levels with ``m[c]`` equal steps in cell ``c``; ``off[c]``: the refined index of level ``c``."""
+def refine_levels(levels, m, periodic, edges=None, w=None):
+    """Levels with ``m[c]`` steps in cell ``c``; ``off[c]``: the refined index of level ``c``.
+
+    With a width density (``edges, w`` from :func:`width_density` over the same coordinate) the
+    steps are even in physical length along the coordinate rather than in the coordinate itself:
+    in a cell next to a puncture, where the conformal factor falls off fast (a pole of a closed
+    surface, where every strip of a family meets), even steps of the coordinate would put most
+    of the sub-quads in the last millimetres before the point, all of them needle-thin.
+    """
     levels = np.asarray(levels, float)
     nxt = np.append(levels[1:], levels[0] + 1.0) if periodic else levels[1:]
-    parts = [levels[c] + (nxt[c] - levels[c]) * np.arange(m[c]) / m[c] for c in range(len(nxt))]
+    if w is None:
+        parts = [levels[c] + (nxt[c] - levels[c]) * np.arange(m[c]) / m[c] for c in range(len(nxt))]
+    else:
+        edges = np.asarray(edges, float)
+        w = np.asarray(w, float)
+        w = np.maximum(w, 1e-9 * max(float(w.max()), 1e-300))  # a strictly increasing measure
+        W = np.concatenate([[0.0], np.cumsum(w * np.diff(edges))])
+        if periodic:  # two periods of the measure, so a cell may run across the end of one
+            span = edges[-1] - edges[0]
+            edges = np.concatenate([edges, edges[1:] + span])
+            W = np.concatenate([W, W[1:] + W[-1]])
+            base = edges[0] + np.floor((levels - edges[0]) / span) * span
+        else:
+            base = np.full(len(levels), edges[0])
+        parts = []
+        for c in range(len(nxt)):
+            a = np.interp(levels[c] - base[c] + edges[0], edges, W)
+            b = np.interp(nxt[c] - base[c] + edges[0], edges, W)
+            parts.append(np.interp(a + (b - a) * np.arange(m[c]) / m[c], W, edges) - edges[0] + base[c])
     off = np.concatenate([[0], np.cumsum(m)])
     sub = np.concatenate(parts + ([] if periodic else [levels[-1:]]))
     for c in range(len(nxt)):  # the crossing levels themselves, bit for bit

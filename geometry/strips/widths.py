@@ -42,6 +42,7 @@ import numpy as np
 
 __all__ = ["cell_widths", "half_sag", "plan_merges", "square_blocks", "strip_lines", "strip_segments", "merged_cells",
            "family_chains", "regroup", "inner_rungs", "width_figures", "rung_widths", "even_plan", "finer_levels",
+           "merged_subdivision",
            "DEFAULT_MIN_WIDTH_MM", "SPREAD_TARGET"]
 
 # Paper strips narrower than about 3 mm tear when woven and lose a good part of their width to the
@@ -170,6 +171,10 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     w = np.asarray(w, float)
     n_cols, n = w.shape
     sizes = [4 * 2 ** lv for lv in range(levels) if 4 * 2 ** lv <= n]
+    if periodic_across and sizes and n > sizes[-1] and n % 2 == 0 and (n // 2) % (sizes[-1] // 2) == 0:
+        # Last, the whole ring of a closed family in one block (its two halves end on lines the
+        # largest blocks keep): round a thin neck or next to a pole, two strips where 24 crowd.
+        sizes.append(n)
     floor = min_width if floor is None else float(floor)
     narrow = w < min_width
     if not sizes or not narrow.any():
@@ -184,7 +189,7 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     if sag is not None:
         sag, sag_tol = sag
     best = None
-    for phase in range(0, sizes[-1], phase_step):
+    for phase in range(0, sizes[-1] if sizes[-1] < n or len(sizes) < 2 else sizes[-2], phase_step):
         blocks = []
         width = w.copy()  # the width each strip's cell has once widened (0 where it ended)
         for size in sizes:
@@ -297,11 +302,12 @@ def strip_segments(lo, hi, periodic_along: bool):
         has = lo[k] != hi[k]  # rung with width
         nxt = np.roll(has, -1) if periodic_along else has[1:]
         present = has[:Q] | nxt[:Q]  # a quad exists unless both its rungs collapsed
-        if present.all():
+        if has.all():
             out.append([(0, Q, bool(periodic_along))])
             continue
-        # A closed strip is read from just after an absent quad, so no piece runs across the start.
-        first = int(np.argmin(present)) if periodic_along else 0
+        # A closed strip is read from just after an absent quad (or from a rung with no width),
+        # so no piece runs across the start.
+        first = (int(np.argmin(present)) if not present.all() else int(np.argmin(has))) if periodic_along else 0
         order = (first + np.arange(Q)) % Q
         segs = []
         for i, j in _runs(present[order]):
@@ -486,7 +492,7 @@ def family_chains(pid, lo, hi, col, owned, rep, cell_of, periodic_along: bool, p
 
 def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int, ps: bool, pt: bool,
             min_width: float, sag_tol: float | None = None, target: float = SPREAD_TARGET, levels: int = 2,
-            finer=(False, False)):
+            finer=(False, False), plan=None):
     """Both families' quad chains with no strip narrower than ``min_width`` where it can be helped.
 
     Parameters
@@ -517,6 +523,9 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
         two asked ones, :func:`finer_levels`) or ``"placed"`` (the placement asked for twice the
         strips); their blocks then start at even lines and regroup one level further, and the
         halfway lines' blocks of four, the asked strips again, keep the placement's sag.
+    plan : tuple, optional
+        ``info["plan"]`` of an earlier call on the same cut lines (with other sub-quads): its
+        blocks are used as they are, not planned again.
 
     Returns
     -------
@@ -532,8 +541,7 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
     """
     Ph = grid_h.points[grid_h.pid]  # (A_s, Lh, 3)
     Pv = grid_v.points[grid_v.pid].transpose(1, 0, 2)  # (A_t, Lv, 3)
-    w_h = cell_widths(Ph, off_s, ps, pt)  # (nv, nh)
-    w_v = cell_widths(Pv, off_t, pt, ps)  # (nh, nv)
+
     def sag(P, off, pa, pc):
         if sag_tol is None:
             return None
@@ -545,6 +553,18 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
             return seen[k0, u]
         return measured, sag_tol
 
+    if plan is not None:
+        gh, gv, plan_h, plan_v = plan
+    else:
+        w_h = cell_widths(Ph, off_s, ps, pt)  # (nv, nh)
+        w_v = cell_widths(Pv, off_t, pt, ps)  # (nh, nv)
+        gh, gv, plan_h, plan_v = _plan_both(Ph, Pv, w_h, w_v, off_s, off_t, m_h, m_v, nv, nh, ps, pt, min_width,
+                                            sag, target, levels, finer)
+    return _chains(grid_h, grid_v, Ph, Pv, gh, gv, plan_h, plan_v, m_h, m_v, centre_pts, nv, nh, ps, pt)
+
+
+def _plan_both(Ph, Pv, w_h, w_v, off_s, off_t, m_h, m_v, nv, nh, ps, pt, min_width, sag, target, levels, finer):
+    """Both families' plans (:func:`even_plan`), their blocks made to meet whole (:func:`square_blocks`)."""
     sag_h, sag_v = sag(Ph, off_s, ps, pt), sag(Pv, off_t, pt, ps)
     plan_h, plan_v = (even_plan(P, off, w, m, min_width, pa, pc, levels + bool(fine), sag=checker, target=target,
                                 phase_step=2 if fine else 1, trusted=4 if fine == "halfway" else 0)
@@ -568,6 +588,11 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
         return ok
 
     gh, gv = square_blocks(plan_h["blocks"], plan_v["blocks"], nv, nh, ps, pt, may_widen)
+    return gh, gv, plan_h, plan_v
+
+
+def _chains(grid_h, grid_v, Ph, Pv, gh, gv, plan_h, plan_v, m_h, m_v, centre_pts, nv, nh, ps, pt):
+    """The chains of both families for the blocks ``gh, gv`` (see :func:`regroup`)."""
     rep = merged_cells(nv, nh, gh, gv)
     members = np.bincount(rep, minlength=nv * nh).astype(float)
     mean = np.stack([np.bincount(rep, centre_pts[:, d], nv * nh) for d in range(3)], 1)
@@ -627,6 +652,7 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
                      "junctions": junctions, "phase": plan["phase"], "threshold_mm": round(plan["threshold"], 3),
                      "spread": round(spread, 3), "side_by_side": [int(across.min()), int(across.max())]}
     info["merged_cells"] = int((members > 1).sum())
+    info["plan"] = (gh, gv, plan_h, plan_v)
     return raw, centres, nv * nh, info
 
 
@@ -752,6 +778,58 @@ def finer_levels(levels, periodic: bool):
     out[0::2] = levels
     out[1::2] = mid
     return out
+
+
+def merged_subdivision(X, blocks_h, blocks_v, ps: bool, pt: bool, need_len_h, need_len_v, max_sub: int,
+                       aspect: float = 1.5):
+    """Quads per column (row) for the strips as regrouped: at most ``aspect`` times as long as wide.
+
+    The cells' own subdivision (:func:`geometry.strips.build._subdivision`) is made before the
+    regrouping, on the cut lines' cells: where four or eight strips became one, their quads are
+    as short as the narrow cells were, many times shorter than the widened strip is wide (and
+    needle-thin where a tip tapers to a pole). Here the rule is kept on the strips as they are.
+
+    Parameters
+    ----------
+    X : (Js, Kt, 3) float
+        The crossing points: v line ``j``, h line ``k``.
+    blocks_h, blocks_v : lists of (size, k0, active)
+    ps, pt : bool
+    need_len_h, need_len_v : (nv,), (nh,) float
+        Quads the surface's bending asks for per column (row), whatever the width.
+    max_sub : int
+        At most this many per column.
+    aspect : float
+
+    Returns
+    -------
+    m_h, m_v : (nv,), (nh,) int
+        At least 2 where a run of one column (row) must taper both ways.
+    """
+    X = np.asarray(X, float)
+    out = []
+    for fam, blocks, need_len, per_along, per_across in (("h", blocks_h, need_len_h, ps, pt),
+                                                         ("v", blocks_v, need_len_v, pt, ps)):
+        G = X if fam == "h" else X.transpose(1, 0, 2)  # (rungs along, lines, 3)
+        A, L = G.shape[:2]
+        n = L if per_across else L - 1
+        n_cols = A if per_along else A - 1
+        lo, hi = strip_lines(blocks, n, np.arange(n_cols), per_along, per_across)
+        r = np.broadcast_to(np.arange(A), lo.shape)
+        nxt = (r + 1) % A
+        width = np.linalg.norm(G[r, hi] - G[r, lo], axis=-1)  # (n, A) at the crossing rungs
+        side = 0.5 * (np.linalg.norm(G[nxt, lo] - G[r, lo], axis=-1) + np.linalg.norm(G[nxt, hi] - G[r, hi], axis=-1))
+        wide = np.maximum(width, width[:, nxt[0]])[:, :n_cols]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            need = np.where(wide > 0, side[:, :n_cols] / wide, 0.0) / aspect
+        m = np.maximum(np.ceil(need.max(axis=0)), np.ceil(need_len)).astype(np.int64)
+        m = np.maximum(m, 1)
+        for _, _, active in blocks:  # a run of one column tapers in and out: two quads at least
+            for a, b in _runs(active):  # (a run across a closed strip's seam counts as two: harmless)
+                if b - a == 1:
+                    m[a] = max(m[a], 2)
+        out.append(np.minimum(m, max_sub))
+    return out[0], out[1]
 
 
 def inner_rungs(strip):

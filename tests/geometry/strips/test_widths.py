@@ -97,7 +97,9 @@ def test_the_minimum_width_widens_the_dumbbell_meridians(dumbbell_strips):
                 r.append(x if s.closed else x[1:])
         return float(np.percentile(np.concatenate(r), 5))
 
-    assert p5(plain, "v") < 0.5 and p5(ss, "v") > 1.5 * p5(plain, "v")
+    # Plain: 0.85 mm at the 5th percentile (0.28 when the sub-quads were even in the conformal
+    # coordinate, most of them crowded into the poles); with the minimum width, at least 3 mm.
+    assert p5(plain, "v") < 1.0 and p5(ss, "v") >= 3.0
     # Coverage and the distance to the surface hold.
     for f in "hv":
         assert 0.97 <= ss.report["coverage"][f] <= 1.03
