@@ -7,7 +7,9 @@ Run by hand::
     .venv/bin/python bench/strips.py --bound --strips 24   # what 24 h strips on the Kitten can reach
 
 For each mesh: the conformal map (for reference), then ``build_strips`` (cut lines, crossings,
-quads, unfolding, weave, measurements) with the given number of strips per family, best of
+quads, regrouping, unfolding, weave, measurements) on the model scaled to 200 mm with the paper's
+minimum width (``--min-width``, 3 mm as the console's default; 0 for none) and the given number
+of strips per family, best of
 ``--repeat`` runs, per stage; then the whole ``write_strips`` stage (files and picture included).
 Target: ``build_strips`` under 2 s beyond the conformal map.
 
@@ -38,7 +40,7 @@ from geometry.conformal import conformal_map  # noqa: E402
 from geometry.mesh_io import read_mesh  # noqa: E402
 from geometry.strips import build_strips, rung_sag_bound  # noqa: E402
 from geometry.strips.widths import SPREAD_TARGET  # noqa: E402
-from rig.strips_stage import write_strips  # noqa: E402
+from rig.strips_stage import scaled_to_size, write_strips  # noqa: E402
 
 MESHES = ROOT / ".." / "shared" / "data" / "meshes"
 
@@ -60,6 +62,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--strips", type=int, default=40)
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--min-width", type=float, default=3.0,
+                    help="the paper's minimum width, as the console's and the station's default (0: none)")
     ap.add_argument("--out", type=Path, default=None, help="keep the written files here")
     ap.add_argument("--bound", action="store_true",
                     help="only the Kitten's rung bound for --strips h strips "
@@ -81,16 +85,18 @@ def main(argv=None):
         cmap = conformal_map(V, F, corners=corners)
         t_conf = time.perf_counter() - t
         best, rep = None, None
+        cmap200, _ = scaled_to_size(cmap, 200.0)  # millimetres, as the stage has them
         for _ in range(args.repeat):
             t = time.perf_counter()
-            ss = build_strips(cmap, args.strips, args.strips)
+            ss = build_strips(cmap200, args.strips, args.strips, min_width=args.min_width or None)
             dt = time.perf_counter() - t
             if best is None or dt < best:
                 best, rep = dt, ss.report
         diag = rep["distance_to_mesh_mm"]["max"] / max(rep["distance_to_mesh_mm"]["max_rel_diagonal"], 1e-300)
         out = args.out / name if args.out else Path(tempfile.mkdtemp(prefix=f"strips-{name}-"))
         t = time.perf_counter()
-        summary = write_strips(cmap, out, strips=args.strips, strips_v=args.strips, size=200.0)
+        summary = write_strips(cmap, out, strips=args.strips, strips_v=args.strips, size=200.0,
+                               min_width=args.min_width or None)
         t_stage = time.perf_counter() - t
         results[name] = {
             "vertices": int(len(V)), "faces": int(len(F)), "case": cmap.case,
@@ -123,7 +129,6 @@ def _lever_meshes():
 def levers(repeat=1, min_width=3.0):
     """Each lever's figures (see the module docstring), best time of ``repeat`` runs."""
     from geometry.strips.widths import width_figures
-    from rig.strips_stage import scaled_to_size
     results = {}
     for name, V, F in _lever_meshes():
         t = time.perf_counter()

@@ -198,9 +198,10 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     sag_info = {}
     notes = []  # what was done instead of what was asked, for the report and the console
     shape = shape_operator(V, F) if equalize == "sag" else None
-    def place(fam, n, frame, st):
+    def place(fam, n, frame, st, per_strip=12):
         """The family's ``n`` strips' cut lines, what the placement says, and a note when it
-        placed them another way than asked."""
+        placed them another way than asked (``per_strip``: the measured placement's grid levels
+        per strip)."""
         axis, (lo, hi), per, dens = ((1, frame.t_range, frame.periodic_t, dens_t) if fam == "h"
                                      else (0, frame.s_range, frame.periodic_s, dens_s))
         info, note = None, None
@@ -218,7 +219,8 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                 # cannot exceed the size of the feature, so the estimate narrows the wrong strips.
                 # Place the cut lines by the measured sag of their rungs instead (minimax).
                 try:
-                    chosen, info = sag_levels(V, F, st, frame, axis, n, RUNG_SHARE * float(sag) * diag, diag, dens)
+                    chosen, info = sag_levels(V, F, st, frame, axis, n, RUNG_SHARE * float(sag) * diag, diag, dens,
+                                              per_strip=per_strip)
                 except InputError as exc:  # the operator asked for strips: place them another way
                     chosen, info = np.full(n + (0 if per else 1), np.nan), {"placement": "measured",
                                                                              "error": str(exc)}
@@ -285,31 +287,32 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         # Widened strips keep to the rungs' share of the sag tolerance the placement used.
         used = [sag_info.get(f, {}).get("tolerance_used_rel_diagonal", RUNG_SHARE * sag) for f in "hv"]
         sag_tol = max(used) * diag
-        g, raw, centre_pts, merge_info = _regrouped(V, F, st, frame, levels, tol, kappa, max_sub,
-                                                    {"h": False, "v": False}, float(min_width), sag_tol, even_widths)
+        how = {"h": False, "v": False}
+        chosen = _regrouped(V, F, st, frame, levels, tol, kappa, max_sub, how, float(min_width), sag_tol, even_widths)
+        coarse = chosen[3]
         # A family whose widths cannot be evened at the asked count (a body on a thin handle: wide
-        # flat strips where sag allows, narrow ones where the surface is round) gets a line halfway
-        # between each two: its strips split in two where they would be too wide, and stay whole
-        # (regrouped in fours) elsewhere. Kept where it evens the widths more.
-        finer = {f: even_widths is not None and merge_info[f]["spread"] > even_widths for f in "hv"}
+        # flat strips where sag allows, narrow ones where the surface is round) gets twice the cut
+        # lines: its strips split in two where they would be too wide, and regroup in fours into
+        # the asked ones elsewhere. Kept where it evens the widths more.
+        finer = {f: even_widths is not None and coarse[f]["spread"] > even_widths for f in "hv"}
         if any(finer.values()):
             pick = _finer_strips(place, levels, asked, finer, frame, st, lambda fr, s_, lv, fine: _regrouped(
                 V, F, s_, fr, lv, tol, kappa, max_sub, fine, float(min_width), sag_tol, even_widths))
-            if max(pick[4][3][f]["spread"] for f in "hv") < max(
-                    merge_info[f]["spread"] for f in "hv"):
-                how, frame, st, levels2, (g2, raw2, centre2, info2) = pick
-                for f in "hv":
-                    info2[f]["refined"] = how[f]
-                    if how[f]:
-                        lo_, hi_ = info2[f]["side_by_side"]
-                        what = ("a cut line was added halfway between each two" if how[f] == "halfway" else
-                                f"the cut lines were placed for {2 * asked[f]} strips")
-                        notes.append(f"{f} strips: {asked[f]} asked, but their widths could not be kept within "
-                                     f"{even_widths:g} times each other at that count: {what} instead, and the "
-                                     f"strips regroup in fours into {asked[f]} where they are not too wide "
-                                     f"({lo_} to {hi_} side by side; widths {merge_info[f]['spread']:.1f} -> "
-                                     f"{info2[f]['spread']:.1f} times)")
-                levels, g, raw, centre_pts, merge_info = levels2, g2, raw2, centre2, info2
+            if max(pick[4][3][f]["spread"] for f in "hv") < max(coarse[f]["spread"] for f in "hv"):
+                how, frame, st, levels, chosen = pick
+        g, raw, centre_pts, merge_info = _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, how,
+                                                       float(min_width), sag_tol, even_widths, chosen)
+        for f in "hv":
+            merge_info[f]["refined"] = how[f]
+            if how[f]:
+                lo_, hi_ = merge_info[f]["side_by_side"]
+                what = ("a cut line was added halfway between each two" if how[f] == "halfway" else
+                        f"the cut lines were placed for {2 * asked[f]} strips")
+                notes.append(f"{f} strips: {asked[f]} asked, but their widths could not be kept within "
+                             f"{even_widths:g} times each other at that count: {what} instead, and the "
+                             f"strips regroup in fours into {asked[f]} where they are not too wide "
+                             f"({lo_} to {hi_} side by side; widths {coarse[f]['spread']:.1f} -> "
+                             f"{merge_info[f]['spread']:.1f} times)")
     cr, C, nv, nh = g.cr, g.C, g.nv, g.nh
     m_h, m_v = g.m_h, g.m_v
     if merge_info is None:
@@ -399,16 +402,23 @@ def _subdivision(Qc, max_sub, max_len=None, aspect=(1.5, 1.5)):
 
 
 def _regrouped(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width, sag_tol, target):
-    """The grids of ``levels`` and their regrouping: ``(grids, raw, centre_pts, info)``."""
+    """The grids of ``levels`` and their regrouping, planned: ``(grids, raw, centre_pts, info)``."""
     g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]))
     raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target,
                                        finer=(finer["h"], finer["v"]))
-    # The quads again, as long as the regrouped strips are wide (not the cells they were planned on).
+    return g, raw, centre_pts, info
+
+
+def _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width, sag_tol, target, planned):
+    """:func:`_regrouped`'s result with the quads cut again as long as the regrouped strips are
+    wide, not the cells they were planned on (:func:`geometry.strips.widths.merged_subdivision`)."""
+    g, raw, centre_pts, info = planned
     m = merged_subdivision(g.cr.points[g.cr.pid], *info["plan"][:2], g.ps, g.pt, g.need_len_h, g.need_len_v,
                            max_sub)
-    if not (np.array_equal(m[0], g.m_h) and np.array_equal(m[1], g.m_v)):
-        g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]), m=m)
-        raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target, plan=info["plan"])
+    if np.array_equal(m[0], g.m_h) and np.array_equal(m[1], g.m_v):
+        return planned
+    g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]), m=m, like=g)
+    raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target, plan=info["plan"])
     return g, raw, centre_pts, info
 
 
@@ -440,7 +450,7 @@ def _finer_strips(place, levels, asked, finer, frame, st, run):
     for f in "hv":
         if not finer[f]:
             continue
-        chosen, _, note = place(f, 2 * asked[f], frame, st)
+        chosen, _, note = place(f, 2 * asked[f], frame, st, per_strip=6)  # the asked count's grid
         if note:  # the placement could not take twice the strips: only the halfway lines
             placed = None
             break
@@ -481,6 +491,8 @@ class _Grids:
     pt: bool
     need_len_h: np.ndarray  # quads per column (row) the surface's bending asks for, whatever the width
     need_len_v: np.ndarray
+    centres: object  # the cells' conformal centres (Crossings)
+    dens: tuple  # the width densities along s and t the sub-quads are spaced by
 
     @property
     def nv(self):
@@ -511,15 +523,21 @@ class _Grids:
         return raw
 
 
-def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False), m=None):
+def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False), m=None, like=None):
     """Locate the crossings of ``levels`` (``{"h": (K,), "v": (J,)}``), cut the cells into quads
     along the strips and locate both families' grids (:class:`_Grids`); ``finer`` (h, v): the
     family's lines hold a line halfway between each two asked ones; ``m``: the quads per column
-    and row, if already known (:func:`geometry.strips.widths.merged_subdivision`)."""
+    and row, if already known (:func:`geometry.strips.widths.merged_subdivision`); ``like``: the
+    grids of the same lines with other quads, whose crossings and densities are kept."""
     ps, pt = frame.periodic_s, frame.periodic_t
-    cr = locate_crossings(V, F, st, frame, levels["v"], levels["h"])
-    C = cell_corners(cr.pid, ps, pt)
-    centres = locate_crossings(V, F, st, frame, midpoints(levels["v"], ps), midpoints(levels["h"], pt))
+    if like is not None:
+        cr, C, centres, dens = like.cr, like.C, like.centres, like.dens
+    else:
+        cr = locate_crossings(V, F, st, frame, levels["v"], levels["h"])
+        C = cell_corners(cr.pid, ps, pt)
+        centres = locate_crossings(V, F, st, frame, midpoints(levels["v"], ps), midpoints(levels["h"], pt))
+        bins = int(np.clip(np.sqrt(len(F)) / 2, 32, 512))
+        dens = (width_density(V, F, st, frame, axis=0, bins=bins), width_density(V, F, st, frame, axis=1, bins=bins))
     if tol:
         k_cell = np.maximum(kappa[cr.face[C]].max(axis=-1), kappa[centres.face[centres.pid]])
         max_len = np.sqrt(8 * tol / np.maximum(k_cell, 1e-300))
@@ -530,13 +548,12 @@ def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False), m
     if m is not None:
         m_h, m_v = m
     # Sub-quads even in length along the strips (not in the conformal coordinate).
-    bins = int(np.clip(np.sqrt(len(F)) / 2, 32, 512))
-    sub_s, off_s = refine_levels(levels["v"], m_h, ps, *width_density(V, F, st, frame, axis=0, bins=bins))
-    sub_t, off_t = refine_levels(levels["h"], m_v, pt, *width_density(V, F, st, frame, axis=1, bins=bins))
+    sub_s, off_s = refine_levels(levels["v"], m_h, ps, *dens[0])
+    sub_t, off_t = refine_levels(levels["h"], m_v, pt, *dens[1])
     # The h strips' quads end on the h cut lines at refined s; the v strips' on the v cut lines at
     # refined t. The refined levels hold the crossing levels bit for bit, so both grids locate the
     # very same crossing points: the corners the two families share.
     grid_h = locate_crossings(V, F, st, frame, sub_s, levels["h"])
     grid_v = locate_crossings(V, F, st, frame, levels["v"], sub_t)
     centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
-    return _Grids(cr, C, centre_pts, m_h, m_v, off_s, off_t, grid_h, grid_v, ps, pt, *need_len)
+    return _Grids(cr, C, centre_pts, m_h, m_v, off_s, off_t, grid_h, grid_v, ps, pt, *need_len, centres, dens)

@@ -171,10 +171,6 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     w = np.asarray(w, float)
     n_cols, n = w.shape
     sizes = [4 * 2 ** lv for lv in range(levels) if 4 * 2 ** lv <= n]
-    if periodic_across and sizes and n > sizes[-1] and n % 2 == 0 and (n // 2) % (sizes[-1] // 2) == 0:
-        # Last, the whole ring of a closed family in one block (its two halves end on lines the
-        # largest blocks keep): round a thin neck or next to a pole, two strips where 24 crowd.
-        sizes.append(n)
     floor = min_width if floor is None else float(floor)
     narrow = w < min_width
     if not sizes or not narrow.any():
@@ -188,8 +184,9 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     floor_cap = max(cap, 3.0 * floor, 2.0 * float(np.median(w)))
     if sag is not None:
         sag, sag_tol = sag
+    fixed = {}
     best = None
-    for phase in range(0, sizes[-1] if sizes[-1] < n or len(sizes) < 2 else sizes[-2], phase_step):
+    for phase in range(0, sizes[-1], phase_step):
         blocks = []
         width = w.copy()  # the width each strip's cell has once widened (0 where it ended)
         for size in sizes:
@@ -198,26 +195,31 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
             if periodic_across:
                 starts = [k0 for k0 in starts if k0 + size <= n or n % size == 0]
             for k0 in starts:
-                ks = np.arange(k0, k0 + size) % n
+                if (size, k0) not in fixed:  # what does not change with the phase, once per block
+                    ks = np.arange(k0, k0 + size) % n
+                    total = w[:, ks]
+                    lo_half, hi_half = total[:, :half].sum(axis=1), total[:, half:].sum(axis=1)
+                    # Not where a half would come out wider than the cap: strips that wide stand
+                    # off a curved surface (a block across a body's flank next to a thin handle).
+                    halves = np.maximum(lo_half, hi_half)
+                    # Nor where a widened strip would stand off the surface; but the blocks that
+                    # regroup into the asked strips (``trusted``) make the placement's own strips.
+                    flat = (np.maximum(sag(k0, half), sag(k0 + half, half)) <= sag_tol
+                            if sag is not None and size != trusted else np.ones(n_cols, bool))
+                    fixed[size, k0] = (ks, lo_half, hi_half, (halves <= cap) & flat, (halves <= floor_cap) & flat)
+                ks, lo_half, hi_half, fits, fits_floor = fixed[size, k0]
                 sub = width[:, ks]
-                total = w[:, ks]
                 active = ((sub > 0) & (sub < min_width)).any(axis=1)
-                # Not where a half would come out wider than the cap: strips that wide stand off a
-                # curved surface (a block across a body's flank next to a thin handle).
-                halves = np.maximum(total[:, :half].sum(axis=1), total[:, half:].sum(axis=1))
                 too_narrow = ((sub > 0) & (sub < floor)).any(axis=1)
-                active &= (halves <= cap) | (too_narrow & (halves <= floor_cap))
-                # Nor where a widened strip would stand off the surface; but the blocks that
-                # regroup into the asked strips (``trusted``) make the placement's own strips.
-                if sag is not None and size != trusted:
-                    active &= np.maximum(sag(k0, half), sag(k0 + half, half)) <= sag_tol
+                active &= fits | (too_narrow & fits_floor)
                 if not active.any():
                     continue
                 active = _widen_single_runs(active, m, periodic_along)
                 blocks.append((size, int(k0 % n), active))
-                width[np.ix_(active, ks)] = 0.0
-                width[active, ks[0]] = total[active, :half].sum(axis=1)
-                width[active, ks[-1]] = total[active, half:].sum(axis=1)
+                rows = np.flatnonzero(active)
+                width[rows[:, None], ks[None, :]] = 0.0
+                width[rows, ks[0]] = lo_half[rows]
+                width[rows, ks[-1]] = hi_half[rows]
         still = int(((width > 0) & (width < min_width)).sum())
         cost = (still, sum(int(a.sum()) * size for size, _, a in blocks))
         if best is None or cost < best[0]:
@@ -227,18 +229,27 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
 
 
 def _widen_single_runs(active, m, periodic_along):
-    """Columns of a run: a run of one column with a single sub-quad takes its next column too."""
-    a = active.copy()
+    """Columns of a run: a run of one column with a single sub-quad takes its next column too
+    (the previous one at an open strip's end)."""
+    a = np.asarray(active, bool)
+    short = np.asarray(m) < 2
+    if not (a & short).any() or a.all():
+        return a.copy()
     n = len(a)
-    for j in np.flatnonzero(active):
-        prev = a[(j - 1) % n] if (periodic_along or j > 0) else False
-        nxt = a[(j + 1) % n] if (periodic_along or j + 1 < n) else False
-        if not prev and not nxt and m[j] < 2 and not a.all():
-            if periodic_along or j + 1 < n:
-                a[(j + 1) % n] = True
-            elif j > 0:
-                a[j - 1] = True
-    return a
+    if periodic_along:
+        prev = np.concatenate([a[-1:], a[:-1]])
+        nxt = np.concatenate([a[1:], a[:1]])
+    else:
+        prev = np.concatenate([[False], a[:-1]])
+        nxt = np.concatenate([a[1:], [False]])
+    j = np.flatnonzero(a & ~prev & ~nxt & short)
+    out = a.copy()
+    if periodic_along:
+        out[(j + 1) % n] = True
+    else:
+        out[j[j + 1 < n] + 1] = True
+        out[j[(j + 1 >= n) & (j > 0)] - 1] = True
+    return out
 
 
 def strip_lines(blocks, n_strips: int, col, periodic_along: bool, periodic_across: bool):
@@ -691,7 +702,7 @@ def _spread(r):
 
 
 def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across: bool, levels: int = 2,
-              sag=None, target: float = SPREAD_TARGET, steps: int = 8, phase_step: int = 1, trusted: int = 0):
+              sag=None, target: float = SPREAD_TARGET, steps: int = 6, phase_step: int = 1, trusted: int = 0):
     """The regrouping that evens a family's widths: the lowest threshold that meets ``target``.
 
     Strips regroup where narrower than a threshold ``a`` (:func:`plan_merges`, at least
