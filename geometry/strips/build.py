@@ -349,7 +349,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                                  "where it is cut open; both crossings are marked")},
         "snapped_crossings": int(cr.snapped.sum()),
         **({"placement_notes": notes} if notes else {}),
-        **({"min_width": _min_width_report(pieces, float(min_width), merge_info)} if merge_info else {}),
+        **({"min_width": _min_width_report(pieces, float(min_width), merge_info, even_widths)} if merge_info else {}),
         **({"quasi_conformal": qc_info} if qc_info else {}),
     })
     timings["total"] = time.perf_counter() - t0
@@ -359,19 +359,25 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                     centre_pts.reshape(nv, nh, 3))
 
 
-def _min_width_report(pieces, min_width, info):
-    """What the minimum width did: junctions per family, and the rungs still narrower (tips apart)."""
+def _min_width_report(pieces, min_width, info, even_widths=None):
+    """What the minimum width (and the even widths) did: junctions per family, the widths as cut
+    (p5, p95 and their ratio, on the flattened strips, tips apart), the rungs still narrower."""
     fig = width_figures(pieces, min_width)  # an open strip's end rungs are its tips: left out
     narrow = {f: fig[f]["narrow"] if f in fig else 0 for f in "hv"}
     rungs = {f: fig[f]["rungs"] if f in fig else 0 for f in "hv"}
     if info is None:
         info = {"h": {"junctions": 0}, "v": {"junctions": 0}, "merged_cells": 0,
                 "applied": "no: the strips of a surface of genus 2 and more (traced leaves) do not regroup yet"}
-    return {"min_width_mm": min_width, **{f: info[f] for f in "hv"}, "merged_cells": info["merged_cells"],
+    fams = {f: {**info[f], **({"p5_mm": round(fig[f]["p5"], 3), "p95_mm": round(fig[f]["p95"], 3),
+                               "spread": round(fig[f]["spread"], 3)} if f in fig else {})} for f in "hv"}
+    return {"min_width_mm": min_width, "even_widths": even_widths, **fams, "merged_cells": info["merged_cells"],
             "applied": info.get("applied", "yes"), "narrow_rungs": narrow, "rungs": rungs,
             "note": "junctions: places where two neighbouring strips end side by side and the strips beside "
-                    "them widen; narrow_rungs: inner rungs still narrower than min_width (where a widened strip "
-                    "is still narrow, or no group of four could take the strip)"}
+                    "them widen (or, read the other way, two strips begin between two that narrow); spread: "
+                    "p95 / p5 of the family's rung widths as cut, aimed at even_widths or less; refined: the "
+                    "family's cut lines were doubled ('halfway' lines or 'placed' for twice the strips) where "
+                    "the asked count could not be evened; narrow_rungs: inner rungs still narrower than "
+                    "min_width (where a widened strip is still narrow, or no group of four could take the strip)"}
 
 
 def _subdivision(Qc, max_sub, max_len=None, aspect=(1.5, 1.5)):

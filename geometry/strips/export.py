@@ -246,11 +246,14 @@ def _junction_guide(mw) -> list:
     return [
         "## Where strips end and their neighbours widen",
         "",
-        f"So that no strip is narrower than {mw['min_width_mm']:g} mm, strips end in pairs where they would "
-        f"crowd ({n} junction{'s' if n != 1 else ''}): two neighbouring strips end side by side in pointed "
-        "tips, and the strip on either side of them widens over a slanted edge to take their place. Both "
-        "tips of a junction carry the same label (`v.T3`): lay them side by side, their points at the "
-        "slanted edges of the widening strips, which fit against them.",
+        f"So that no strip is narrower than {mw['min_width_mm']:g} mm"
+        + (f" and the widths stay within {mw['even_widths']:g} times each other" if mw.get("even_widths") else "")
+        + f", strips end in pairs where they would crowd and begin in pairs where they would grow too wide "
+        f"({n} junction{'s' if n != 1 else ''}): two neighbouring strips end side by side in pointed "
+        "tips, and the strip on either side of them widens over a slanted edge to take their place (where "
+        "two begin, the same read the other way). Both tips of a junction carry the same label (`v.T3`): "
+        "lay them side by side, their points at the slanted edges of the widening strips, which fit "
+        "against them.",
         "",
         "- A widened strip crosses each strip of the other family once where the two ending strips crossed "
         "it twice: its marks say so (one mark, one partner). Over and under still alternate along every "
