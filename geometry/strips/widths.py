@@ -53,6 +53,10 @@ DEFAULT_MIN_WIDTH_MM = 3.0
 # Even widths: within a family, the 95th percentile of the strips' rung widths at most this many
 # times the 5th (issue 15). The regrouping aims for it; where it cannot, it takes the least spread.
 SPREAD_TARGET = 3.0
+# A plan's spread is measured on its rungs before the two families' blocks are made to meet and
+# the quads are cut again for the widened strips; those moved it by up to 12% (the Kitten's h
+# strips: 2.97 planned, 3.31 cut). Plans aim this much below the target.
+PLAN_MARGIN = 0.85
 
 
 def cell_widths(P, off, periodic_along: bool, periodic_across: bool):
@@ -712,7 +716,8 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
     ``steps`` even ratios; each plan's spread is measured on the rungs it gives
     (:func:`rung_widths`). Rungs under ``floor`` come first: of the plans that leave at most 1% of
     the rungs more under it than the fewest, the lowest threshold whose spread (95th over 5th
-    percentile) meets ``target`` is taken (the fewest junctions), else the least spread.
+    percentile) meets ``PLAN_MARGIN * target`` is taken (the fewest junctions), else the least
+    spread.
 
     Parameters
     ----------
@@ -758,7 +763,7 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
         r = rung_widths(P, lo, hi, periodic_along)
         plan.update(threshold=float(a), spread=_spread(r), narrow_rungs=int((r < floor * (1 - 1e-9)).sum()),
                     rungs=len(r))
-        if plan["spread"] <= target and not plan["narrow_rungs"]:
+        if plan["spread"] <= PLAN_MARGIN * target and not plan["narrow_rungs"]:
             return plan
         plans.append(plan)
     # Rungs under the paper's floor first: only plans within 1% of the rungs of the fewest any
@@ -766,7 +771,7 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
     # junctions), else the least spread.
     fewest = min(p["narrow_rungs"] for p in plans)
     ok = [p for p in plans if p["narrow_rungs"] <= fewest + 0.01 * max(p["rungs"], 1)]
-    met = [p for p in ok if p["spread"] <= target]
+    met = [p for p in ok if p["spread"] <= PLAN_MARGIN * target]
     return met[0] if met else min(ok, key=lambda p: p["spread"])
 
 
