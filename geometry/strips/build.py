@@ -29,8 +29,8 @@ from .genus import genus_strips
 from .levels import (capped_density, estimated_widths, face_curvature, midpoints, place_levels, refine_levels,
                      sag_density, shape_operator, width_density)
 from .measured_levels import sag_levels, strip_sags
-from .quasiconformal import even_area_coordinates
-from .widths import SPREAD_TARGET, finer_levels, merged_subdivision, regroup, width_figures
+from .quasiconformal import EVEN_WIDTHS_MAX_ANGLE_DEG, even_area_coordinates
+from .widths import PLAN_MARGIN, SPREAD_TARGET, finer_levels, merged_subdivision, regroup, width_figures
 
 
 # The share of the sag tolerance the rungs get when the cut lines are placed by measured sag: a
@@ -151,6 +151,9 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         Degrees: reparametrise both strip coordinates for even widths along the leaves, as far as
         the leaves still cross at 90 degrees plus or minus this (:mod:`geometry.strips.quasiconformal`);
         the report's ``quasi_conformal`` gives the blend and the angles. Maps with up to two periods.
+        0: conformal. None (default): 15 degrees with ``min_width`` and ``even_widths``
+        (:data:`geometry.strips.quasiconformal.EVEN_WIDTHS_MAX_ANGLE_DEG`, chosen by measurement),
+        conformal otherwise.
     progress : callable, optional
         ``progress(fraction, message)``.
 
@@ -184,6 +187,8 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     frame = strip_frame(cmap)
     st = st_coordinates(cmap, frame)
     qc_info = None
+    if quasi_conformal is None:  # part of evening the widths for paper, unless asked otherwise
+        quasi_conformal = EVEN_WIDTHS_MAX_ANGLE_DEG if (min_width and even_widths is not None) else 0.0
     if quasi_conformal:  # even widths along the leaves, the crossing angle within the bound
         st, qc_info = even_area_coordinates(V, F, st, frame, max_angle=float(quasi_conformal))
     bins = int(np.clip(np.sqrt(len(F)) / 2, 32, 512))
@@ -278,9 +283,6 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     t1 = time.perf_counter()
     ps, pt = frame.periodic_s, frame.periodic_t
     g = None if min_width else _grids(V, F, st, frame, levels, tol, kappa, max_sub)
-    timings["crossings"] = time.perf_counter() - t1
-    say(0.4, "unfolding the strips")
-    t1 = time.perf_counter()
     merge_info = None
     asked = {"h": len(levels["h"]) - (0 if pt else 1), "v": len(levels["v"]) - (0 if ps else 1)}
     if min_width:
@@ -294,7 +296,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         # flat strips where sag allows, narrow ones where the surface is round) gets twice the cut
         # lines: its strips split in two where they would be too wide, and regroup in fours into
         # the asked ones elsewhere. Kept where it evens the widths more.
-        finer = {f: even_widths is not None and coarse[f]["spread"] > even_widths for f in "hv"}
+        finer = {f: even_widths is not None and coarse[f]["spread"] > PLAN_MARGIN * even_widths for f in "hv"}
         if any(finer.values()):
             pick = _finer_strips(place, levels, asked, finer, frame, st, lambda fr, s_, lv, fine: _regrouped(
                 V, F, s_, fr, lv, tol, kappa, max_sub, fine, float(min_width), sag_tol, even_widths))
@@ -313,6 +315,10 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                              f"strips regroup in fours into {asked[f]} where they are not too wide "
                              f"({lo_} to {hi_} side by side; widths {coarse[f]['spread']:.1f} -> "
                              f"{merge_info[f]['spread']:.1f} times)")
+    # With a minimum width the crossings are located for each regrouping tried: one figure for both.
+    timings["crossings" if merge_info is None else "crossings_and_regrouping"] = time.perf_counter() - t1
+    say(0.4, "unfolding the strips")
+    t1 = time.perf_counter()
     cr, C, nv, nh = g.cr, g.C, g.nv, g.nh
     m_h, m_v = g.m_h, g.m_v
     if merge_info is None:

@@ -18,7 +18,13 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["even_area_coordinates", "crossing_angles"]
+__all__ = ["even_area_coordinates", "crossing_angles", "EVEN_WIDTHS_MAX_ANGLE_DEG"]
+
+# With the paper's minimum width and even widths (the station's default), the coordinates are made
+# quasi-conformal within 90 +- this many degrees first: measured at 24 strips per family and
+# 200 mm, it takes the Kitten's spread from 3.31 / 2.68 to 2.51 / 2.20 and the quads from 1.30%
+# to 1.03% of the diagonal, leaves the Bimba as it was, and the dumbbell's v strips 2.27 -> 1.79.
+EVEN_WIDTHS_MAX_ANGLE_DEG = 15.0
 
 
 def _face_gradients(V, F, x):

@@ -185,16 +185,16 @@ def test_paper_strips_are_at_least_3_mm_at_the_5th_percentile(name):
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("0.5% (h) and 3.5% (v) of the Kitten's inner rungs stay under 3 mm: where a "
+    pytest.param("kitten", marks=_xfail("0.8% (h) and 1.6% (v) of the Kitten's inner rungs stay under 3 mm: where a "
                                         "widened strip would stand off the surface beyond the sag tolerance, or the "
-                                        "largest block is still too narrow (measured 27 of 5144 h, 325 of 9364 v; "
-                                        "39 of 3280 and 58 of 3975 without the even-width regrouping)")),
-    pytest.param("bimba", marks=_xfail("71 of the Bimba's 6799 inner v rungs and 9 of its 6854 h rungs stay under 3 mm "
+                                        "largest block is still too narrow (measured 25 of 3194 h, 83 of 5167 v; "
+                                        "39 of 3280 and 58 of 3975 with the minimum width alone)")),
+    pytest.param("bimba", marks=_xfail("17 of the Bimba's 4375 inner v rungs and 49 of its 6090 h rungs stay under 3 mm "
                                        "(measured; 35 v and no h with the even mean widths it used to fall back to): "
                                        "the strips the measured placement narrows for the sag are not all widened "
                                        "back, and next to the punctures all the meridians converge")),
-    pytest.param("sophie_quad", marks=_xfail("13 of the face's 2166 inner h rungs and 23 of its 2170 v rungs stay under 3 "
-                                             "mm (3 of 2408 without the even-width regrouping)")),
+    pytest.param("sophie_quad", marks=_xfail("18 of the face's 2350 inner h rungs stay under 3 mm, next to its "
+                                             "boundary (3 of 2408 with the minimum width alone)")),
     "eight"])
 def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
     ss = _paper(name)
@@ -203,9 +203,9 @@ def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("spread h 3.17, v 2.92 (7.49 / 3.95 before the even-width regrouping; the h "
-                                        "strips placed for 48, regrouped in fours where not too wide): the h strips "
-                                        "the sag keeps narrow on the round parts cannot all widen")),
+    # Measured: Kitten 2.51 / 2.20 (7.49 / 3.95 with the minimum width alone, 3.31 / 2.68 without
+    # the quasi-conformal 15 degrees), Bimba 2.21 / 2.41, Sophie 1.96 / 2.03, Eight 2.06 / 2.13.
+    "kitten",
     "bimba", "sophie_quad", "eight"])
 def test_paper_widths_within_a_family_spread_at_most_3(name):
     ss = _paper(name)
@@ -221,7 +221,7 @@ def _but_bimba(reason):
 
 
 @pytest.mark.parametrize("name", _but_bimba(
-    "coverage 0.964 / 0.963 with the even-width regrouping (its strips split where wide), 0.947 / 0.945 "
+    "coverage 0.961 / 0.961 with the even-width regrouping (its strips split where wide), 0.947 / 0.945 "
     "without it, 0.929 / 0.932 with even mean widths (all measured): not the caps round the punctures "
     "(their bands miss 0.2% of the area) but the flat rungs across the whole bust, which at 24 strips stand up "
     "to 1.2% (h) and 1.5% (v) of the diagonal off it: paper over mesh within 1 mm of it has 1.03 / 1.01 times "
