@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import numbers
 import time
 from pathlib import Path
 
@@ -16,7 +17,7 @@ from geometry.conformal_result import ConformalMap
 from geometry.errors import InputError
 from geometry.files import atomic_path, atomic_write_json, atomic_write_text
 from geometry.strips import assembly_guide, build_strips, strips_json, strips_svg
-from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM
+from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET
 
 __all__ = ["write_strips", "scaled_to_size", "strip_options", "narrow_strips", "DEFAULT_STRIPS",
            "MIN_CUTTABLE_MM"]
@@ -49,7 +50,17 @@ def narrow_strips(strip_set, min_width: float = MIN_CUTTABLE_MM) -> list[tuple[s
     return sorted(out, key=lambda item: item[1])
 
 
-def strip_options(strips=None, strips_v=None, width=None, size=None, min_width=None) -> dict:
+def _ratio_or_off(value) -> bool:
+    """A ratio of wide to narrow strips (below 1 it asks for the impossible), or 0 for off.
+
+    Not only numbers from the console: a job parameter may come from the web console's JSON.
+    """
+    return (isinstance(value, numbers.Real) and not isinstance(value, bool) and bool(np.isfinite(value))
+            and (value == 0 or value >= 1))
+
+
+def strip_options(strips=None, strips_v=None, width=None, size=None, min_width=None,
+                  even_widths=SPREAD_TARGET) -> dict:
     """Check the strip options before any work and settle the counts.
 
     Call it before the conformal map (it needs no mesh): a bad value is refused at once instead of
@@ -65,8 +76,9 @@ def strip_options(strips=None, strips_v=None, width=None, size=None, min_width=N
     Raises
     ------
     InputError
-        For a count below 1 or a width or size that is not positive, or when neither a count,
-        a width nor a size is given.
+        For a count below 1, a width or size that is not positive, a minimum width below 0, an
+        even-widths ratio neither 0 (off) nor at least 1, or when neither a count, a width nor a
+        size is given.
     """
     for name, value in (("--strips", strips), ("--strips-v", strips_v)):
         if value is not None and not (int(value) == value and int(value) >= 1):
@@ -78,6 +90,10 @@ def strip_options(strips=None, strips_v=None, width=None, size=None, min_width=N
     if min_width is not None and not (np.isfinite(min_width) and min_width >= 0):
         raise InputError(f"--min-width must be a number of millimetres, 0 or more, got {min_width}",
                          hint=f"use --min-width {DEFAULT_MIN_WIDTH_MM:g} for paper, 0 for no minimum")
+    if even_widths is not None and not _ratio_or_off(even_widths):
+        raise InputError(f"--even-widths must be a ratio of at least 1 (or 0: off), got {even_widths}",
+                         hint=f"use --even-widths {SPREAD_TARGET:g} to keep a family's widths within "
+                              f"{SPREAD_TARGET:g} times each other, 0 to turn the evening off")
     default = strips is None and width is None
     if default and size is None:
         raise InputError("give the number of strips or a strip width", hint="use --strips N or --width MM")
@@ -108,7 +124,8 @@ def scaled_to_size(cmap: ConformalMap, size):
 
 
 def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, width=None, size=None,
-                 progress=None, equalize="sag", min_width=None, quasi_conformal=None) -> dict:
+                 progress=None, equalize="sag", min_width=None, quasi_conformal=None,
+                 even_widths=SPREAD_TARGET) -> dict:
     """Cut the surface into two woven strip families and write them to ``out_dir``.
 
     Parameters
@@ -136,6 +153,11 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     quasi_conformal : float, optional
         Degrees: even the widths along the leaves by a quasi-conformal change of the coordinates,
         the leaves crossing at 90 plus or minus this (:mod:`geometry.strips.quasiconformal`). None: conformal.
+    even_widths : float, optional
+        With ``min_width``: regroup the strips for even widths too, the 95th percentile of a family's
+        rung widths at most this many times the 5th; a family that cannot get there at the asked count
+        gets twice the cut lines (the report's ``placement_notes`` say so). None or 0: off (only the
+        minimum width regroups). Default :data:`geometry.strips.widths.SPREAD_TARGET` (3).
 
     Returns
     -------
@@ -146,13 +168,13 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     """
     say = progress or (lambda f, m: None)
     t0 = time.perf_counter()
-    opts = strip_options(strips, strips_v, width, size, min_width)
+    opts = strip_options(strips, strips_v, width, size, min_width, even_widths)
     strips, strips_v = opts["strips"], opts["strips_v"]
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cmap, factor = scaled_to_size(cmap, size)
     ss = build_strips(cmap, strips, strips_v, width=width, equalize=equalize, min_width=min_width or None,
-                      quasi_conformal=quasi_conformal or None,
+                      quasi_conformal=quasi_conformal or None, even_widths=even_widths or None,
                       progress=lambda f, m: say(0.7 * f, m))
     timings = dict(ss.report["timings_s"])
     t1 = time.perf_counter()

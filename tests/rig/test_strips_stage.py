@@ -152,3 +152,42 @@ def test_a_tip_is_not_a_waist():
     found = narrow_strips(SimpleNamespace(strips=[tip, waist, loop]))
     assert [sid for sid, _ in found] == ["h1", "v0"]
     assert [w for _, w in found] == pytest.approx([1.0, 1.5])
+
+
+class _Built(Exception):
+    """Raised by a stand-in build_strips once it has what it was called with."""
+
+
+@pytest.mark.parametrize("given, handed", [
+    ({}, 3.0),                       # the default: geometry.strips.widths.SPREAD_TARGET
+    ({"even_widths": 2.5}, 2.5),
+    ({"even_widths": 0}, None),      # 0 turns the evening off
+    ({"even_widths": None}, None),
+])
+def test_even_widths_reach_build_strips(tmp_path, monkeypatch, given, handed):
+    import rig.strips_stage
+    seen = {}
+
+    def build_strips(cmap, strips, strips_v, **kw):
+        seen.update(kw)
+        raise _Built
+
+    monkeypatch.setattr(rig.strips_stage, "build_strips", build_strips)
+    cmap, _ = bent_rectangle_map(2.0, 1.0, nu=20, nv=10)
+    with pytest.raises(_Built):
+        write_strips(cmap, tmp_path, strips=4, min_width=3.0, **given)
+    assert seen["even_widths"] == handed and seen["min_width"] == 3.0
+
+
+@pytest.mark.parametrize("bad", [-1.0, 0.5, 0.999, float("nan"), float("inf"), "abc", True])
+def test_a_bad_even_widths_ratio_is_refused_by_name(bad):
+    from rig.strips_stage import strip_options
+    with pytest.raises(InputError, match="--even-widths must be a ratio of at least 1") as exc:
+        strip_options(strips=8, even_widths=bad)
+    assert "--even-widths 3" in exc.value.hint     # what to do instead
+
+
+@pytest.mark.parametrize("good", [0, 0.0, 1, 1.0, 3.0, 12])
+def test_even_widths_ratios_that_are_taken(good):
+    from rig.strips_stage import strip_options
+    assert strip_options(strips=8, even_widths=good)["strips"] == 8
