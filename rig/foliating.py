@@ -25,6 +25,7 @@ from geometry.errors import InputError
 from geometry.files import atomic_write_json
 from geometry.mesh_io import read_mesh, write_obj
 from geometry.quality import conformality
+from geometry.strips.widths import SPREAD_TARGET
 from geometry.topology import connected_components, keep_largest_component
 
 log = logging.getLogger(__name__)
@@ -61,7 +62,7 @@ def write_conformal_obj(path, cmap):
 
 
 def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, width=None, size=None, min_width=None,
-            quasi_conformal=None,
+            quasi_conformal=None, even_widths=SPREAD_TARGET,
             keep_largest=False, punctures=None, form="auto", progress=None) -> dict:
     """Conformal map of a mesh file, with its report, OBJ and preview (and strips when asked).
 
@@ -81,6 +82,10 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
         The narrowest strip in millimetres, tips apart (None or 0: no minimum).
     quasi_conformal : float, optional
         Degrees of crossing angle the strips may give up for even widths (None: conformal).
+    even_widths : float, optional
+        With ``min_width``: regroup the strips so a family's widths stay within this many times each
+        other (95th to 5th percentile), with twice the cut lines where the asked count cannot
+        (None or 0: off; see :func:`rig.strips_stage.write_strips`).
     keep_largest : bool
         Keep only the largest component instead of refusing a mesh of several.
     punctures : sequence of 2 int, optional
@@ -108,7 +113,8 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
     if wants_strips:
         from rig.strips_stage import strip_options
 
-        strip_options(strips, strips_v, width, size, min_width)  # refuse bad strip options before minutes of work
+        # refuse bad strip options before minutes of work
+        strip_options(strips, strips_v, width, size, min_width, even_widths)
     timings = {}
     progress(0.0, "reading the mesh")
     t = time.perf_counter()
@@ -224,7 +230,7 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
 
         report["strips"] = write_strips(cmap, out_dir, strips=strips, strips_v=strips_v, width=width,
                                         size=size, progress=None, min_width=min_width,
-                                        quasi_conformal=quasi_conformal)
+                                        quasi_conformal=quasi_conformal, even_widths=even_widths)
         timings["strips"] = time.perf_counter() - t
     timings["total"] = time.perf_counter() - t_start
     report["timings_s"] = {k: round(float(v), 4) for k, v in timings.items()}

@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import argparse
 
-from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM
+from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET
 
-from ._common import positive, print_json, reporter
+from ._common import positive, print_json, ratio_or_off, reporter
 
 
 def _int_list(count):
@@ -46,6 +46,18 @@ def register(subparsers) -> None:
     p.add_argument("--min-width", type=float, default=DEFAULT_MIN_WIDTH_MM, metavar="MM",
                    help="no strip narrower, tips apart: where strips crowd, two end side by side and the strips "
                         f"beside them widen (default {DEFAULT_MIN_WIDTH_MM:g} mm, for paper; 0: no minimum)")
+    # The figures in the help, at 24 strips per family, 200 mm and 3 mm: the Kitten's spread xfail in
+    # tests/geometry/strips/test_build_weavable.py (the Bimba and the Sophie face pass at 3 there); the
+    # dumbbell as bench/strips.py --levers builds it, measured: 2.7, 3.7 without. Update them with the
+    # regrouping.
+    p.add_argument("--even-widths", type=ratio_or_off, default=SPREAD_TARGET, metavar="RATIO",
+                   help="with a minimum width, regroup the strips for even widths too: a family's widest "
+                        "strips (95th percentile) at most RATIO times its narrowest (5th); a family the asked "
+                        "count cannot even gets twice the cut lines, its strips split where wide and regrouped "
+                        "in fours elsewhere (the report's notes say so). "
+                        f"Default {SPREAD_TARGET:g}: within 3 times on the Bimba, the Sophie face and a dumbbell "
+                        "(3.2 on the Kitten, 7.5 without), at the cost of more junctions and, where the count "
+                        "cannot be evened, twice the cut lines; 0: off")
     p.add_argument("--quasi-conformal", type=positive(float), metavar="DEG",
                    help="even the widths along the strips by a quasi-conformal map whose strips cross at 90 "
                         "plus or minus DEG degrees (e.g. 15; default: conformal)")
@@ -63,7 +75,7 @@ def run(args) -> int:
     with rep.stage("foliate") as progress:
         report = foliate(args.mesh, args.out, corners=args.corners, strips=args.strips,
                          strips_v=args.strips_v, width=args.width, size=args.size, min_width=args.min_width,
-                         quasi_conformal=args.quasi_conformal,
+                         quasi_conformal=args.quasi_conformal, even_widths=args.even_widths,
                          keep_largest=args.keep_largest, punctures=args.punctures, form=args.form,
                          progress=progress)
     if args.json:

@@ -146,6 +146,9 @@ def test_keep_largest_and_several_components(tmp_path, capsys):
     ("rect", ["--corners", "0,1,2,12"], 3, "not on the boundary"),
     ("rect", ["--corners", "1,2"], 2, "4 comma-separated"),
     ("rect", ["--strips", "-3"], 2, "must be positive"),
+    ("rect", ["--strips", "4", "--even-widths", "-1"], 2, "--even-widths: must be a ratio of at least 1"),
+    ("rect", ["--strips", "4", "--even-widths", "0.5"], 2, "--even-widths: must be a ratio of at least 1"),
+    ("rect", ["--strips", "4", "--even-widths", "abc"], 2, "--even-widths: not a number: 'abc'"),
 ])
 def test_errors(tmp_path, capsys, content, args, code, words):
     path = tmp_path / "m.ply"
@@ -161,7 +164,8 @@ def test_errors(tmp_path, capsys, content, args, code, words):
         with pytest.raises(SystemExit) as exc:
             main(["foliate", str(path), "--out", str(tmp_path / "o")] + args)
         assert exc.value.code == 2
-        assert words in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err
         return
     got, out, err = _run(["foliate", str(path), "--out", str(tmp_path / "o")] + args, capsys)
     assert got == code and words in err and "Traceback" not in err
@@ -172,27 +176,31 @@ def test_strip_options_call_the_strips_stage(tmp_path, capsys, monkeypatch):
     calls = {}
 
     def write_strips(cmap, out_dir, *, strips=None, strips_v=None, width=None, size=None, progress=None,
-                     min_width=None, quasi_conformal=None):
+                     min_width=None, quasi_conformal=None, even_widths=None):
         calls.update(case=cmap.case, out_dir=out_dir, strips=strips, strips_v=strips_v, width=width, size=size,
-                     min_width=min_width)
+                     min_width=min_width, even_widths=even_widths)
         return {"count": 7}
 
     fake = types.ModuleType("rig.strips_stage")
     fake.write_strips = write_strips
-    fake.strip_options = lambda strips, strips_v, width, size, min_width: {}
+    fake.strip_options = lambda strips, strips_v, width, size, min_width, even_widths: {}
     monkeypatch.setitem(sys.modules, "rig.strips_stage", fake)
     V, F, _ = meshes.flat_rectangle(n_vertices=300)
     write_ply(tmp_path / "r.ply", V, F)
     code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o"), "--strips", "5",
                            "--strips-v", "4", "--width", "12.5", "--size", "200", "--json"], capsys)
     assert code == 0, err
-    # The minimum width defaults to paper's 3 mm.
+    # The minimum width defaults to paper's 3 mm, the even widths to the spread target 3.
     assert calls == {"case": "quad", "out_dir": tmp_path / "o", "strips": 5, "strips_v": 4,
-                     "width": 12.5, "size": 200.0, "min_width": 3.0}
+                     "width": 12.5, "size": 200.0, "min_width": 3.0, "even_widths": 3.0}
     assert json.loads(out)["strips"] == {"count": 7}
     code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o1"), "--strips", "5",
                            "--min-width", "0", "--json"], capsys)
     assert code == 0 and calls["min_width"] == 0.0
+    for given, handed in (("2.5", 2.5), ("0", 0.0)):   # 0: off (rig.strips_stage makes it None)
+        code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / f"e{given}"),
+                               "--strips", "5", "--even-widths", given, "--json"], capsys)
+        assert code == 0 and calls["even_widths"] == handed
     calls.clear()
     code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o2"), "--json"], capsys)
     assert code == 0 and calls == {} and "strips" not in json.loads(out)
