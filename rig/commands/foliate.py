@@ -117,6 +117,27 @@ def _length(mm: float) -> str:
     return f"{mm / 1000:.2f} m" if mm >= 1000 else f"{mm:.3g} mm"
 
 
+# How a family's cut lines were doubled where the asked count could not be evened (report's "refined").
+_DOUBLED = {"halfway": "a line halfway between each two", "placed": "lines placed for twice the strips"}
+
+
+def _spread_line(mw: dict) -> str | None:
+    """How even the widths came out, per family: the widest strips (p95) over the narrowest (p5).
+
+    None when the report has no spread (the traced leaves of genus 2 and more do not regroup).
+    """
+    fams = [f for f in ("h", "v") if isinstance(mw.get(f), dict) and "spread" in mw[f]]
+    if not fams:
+        return None
+    parts = []
+    for f in fams:
+        doubled = _DOUBLED.get(mw[f].get("refined"))
+        parts.append(f"{f} {mw[f]['spread']:.2g}" + (f" ({doubled})" if doubled else ""))
+    target = mw.get("even_widths")  # where the report records the target (None: evening off)
+    return ("  width spread p95/p5: " + ", ".join(parts)
+            + (f" (target {target:g})" if target else ""))
+
+
 def _strips_lines(s: dict) -> list:
     """The strips part of the summary: what an operator checks before laying them out."""
     pieces = s.get("pieces", {})
@@ -163,6 +184,9 @@ def _strips_lines(s: dict) -> list:
                    f"(strips ending in pairs, their neighbours widening); "
                    + (f"{still} of {sum(mw['rungs'].values())} inner rungs still narrower" if still else
                       "no strip narrower but at its tips"))
+        spread = _spread_line(mw)
+        if spread:
+            out.append(spread)
     if "marks_apart_mm" in s:
         out.append(f"  crossing marks: partners' marks at most {s['marks_apart_mm']['max']:.2g} mm apart on the surface")
     # What was done instead of what was asked (a placement that could not be used, ...).

@@ -206,6 +206,31 @@ def test_strip_options_call_the_strips_stage(tmp_path, capsys, monkeypatch):
     assert code == 0 and calls == {} and "strips" not in json.loads(out)
 
 
+def _strips_summary(min_width):
+    """The strips part of a report, as little of it as the console's summary reads."""
+    return {"h": 24, "v": 24, "length_mm": 5200.0, "crossings": 576,
+            "width_mm": {"min": 3.0, "mean": 8.3, "max": 19.0},
+            "distance_to_mesh_mm": {"mean": 0.4, "max": 2.1, "max_rel_diagonal": 0.008},
+            "coverage": {"h": 0.99, "v": 0.98}, "min_width": min_width}
+
+
+def test_the_summary_says_how_even_the_widths_came_out():
+    from rig.commands.foliate import _strips_lines
+
+    mw = {"min_width_mm": 3.0, "narrow_rungs": {"h": 0, "v": 0}, "rungs": {"h": 900, "v": 880},
+          "h": {"junctions": 6, "spread": 3.17, "refined": "placed"},
+          "v": {"junctions": 2, "spread": 2.92, "refined": False}}
+    lines = _strips_lines(_strips_summary(mw))
+    spread = [line for line in lines if "spread" in line]
+    assert spread == ["  width spread p95/p5: h 3.2 (lines placed for twice the strips), v 2.9"]
+    mw["h"]["refined"], mw["even_widths"] = "halfway", 3.0   # a report that names its target
+    assert "h 3.2 (a line halfway between each two), v 2.9 (target 3)" in "\n".join(_strips_lines(_strips_summary(mw)))
+    # traced leaves (genus 2 and more) do not regroup: no spread in the report, no line
+    traced = {"min_width_mm": 3.0, "narrow_rungs": {"h": 4, "v": 0}, "rungs": {"h": 500, "v": 500},
+              "h": {"junctions": 0}, "v": {"junctions": 0}}
+    assert not any("spread" in line for line in _strips_lines(_strips_summary(traced)))
+
+
 def test_indices_refer_to_the_input_file(tmp_path, capsys):
     # Unused vertices in front shift every index; the report speaks the file's numbering.
     V, F, corners = meshes.flat_rectangle(2.0, 1.0, n_vertices=600)
