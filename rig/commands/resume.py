@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from rig.stages import STAGE_NAMES
 
-from ._common import add_nest_options, add_station_options, open_job_arg, print_json, reporter
+from ._common import add_nest_options, add_station_options, open_job_arg, print_json, ratio_or_off, reporter
 
 
 def register(subparsers) -> None:
@@ -27,6 +27,7 @@ def register(subparsers) -> None:
     g.add_argument("--width", type=float, metavar="MM")
     g.add_argument("--size", type=float, metavar="MM")
     g.add_argument("--min-width", type=float, metavar="MM")
+    g.add_argument("--even-widths", type=ratio_or_off, metavar="RATIO")
     g.add_argument("--target-vertices", type=int, metavar="N")
     g.add_argument("--sheet", metavar="PRESET")
     g.add_argument("--material", metavar="NAME")
@@ -48,6 +49,7 @@ def run(args) -> int:
     config, store, job = open_job_arg(args, args.job)
     changes = {"views": args.views, "strips": args.strips, "strips_v": args.strips_v,
                "width_mm": args.width, "size_mm": args.size, "min_width_mm": args.min_width,
+               "even_widths": args.even_widths,
                "target_vertices": args.target_vertices,
                "port": args.port, "cut": args.cut, "nest": args.nest,
                "nest_seconds": args.nest_seconds}

@@ -1,7 +1,7 @@
 """``rig run --object MESH --sim``: capture to cut, end to end, as one job."""
 from __future__ import annotations
 
-from ._common import add_nest_options, add_station_options, open_store, print_json, reporter
+from ._common import add_nest_options, add_station_options, open_store, print_json, ratio_or_off, reporter
 
 
 def add_job_options(parser) -> None:
@@ -15,6 +15,10 @@ def add_job_options(parser) -> None:
     g.add_argument("--size", type=float, metavar="MM", help="longest side of the woven object")
     g.add_argument("--min-width", type=float, metavar="MM",
                    help="narrowest strip, tips apart (default 3 mm, for paper; 0: no minimum)")
+    g.add_argument("--even-widths", type=ratio_or_off, metavar="RATIO",
+                   help="with a minimum width, a family's widest strips at most RATIO times its narrowest "
+                        "(95th to 5th percentile), with twice the cut lines where the count cannot "
+                        "(default 3; 0: off; see rig foliate --help)")
     g.add_argument("--target-vertices", type=int, metavar="N", help="vertices of the merged mesh")
     closed = g.add_mutually_exclusive_group()
     closed.add_argument("--closed", dest="closed", action="store_const", const=True,
@@ -42,7 +46,8 @@ def add_job_options(parser) -> None:
 def job_overrides(args) -> dict:
     return {
         "views": args.views, "strips": args.strips, "strips_v": args.strips_v, "width_mm": args.width,
-        "size_mm": args.size, "min_width_mm": args.min_width, "target_vertices": args.target_vertices,
+        "size_mm": args.size, "min_width_mm": args.min_width, "even_widths": args.even_widths,
+        "target_vertices": args.target_vertices,
         "closed": args.closed,
         "sheet_preset": args.sheet,
         "material_preset": args.material, "paper": args.paper, "nest": args.nest,

@@ -289,3 +289,82 @@ def test_min_width_is_a_foliate_parameter(station):
     st.calls.clear()
     st.run(job, changes={"min_width_mm": 0.0})
     assert st.calls == ["foliate", "layout"]
+
+
+def test_even_widths_is_a_foliate_parameter(station):
+    from rig.station import stage_params
+    st, params = station
+    # Declared by rig/stages/foliate.py: the spread target 3 by default, recorded only when changed,
+    # so a job foliated before the option (no even_widths in its record) stays complete.
+    assert params["even_widths"] == 3.0
+    assert "even_widths" not in stage_params(params, "foliate")
+    older = {k: v for k, v in params.items() if k != "even_widths"}
+    assert stage_params(older, "foliate") == stage_params(params, "foliate")
+    assert stage_params({**params, "even_widths": 0.0}, "foliate")["even_widths"] == 0.0
+    job = st.new_job(params, "e")
+    st.run(job)
+    st.calls.clear()
+    st.run(job, changes={"even_widths": 3.0})       # the default again: nothing to redo
+    assert st.calls == []
+    st.run(job, changes={"even_widths": 0.0})       # off: the strips are cut again
+    assert st.calls == ["foliate", "layout"]
+    st.calls.clear()
+    st.run(job, changes={"even_widths": 3.0})       # and back on
+    assert st.calls == ["foliate", "layout"]
+
+
+def test_the_foliate_stage_hands_even_widths_on(station, monkeypatch):
+    import rig.foliating
+    from rig.stages.foliate import STAGE
+    st, params = station
+    st.replace_run("foliate", STAGE.run)     # the real stage, over a stand-in foliate()
+    got = []
+
+    def foliate(mesh_path, out_dir, **kw):
+        got.append(kw["even_widths"])
+        out_dir.mkdir()
+        (out_dir / "strips.json").write_text("{}")
+        return {}
+
+    monkeypatch.setattr(rig.foliating, "foliate", foliate)
+    st.run(st.new_job({**params, "even_widths": 2.5}, "a"))
+    # a job made before the option has no even_widths at all: the default
+    st.run(st.new_job({k: v for k, v in params.items() if k != "even_widths"}, "b"))
+    assert got == [2.5, 3.0]
+
+
+class _Handed(Exception):
+    """Raised by a stand-in once it has what the console handed it."""
+
+
+def test_run_and_resume_hand_even_widths_to_the_job(tmp_path, monkeypatch, capsys):
+    import rig.commands.run
+    from rig.cli import main
+    obj = tmp_path / "object.ply"
+    obj.write_text("ply\n")
+    jobs = tmp_path / "jobs"
+    handed = {}
+
+    def run_new_job(args, config, store, params):
+        handed["run"] = params["even_widths"]
+        raise _Handed
+
+    def station_run(self, job, from_stage=None, changes=None, **kw):
+        handed["resume"] = changes["even_widths"]
+        raise _Handed
+
+    monkeypatch.setattr(rig.commands.run, "run_new_job", run_new_job)
+    monkeypatch.setattr(Station, "run", station_run)
+    with pytest.raises(_Handed):
+        main(["run", "--object", str(obj), "--sim", "--jobs", str(jobs), "--even-widths", "0"])
+    JobStore(jobs).create("j", params={})
+    with pytest.raises(_Handed):
+        main(["resume", "j", "--jobs", str(jobs), "--even-widths", "2.5"])
+    assert handed == {"run": 0.0, "resume": 2.5}
+    # a ratio below 1 is refused before any job is made or changed
+    for command in (["run", "--object", str(obj), "--sim"], ["resume", "j"]):
+        with pytest.raises(SystemExit) as exc:
+            main(command + ["--jobs", str(jobs), "--even-widths", "0.5"])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and "--even-widths: must be a ratio of at least 1" in err
+        assert "Traceback" not in err
