@@ -7,9 +7,9 @@ from __future__ import annotations
 
 import argparse
 
-from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM
+from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET
 
-from ._common import positive, print_json, reporter
+from ._common import degrees_or_off, positive, print_json, ratio_or_off, reporter
 
 
 def _int_list(count):
@@ -46,9 +46,23 @@ def register(subparsers) -> None:
     p.add_argument("--min-width", type=float, default=DEFAULT_MIN_WIDTH_MM, metavar="MM",
                    help="no strip narrower, tips apart: where strips crowd, two end side by side and the strips "
                         f"beside them widen (default {DEFAULT_MIN_WIDTH_MM:g} mm, for paper; 0: no minimum)")
-    p.add_argument("--quasi-conformal", type=positive(float), metavar="DEG",
+    # The figures in the help, at 24 strips per family, 200 mm and 3 mm: the Kitten's spread xfail in
+    # tests/geometry/strips/test_build_weavable.py (the Bimba and the Sophie face pass at 3 there); the
+    # dumbbell as bench/strips.py --levers builds it, measured: 2.7, 3.7 without. Update them with the
+    # regrouping.
+    p.add_argument("--even-widths", type=ratio_or_off, default=SPREAD_TARGET, metavar="RATIO",
+                   help="with a minimum width, regroup the strips for even widths too: a family's widest "
+                        "strips (95th percentile) at most RATIO times its narrowest (5th); a family the asked "
+                        "count cannot even gets twice the cut lines, its strips split where wide and regrouped "
+                        "in fours elsewhere (the report's notes say so). "
+                        f"Default {SPREAD_TARGET:g}: within 3 times on the Kitten (2.5), the Bimba, the Sophie face "
+                        "and a dumbbell (7.5 on the Kitten without), at the cost of more junctions and, where the "
+                        "count cannot be evened, twice the cut lines; 0: off")
+    p.add_argument("--quasi-conformal", type=degrees_or_off, metavar="DEG",
                    help="even the widths along the strips by a quasi-conformal map whose strips cross at 90 "
-                        "plus or minus DEG degrees (e.g. 15; default: conformal)")
+                        "plus or minus DEG degrees; 0: conformal. Default: 15 with the minimum width and even "
+                        "widths (on the Kitten it takes the spread from 3.3 to 2.5 and the quads closer to the "
+                        "surface), conformal otherwise")
     p.add_argument("--form", choices=("auto", "even", "uniform"), default="auto",
                    help="genus 2 and above: the holomorphic form with the most even strip widths, the most "
                         "uniform one, or auto (even on genus 2, uniform above; default)")
@@ -63,7 +77,7 @@ def run(args) -> int:
     with rep.stage("foliate") as progress:
         report = foliate(args.mesh, args.out, corners=args.corners, strips=args.strips,
                          strips_v=args.strips_v, width=args.width, size=args.size, min_width=args.min_width,
-                         quasi_conformal=args.quasi_conformal,
+                         quasi_conformal=args.quasi_conformal, even_widths=args.even_widths,
                          keep_largest=args.keep_largest, punctures=args.punctures, form=args.form,
                          progress=progress)
     if args.json:
@@ -103,6 +117,27 @@ def _print_summary(report, out) -> None:
 
 def _length(mm: float) -> str:
     return f"{mm / 1000:.2f} m" if mm >= 1000 else f"{mm:.3g} mm"
+
+
+# How a family's cut lines were doubled where the asked count could not be evened (report's "refined").
+_DOUBLED = {"halfway": "a line halfway between each two", "placed": "lines placed for twice the strips"}
+
+
+def _spread_line(mw: dict) -> str | None:
+    """How even the widths came out, per family: the widest strips (p95) over the narrowest (p5).
+
+    None when the report has no spread (the traced leaves of genus 2 and more do not regroup).
+    """
+    fams = [f for f in ("h", "v") if isinstance(mw.get(f), dict) and "spread" in mw[f]]
+    if not fams:
+        return None
+    parts = []
+    for f in fams:
+        doubled = _DOUBLED.get(mw[f].get("refined"))
+        parts.append(f"{f} {mw[f]['spread']:.2g}" + (f" ({doubled})" if doubled else ""))
+    target = mw.get("even_widths")  # where the report records the target (None: evening off)
+    return ("  width spread p95/p5: " + ", ".join(parts)
+            + (f" (target {target:g})" if target else ""))
 
 
 def _strips_lines(s: dict) -> list:
@@ -151,6 +186,9 @@ def _strips_lines(s: dict) -> list:
                    f"(strips ending in pairs, their neighbours widening); "
                    + (f"{still} of {sum(mw['rungs'].values())} inner rungs still narrower" if still else
                       "no strip narrower but at its tips"))
+        spread = _spread_line(mw)
+        if spread:
+            out.append(spread)
     if "marks_apart_mm" in s:
         out.append(f"  crossing marks: partners' marks at most {s['marks_apart_mm']['max']:.2g} mm apart on the surface")
     # What was done instead of what was asked (a placement that could not be used, ...).

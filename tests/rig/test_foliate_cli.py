@@ -146,6 +146,11 @@ def test_keep_largest_and_several_components(tmp_path, capsys):
     ("rect", ["--corners", "0,1,2,12"], 3, "not on the boundary"),
     ("rect", ["--corners", "1,2"], 2, "4 comma-separated"),
     ("rect", ["--strips", "-3"], 2, "must be positive"),
+    ("rect", ["--strips", "4", "--even-widths", "-1"], 2, "--even-widths: must be a ratio of at least 1"),
+    ("rect", ["--strips", "4", "--even-widths", "0.5"], 2, "--even-widths: must be a ratio of at least 1"),
+    ("rect", ["--strips", "4", "--even-widths", "abc"], 2, "--even-widths: not a number: 'abc'"),
+    ("rect", ["--strips", "4", "--quasi-conformal", "-5"], 2, "--quasi-conformal: must be degrees from 0"),
+    ("rect", ["--strips", "4", "--quasi-conformal", "60"], 2, "--quasi-conformal: must be degrees from 0"),
 ])
 def test_errors(tmp_path, capsys, content, args, code, words):
     path = tmp_path / "m.ply"
@@ -161,7 +166,8 @@ def test_errors(tmp_path, capsys, content, args, code, words):
         with pytest.raises(SystemExit) as exc:
             main(["foliate", str(path), "--out", str(tmp_path / "o")] + args)
         assert exc.value.code == 2
-        assert words in capsys.readouterr().err
+        err = capsys.readouterr().err
+        assert words in err and "Traceback" not in err
         return
     got, out, err = _run(["foliate", str(path), "--out", str(tmp_path / "o")] + args, capsys)
     assert got == code and words in err and "Traceback" not in err
@@ -172,30 +178,66 @@ def test_strip_options_call_the_strips_stage(tmp_path, capsys, monkeypatch):
     calls = {}
 
     def write_strips(cmap, out_dir, *, strips=None, strips_v=None, width=None, size=None, progress=None,
-                     min_width=None, quasi_conformal=None):
+                     min_width=None, quasi_conformal=None, even_widths=None):
         calls.update(case=cmap.case, out_dir=out_dir, strips=strips, strips_v=strips_v, width=width, size=size,
-                     min_width=min_width)
+                     min_width=min_width, even_widths=even_widths)
+        if quasi_conformal is not None:
+            calls["quasi_conformal"] = quasi_conformal
         return {"count": 7}
 
     fake = types.ModuleType("rig.strips_stage")
     fake.write_strips = write_strips
-    fake.strip_options = lambda strips, strips_v, width, size, min_width: {}
+    fake.strip_options = lambda strips, strips_v, width, size, min_width, even_widths: {}
     monkeypatch.setitem(sys.modules, "rig.strips_stage", fake)
     V, F, _ = meshes.flat_rectangle(n_vertices=300)
     write_ply(tmp_path / "r.ply", V, F)
     code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o"), "--strips", "5",
                            "--strips-v", "4", "--width", "12.5", "--size", "200", "--json"], capsys)
     assert code == 0, err
-    # The minimum width defaults to paper's 3 mm.
+    # The minimum width defaults to paper's 3 mm, the even widths to the spread target 3.
     assert calls == {"case": "quad", "out_dir": tmp_path / "o", "strips": 5, "strips_v": 4,
-                     "width": 12.5, "size": 200.0, "min_width": 3.0}
+                     "width": 12.5, "size": 200.0, "min_width": 3.0, "even_widths": 3.0}
     assert json.loads(out)["strips"] == {"count": 7}
     code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o1"), "--strips", "5",
                            "--min-width", "0", "--json"], capsys)
     assert code == 0 and calls["min_width"] == 0.0
+    for given, handed in (("2.5", 2.5), ("0", 0.0)):   # 0: off (rig.strips_stage makes it None)
+        code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / f"e{given}"),
+                               "--strips", "5", "--even-widths", given, "--json"], capsys)
+        assert code == 0 and calls["even_widths"] == handed
+    # The quasi-conformal map: not given, build_strips chooses (15 degrees for paper); 0 is conformal.
+    for given, handed in (("15", 15.0), ("0", 0.0)):
+        code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / f"q{given}"),
+                               "--strips", "5", "--quasi-conformal", given, "--json"], capsys)
+        assert code == 0 and calls["quasi_conformal"] == handed
     calls.clear()
     code, out, err = _run(["foliate", str(tmp_path / "r.ply"), "--out", str(tmp_path / "o2"), "--json"], capsys)
     assert code == 0 and calls == {} and "strips" not in json.loads(out)
+
+
+def _strips_summary(min_width):
+    """The strips part of a report, as little of it as the console's summary reads."""
+    return {"h": 24, "v": 24, "length_mm": 5200.0, "crossings": 576,
+            "width_mm": {"min": 3.0, "mean": 8.3, "max": 19.0},
+            "distance_to_mesh_mm": {"mean": 0.4, "max": 2.1, "max_rel_diagonal": 0.008},
+            "coverage": {"h": 0.99, "v": 0.98}, "min_width": min_width}
+
+
+def test_the_summary_says_how_even_the_widths_came_out():
+    from rig.commands.foliate import _strips_lines
+
+    mw = {"min_width_mm": 3.0, "narrow_rungs": {"h": 0, "v": 0}, "rungs": {"h": 900, "v": 880},
+          "h": {"junctions": 6, "spread": 3.17, "refined": "placed"},
+          "v": {"junctions": 2, "spread": 2.92, "refined": False}}
+    lines = _strips_lines(_strips_summary(mw))
+    spread = [line for line in lines if "spread" in line]
+    assert spread == ["  width spread p95/p5: h 3.2 (lines placed for twice the strips), v 2.9"]
+    mw["h"]["refined"], mw["even_widths"] = "halfway", 3.0   # a report that names its target
+    assert "h 3.2 (a line halfway between each two), v 2.9 (target 3)" in "\n".join(_strips_lines(_strips_summary(mw)))
+    # traced leaves (genus 2 and more) do not regroup: no spread in the report, no line
+    traced = {"min_width_mm": 3.0, "narrow_rungs": {"h": 4, "v": 0}, "rungs": {"h": 500, "v": 500},
+              "h": {"junctions": 0}, "v": {"junctions": 0}}
+    assert not any("spread" in line for line in _strips_lines(_strips_summary(traced)))
 
 
 def test_indices_refer_to_the_input_file(tmp_path, capsys):
