@@ -299,7 +299,8 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         finer = {f: even_widths is not None and coarse[f]["spread"] > PLAN_MARGIN * even_widths for f in "hv"}
         if any(finer.values()):
             pick = _finer_strips(place, levels, asked, finer, frame, st, lambda fr, s_, lv, fine: _regrouped(
-                V, F, s_, fr, lv, tol, kappa, max_sub, fine, float(min_width), sag_tol, even_widths))
+                V, F, s_, fr, lv, tol, kappa, max_sub, fine, float(min_width), sag_tol, even_widths),
+                lambda spread: spread <= PLAN_MARGIN * even_widths)
             if max(pick[4][3][f]["spread"] for f in "hv") < max(coarse[f]["spread"] for f in "hv"):
                 how, frame, st, levels, chosen = pick
         g, raw, centre_pts, merge_info = _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, how,
@@ -434,14 +435,15 @@ def _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width
     return g, raw, centre_pts, info
 
 
-def _finer_strips(place, levels, asked, finer, frame, st, run):
+def _finer_strips(place, levels, asked, finer, frame, st, run, good):
     """Twice the cut lines for the families in ``finer``, the way that evens their widths most.
 
     Two ways: a line halfway between each two (:func:`geometry.strips.widths.finer_levels`), or
     the family's placement asked for twice the strips (on the Kitten's h strips it narrows the
     body's strips where the halfway lines only halve them; on its v strips the sag placement at
     48 narrows the round parts to 1.5 mm, and the halfway lines do better). Both are regrouped
-    (``run(frame, st, levels, finer) -> (grids, raw, centres, info)``); each family takes the way
+    (``run(frame, st, levels, finer) -> (grids, raw, centres, info)``), the placement first and
+    the halfway lines only if a family's spread is not ``good`` with it; each family takes the way
     with the least spread, and the two ways' families are run together if they differ.
 
     Returns
@@ -473,7 +475,13 @@ def _finer_strips(place, levels, asked, finer, frame, st, run):
         placed[f] = chosen
     if placed is not None:
         ways["placed"] = (placed, shift)
-    done = {name: run(*moved(sh), lv, {f: finer[f] and name for f in "hv"}) for name, (lv, sh) in ways.items()}
+    done = {}
+    for name in ("placed", "halfway"):  # the placement first: on most shapes it is enough
+        if name in ways:
+            lv, sh = ways[name]
+            done[name] = run(*moved(sh), lv, {f: finer[f] and name for f in "hv"})
+            if all(good(done[name][3][f]["spread"]) for f in "hv" if finer[f]):
+                break
     best = {f: min(done, key=lambda name: done[name][3][f]["spread"]) if finer[f] else None for f in "hv"}
     named = {b for b in best.values() if b}
     how = {f: best[f] or False for f in "hv"}
