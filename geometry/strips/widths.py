@@ -183,9 +183,11 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     # The widest a widened strip may get: three times the minimum, or twice the family's median
     # width where that is more.
     cap = float(max_width) if max_width is not None else max(3.0 * min_width, 2.0 * float(np.median(w)))
-    # A cell under the paper's floor regroups up to the floor's own cap even where the even-width
-    # cap is lower: a strip too narrow to weave is worse than one a little too wide.
-    floor_cap = max(cap, 3.0 * floor, 2.0 * float(np.median(w)))
+    # A cell under the paper's floor regroups up to twice the even-width cap: a strip too narrow to
+    # weave is worse than one a little too wide, and in a block of four the narrow strip's pair
+    # across the middle line may be wide (the Kitten's 2.4 mm h strip beside 8 and 11 mm ones:
+    # 25 rungs under 3 mm at one cap, 1 at twice; the Bimba's 66 -> 34, the Sophie's 18 -> 15).
+    floor_cap = max(2.0 * cap, 3.0 * floor, 2.0 * float(np.median(w)))
     if sag is not None:
         sag, sag_tol = sag
     fixed = {}

@@ -184,17 +184,40 @@ def test_paper_strips_are_at_least_3_mm_at_the_5th_percentile(name):
         assert np.percentile(_inner_rungs(ss, fam), 5) >= 3.0, fam
 
 
+@pytest.mark.parametrize("name", SHAPES)
+def test_paper_strips_under_3_mm_are_under_a_hundredth_of_the_rungs(name):
+    # Measured: Kitten 0.33%, Bimba 0.31%, Sophie 0.44%, Eight none (1.2% to 1.5% on the Kitten
+    # with the minimum width alone).
+    ss = _paper(name)
+    r = np.concatenate([_inner_rungs(ss, fam) for fam in "hv"])
+    assert (r < 3.0).mean() < 0.01
+
+
+def test_the_kitten_says_where_it_took_twice_the_cut_lines():
+    # 24 per family cannot be evened on the Kitten: the report says what was done instead, and
+    # the strips come in 24 to 48 side by side, regrouped in fours into the asked ones elsewhere.
+    rep = _paper("kitten").report
+    assert rep["asked"] == {"h": 24, "v": 24} and (rep["h"], rep["v"]) == (48, 48)
+    mw = rep["min_width"]
+    for f in "hv":
+        assert mw[f]["refined"] in ("halfway", "placed")
+        assert any(n.startswith(f"{f} strips: 24 asked") and "instead" in n for n in rep["placement_notes"])
+        lo, hi = mw[f]["side_by_side"]
+        assert lo < 24 < hi <= 48  # merged where narrow, split where wide
+        assert mw[f]["spread"] <= mw["even_widths"] == 3.0
+    assert rep["quasi_conformal"]["max_angle_deg"] == 15.0
+
+
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("0.8% (h) and 1.6% (v) of the Kitten's inner rungs stay under 3 mm: where a "
-                                        "widened strip would stand off the surface beyond the sag tolerance, or the "
-                                        "largest block is still too narrow (measured 25 of 3194 h, 83 of 5167 v; "
-                                        "39 of 3280 and 58 of 3975 with the minimum width alone)")),
-    pytest.param("bimba", marks=_xfail("17 of the Bimba's 4375 inner v rungs and 49 of its 6090 h rungs stay under 3 mm "
+    pytest.param("kitten", marks=_xfail("3 of the Kitten's 2718 inner h rungs and 20 of its 4238 v rungs stay under "
+                                        "3 mm (39 of 3280 and 58 of 3975 with the minimum width alone): where a "
+                                        "widened strip would stand off the surface beyond the sag tolerance")),
+    pytest.param("bimba", marks=_xfail("26 of the Bimba's 6603 inner h rungs and 8 of its 4261 v rungs stay under 3 mm "
                                        "(measured; 35 v and no h with the even mean widths it used to fall back to): "
                                        "the strips the measured placement narrows for the sag are not all widened "
                                        "back, and next to the punctures all the meridians converge")),
-    pytest.param("sophie_quad", marks=_xfail("18 of the face's 2350 inner h rungs stay under 3 mm, next to its "
-                                             "boundary (3 of 2408 with the minimum width alone)")),
+    pytest.param("sophie_quad", marks=_xfail("12 of the face's 2360 inner h rungs and 3 of its 1072 v rungs stay under "
+                                             "3 mm, next to its boundary (3 of 2408 with the minimum width alone)")),
     "eight"])
 def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
     ss = _paper(name)

@@ -59,3 +59,25 @@ def test_greatest_width_leaves_out_a_crushed_face():
     _, robust = width_density(cmap.V, cmap.F, st, frame, 0, 16, power=np.inf, skip=1e-3)
     assert crushed.max() > 100 * plain.max()
     assert np.allclose(robust, plain, rtol=0.05)
+
+
+def test_sub_levels_even_in_length_follow_the_density_in_closed_form():
+    # A density e^(-4 t) on [0, 1] (a cell running into a puncture): the integral from a to x is
+    # (e^(-4a) - e^(-4x)) / 4, so m steps of equal length end where that reaches k/m of the cell's.
+    from geometry.strips.levels import refine_levels
+    edges = np.linspace(0.0, 1.0, 4001)
+    mid = 0.5 * (edges[1:] + edges[:-1])
+    w = np.exp(-4 * mid)
+    levels = np.array([0.0, 0.25, 1.0])
+    sub, off = refine_levels(levels, np.array([1, 4]), False, edges, w)
+    assert off.tolist() == [0, 1, 5] and sub[0] == 0.0 and sub[1] == 0.25 and sub[-1] == 1.0
+    a, b = 0.25, 1.0
+    k = np.arange(1, 4) / 4
+    want = -np.log(np.exp(-4 * a) - k * (np.exp(-4 * a) - np.exp(-4 * b))) / 4
+    assert sub[2:5] == pytest.approx(want, abs=1e-4)
+    # Without a density the steps are even in the coordinate, as before.
+    even, _ = refine_levels(levels, np.array([1, 4]), False)
+    assert even[1:5] == pytest.approx([0.25, 0.4375, 0.625, 0.8125])
+    # A closed family's last cell runs across the end of the period: steps stay within it.
+    sub, off = refine_levels(np.array([0.0, 0.5]), np.array([2, 2]), True, edges, np.ones(4000))
+    assert sub == pytest.approx([0.0, 0.25, 0.5, 0.75])

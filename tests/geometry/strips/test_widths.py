@@ -110,3 +110,41 @@ def test_a_negative_minimum_width_is_refused():
     with pytest.raises(InputError, match="--min-width"):
         strip_options(24, 24, None, 200.0, -1.0)
     assert strip_options(24, 24, None, 200.0, 0.0)["strips"] == 24
+
+
+def test_a_rung_with_no_width_between_two_quads_ends_one_piece_and_starts_the_next():
+    # Three strips along 6 rungs (open): strip 1 collapses at rung 3 only (two runs of blocks
+    # meeting there), so it is two pieces meeting tip to tip, not one piece pinched to a point.
+    lo = np.array([[0] * 6, [1, 1, 1, 2, 1, 1], [2] * 6])
+    hi = lo + 1
+    hi[1, 3] = 2
+    segs = strip_segments(lo, hi, False)
+    assert segs[1] == [(0, 3, False), (3, 5, False)]
+    assert segs[0] == [(0, 5, False)]
+    # Closed along: a closed strip pinched at one rung opens there into one open piece.
+    segs = strip_segments(lo, hi, True)
+    assert segs[1] == [(3, 9, False)]
+
+
+def test_even_plan_meets_the_spread_target_where_the_minimum_alone_does_not():
+    from geometry.strips.widths import even_plan, rung_widths
+    # 16 closed strips side by side on a flat grid (6 columns, one sub-quad each): strips 0-3 are
+    # 1.5 wide, the rest 9. The minimum width (1) leaves them (spread 6); even widths at 3
+    # regroup the narrow four into two of 3.
+    widths = np.array([1.5] * 4 + [9.0] * 12)
+    lines = np.concatenate([[0.0], np.cumsum(widths)])  # 17 lines: the family is bounded across
+    A = 6
+    P = np.zeros((A, 17, 3))
+    P[:, :, 0] = lines[None, :]
+    P[:, :, 1] = np.arange(A)[:, None]
+    w = np.tile(widths, (A, 1))
+    m = np.ones(A, np.int64)
+    off = np.arange(A + 1)
+    alone = even_plan(P, off, w, m, 1.0, True, False, target=None)
+    assert alone["blocks"] == [] and alone["spread"] > 5
+    even = even_plan(P, off, w, m, 1.0, True, False, target=3.0)
+    assert even["spread"] <= 3.0 and even["blocks"]
+    col = np.repeat(np.arange(A), m)
+    lo, hi = strip_lines(even["blocks"], 16, col, True, False)
+    r = rung_widths(P, lo, hi, True)
+    assert r.min() >= 3.0 - 1e-9  # the four narrow strips became two of 3
