@@ -554,7 +554,9 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
     n_cells : int
     info : dict
         Per family ``narrow_cells``, ``still_narrow``, ``blocks`` (how many of each size),
-        ``junctions``, ``phase``; and ``merged_cells``.
+        ``junctions``, ``phase``, ``threshold_mm`` (:func:`even_plan`'s), ``spread`` (of the
+        planned rungs), ``side_by_side`` (the fewest and most strips across); ``merged_cells``;
+        ``plan`` (both families' blocks and plans, for a call with other sub-quads).
     """
     Ph = grid_h.points[grid_h.pid]  # (A_s, Lh, 3)
     Pv = grid_v.points[grid_v.pid].transpose(1, 0, 2)  # (A_t, Lv, 3)

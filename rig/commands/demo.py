@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ._common import print_json
 from .run import add_job_options, job_overrides
 
 #: The demo's choices where the station defaults are for real work (few views, small images).

@@ -68,7 +68,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from rig.station import Station, job_params
+    from rig.station import job_params
 
     config, store = open_store(args)
     params = job_params(config, object_path=args.object, sim=args.sim, **job_overrides(args))
