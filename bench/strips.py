@@ -134,7 +134,7 @@ def levers(repeat=1, min_width=3.0):
         t = time.perf_counter()
         cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
         t_conf = time.perf_counter() - t
-        for eq, qc in (("sag", None), ("mean", None), ("max", None), (False, None), ("sag", 15.0)):
+        for eq, qc in (("sag", 0.0), ("mean", 0.0), ("max", 0.0), (False, 0.0), ("sag", 15.0)):  # 0: conformal
             # The paper's minimum alone, then with the regrouping for even widths (the default).
             for mw, even in ((None, None), (min_width, None), (min_width, SPREAD_TARGET)):
                 best, ss = None, None
