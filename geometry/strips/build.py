@@ -26,8 +26,8 @@ from .fallbacks import WIDE_FACTOR, guarded_levels
 from .flatten_report import cell_strain
 from .frame import st_coordinates, strip_frame
 from .genus import genus_strips
-from .levels import (capped_density, estimated_widths, face_curvature, midpoints, place_levels, refine_levels,
-                     sag_density, shape_operator, width_density)
+from .levels import (along_leaf_variation, capped_density, estimated_widths, face_curvature, midpoints,
+                     place_levels, refine_levels, sag_density, shape_operator, width_density)
 from .measured_levels import sag_levels, strip_sags
 from .quasiconformal import EVEN_WIDTHS_MAX_ANGLE_DEG, even_area_coordinates
 from .widths import PLAN_MARGIN, SPREAD_TARGET, finer_levels, merged_subdivision, regroup, width_figures
@@ -151,9 +151,11 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         Degrees: reparametrise both strip coordinates for even widths along the leaves, as far as
         the leaves still cross at 90 degrees plus or minus this (:mod:`geometry.strips.quasiconformal`);
         the report's ``quasi_conformal`` gives the blend and the angles. Maps with up to two periods.
-        0: conformal. None (default): 15 degrees with ``min_width`` and ``even_widths``
-        (:data:`geometry.strips.quasiconformal.EVEN_WIDTHS_MAX_ANGLE_DEG`, chosen by measurement),
-        conformal otherwise.
+        0: conformal. None (default): with ``min_width`` and ``even_widths``, 15 degrees
+        (:data:`geometry.strips.quasiconformal.EVEN_WIDTHS_MAX_ANGLE_DEG`, chosen by measurement)
+        where a family's width varies along its leaves by more than the square root of
+        ``even_widths`` (:func:`geometry.strips.levels.along_leaf_variation`; the report's
+        ``quasi_conformal.default`` says), conformal otherwise.
     progress : callable, optional
         ``progress(fraction, message)``.
 
@@ -187,8 +189,18 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     frame = strip_frame(cmap)
     st = st_coordinates(cmap, frame)
     qc_info = None
-    if quasi_conformal is None:  # part of evening the widths for paper, unless asked otherwise
-        quasi_conformal = EVEN_WIDTHS_MAX_ANGLE_DEG if (min_width and even_widths is not None) else 0.0
+    qc_why = None
+    if quasi_conformal is None:  # part of evening the widths for paper, where the leaves need it
+        quasi_conformal = 0.0
+        if min_width and even_widths is not None:
+            # Where a strip's width varies along it by less than the square root of the target,
+            # the cut lines and the regrouping even the rest; there the map stays conformal (a
+            # flat annulus: its circles are even, and the quasi-conformal map would tilt them).
+            along = along_leaf_variation(V, F, st, frame)
+            if max(along.values()) > np.sqrt(even_widths):
+                quasi_conformal = EVEN_WIDTHS_MAX_ANGLE_DEG
+            qc_why = {"chosen_deg": quasi_conformal, "along_leaf_variation_p90": {f: round(x, 3) for f, x in along.items()},
+                      "threshold": round(float(np.sqrt(even_widths)), 3)}
     if quasi_conformal:  # even widths along the leaves, the crossing angle within the bound
         st, qc_info = even_area_coordinates(V, F, st, frame, max_angle=float(quasi_conformal))
     bins = int(np.clip(np.sqrt(len(F)) / 2, 32, 512))
@@ -357,7 +369,8 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         "snapped_crossings": int(cr.snapped.sum()),
         **({"placement_notes": notes} if notes else {}),
         **({"min_width": _min_width_report(pieces, float(min_width), merge_info, even_widths)} if merge_info else {}),
-        **({"quasi_conformal": qc_info} if qc_info else {}),
+        **({"quasi_conformal": {**(qc_info or {}), **({"default": qc_why} if qc_why else {})}}
+           if qc_info or qc_why else {}),
     })
     timings["total"] = time.perf_counter() - t0
     report["timings_s"] = {k: round(v, 4) for k, v in timings.items()}

@@ -106,6 +106,31 @@ def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256, power
     return edges, w
 
 
+def along_leaf_variation(V, F, st, frame: StripFrame, bins: int = 128, q: float = 0.9):
+    """How much the strips' width varies along their leaves under the map, per family.
+
+    For each band of a family's coordinate, the widest point along the leaf over the mean width
+    along it (:func:`width_density`, the widest thousandth of each leaf left out); the ``q``
+    quantile of that ratio over the family's area. 1 where every leaf is as wide everywhere (the
+    circles of a flat annulus), large where a leaf runs from a wide body into a thin handle.
+
+    Returns
+    -------
+    variation : dict
+        ``{"h": float, "v": float}``.
+    """
+    out = {}
+    for fam, axis in (("h", 1), ("v", 0)):
+        edges, mean = width_density(V, F, st, frame, axis, bins)
+        _, widest = width_density(V, F, st, frame, axis, bins, power=np.inf, skip=1e-3)
+        ratio = widest / np.maximum(mean, 1e-300)
+        weight = mean * np.diff(edges)  # the bands' areas per unit leaf length
+        order = np.argsort(ratio)
+        cum = np.cumsum(weight[order]) / max(float(weight.sum()), 1e-300)
+        out[fam] = float(ratio[order][min(int(np.searchsorted(cum, q)), len(ratio) - 1)])
+    return out
+
+
 def place_levels(lo: float, hi: float, n: int, periodic: bool, edges=None, w=None):
     """Positions of the cut lines of one family.
 

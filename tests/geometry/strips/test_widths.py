@@ -148,3 +148,24 @@ def test_even_plan_meets_the_spread_target_where_the_minimum_alone_does_not():
     lo, hi = strip_lines(even["blocks"], 16, col, True, False)
     r = rung_widths(P, lo, hi, True)
     assert r.min() >= 3.0 - 1e-9  # the four narrow strips became two of 3
+
+
+def test_for_paper_the_map_turns_quasi_conformal_only_where_the_leaves_need_it():
+    # A flat annulus: every circle as wide all round (variation 1.0), its rays 1.5 from the inner
+    # to the outer edge, under the square root of the spread target: it stays conformal, and its
+    # circles stay even (spread 1.01; the quasi-conformal map would tilt them to 1.9).
+    from geometry.strips.widths import width_figures
+    from tests.geometry.meshes import flat_annulus
+    V, F = flat_annulus(n_vertices=4000, rng=np.random.default_rng(0))
+    cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
+    ss = build_strips(cmap, 24, 24, min_width=3.0)
+    why = ss.report["quasi_conformal"]["default"]
+    assert why["chosen_deg"] == 0.0 and max(why["along_leaf_variation_p90"].values()) < why["threshold"]
+    assert why["along_leaf_variation_p90"]["h"] == pytest.approx(1.0, abs=0.05)
+    assert width_figures(ss.strips)["h"]["spread"] < 1.05
+    # The dumbbell's meridians run from the bulbs into the neck: 15 degrees.
+    V, F = dumbbell()
+    cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
+    ss = build_strips(cmap, 24, 24, min_width=3.0)
+    assert ss.report["quasi_conformal"]["default"]["chosen_deg"] == 15.0
+    assert ss.report["quasi_conformal"]["max_angle_deg"] == 15.0
