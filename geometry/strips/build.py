@@ -428,22 +428,22 @@ def _subdivision(Qc, max_sub, max_len=None, aspect=(1.5, 1.5)):
 
 
 def _regrouped(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width, sag_tol, target):
-    """The grids of ``levels`` and their regrouping, planned: ``(grids, raw, centre_pts, info)``."""
+    """The grids of ``levels`` and their regrouping, planned only: ``(grids, None, None, info)``
+    (the chains come with :func:`_resubdivided`, for the plan chosen)."""
     g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]))
     raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target,
-                                       finer=(finer["h"], finer["v"]))
+                                       finer=(finer["h"], finer["v"]), chains=False)
     return g, raw, centre_pts, info
 
 
 def _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width, sag_tol, target, planned):
     """:func:`_regrouped`'s result with the quads cut again as long as the regrouped strips are
     wide, not the cells they were planned on (:func:`geometry.strips.widths.merged_subdivision`)."""
-    g, raw, centre_pts, info = planned
+    g, _, _, info = planned
     m = merged_subdivision(g.cr.points[g.cr.pid], *info["plan"][:2], g.ps, g.pt, g.need_len_h, g.need_len_v,
                            max_sub)
-    if np.array_equal(m[0], g.m_h) and np.array_equal(m[1], g.m_v):
-        return planned
-    g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]), m=m, like=g)
+    if not (np.array_equal(m[0], g.m_h) and np.array_equal(m[1], g.m_v)):
+        g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]), m=m, like=g)
     raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target, plan=info["plan"])
     return g, raw, centre_pts, info
 

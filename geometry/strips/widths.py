@@ -509,7 +509,7 @@ def family_chains(pid, lo, hi, col, owned, rep, cell_of, periodic_along: bool, p
 
 def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int, ps: bool, pt: bool,
             min_width: float, sag_tol: float | None = None, target: float = SPREAD_TARGET, levels: int = 2,
-            finer=(False, False), plan=None):
+            finer=(False, False), plan=None, chains: bool = True):
     """Both families' quad chains with no strip narrower than ``min_width`` where it can be helped.
 
     Parameters
@@ -543,6 +543,9 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
     plan : tuple, optional
         ``info["plan"]`` of an earlier call on the same cut lines (with other sub-quads): its
         blocks are used as they are, not planned again.
+    chains : bool
+        False: plan only, ``raw`` and ``centres`` None and ``info`` per family only ``spread``
+        and ``side_by_side`` (and ``plan``): for comparing plans.
 
     Returns
     -------
@@ -579,7 +582,7 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
         w_v = cell_widths(Pv, off_t, pt, ps)  # (nh, nv)
         gh, gv, plan_h, plan_v = _plan_both(Ph, Pv, w_h, w_v, off_s, off_t, m_h, m_v, nv, nh, ps, pt, min_width,
                                             sag, target, levels, finer)
-    return _chains(grid_h, grid_v, Ph, Pv, gh, gv, plan_h, plan_v, m_h, m_v, centre_pts, nv, nh, ps, pt)
+    return _chains(grid_h, grid_v, Ph, Pv, gh, gv, plan_h, plan_v, m_h, m_v, centre_pts, nv, nh, ps, pt, chains)
 
 
 def _plan_both(Ph, Pv, w_h, w_v, off_s, off_t, m_h, m_v, nv, nh, ps, pt, min_width, sag, target, levels, finer):
@@ -610,8 +613,19 @@ def _plan_both(Ph, Pv, w_h, w_v, off_s, off_t, m_h, m_v, nv, nh, ps, pt, min_wid
     return gh, gv, plan_h, plan_v
 
 
-def _chains(grid_h, grid_v, Ph, Pv, gh, gv, plan_h, plan_v, m_h, m_v, centre_pts, nv, nh, ps, pt):
-    """The chains of both families for the blocks ``gh, gv`` (see :func:`regroup`)."""
+def _chains(grid_h, grid_v, Ph, Pv, gh, gv, plan_h, plan_v, m_h, m_v, centre_pts, nv, nh, ps, pt, build=True):
+    """The chains of both families for the blocks ``gh, gv`` (see :func:`regroup`); without
+    ``build`` only the widths' figures (a plan being compared with others)."""
+    if not build:
+        info = {}
+        for fam, groups, n, n_cols, m, per_along, per_across, plan, P in (
+                ("h", gh, nh, nv, m_h, ps, pt, plan_h, Ph), ("v", gv, nv, nh, m_v, pt, ps, plan_v, Pv)):
+            lo, hi = strip_lines(groups, n, np.repeat(np.arange(n_cols), m), per_along, per_across)
+            across = (lo != hi).sum(axis=0)
+            info[fam] = {"spread": round(_spread(rung_widths(P, lo, hi, per_along)), 3),
+                         "side_by_side": [int(across.min()), int(across.max())]}
+        info["plan"] = (gh, gv, plan_h, plan_v)
+        return None, None, nv * nh, info
     rep = merged_cells(nv, nh, gh, gv)
     members = np.bincount(rep, minlength=nv * nh).astype(float)
     mean = np.stack([np.bincount(rep, centre_pts[:, d], nv * nh) for d in range(3)], 1)
