@@ -451,13 +451,13 @@ def _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width
 def _finer_strips(place, levels, asked, finer, frame, st, run, good):
     """Twice the cut lines for the families in ``finer``, the way that evens their widths most.
 
-    Two ways: a line halfway between each two (:func:`geometry.strips.widths.finer_levels`), or
-    the family's placement asked for twice the strips (on the Kitten's h strips it narrows the
-    body's strips where the halfway lines only halve them; on its v strips the sag placement at
-    48 narrows the round parts to 1.5 mm, and the halfway lines do better). Both are regrouped
-    (``run(frame, st, levels, finer) -> (grids, raw, centres, info)``), the placement first and
-    the halfway lines only if a family's spread is not ``good`` with it; each family takes the way
-    with the least spread, and the two ways' families are run together if they differ.
+    Two ways: the family's placement asked for twice the strips (on the Kitten's h strips it
+    narrows the body's strips where the halfway lines only halve them), or a line halfway between
+    each two (:func:`geometry.strips.widths.finer_levels`; on the Kitten's v strips the sag
+    placement at 48 narrows the round parts to 1.5 mm, and the halfway lines do better). Each try
+    is regrouped (``run(frame, st, levels, finer) -> (grids, raw, centres, info)``): the
+    placement first, and where a family's spread is not ``good`` with it, that family's halfway
+    lines with the other family as it was; the try with the lesser spread is kept.
 
     Returns
     -------
@@ -488,24 +488,23 @@ def _finer_strips(place, levels, asked, finer, frame, st, run, good):
         placed[f] = chosen
     if placed is not None:
         ways["placed"] = (placed, shift)
-    done = {}
-    for name in ("placed", "halfway"):  # the placement first: on most shapes it is enough
-        if name in ways:
-            lv, sh = ways[name]
-            done[name] = run(*moved(sh), lv, {f: finer[f] and name for f in "hv"})
-            if all(good(done[name][3][f]["spread"]) for f in "hv" if finer[f]):
-                break
-    best = {f: min(done, key=lambda name: done[name][3][f]["spread"]) if finer[f] else None for f in "hv"}
-    named = {b for b in best.values() if b}
-    how = {f: best[f] or False for f in "hv"}
-    if len(named) == 1:
-        (name,) = named
-        return how, *moved(ways[name][1]), ways[name][0], done[name]
-    # h one way, v the other: each family with its own lines and its own shift.
-    lv = {f: ways[best[f]][0][f] for f in "hv"}
-    sh = {f: ways[best[f]][1][f] for f in "hv"}
-    fr, st2 = moved(sh)
-    return how, fr, st2, lv, run(fr, st2, lv, how)
+
+    def tried(how):
+        lv = {f: ways[how[f]][0][f] if how[f] else levels[f] for f in "hv"}
+        sh = {f: ways[how[f]][1][f] if how[f] else 0.0 for f in "hv"}
+        fr, st2 = moved(sh)
+        return how, fr, st2, lv, run(fr, st2, lv, how)
+
+    # The placement first: on most shapes it is enough. Where it leaves a family uneven, that
+    # family takes the halfway lines instead (the other keeps its placement); the more even of
+    # the two is kept.
+    first = tried({f: finer[f] and ("placed" if "placed" in ways else "halfway") for f in "hv"})
+    uneven = [f for f in "hv" if finer[f] and not good(first[4][3][f]["spread"])]
+    if "placed" not in ways or not uneven:
+        return first
+    second = tried({f: "halfway" if f in uneven else first[0][f] for f in "hv"})
+    worst = [max(t[4][3][f]["spread"] for f in "hv") for t in (first, second)]
+    return second if worst[1] < worst[0] else first
 
 
 @dataclasses.dataclass

@@ -186,7 +186,7 @@ def test_paper_strips_are_at_least_3_mm_at_the_5th_percentile(name):
 
 @pytest.mark.parametrize("name", SHAPES)
 def test_paper_strips_under_3_mm_are_under_a_hundredth_of_the_rungs(name):
-    # Measured: Kitten 0.33%, Bimba 0.31%, Sophie 0.44%, Eight none (1.2% to 1.5% on the Kitten
+    # Measured: Kitten 0.65%, Bimba 0.31%, Sophie 0.44%, Eight none (1.2% to 1.5% on the Kitten
     # with the minimum width alone).
     ss = _paper(name)
     r = np.concatenate([_inner_rungs(ss, fam) for fam in "hv"])
@@ -209,7 +209,7 @@ def test_the_kitten_says_where_it_took_twice_the_cut_lines():
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("3 of the Kitten's 2718 inner h rungs and 20 of its 4238 v rungs stay under "
+    pytest.param("kitten", marks=_xfail("2 of the Kitten's 2740 inner h rungs and 39 of its 3524 v rungs stay under "
                                         "3 mm (39 of 3280 and 58 of 3975 with the minimum width alone): where a "
                                         "widened strip would stand off the surface beyond the sag tolerance")),
     pytest.param("bimba", marks=_xfail("26 of the Bimba's 6603 inner h rungs and 8 of its 4261 v rungs stay under 3 mm "
@@ -226,8 +226,8 @@ def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
 
 
 @pytest.mark.parametrize("name", [
-    # Measured: Kitten 2.51 / 2.20 (7.49 / 3.95 with the minimum width alone, 3.31 / 2.68 without
-    # the quasi-conformal 15 degrees), Bimba 2.21 / 2.41, Sophie 1.96 / 2.03, Eight 2.06 / 2.13.
+    # Measured: Kitten 2.48 / 2.43 (7.49 / 3.95 with the minimum width alone, 2.83 / 2.48 without
+    # the quasi-conformal 15 degrees), Bimba 2.52 / 2.44, Sophie 1.93 / 2.44, Eight 2.06 / 2.13.
     "kitten",
     "bimba", "sophie_quad", "eight"])
 def test_paper_widths_within_a_family_spread_at_most_3(name):
