@@ -387,7 +387,7 @@ def merged_cells(nv: int, nh: int, blocks_h, blocks_v):
     return np.array([find(x) for x in range(nv * nh)], np.int64)
 
 
-def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_widen=None):
+def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_widen=None, exposes=None):
     """Make the two families' regroupings meet in whole blocks.
 
     Where an h block (strips ``k0 ..``, over columns) is active on one of a v block's columns
@@ -406,6 +406,10 @@ def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_
     may_widen : callable, optional
         ``may_widen(family, size, k0, columns (c,) int) -> (c,) bool``: whether the block may
         regroup over those columns (rows). Default: anywhere.
+    exposes : callable, optional
+        ``exposes(family, size, k0, columns) -> int``: how many cells too narrow to weave the
+        block would leave if it gave up those columns; the block that leaves fewer gives way
+        (then the one that regroups fewer cells there).
 
     Returns
     -------
@@ -425,10 +429,13 @@ def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_
                                              and may_widen("v", sv, j0, grow_v).all()):
                         ah[cols] = True
                         av[rows] = True
-                    elif ah[cols].sum() * sh <= av[rows].sum() * sv:
-                        ah[cols] = False  # the h block gives up the v block's columns: the fewer cells
                     else:
-                        av[rows] = False
+                        cost_h = (exposes("h", sh, k0, cols[ah[cols]]) if exposes else 0, ah[cols].sum() * sh)
+                        cost_v = (exposes("v", sv, j0, rows[av[rows]]) if exposes else 0, av[rows].sum() * sv)
+                        if cost_h <= cost_v:
+                            ah[cols] = False  # the h block gives up the v block's columns
+                        else:
+                            av[rows] = False
                     changed = True
         if not changed:
             break
@@ -609,7 +616,13 @@ def _plan_both(Ph, Pv, w_h, w_v, off_s, off_t, m_h, m_v, nv, nh, ps, pt, min_wid
             ok &= np.maximum(measured(k0, half), measured(k0 + half, half))[cols] <= tol
         return ok
 
-    gh, gv = square_blocks(plan_h["blocks"], plan_v["blocks"], nv, nh, ps, pt, may_widen)
+    def exposes(fam, size, k0, cols):
+        """Cells of the block narrower than the paper's minimum over ``cols``."""
+        w = w_h if fam == "h" else w_v
+        ks = np.arange(k0, k0 + size) % w.shape[1]
+        return int((w[np.ix_(cols, ks)] < min_width).sum())
+
+    gh, gv = square_blocks(plan_h["blocks"], plan_v["blocks"], nv, nh, ps, pt, may_widen, exposes)
     return gh, gv, plan_h, plan_v
 
 

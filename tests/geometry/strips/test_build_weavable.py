@@ -186,7 +186,7 @@ def test_paper_strips_are_at_least_3_mm_at_the_5th_percentile(name):
 
 @pytest.mark.parametrize("name", SHAPES)
 def test_paper_strips_under_3_mm_are_under_a_hundredth_of_the_rungs(name):
-    # Measured: Kitten 0.65%, Bimba 0.31%, Sophie 0.44%, Eight none (1.2% to 1.5% on the Kitten
+    # Measured: Kitten 0.63%, Bimba 0.17%, Sophie 0.15%, Eight none (1.2% to 1.5% on the Kitten
     # with the minimum width alone).
     ss = _paper(name)
     r = np.concatenate([_inner_rungs(ss, fam) for fam in "hv"])
@@ -209,14 +209,14 @@ def test_the_kitten_says_where_it_took_twice_the_cut_lines():
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("2 of the Kitten's 2740 inner h rungs and 39 of its 3524 v rungs stay under "
+    pytest.param("kitten", marks=_xfail("6 of the Kitten's 2792 inner h rungs and 34 of its 3511 v rungs stay under "
                                         "3 mm (39 of 3280 and 58 of 3975 with the minimum width alone): where a "
                                         "widened strip would stand off the surface beyond the sag tolerance")),
-    pytest.param("bimba", marks=_xfail("26 of the Bimba's 6603 inner h rungs and 8 of its 4261 v rungs stay under 3 mm "
+    pytest.param("bimba", marks=_xfail("7 of the Bimba's 6531 inner h rungs and 12 of its 4293 v rungs stay under 3 mm "
                                        "(measured; 35 v and no h with the even mean widths it used to fall back to): "
                                        "the strips the measured placement narrows for the sag are not all widened "
                                        "back, and next to the punctures all the meridians converge")),
-    pytest.param("sophie_quad", marks=_xfail("12 of the face's 2360 inner h rungs and 3 of its 1072 v rungs stay under "
+    pytest.param("sophie_quad", marks=_xfail("2 of the face's 2348 inner h rungs and 3 of its 1080 v rungs stay under "
                                              "3 mm, next to its boundary (3 of 2408 with the minimum width alone)")),
     "eight"])
 def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
@@ -226,8 +226,8 @@ def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
 
 
 @pytest.mark.parametrize("name", [
-    # Measured: Kitten 2.48 / 2.43 (7.49 / 3.95 with the minimum width alone, 2.83 / 2.48 without
-    # the quasi-conformal 15 degrees), Bimba 2.52 / 2.44, Sophie 1.93 / 2.44, Eight 2.06 / 2.13.
+    # Measured: Kitten 2.63 / 2.40 (7.49 / 3.95 with the minimum width alone, 2.83 / 2.48 without
+    # the quasi-conformal 15 degrees), Bimba 2.48 / 2.45, Sophie 1.93 / 2.48, Eight 2.06 / 2.13.
     "kitten",
     "bimba", "sophie_quad", "eight"])
 def test_paper_widths_within_a_family_spread_at_most_3(name):
