@@ -312,7 +312,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         if any(finer.values()):
             pick = _finer_strips(place, levels, asked, finer, frame, st, lambda fr, s_, lv, fine: _regrouped(
                 V, F, s_, fr, lv, tol, kappa, max_sub, fine, float(min_width), sag_tol, even_widths),
-                lambda spread: spread <= PLAN_MARGIN * even_widths)
+                lambda spread: spread <= even_widths)
             if max(pick[4][3][f]["spread"] for f in "hv") < max(coarse[f]["spread"] for f in "hv"):
                 how, frame, st, levels, chosen = pick
         g, raw, centre_pts, merge_info = _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, how,
