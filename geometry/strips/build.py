@@ -303,7 +303,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         sag_tol = max(used) * diag
         how = {"h": False, "v": False}
         chosen = _regrouped(V, F, st, frame, levels, tol, kappa, max_sub, how, float(min_width), sag_tol, even_widths)
-        coarse = chosen[3]
+        coarse = chosen[1]
         # A family whose widths cannot be evened at the asked count (a body on a thin handle: wide
         # flat strips where sag allows, narrow ones where the surface is round) gets twice the cut
         # lines: its strips split in two where they would be too wide, and regroup in fours into
@@ -313,7 +313,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
             pick = _finer_strips(place, levels, asked, finer, frame, st, lambda fr, s_, lv, fine: _regrouped(
                 V, F, s_, fr, lv, tol, kappa, max_sub, fine, float(min_width), sag_tol, even_widths),
                 lambda spread: spread <= even_widths)
-            if max(pick[4][3][f]["spread"] for f in "hv") < max(coarse[f]["spread"] for f in "hv"):
+            if max(pick[4][1][f]["spread"] for f in "hv") < max(coarse[f]["spread"] for f in "hv"):
                 how, frame, st, levels, chosen = pick
         g, raw, centre_pts, merge_info = _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, how,
                                                        float(min_width), sag_tol, even_widths, chosen)
@@ -404,8 +404,8 @@ def _subdivision(Qc, max_sub, max_len=None, aspect=(1.5, 1.5)):
     """Quads per crossing cell along the h strips (per column) and the v strips (per row).
 
     A cell much longer than wide is cut so its quads are at most about ``aspect`` (h, v) times as
-    long as wide (1.5; 3 for a family with a line halfway between each two asked ones, whose
-    strips are mostly the asked ones again), and (with ``max_len : (n_v, n_h)``) at most
+    long as wide (1.5; 3 for a family with twice the asked cut lines, whose strips are mostly
+    regrouped two into one again), and (with ``max_len : (n_v, n_h)``) at most
     ``max_len`` long, where the surface bends: short quads follow the surface and the leaf's
     length closely.
     """
@@ -428,18 +428,18 @@ def _subdivision(Qc, max_sub, max_len=None, aspect=(1.5, 1.5)):
 
 
 def _regrouped(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width, sag_tol, target):
-    """The grids of ``levels`` and their regrouping, planned only: ``(grids, None, None, info)``
-    (the chains come with :func:`_resubdivided`, for the plan chosen)."""
+    """The grids of ``levels`` and their regrouping, planned only: ``(grids, info)`` (the chains
+    come with :func:`_resubdivided`, for the plan chosen)."""
     g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]))
-    raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target,
-                                       finer=(finer["h"], finer["v"]), chains=False)
-    return g, raw, centre_pts, info
+    *_, info = regroup(*g.regroup_args, min_width, sag_tol, target=target, finer=(finer["h"], finer["v"]),
+                       chains=False)
+    return g, info
 
 
 def _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width, sag_tol, target, planned):
     """:func:`_regrouped`'s result with the quads cut again as long as the regrouped strips are
     wide, not the cells they were planned on (:func:`geometry.strips.widths.merged_subdivision`)."""
-    g, _, _, info = planned
+    g, info = planned
     m = merged_subdivision(g.cr.points[g.cr.pid], *info["plan"][:2], g.ps, g.pt, g.need_len_h, g.need_len_v,
                            max_sub)
     if not (np.array_equal(m[0], g.m_h) and np.array_equal(m[1], g.m_v)):
@@ -455,7 +455,7 @@ def _finer_strips(place, levels, asked, finer, frame, st, run, good):
     narrows the body's strips where the halfway lines only halve them), or a line halfway between
     each two (:func:`geometry.strips.widths.finer_levels`; on the Kitten's v strips the sag
     placement at 48 narrows the round parts to 1.5 mm, and the halfway lines do better). Each try
-    is regrouped (``run(frame, st, levels, finer) -> (grids, raw, centres, info)``): the
+    is regrouped (``run(frame, st, levels, finer) -> (grids, info)``, :func:`_regrouped`): the
     placement first, and where a family's spread is not ``good`` with it, that family's halfway
     lines with the other family as it was; the try with the lesser spread is kept.
 
@@ -499,11 +499,11 @@ def _finer_strips(place, levels, asked, finer, frame, st, run, good):
     # family takes the halfway lines instead (the other keeps its placement); the more even of
     # the two is kept.
     first = tried({f: finer[f] and ("placed" if "placed" in ways else "halfway") for f in "hv"})
-    uneven = [f for f in "hv" if finer[f] and not good(first[4][3][f]["spread"])]
+    uneven = [f for f in "hv" if finer[f] and not good(first[4][1][f]["spread"])]
     if "placed" not in ways or not uneven:
         return first
     second = tried({f: "halfway" if f in uneven else first[0][f] for f in "hv"})
-    worst = [max(t[4][3][f]["spread"] for f in "hv") for t in (first, second)]
+    worst = [max(t[4][1][f]["spread"] for f in "hv") for t in (first, second)]
     return second if worst[1] < worst[0] else first
 
 
@@ -512,7 +512,6 @@ class _Grids:
     """The crossings of a set of cut lines, their refined levels and the two families' grids."""
     cr: object
     C: np.ndarray
-    centre_pts: np.ndarray
     m_h: np.ndarray
     m_v: np.ndarray
     off_s: np.ndarray
@@ -525,6 +524,11 @@ class _Grids:
     need_len_v: np.ndarray
     centres: object  # the cells' conformal centres (Crossings)
     dens: tuple  # the width densities along s and t the sub-quads are spaced by
+
+    @property
+    def centre_pts(self):
+        """The surface point of every cell's conformal centre, cell order ``j * nh + k``."""
+        return self.centres.points[self.centres.pid].reshape(-1, 3)
 
     @property
     def nv(self):
@@ -558,7 +562,7 @@ class _Grids:
 def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False), m=None, like=None):
     """Locate the crossings of ``levels`` (``{"h": (K,), "v": (J,)}``), cut the cells into quads
     along the strips and locate both families' grids (:class:`_Grids`); ``finer`` (h, v): the
-    family's lines hold a line halfway between each two asked ones; ``m``: the quads per column
+    family has twice the asked cut lines; ``m``: the quads per column
     and row, if already known (:func:`geometry.strips.widths.merged_subdivision`); ``like``: the
     grids of the same lines with other quads, whose crossings and densities are kept."""
     ps, pt = frame.periodic_s, frame.periodic_t
@@ -575,10 +579,9 @@ def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False), m
         max_len = np.sqrt(8 * tol / np.maximum(k_cell, 1e-300))
     else:
         max_len = None
-    m_h, m_v = _subdivision(cr.points[C], max_sub, max_len, tuple(3.0 if f else 1.5 for f in finer))
     need_len = _subdivision(cr.points[C], max_sub, max_len, (np.inf, np.inf))  # the bending's share alone
-    if m is not None:
-        m_h, m_v = m
+    m_h, m_v = m if m is not None else _subdivision(cr.points[C], max_sub, max_len,
+                                                     tuple(3.0 if f else 1.5 for f in finer))
     # Sub-quads even in length along the strips (not in the conformal coordinate).
     sub_s, off_s = refine_levels(levels["v"], m_h, ps, *dens[0])
     sub_t, off_t = refine_levels(levels["h"], m_v, pt, *dens[1])
@@ -587,5 +590,4 @@ def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False), m
     # very same crossing points: the corners the two families share.
     grid_h = locate_crossings(V, F, st, frame, sub_s, levels["h"])
     grid_v = locate_crossings(V, F, st, frame, levels["v"], sub_t)
-    centre_pts = centres.points[centres.pid].reshape(-1, 3)  # cell order j * nh + k
-    return _Grids(cr, C, centre_pts, m_h, m_v, off_s, off_t, grid_h, grid_v, ps, pt, *need_len, centres, dens)
+    return _Grids(cr, C, m_h, m_v, off_s, off_t, grid_h, grid_v, ps, pt, *need_len, centres, dens)

@@ -629,14 +629,17 @@ def _plan_both(Ph, Pv, w_h, w_v, off_s, off_t, m_h, m_v, nv, nh, ps, pt, min_wid
 def _chains(grid_h, grid_v, Ph, Pv, gh, gv, plan_h, plan_v, m_h, m_v, centre_pts, nv, nh, ps, pt, build=True):
     """The chains of both families for the blocks ``gh, gv`` (see :func:`regroup`); without
     ``build`` only the widths' figures (a plan being compared with others)."""
+    def lines(groups, n, col, per_along, per_across, P):
+        """A family's strips' lines at every rung, and the figures of their widths."""
+        lo, hi = strip_lines(groups, n, col, per_along, per_across)
+        across = (lo != hi).sum(axis=0)  # strips side by side at each rung
+        return lo, hi, {"spread": round(_spread(rung_widths(P, lo, hi, per_along)), 3),
+                        "side_by_side": [int(across.min()), int(across.max())]}
+
     if not build:
-        info = {}
-        for fam, groups, n, n_cols, m, per_along, per_across, plan, P in (
-                ("h", gh, nh, nv, m_h, ps, pt, plan_h, Ph), ("v", gv, nv, nh, m_v, pt, ps, plan_v, Pv)):
-            lo, hi = strip_lines(groups, n, np.repeat(np.arange(n_cols), m), per_along, per_across)
-            across = (lo != hi).sum(axis=0)
-            info[fam] = {"spread": round(_spread(rung_widths(P, lo, hi, per_along)), 3),
-                         "side_by_side": [int(across.min()), int(across.max())]}
+        info = {fam: lines(groups, n, np.repeat(np.arange(n_cols), m), per_along, per_across, P)[2]
+                for fam, groups, n, n_cols, m, per_along, per_across, P in (
+                    ("h", gh, nh, nv, m_h, ps, pt, Ph), ("v", gv, nv, nh, m_v, pt, ps, Pv))}
         info["plan"] = (gh, gv, plan_h, plan_v)
         return None, None, nv * nh, info
     rep = merged_cells(nv, nh, gh, gv)
@@ -656,9 +659,7 @@ def _chains(grid_h, grid_v, Ph, Pv, gh, gv, plan_h, plan_v, m_h, m_v, centre_pts
             ("h", grid_h.pid, gh, nh, nv, m_h, ps, pt, False, lambda k, j: j * nh + k, plan_h),
             ("v", grid_v.pid.T, gv, nv, nh, m_v, pt, ps, True, lambda k, j: k * nh + j, plan_v)):
         col = np.repeat(np.arange(n_cols), m)
-        lo, hi = strip_lines(groups, n, col, per_along, per_across)
-        spread = _spread(rung_widths(Ph if fam == "h" else Pv, lo, hi, per_along))
-        across = (lo != hi).sum(axis=0)  # strips side by side at each rung
+        lo, hi, figures = lines(groups, n, col, per_along, per_across, Ph if fam == "h" else Pv)
         owned = np.ones((n, n_cols), bool)
         top = {}  # each strip's largest block: tips ending together belong to one
         for size, k0, active in groups:
@@ -696,7 +697,7 @@ def _chains(grid_h, grid_v, Ph, Pv, gh, gv, plan_h, plan_v, m_h, m_v, centre_pts
         info[fam] = {"narrow_cells": plan["narrow_cells"], "still_narrow": plan["still_narrow"],
                      "blocks": {str(sz): sum(1 for b in groups if b[0] == sz) for sz in sorted({b[0] for b in groups})},
                      "junctions": junctions, "phase": plan["phase"], "threshold_mm": round(plan["threshold"], 3),
-                     "spread": round(spread, 3), "side_by_side": [int(across.min()), int(across.max())]}
+                     **figures}
     info["merged_cells"] = int((members > 1).sum())
     info["plan"] = (gh, gv, plan_h, plan_v)
     return raw, centres, nv * nh, info
@@ -777,23 +778,23 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
     w = np.asarray(w, float)
     n = w.shape[1]
     col = np.repeat(np.arange(len(m)), m)
-    if target is None:  # only the paper's minimum: regroup below it alone
-        plan = plan_merges(w, floor, m, periodic_along, periodic_across, levels=levels, sag=sag,
-                           phase_step=phase_step, trusted=trusted)
-        lo, hi = strip_lines(plan["blocks"], n, col, periodic_along, periodic_across)
-        r = rung_widths(P, lo, hi, periodic_along)
-        return {**plan, "threshold": float(floor), "spread": _spread(r),
+
+    def measured(plan, a):
+        """The plan with its threshold and the figures of the rungs it gives."""
+        r = rung_widths(P, *strip_lines(plan["blocks"], n, col, periodic_along, periodic_across), periodic_along)
+        return {**plan, "threshold": float(a), "spread": _spread(r),
                 "narrow_rungs": int((r < floor * (1 - 1e-9)).sum()), "rungs": len(r)}
+
+    if target is None:  # only the paper's minimum: regroup below it alone
+        return measured(plan_merges(w, floor, m, periodic_along, periodic_across, levels=levels, sag=sag,
+                                    phase_step=phase_step, trusted=trusted), floor)
     top = max(float(floor), float(np.percentile(w, 95)) / 1.5)
     thresholds = float(floor) * (top / float(floor)) ** (np.arange(steps) / max(steps - 1, 1))
     plans = []
     for a in thresholds:
-        plan = plan_merges(w, a, m, periodic_along, periodic_across, levels=levels, max_width=0.95 * target * a,
-                           sag=sag, floor=floor, phase_step=phase_step, trusted=trusted)
-        lo, hi = strip_lines(plan["blocks"], n, col, periodic_along, periodic_across)
-        r = rung_widths(P, lo, hi, periodic_along)
-        plan.update(threshold=float(a), spread=_spread(r), narrow_rungs=int((r < floor * (1 - 1e-9)).sum()),
-                    rungs=len(r))
+        plan = measured(plan_merges(w, a, m, periodic_along, periodic_across, levels=levels,
+                                    max_width=0.95 * target * a, sag=sag, floor=floor, phase_step=phase_step,
+                                    trusted=trusted), a)
         if plan["spread"] <= PLAN_MARGIN * target and not plan["narrow_rungs"]:
             return plan
         plans.append(plan)
