@@ -48,8 +48,12 @@ def chord_sag_table(P, periodic: bool, lengths):
     """
     P = np.asarray(P, np.float32)
     m, N = P.shape[:2]
+    # Coordinates first: the dot products below sum over a leading axis of three, which numpy does
+    # as whole-array additions (summing a trailing axis of three was most of this function's time).
+    C = np.ascontiguousarray(np.moveaxis(P, -1, 0))  # (3, m, N)
     bins = N if periodic else N - 1
     a = np.arange(bins)
+    A = C[:, :, a]  # (3, m, bins)
     out = np.zeros((len(lengths), bins))
     for li, L in enumerate(lengths):
         L = int(L)
@@ -60,13 +64,12 @@ def chord_sag_table(P, periodic: bool, lengths):
         inner = np.rint(a[:, None] + (b - a)[:, None] * np.arange(1, K + 1) / (K + 1)).astype(np.int64)
         if periodic:
             b, inner = b % N, inner % N
-        A = P[:, a]  # (m, bins, 3)
-        d = P[:, b] - A
-        dd = np.maximum((d * d).sum(-1), 1e-30)  # (m, bins)
-        r = P[:, inner] - A[:, :, None]  # (m, bins, K, 3)
-        along = (r * d[:, :, None]).sum(-1)
+        d = C[:, :, b] - A
+        dd = np.maximum((d * d).sum(0), 1e-30)  # (m, bins)
+        r = C[:, :, inner] - A[:, :, :, None]  # (3, m, bins, K)
+        along = (r * d[:, :, :, None]).sum(0)
         # Distance from the chord's line (the inner points of a strip project inside its rung).
-        d2 = (r * r).sum(-1) - along * along / dd[:, :, None]
+        d2 = (r * r).sum(0) - along * along / dd[:, :, None]
         out[li] = np.sqrt(np.maximum(d2.max(axis=(0, 2)), 0.0))
     return np.maximum.accumulate(out, axis=0)
 
@@ -102,10 +105,11 @@ def sag_reach(table, lengths, tol: float):
 
 
 def _greedy(reach, cum, n_max, periodic, x0, width):
-    """Greedy covers of the grid from the starts ``x0`` (grid units): each strip as long as the sag
-    (``reach``) and the width cap allow. Returns the cut points ``(S, n_max + 2)`` (NaN past the
-    end) and the number of strips of each cover (``n_max + 1``: more were needed)."""
-    bins = len(reach)
+    """Greedy covers of the grid from the starts ``x0`` (grid units, ``(S,)``): each strip as long
+    as the sag (``reach``: ``(bins,)``, or ``(S, bins)``, one per cover) and the width cap
+    (``width``: None, one, or ``(S,)``) allow. Returns the cut points ``(S, n_max + 2)`` (NaN past
+    the end) and the number of strips of each cover (``n_max + 1``: more were needed)."""
+    bins = reach.shape[-1]
     total = cum[-1]
     knots = np.arange(bins + 1, dtype=float)
     S = len(x0)
@@ -123,7 +127,8 @@ def _greedy(reach, cum, n_max, periodic, x0, width):
         i = i % bins if periodic else np.minimum(i, bins - 1)
         # A strip from inside step i is part of the strip from the step's start: it may end where
         # that one does.
-        y = np.maximum(fl + np.maximum(reach[i], 1.0), x + 1e-3)
+        r = reach[i] if reach.ndim == 1 else reach[np.arange(S), i]
+        y = np.maximum(fl + np.maximum(r, 1.0), x + 1e-3)
         if width is not None:
             turns = np.floor(x / bins) if periodic else np.zeros(S)
             c = np.interp(x - turns * bins, knots, cum) + turns * total + width
@@ -141,9 +146,9 @@ def _relax(cuts, reach, cum, periodic, width, passes: int = 30):
     """Even out a greedy cover: move each inner cut toward the width midpoint of its neighbours.
 
     The greedy makes every strip as long as allowed and leaves the slack in one sliver before
-    each narrow region. Each cut in turn goes to the point halving the mean physical width of its
-    two strips, or as far toward it as both strips still meet the sag (``reach``) and the width
-    cap; repeated, the slack spreads over the strips whose sag leaves room.
+    each narrow region. Each cut goes to the point halving the mean physical width of its two
+    strips, or as far toward it as both strips still meet the sag (``reach``) and the width cap
+    (to 1/256 of the way); repeated, the slack spreads over the strips whose sag leaves room.
     """
     bins = len(reach)
     knots = np.arange(bins + 1, dtype=float)
@@ -158,31 +163,30 @@ def _relax(cuts, reach, cum, periodic, width, passes: int = 30):
         t = np.floor(w / total) if periodic else 0.0
         return np.interp(w - t * total, cum, knots) + t * bins
 
-    def ok(a, b):
+    def ok(a, b):  # whether a strip from a to b keeps the sag and the cap (either may be an array)
         fl = np.floor(a + 1e-9)
-        i = int(fl) % bins if periodic else min(int(fl), bins - 1)
-        return b - fl <= max(reach[i], 1.0) + 1e-9 and W(b) - W(a) <= width * (1 + 1e-9) + 1e-12
+        i = fl.astype(np.int64) % bins if periodic else np.minimum(fl.astype(np.int64), bins - 1)
+        return (b - fl <= np.maximum(reach[i], 1.0) + 1e-9) & (W(b) - W(a) <= width * (1 + 1e-9) + 1e-12)
 
+    # The fractions of the way toward the target tried at once (a bisection's 8 steps' grid).
+    frac = np.arange(257) / 256.0
     for p in range(passes):
         moved = 0.0
-        inner = range(1, len(c) - 1)
-        for k in (inner if p % 2 == 0 else reversed(inner)):  # sweeps both ways
-            a, x, b = c[k - 1], c[k], c[k + 1]
-            target = X(0.5 * (W(a) + W(b)))
-            lo_, hi_ = 0.0, 1.0  # fraction of the way toward the target
-            if ok(a, target) and ok(target, b):
-                lo_ = 1.0
-            else:
-                for _ in range(8):
-                    mid = 0.5 * (lo_ + hi_)
-                    y = x + mid * (target - x)
-                    if ok(a, y) and ok(y, b):
-                        lo_ = mid
-                    else:
-                        hi_ = mid
-            y = x + lo_ * (target - x)
-            moved = max(moved, abs(y - x))
-            c[k] = y
+        # Every other cut at once (its neighbours stay), then the rest: a red-black sweep, whose
+        # fixed point is the one-by-one sweep's, done in numpy.
+        for first in ((1, 2) if p % 2 == 0 else (2, 1)):
+            ks = np.arange(first, len(c) - 1, 2)
+            if not len(ks):
+                continue
+            a, x, b = c[ks - 1, None], c[ks], c[ks + 1, None]
+            target = X(0.5 * (W(a[:, 0]) + W(b[:, 0])))
+            y = x[:, None] + frac * (target - x)[:, None]  # (cuts, 257)
+            good = ok(a, y) & ok(y, b)
+            # As far toward the target as both strips stay sound (the first fraction that is not).
+            j = np.where(good[:, -1], 256, np.maximum(np.argmin(good, axis=1) - 1, 0))
+            y = y[np.arange(len(ks)), j]
+            moved = max(moved, float(np.abs(y - x).max()))
+            c[ks] = y
         if moved < 1e-3:
             break
     return c
@@ -198,6 +202,20 @@ def smallest_feasible(feasible, lo: float, hi: float, steps: int) -> float:
             hi = mid
         else:
             lo = mid
+    return hi
+
+
+def smallest_feasible_many(feasible, lo: float, hi: float, steps: int, bits: int = 4) -> float:
+    """:func:`smallest_feasible` on the same grid of ``(hi - lo) / 2**steps``, testing ``2**bits - 1``
+    values at a time: ``feasible`` takes ``(k,)`` values and returns ``(k,)`` bool."""
+    while steps > 0:
+        b = min(bits, steps)
+        k = 2 ** b
+        pts = lo + (hi - lo) * np.arange(1, k) / k
+        ok = np.flatnonzero(np.asarray(feasible(pts), bool))
+        j = int(ok[0]) if len(ok) else k - 1  # the first feasible inner point (k - 1: none, hi stays)
+        lo, hi = (float(pts[j - 1]) if j > 0 else lo), (float(pts[j]) if j < k - 1 else hi)
+        steps -= b
     return hi
 
 
@@ -242,14 +260,24 @@ def minimax_levels(table, lengths, knots, cum, n: int, periodic: bool, tol: floa
         k = int(np.argmin(count))
         return (cuts[k, :count[k] + 1] if count[k] <= n_max else None), reach
 
+    def fits(sigs, widths, n_max):
+        # Whether some start's greedy cover keeps to n_max strips, for each (sig, width) at once.
+        S = len(x0)
+        reach = np.repeat(np.stack([sag_reach(table, lengths, x) for x in np.atleast_1d(sigs)]), S, axis=0)
+        if len(reach) == S:
+            reach = reach[0]
+        k = max(np.size(sigs), np.size(widths))
+        w = None if widths is None else np.repeat(np.broadcast_to(widths, (k,)), S)
+        _, count = _greedy(reach, cum, n_max, periodic, np.tile(x0, k), w)
+        return count.reshape(k, S).min(axis=1) <= n_max
+
     cover, _ = best(tol, None, bins + 1)
     needed = len(cover) - 1 if cover is not None else bins + 1
     sig = tol
     if needed > n:
-        sig = smallest_feasible(lambda x: best(x, None, n)[0] is not None,
-                                tol, max(float(table.max()), tol) * 1.001, 24)
+        sig = smallest_feasible_many(lambda x: fits(x, None, n), tol, max(float(table.max()), tol) * 1.001, 24)
     # The smallest width cap with no more than n strips at that tolerance.
-    width = smallest_feasible(lambda w: best(sig, w, n)[0] is not None, 0.0, float(cum[-1]), 30)
+    width = smallest_feasible_many(lambda w: fits(sig, w, n), 0.0, float(cum[-1]), 30)
     cuts, reach = best(sig, width, n)
     cuts = _relax(cuts, reach, cum, periodic, width)
     while len(cuts) - 1 < n:  # fewer strips than asked: halve the widest

@@ -415,31 +415,54 @@ def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_
     -------
     blocks_h, blocks_v : lists of (size, k0, active) with the activity made whole (copies).
     """
-    gh = [(size, k0, a.copy()) for size, k0, a in blocks_h]
-    gv = [(size, j0, a.copy()) for size, j0, a in blocks_v]
+    def spans(blocks, n, periodic):
+        # (blocks, n) bool: the strips each block regroups (its rows, for an h block).
+        cover = np.zeros((len(blocks), n), bool)
+        for b, (size, k0, _) in enumerate(blocks):
+            cover[b, np.arange(k0, k0 + size) % n if periodic else np.arange(k0, min(k0 + size, n))] = True
+        return cover
+
+    act_h = np.array([a for _, _, a in blocks_h], bool).reshape(len(blocks_h), nv)
+    act_v = np.array([a for _, _, a in blocks_v], bool).reshape(len(blocks_v), nh)
+    rows_of_h, cols_of_v = spans(blocks_h, nh, pt), spans(blocks_v, nv, ps)
+    n_rows, n_cols = rows_of_h.sum(1), cols_of_v.sum(1)
+    # The pairs are visited in the same order as a double loop over (h block, v block), with the
+    # test for each pair made on the activity as the pairs before it have left it; the test is
+    # vectorized over the v blocks still to come and redone after each change.
     for _ in range(4 * (nv + nh)):
         changed = False
-        for sh, k0, ah in gh:
-            rows = np.arange(k0, k0 + sh) % nh if pt else np.arange(k0, min(k0 + sh, nh))
-            for sv, j0, av in gv:
-                cols = np.arange(j0, j0 + sv) % nv if ps else np.arange(j0, min(j0 + sv, nv))
-                if ah[cols].any() and av[rows].any() and not (ah[cols].all() and av[rows].all()):
-                    grow_h, grow_v = cols[~ah[cols]], rows[~av[rows]]
-                    if may_widen is None or (may_widen("h", sh, k0, grow_h).all()
-                                             and may_widen("v", sv, j0, grow_v).all()):
-                        ah[cols] = True
-                        av[rows] = True
+        for h, (sh, k0, _) in enumerate(blocks_h):
+            rows = np.flatnonzero(rows_of_h[h])
+            v = 0
+            while v < len(blocks_v):
+                on_h = (cols_of_v[v:] & act_h[h]).sum(1)  # the h block's active columns in each v block
+                on_v = act_v[v:, rows].sum(1)             # each v block's active rows in the h block
+                meet = (on_h > 0) & (on_v > 0) & ~((on_h == n_cols[v:]) & (on_v == n_rows[h]))
+                hit = np.flatnonzero(meet)
+                if not len(hit):
+                    break
+                v += int(hit[0])
+                sv, j0, _ = blocks_v[v]
+                cols = np.flatnonzero(cols_of_v[v])
+                ah, av = act_h[h], act_v[v]
+                grow_h, grow_v = cols[~ah[cols]], rows[~av[rows]]
+                if may_widen is None or (may_widen("h", sh, k0, grow_h).all()
+                                         and may_widen("v", sv, j0, grow_v).all()):
+                    ah[cols] = True
+                    av[rows] = True
+                else:
+                    cost_h = (exposes("h", sh, k0, cols[ah[cols]]) if exposes else 0, ah[cols].sum() * sh)
+                    cost_v = (exposes("v", sv, j0, rows[av[rows]]) if exposes else 0, av[rows].sum() * sv)
+                    if cost_h <= cost_v:
+                        ah[cols] = False  # the h block gives up the v block's columns
                     else:
-                        cost_h = (exposes("h", sh, k0, cols[ah[cols]]) if exposes else 0, ah[cols].sum() * sh)
-                        cost_v = (exposes("v", sv, j0, rows[av[rows]]) if exposes else 0, av[rows].sum() * sv)
-                        if cost_h <= cost_v:
-                            ah[cols] = False  # the h block gives up the v block's columns
-                        else:
-                            av[rows] = False
-                    changed = True
+                        av[rows] = False
+                changed = True
+                v += 1
         if not changed:
             break
-    return gh, gv
+    return ([(size, k0, act_h[b].copy()) for b, (size, k0, _) in enumerate(blocks_h)],
+            [(size, j0, act_v[b].copy()) for b, (size, j0, _) in enumerate(blocks_v)])
 
 
 def family_chains(pid, lo, hi, col, owned, rep, cell_of, periodic_along: bool, periodic_across: bool,
