@@ -197,35 +197,42 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
         width = w.copy()  # the width each strip's cell has once widened (0 where it ended)
         for size in sizes:
             half = size // 2
-            starts = [k0 for k0 in range(phase % size, n, size) if periodic_across or k0 + size <= n]
-            if periodic_across:
-                starts = [k0 for k0 in starts if k0 + size <= n or n % size == 0]
-            for k0 in starts:
-                if (size, k0) not in fixed:  # what does not change with the phase, once per block
-                    ks = np.arange(k0, k0 + size) % n
-                    total = w[:, ks]
-                    lo_half, hi_half = total[:, :half].sum(axis=1), total[:, half:].sum(axis=1)
-                    # Not where a half would come out wider than the cap: strips that wide stand
-                    # off a curved surface (a block across a body's flank next to a thin handle).
-                    halves = np.maximum(lo_half, hi_half)
-                    # Nor where a widened strip would stand off the surface; but the blocks that
-                    # regroup into the asked strips (``trusted``) make the placement's own strips.
-                    flat = (np.maximum(sag(k0, half), sag(k0 + half, half)) <= sag_tol
-                            if sag is not None and size != trusted else np.ones(n_cols, bool))
-                    fixed[size, k0] = (ks, lo_half, hi_half, (halves <= cap) & flat, (halves <= floor_cap) & flat)
-                ks, lo_half, hi_half, fits, fits_floor = fixed[size, k0]
-                sub = width[:, ks]
-                active = ((sub > 0) & (sub < min_width)).any(axis=1)
-                too_narrow = ((sub > 0) & (sub < floor)).any(axis=1)
-                active &= fits | (too_narrow & fits_floor)
-                if not active.any():
-                    continue
-                active = _widen_single_runs(active, m, periodic_along)
-                blocks.append((size, int(k0 % n), active))
-                rows = np.flatnonzero(active)
-                width[rows[:, None], ks[None, :]] = 0.0
-                width[rows, ks[0]] = lo_half[rows]
-                width[rows, ks[-1]] = hi_half[rows]
+            if (size, phase % size) not in fixed:  # what does not change with the phase, once per start
+                starts = [k0 for k0 in range(phase % size, n, size) if periodic_across or k0 + size <= n]
+                if periodic_across:
+                    starts = [k0 for k0 in starts if k0 + size <= n or n % size == 0]
+                ks = (np.asarray(starts, np.int64)[:, None] + np.arange(size)) % n  # (blocks, size)
+                total = w[:, ks]  # (n_cols, blocks, size)
+                lo_half, hi_half = total[:, :, :half].sum(axis=2), total[:, :, half:].sum(axis=2)
+                # Not where a half would come out wider than the cap: strips that wide stand off
+                # a curved surface (a block across a body's flank next to a thin handle).
+                halves = np.maximum(lo_half, hi_half)
+                # Nor where a widened strip would stand off the surface; but the blocks that
+                # regroup into the asked strips (``trusted``) make the placement's own strips.
+                if sag is not None and size != trusted:
+                    flat = np.stack([np.maximum(sag(k0, half), sag(k0 + half, half)) <= sag_tol
+                                     for k0 in starts], axis=1) if starts else np.ones((n_cols, 0), bool)
+                else:
+                    flat = np.ones((n_cols, len(starts)), bool)
+                fixed[size, phase % size] = (starts, ks, lo_half, hi_half, (halves <= cap) & flat,
+                                             (halves <= floor_cap) & flat)
+            starts, ks, lo_half, hi_half, fits, fits_floor = fixed[size, phase % size]
+            if not starts:
+                continue
+            # The blocks of one size and phase are disjoint: all at once.
+            sub = width[:, ks]
+            active = ((sub > 0) & (sub < min_width)).any(axis=2)
+            too_narrow = ((sub > 0) & (sub < floor)).any(axis=2)
+            active &= fits | (too_narrow & fits_floor)
+            if not active.any():
+                continue
+            for b in np.flatnonzero(active.any(axis=0)):
+                active[:, b] = _widen_single_runs(active[:, b], m, periodic_along)
+                blocks.append((size, int(starts[b] % n), active[:, b].copy()))
+            sub = np.where(active[:, :, None], 0.0, sub)
+            sub[:, :, 0] = np.where(active, lo_half, sub[:, :, 0])
+            sub[:, :, -1] = np.where(active, hi_half, sub[:, :, -1])
+            width[:, ks] = sub
         still = int(((width > 0) & (width < min_width)).sum())
         cost = (still, sum(int(a.sum()) * size for size, _, a in blocks))
         if best is None or cost < best[0]:
