@@ -49,31 +49,41 @@ def plain_weave(n_cells: int, chains, closed, init=None):
         b.append(cells[1:])
     a = np.concatenate(a) if a else np.zeros(0, np.int64)
     b = np.concatenate(b) if b else np.zeros(0, np.int64)
-    G = coo_matrix((np.ones(len(a)), (a, b)), shape=(n_cells, n_cells)).tocsr()
-    G = G + G.T
-    ncomp, comp = connected_components(G, directed=False)
-    depth = np.full(n_cells, -1, np.int64)
-    for c in range(ncomp):
-        root = int(np.argmax(comp == c))
-        order, pred = breadth_first_order(G, root, directed=False, return_predecessors=True)
-        depth[root] = 0
-        for node in order[1:]:  # BFS order: a node's predecessor is already done
-            depth[node] = depth[pred[node]] + 1
-    colour = depth % 2 == 0 if init is None else np.asarray(init, bool).copy()
+    _, comp = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(n_cells, n_cells)),
+                                       directed=False)
+    # One breadth-first search from an extra node joined to each component's first cell: its
+    # depth less one is the distance from that cell, the same as a search per component.
+    _, roots = np.unique(comp, return_index=True)
+    top = n_cells
+    G = coo_matrix((np.ones(len(a) + len(roots)), (np.concatenate([a, np.full(len(roots), top)]),
+                                                  np.concatenate([b, roots]))),
+                   shape=(n_cells + 1, n_cells + 1)).tocsr()
+    _, pred = breadth_first_order(G + G.T, top, directed=False, return_predecessors=True)
+    colour = _depth_parity(pred[:n_cells], top) if init is None else np.asarray(init, bool).copy()
     colour = _improve(colour, chains, closed)
-    conflicts = []
-    odd = []
-    for i, cells in enumerate(chains):
-        cells = np.asarray(cells, np.int64)
-        pairs = list(zip(cells[:-1], cells[1:]))
-        if closed[i] and len(cells) > 1:
-            pairs.append((cells[-1], cells[0]))
-            if len(cells) % 2 == 1:
-                odd.append(i)
-        for x, y in pairs:
-            if colour[x] == colour[y]:
-                conflicts.append((i, int(x), int(y)))
+    odd = [i for i, cells in enumerate(chains) if closed[i] and len(cells) > 1 and len(cells) % 2 == 1]
+    pairs = [np.stack([np.asarray(cells[:-1], np.int64), np.asarray(cells[1:], np.int64)], 1)
+             for cells in chains]
+    pairs = [np.concatenate([p, [[cells[-1], cells[0]]]]) if closed[i] and len(cells) > 1 else p
+             for i, (p, cells) in enumerate(zip(pairs, chains))]
+    strip = np.repeat(np.arange(len(pairs)), [len(p) for p in pairs])
+    xy = np.concatenate(pairs).astype(np.int64) if pairs else np.zeros((0, 2), np.int64)
+    bad = np.flatnonzero(colour[xy[:, 0]] == colour[xy[:, 1]]) if len(xy) else np.zeros(0, np.int64)
+    conflicts = [(int(strip[k]), int(xy[k, 0]), int(xy[k, 1])) for k in bad]
     return colour, conflicts, odd
+
+
+def _depth_parity(pred, top):
+    """Whether each node lies an even number of steps below the top of its search tree, by pointer
+    jumping (``pred``: each node's predecessor, ``top`` for the roots under the extra node)."""
+    up = np.where(pred == top, -1, pred).astype(np.int64)  # -1 above a component's root
+    odd = up >= 0  # parity of the steps from each node to ``up``
+    while (up >= 0).any():
+        has = up >= 0
+        nxt, par = up.copy(), odd.copy()
+        nxt[has], par[has] = up[up[has]], odd[has] ^ odd[up[has]]
+        up, odd = nxt, par
+    return ~odd
 
 
 def crossing_marks(cells, at3d, at2d, partner_ids, over):
@@ -124,6 +134,10 @@ def _improve(colour, chains, closed, sweeps: int = 50):
     a, b = a[keep], b[keep]
     n = len(colour)
     deg = np.bincount(a, minlength=n) + np.bincount(b, minlength=n)
+    nb = {}
+    for x, y in zip(a.tolist(), b.tolist()):
+        nb.setdefault(x, []).append(y)
+        nb.setdefault(y, []).append(x)
     for _ in range(sweeps):
         same = colour[a] == colour[b]
         bad = np.bincount(a[same], minlength=n) + np.bincount(b[same], minlength=n)
@@ -134,10 +148,6 @@ def _improve(colour, chains, closed, sweeps: int = 50):
         order = np.nonzero(flip)[0]
         blocked = np.zeros(n, bool)
         chosen = []
-        nb = {}
-        for x, y in zip(a, b):
-            nb.setdefault(x, []).append(y)
-            nb.setdefault(y, []).append(x)
         for c in order:
             if not blocked[c]:
                 chosen.append(c)
