@@ -209,7 +209,8 @@ def meeting_marks(scene: RayScene, cell, centres, Q3, Q2, diag02, rounds: int = 
     closest points, still land apart (a paper further off the surface than the surface's radius of
     curvature: no point of that paper comes back to the centre), the crossing's point moves to
     where the mark of the paper farther off the surface landed, and both marks are placed again;
-    per crossing the round whose marks land nearest each other is kept.
+    per crossing the round whose marks land nearest each other is kept. Crossings still apart try
+    more landings: points between the two, and each mark kept with the other slid onto its landing.
 
     Parameters
     ----------
@@ -276,6 +277,20 @@ def meeting_marks(scene: RayScene, cell, centres, Q3, Q2, diag02, rounds: int = 
             better = apart < best_apart[cell[pair[:, 0]]]
             take = pair[better].ravel()
             best3[take], best2[take] = at3[np.repeat(better, 2)], at2[np.repeat(better, 2)]
+            best_apart[cell[pair[better, 0]]] = apart[better]
+        # And one mark kept, the other slid to where the kept one lands (on the real plaque at 24
+        # strips the worst crossing's marks landed 1.00 mm apart after the tries above, the mark
+        # of the paper 1.5 mm off the cast 1.47 mm from its landing; the other paper's mark, moved
+        # 0.9 mm, lands within 0.06 mm of it).
+        for keep, move in ((0, 1), (1, 0)):
+            mv = pair[:, move]
+            target, _ = surface_points(scene, best3[pair[:, keep]])
+            X, N = surface_points(scene, target)
+            at3, at2, _ = pierce_marks(X, N, Q3[mv], Q2[mv], diag02[mv], scene)
+            L, _ = surface_points(scene, at3)
+            apart = np.linalg.norm(L - target, axis=1)
+            better = apart < best_apart[cell[pair[:, 0]]]
+            best3[mv[better]], best2[mv[better]] = at3[better], at2[better]
             best_apart[cell[pair[better, 0]]] = apart[better]
     return best3, best2, np.where(count > 0, best_apart, np.nan)
 
