@@ -207,3 +207,27 @@ def test_plaque_meshes_to_an_open_surface_in_the_camera_frame(plaque_scan, capsy
     # the cast, about 220 mm across at 0.7 m (530 pixels of a 1754-pixel focal length), as the scan saw it
     assert np.all((V[:, 2] > 650) & (V[:, 2] < 850))
     assert 180 < np.ptp(V[:, 0]) < 280 and 180 < np.ptp(V[:, 1]) < 280
+
+
+@needs_plaque
+def test_plaque_weaves_at_the_station_defaults(plaque_scan, tmp_path, capsys):
+    """The real scan's mesh cut into strips as an operator would (24 + 24, 200 mm, the defaults):
+    the figures issue 15 asks of every shape, on a surface our simulator did not make. Its fine
+    relief is what the paper's strips must bridge: at 24 + 24 they cover 0.973 / 0.978 of it."""
+    _, _, job = plaque_scan
+    if not (job / "mesh.ply").is_file():
+        assert main(["mesh", str(job), "--json"]) == 0
+    out = tmp_path / "fol"
+    capsys.readouterr()
+    assert main(["foliate", str(job / "mesh.ply"), "--strips", "24", "--strips-v", "24", "--size", "200",
+                 "--out", str(out), "--json"]) == 0
+    report = json.loads((out / "report.json").read_text())["strips"]
+    for f in "hv":
+        widths = report["rung_widths_mm"][f]
+        assert widths["spread"] <= 3.0, (f, widths)  # 2.03 / 2.20 measured
+        assert widths["p5"] >= 3.0, (f, widths)  # 3.95 / 3.39
+        assert 0.97 <= report["coverage"][f] <= 1.03, (f, report["coverage"])
+    assert report["distance_to_mesh_mm"]["max_rel_diagonal"] <= 0.015  # 0.87%
+    assert report["marks_apart_mm"]["max"] <= 1.0  # 0.25 mm (1.00 before the marks' last try)
+    assert report["flattening"]["sides"]["within"]
+    assert report["weave"]["conflicts"] == 0  # a disc: no seams, so over and under alternate everywhere
