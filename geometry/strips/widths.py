@@ -394,6 +394,7 @@ def merged_cells(nv: int, nh: int, blocks_h, blocks_v):
     return np.array([find(x) for x in range(nv * nh)], np.int64)
 
 
+
 def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_widen=None, exposes=None):
     """Make the two families' regroupings meet in whole blocks.
 
@@ -411,12 +412,15 @@ def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_
     nv, nh : int
     ps, pt : bool
     may_widen : callable, optional
-        ``may_widen(family, size, k0, columns (c,) int) -> (c,) bool``: whether the block may
-        regroup over those columns (rows). Default: anywhere.
+        ``may_widen(family, size, k0, columns (c,) int, floor=False) -> (c,) bool``: whether the
+        block may regroup over those columns (rows); ``floor``: within the looser bounds of a
+        strip under the paper's minimum. Default: anywhere.
     exposes : callable, optional
         ``exposes(family, size, k0, columns) -> int``: how many cells too narrow to weave the
-        block would leave if it gave up those columns; the block that leaves fewer gives way
-        (then the one that regroups fewer cells there).
+        block would leave if it gave up those columns. Where both blocks would leave some, both
+        grow if ``may_widen(..., floor=True)`` lets them (the Kitten's h rungs under 3 mm 5 -> 1,
+        the Bimba's v 12 -> 8, the Sophie's v 3 -> 0); otherwise the block that leaves fewer
+        gives way (then the one that regroups fewer cells there).
 
     Returns
     -------
@@ -453,13 +457,23 @@ def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_
                 cols = np.flatnonzero(cols_of_v[v])
                 ah, av = act_h[h], act_v[v]
                 grow_h, grow_v = cols[~ah[cols]], rows[~av[rows]]
-                if may_widen is None or (may_widen("h", sh, k0, grow_h).all()
-                                         and may_widen("v", sv, j0, grow_v).all()):
+                cost_h = cost_v = None
+                grow = may_widen is None or (may_widen("h", sh, k0, grow_h).all()
+                                             and may_widen("v", sv, j0, grow_v).all())
+                if not grow and exposes is not None:
+                    cost_h = (exposes("h", sh, k0, cols[ah[cols]]), ah[cols].sum() * sh)
+                    cost_v = (exposes("v", sv, j0, rows[av[rows]]), av[rows].sum() * sv)
+                    # Either way a strip would stay narrower than the paper's minimum: grow both
+                    # if that keeps within the looser bounds a strip too narrow to weave may take.
+                    grow = (min(cost_h[0], cost_v[0]) > 0 and may_widen("h", sh, k0, grow_h, True).all()
+                            and may_widen("v", sv, j0, grow_v, True).all())
+                if grow:
                     ah[cols] = True
                     av[rows] = True
                 else:
-                    cost_h = (exposes("h", sh, k0, cols[ah[cols]]) if exposes else 0, ah[cols].sum() * sh)
-                    cost_v = (exposes("v", sv, j0, rows[av[rows]]) if exposes else 0, av[rows].sum() * sv)
+                    if cost_h is None:
+                        cost_h = (exposes("h", sh, k0, cols[ah[cols]]) if exposes else 0, ah[cols].sum() * sh)
+                        cost_v = (exposes("v", sv, j0, rows[av[rows]]) if exposes else 0, av[rows].sum() * sv)
                     if cost_h <= cost_v:
                         ah[cols] = False  # the h block gives up the v block's columns
                     else:
@@ -629,9 +643,10 @@ def _plan_both(Ph, Pv, w_h, w_v, off_s, off_t, m_h, m_v, nv, nh, ps, pt, min_wid
                                 phase_step=2 if fine else 1, trusted=4 if fine == "halfway" else 0)
                       for P, off, w, m, pa, pc, checker, fine in ((Ph, off_s, w_h, m_h, ps, pt, sag_h, finer[0]),
                                                                   (Pv, off_t, w_v, m_v, pt, ps, sag_v, finer[1])))
-    def may_widen(fam, size, k0, cols):
+    def may_widen(fam, size, k0, cols, floor=False):
         """Whether a block may regroup over more columns: its halves within the plan's cap and
-        its widened strips within the sag tolerance there."""
+        its widened strips within the sag tolerance there (``floor``: the looser bounds of a
+        strip under the paper's minimum)."""
         w, plan, checker = (w_h, plan_h, sag_h) if fam == "h" else (w_v, plan_v, sag_v)
         if not len(cols):
             return np.ones(0, bool)
@@ -640,10 +655,12 @@ def _plan_both(Ph, Pv, w_h, w_v, off_s, off_t, m_h, m_v, nv, nh, ps, pt, min_wid
         sub = w[np.ix_(cols, ks)]
         cap = (0.95 * target * plan["threshold"] if target is not None
                else max(3.0 * min_width, 2.0 * float(np.median(w))))
+        if floor:  # as plan_merges lets a cell under the minimum regroup
+            cap = max(2.0 * cap, 3.0 * min_width, 2.0 * float(np.median(w)))
         ok = np.maximum(sub[:, :half].sum(axis=1), sub[:, half:].sum(axis=1)) <= cap
         if checker is not None:
             measured, tol = checker
-            ok &= np.maximum(measured(k0, half), measured(k0 + half, half))[cols] <= tol
+            ok &= np.maximum(measured(k0, half), measured(k0 + half, half))[cols] <= tol  # the sag as ever: the quads' distance is no looser
         return ok
 
     def exposes(fam, size, k0, cols):
