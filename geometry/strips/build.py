@@ -29,6 +29,7 @@ from .genus import genus_strips
 from .levels import (along_leaf_variation, capped_density, estimated_widths, face_curvature, midpoints,
                      place_levels, refine_levels, sag_density, shape_operator, width_density)
 from .measured_levels import sag_levels, strip_sags
+from .creases import CREASE_ANGLE_DEG, crease_levels, snap_levels
 from .quasiconformal import EVEN_WIDTHS_MAX_ANGLE_DEG, even_area_coordinates
 from .widths import PLAN_MARGIN, SPREAD_TARGET, finer_levels, merged_subdivision, regroup, width_figures
 
@@ -214,6 +215,7 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     kappa = face_curvature(V, F) if tol else None
     sag_info = {}
     notes = []  # what was done instead of what was asked, for the report and the console
+    crease_info = {}  # per family: sharp edges along its leaves, and the cut lines put on them
     shape = shape_operator(V, F) if equalize == "sag" else None
     def place(fam, n, frame, st, per_strip=12):
         """The family's ``n`` strips' cut lines, what the placement says, and a note when it
@@ -265,6 +267,12 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
             chosen = place_levels(lo, hi, n, per, *dens)
         else:
             chosen = place_levels(lo, hi, n, per)
+        if equalize and np.all(np.isfinite(chosen)):
+            # A sharp edge along the leaves takes a cut line: no rung folds over it.
+            creases = crease_levels(V, F, st, frame, axis, n)
+            if len(creases):
+                chosen, moved = snap_levels(chosen, creases, lo, hi, per, dens)
+                crease_info[fam] = {"creases": int(len(creases)), "lines_on_creases": moved}
         return chosen, info, note
 
     for fam, n, (lo, hi), per, dens in (("h", n_h, frame.t_range, frame.periodic_t, dens_t),
@@ -368,6 +376,10 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
                                  "where it is cut open; both crossings are marked")},
         "snapped_crossings": int(cr.snapped.sum()),
         **({"placement_notes": notes} if notes else {}),
+        **({"creases": {**crease_info, "note": "sharp edges of the mesh (faces over "
+                        f"{CREASE_ANGLE_DEG:g} degrees apart) running along a family's leaves; "
+                        "a cut line was moved onto each, the lines between respaced in proportion"}}
+           if crease_info else {}),
         **({"min_width": _min_width_report(pieces, float(min_width), merge_info, even_widths)} if merge_info else {}),
         **({"quasi_conformal": {**(qc_info or {}), **({"default": qc_why} if qc_why else {})}}
            if qc_info or qc_why else {}),

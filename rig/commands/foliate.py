@@ -191,6 +191,10 @@ def _strips_lines(s: dict) -> list:
             out.append(spread)
     if "marks_apart_mm" in s:
         out.append(f"  crossing marks: partners' marks at most {s['marks_apart_mm']['max']:.2g} mm apart on the surface")
+    creases = {f: c for f, c in s.get("creases", {}).items() if f in "hv"}
+    if creases:  # a part's sharp edges along the leaves: the cut lines follow them
+        out.append("  sharp edges: " + ", ".join(f"{c['lines_on_creases']} {f} cut lines moved onto them"
+                                                 for f, c in creases.items()))
     # What was done instead of what was asked (a placement that could not be used, ...).
     out += [f"  note: {note}" for note in s.get("placement_notes", [])]
     return out   # the stage's warnings (narrow strips) went to the log, on standard error

@@ -135,6 +135,34 @@ def torus_tau(R, r):
     return complex(0, max(t, 1 / t))
 
 
+def square_ring(R=3.0, a=0.6, b=0.08, nu=200, n_a=24, n_b=6, rng=None):
+    """A ring of rectangular section (a washer, a mechanical part): genus 1, its four edges sharp.
+
+    The section is ``2a`` wide (radially) and ``2b`` high, around a circle of radius ``R``; ``n_a``
+    (``n_b``) grid rows per wide (narrow) side, and the nodes of the four corner rows lie on the
+    edges exactly (the others jittered as in :func:`param_grid`). By symmetry the edges are four
+    circles of the ring: leaves of the foliation round the ring.
+
+    Returns
+    -------
+    V, F
+    corners : (4,) float
+        The section parameter of each edge, in ``[0, 1)``.
+    """
+    nv = 2 * (n_a + n_b)
+    S, F = param_grid(nu, nv, periodic_u=True, periodic_v=True, rng=rng)
+    rows = np.array([0, n_a, n_a + n_b, 2 * n_a + n_b])
+    G = S.reshape(nu, nv, 2)
+    G[:, rows, 1] = rows / nv  # the corner rows on the edges
+    theta = 2 * np.pi * S[:, 0]
+    # Section parameter to the section's perimeter: each side its share of the rows.
+    knots = np.concatenate([rows, [nv]]) / nv
+    x = np.interp(S[:, 1], knots, [-a, a, a, -a, -a])
+    z = np.interp(S[:, 1], knots, [-b, -b, b, b, -b])
+    V = np.stack([(R + x) * np.cos(theta), (R + x) * np.sin(theta), z], axis=1)
+    return V, F, rows / nv
+
+
 def double_plate(nx=60, ny=30, holes=((12, 27, 8, 22), (33, 48, 8, 22)), thickness=0.3, rng=None):
     """Closed surface of genus ``len(holes)``: a plate with rectangular holes, doubled.
 
