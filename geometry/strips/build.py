@@ -29,7 +29,7 @@ from .genus import genus_strips
 from .levels import (along_leaf_variation, capped_density, estimated_widths, face_curvature, midpoints,
                      place_levels, refine_levels, sag_density, shape_operator, width_density)
 from .measured_levels import sag_levels, strip_sags
-from .creases import CREASE_ANGLE_DEG, crease_levels, snap_levels
+from .creases import CREASE_ANGLE_DEG, crease_levels, sharp_edges, snap_levels, straighten_creases
 from .quasiconformal import EVEN_WIDTHS_MAX_ANGLE_DEG, even_area_coordinates
 from .widths import PLAN_MARGIN, SPREAD_TARGET, finer_levels, merged_subdivision, regroup, width_figures
 
@@ -97,7 +97,8 @@ def strip_counts(frame, dens_t, dens_s, strips=None, strips_v=None, width=None):
 def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, equalize="sag",
                  sag: float = 0.01, tolerance: float | None = 0.004, max_sub: int = 12,
                  min_width: float | None = None, quasi_conformal: float | None = None,
-                 even_widths: float | None = SPREAD_TARGET, progress=None) -> StripSet:
+                 even_widths: float | None = SPREAD_TARGET, follow_edges: bool = True,
+                 progress=None) -> StripSet:
     """Cut a conformally mapped mesh into two woven families of flattened strips.
 
     Parameters
@@ -157,6 +158,13 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         where a family's width varies along its leaves by more than the square root of
         ``even_widths`` (:func:`geometry.strips.levels.along_leaf_variation`; the report's
         ``quasi_conformal.default`` says), conformal otherwise.
+    follow_edges : bool
+        With ``equalize``: a part's sharp edges that run along a family's leaves take cut lines
+        (:func:`geometry.strips.creases.snap_levels`), and edges that drift across the levels
+        are made levels first (:func:`geometry.strips.creases.straighten_creases`, tilting the
+        leaves by up to 15 degrees there). With ``min_width``, the straightened strips are kept
+        unless they leave more rungs under it (by 0.2% of the rungs) than the strips without:
+        ``report["creases"]["straightened_kept"]`` says which. False: neither.
     progress : callable, optional
         ``progress(fraction, message)``.
 
@@ -164,6 +172,29 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     -------
     strip_set : StripSet
     """
+    kw = dict(width=width, equalize=equalize, sag=sag, tolerance=tolerance, max_sub=max_sub,
+              min_width=min_width, quasi_conformal=quasi_conformal, even_widths=even_widths)
+    ss = _build_strips(cmap, strips, strips_v, follow_edges=follow_edges, progress=progress, **kw)
+    creases = ss.report.get("creases", {})
+    if not (min_width and any(isinstance(c, dict) and "straightened" in c for c in creases.values())):
+        return ss
+    # The edges were made levels by tilting the leaves, which squeezes strips beside them: where
+    # that leaves strips too narrow to weave (a thin frame at 3 mm strips), keep them as they were.
+    plain = _build_strips(cmap, strips, strips_v, follow_edges="levels", progress=None, **kw)
+    narrow = [sum(x.report["min_width"]["narrow_rungs"].values()) for x in (ss, plain)]
+    rungs = sum(ss.report["min_width"]["rungs"].values())
+    keep = narrow[0] <= narrow[1] + 0.002 * rungs
+    chosen = ss if keep else plain
+    chosen.report.setdefault("creases", {"note": creases.get("note", "")})
+    chosen.report["creases"]["straightened_kept"] = bool(keep)
+    chosen.report["creases"]["straightened_narrow_rungs"] = {"straightened": int(narrow[0]), "not": int(narrow[1])}
+    return chosen
+
+
+def _build_strips(cmap, strips, strips_v, *, width, equalize, sag, tolerance, max_sub, min_width,
+                  quasi_conformal, even_widths, follow_edges, progress):
+    """:func:`build_strips` with ``follow_edges`` True (snap and straighten), ``"levels"`` (snap
+    only) or False."""
     say = progress or (lambda f, m: None)
     if equalize is True:
         equalize = "mean"
@@ -208,6 +239,16 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     dens_t = width_density(V, F, st, frame, axis=1, bins=bins)
     dens_s = width_density(V, F, st, frame, axis=0, bins=bins)
     n_h, n_v = strip_counts(frame, dens_t, dens_s, strips, strips_v, width)
+    straightened = {}
+    sharp = sharp_edges(V, F) if equalize and follow_edges else None
+    if equalize and follow_edges is True and len(sharp[0]):  # edges that drift across the levels: made levels
+        for fam, axis, n in (("h", 1, n_h), ("v", 0, n_v)):
+            moved, info = straighten_creases(V, F, st, frame, axis, n, sharp=sharp)
+            if info:
+                st, straightened[fam] = moved, info
+        if straightened:
+            dens_t = width_density(V, F, st, frame, axis=1, bins=bins)
+            dens_s = width_density(V, F, st, frame, axis=0, bins=bins)
     levels = {}
     width_spread = {}
     diag = float(np.linalg.norm(np.ptp(V, axis=0)))
@@ -267,12 +308,13 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
             chosen = place_levels(lo, hi, n, per, *dens)
         else:
             chosen = place_levels(lo, hi, n, per)
-        if equalize and np.all(np.isfinite(chosen)):
+        if sharp is not None and len(sharp[0]) and np.all(np.isfinite(chosen)):
             # A sharp edge along the leaves takes a cut line: no rung folds over it.
-            creases = crease_levels(V, F, st, frame, axis, n)
+            creases = crease_levels(V, F, st, frame, axis, n, sharp=sharp)
             if len(creases):
                 chosen, moved = snap_levels(chosen, creases, lo, hi, per, dens)
-                crease_info[fam] = {"creases": int(len(creases)), "lines_on_creases": moved}
+                crease_info[fam] = {"creases": int(len(creases)), "lines_on_creases": moved,
+                                    **({"straightened": straightened[fam]} if fam in straightened else {})}
         return chosen, info, note
 
     for fam, n, (lo, hi), per, dens in (("h", n_h, frame.t_range, frame.periodic_t, dens_t),

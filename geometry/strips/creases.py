@@ -14,13 +14,17 @@ import numpy as np
 
 from .frame import StripFrame
 
-__all__ = ["crease_levels", "snap_levels"]
+__all__ = ["sharp_edges", "crease_levels", "snap_levels", "straighten_creases"]
 
 # An edge is sharp where its two faces' normals differ by more than this (a scan's noise and a
 # smooth surface at the mesh's resolution stay far below it).
 CREASE_ANGLE_DEG = 35.0
 # A crease is a level of a family where it makes at least this share of the level's length.
 CREASE_SHARE = 0.8
+# A crease that drifts across a family's levels is straightened into one where it runs the whole
+# leaf and tilts from the leaves by at most this angle (the bound of the quasi-conformal option).
+DRIFT_MAX_ANGLE_DEG = 15.0
+GAP_VARIATION = 0.5  # edges whose distance apart varies more along the leaves are not straightened
 
 
 def _edges_with_faces(F):
@@ -37,8 +41,26 @@ def _edges_with_faces(F):
     return face[first], corner[first], face[second]
 
 
+def sharp_edges(V, F, angle_deg: float = CREASE_ANGLE_DEG):
+    """The mesh's sharp edges: where the two faces' normals differ by more than ``angle_deg``.
+
+    Returns
+    -------
+    face, corner : (e,) int
+        Each edge as its first face and the corner it starts from (``F[face, corner]`` to
+        ``F[face, (corner + 1) % 3]``), the face's own coordinates ``st[face]`` holding both ends.
+    """
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    N = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+    f1, c1, f2 = _edges_with_faces(F)
+    sharp = np.einsum("ij,ij->i", N[f1], N[f2]) < np.cos(np.radians(angle_deg))
+    return f1[sharp], c1[sharp]
+
+
 def crease_levels(V, F, st, frame: StripFrame, axis: int, n_strips: int,
-                  angle_deg: float = CREASE_ANGLE_DEG, share: float = CREASE_SHARE):
+                  angle_deg: float = CREASE_ANGLE_DEG, share: float = CREASE_SHARE, sharp=None):
     """Levels of one family's coordinate along which a sharp edge of the mesh runs.
 
     Parameters
@@ -57,6 +79,8 @@ def crease_levels(V, F, st, frame: StripFrame, axis: int, n_strips: int,
         a crease where sharp edges within a twentieth of a strip of it make at least ``share``
         of the level's whole length on the surface (a crease that drifts across the levels, as
         on a part that is not of revolution, is none: no cut line can follow it).
+    sharp : tuple, optional
+        :func:`sharp_edges`, computed once for several calls.
 
     Returns
     -------
@@ -69,13 +93,9 @@ def crease_levels(V, F, st, frame: StripFrame, axis: int, n_strips: int,
     lo, hi = frame.t_range if axis == 1 else frame.s_range
     period = hi - lo
     step = period / max(int(n_strips), 1)
-    N = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
-    N /= np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
-    f1, c1, f2 = _edges_with_faces(F)
-    sharp = np.einsum("ij,ij->i", N[f1], N[f2]) < np.cos(np.radians(angle_deg))
-    if not sharp.any():
+    f1, c1 = sharp_edges(V, F, angle_deg) if sharp is None else sharp
+    if not len(f1):
         return np.zeros(0)
-    f1, c1 = f1[sharp], c1[sharp]
     x0, x1 = st[f1, c1, axis], st[f1, (c1 + 1) % 3, axis]
     length = np.linalg.norm(V[F[f1, (c1 + 1) % 3]] - V[F[f1, c1]], axis=1)
     window = 0.05 * step
@@ -249,3 +269,159 @@ def snap_levels(levels, creases, lo: float, hi: float, periodic: bool, dens):
     else:
         out[0], out[-1] = lv[0], lv[-1]
     return out, moved
+
+
+def straighten_creases(V, F, st, frame: StripFrame, axis: int, n_strips: int, bins: int = 128,
+                       angle_deg: float = CREASE_ANGLE_DEG, sharp=None):
+    """Reparametrise one family's coordinate so that the sharp edges along its leaves are levels.
+
+    On a part that is not of revolution (a frame swept along a rounded square, a bracket) an edge
+    runs along the leaves but drifts across their levels: no level follows it, and every strip
+    beside it folds its rungs over it. Each edge that runs the whole length of the leaves, as a
+    chain of sharp edges tilted from them by at most ``DRIFT_MAX_ANGLE_DEG``, is taken to its mean
+    level: the coordinate moves, along each leaf of the other family, piecewise linearly between
+    the edges (the leaves cross at up to that angle off square there). Edges whose distance apart
+    varies by more than half along the leaves (the strips between would be stretched or squeezed
+    by as much) are left as they are. :func:`crease_levels` then finds them and the cut lines follow.
+
+    Parameters
+    ----------
+    V, F, st, frame, axis, n_strips, angle_deg, sharp
+        As for :func:`crease_levels`.
+    bins : int
+        Samples of each edge's level along the other coordinate.
+
+    Returns
+    -------
+    st : (m, 3, 2) float
+        A copy, the family's coordinate moved (unchanged where no edge qualifies).
+    info : dict or None
+        ``edges`` straightened, ``drift_strips`` (the greatest drift, in strips),
+        ``max_tilt_deg``.
+    """
+    V = np.asarray(V, float)
+    F = np.asarray(F, np.int64)
+    st = np.asarray(st, float)
+    other = 1 - axis
+    per_x = frame.periodic_t if axis == 1 else frame.periodic_s
+    per_y = frame.periodic_s if axis == 1 else frame.periodic_t
+    x_lo, x_hi = frame.t_range if axis == 1 else frame.s_range
+    y_lo, y_hi = frame.s_range if axis == 1 else frame.t_range
+    px, py = x_hi - x_lo, y_hi - y_lo
+    step = px / max(int(n_strips), 1)
+    f1, c1 = sharp_edges(V, F, angle_deg) if sharp is None else sharp
+    a, b = F[f1, c1], F[f1, (c1 + 1) % 3]
+    x0, x1 = st[f1, c1, axis], st[f1, (c1 + 1) % 3, axis]
+    y0, y1 = st[f1, c1, other], st[f1, (c1 + 1) % 3, other]
+    tilt = np.radians(DRIFT_MAX_ANGLE_DEG)
+    # The coordinates run over [0, 1) a period: a unit of each is its period's conformal length.
+    lx, ly = (abs(frame.e2), abs(frame.e1)) if axis == 1 else (abs(frame.e1), abs(frame.e2))
+    ratio = lx / ly  # conformal slope per slope in the coordinates
+    along = np.abs(x1 - x0) * ratio <= np.tan(tilt) * np.abs(y1 - y0) + 1e-12
+    if not along.any():
+        return st.copy(), None
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    a, b, x0, x1, y0, y1 = a[along], b[along], x0[along], x1[along], y0[along], y1[along]
+    length = np.linalg.norm(V[b] - V[a], axis=1)
+    n_v = len(V)
+    _, comp = connected_components(coo_matrix((np.ones(len(a)), (a, b)), shape=(n_v, n_v)), directed=False)
+    chain = comp[a]
+    xm, ym = 0.5 * (x0 + x1), 0.5 * (y0 + y1)
+    if per_y:
+        ym = np.mod(ym - y_lo, py) + y_lo
+    centres = y_lo + (np.arange(bins) + 0.5) * py / bins
+    edges_found = []
+    # Only chains whose edges span most of the leaf between them (a scan's noise makes many short ones).
+    reach = np.bincount(chain, np.abs(y1 - y0), n_v)
+    order = np.argsort(chain, kind="stable")
+    first = np.searchsorted(chain[order], np.arange(n_v + 1))
+    for k in np.flatnonzero(reach >= 0.95 * py):
+        e = order[first[k]:first[k + 1]]
+        yb = np.clip(((ym[e] - y_lo) / py * bins).astype(np.int64), 0, bins - 1)
+        has = np.bincount(yb, length[e], bins) > 0  # the bins holding an edge's midpoint
+        # The bins each edge spans (a long edge on a flat side spans many): along the whole leaf?
+        lo_b = np.floor((np.minimum(y0[e], y1[e]) - y_lo) / py * bins).astype(np.int64)
+        hi_b = np.floor((np.maximum(y0[e], y1[e]) - y_lo) / py * bins).astype(np.int64)
+        cover = np.zeros(bins + 1)
+        if per_y:
+            span = np.minimum(hi_b - lo_b + 1, bins)
+            starts = np.mod(lo_b, bins)
+            ends = starts + span
+            wrap = ends > bins
+            np.add.at(cover, starts, 1)
+            np.add.at(cover, np.minimum(ends, bins), -1)
+            np.add.at(cover, np.zeros(int(wrap.sum()), np.int64), 1)
+            np.add.at(cover, ends[wrap] - bins, -1)
+        else:
+            np.add.at(cover, np.clip(lo_b, 0, bins), 1)
+            np.add.at(cover, np.clip(hi_b + 1, 0, bins), -1)
+        if (np.cumsum(cover)[:bins] > 0).mean() < 0.95:  # not along the whole leaf
+            continue
+        hit = has
+        ref = xm[e[np.argmax(length[e])]]
+        dx = xm[e] - ref
+        if per_x:
+            dx = np.mod(dx + px / 2, px) - px / 2
+        c = np.bincount(yb, dx * length[e], bins) / np.maximum(np.bincount(yb, length[e], bins), 1e-300)
+        c = np.interp(centres, centres[hit], c[hit], period=py if per_y else None) + ref
+        mean = float(np.mean(c))
+        drift = float(np.abs(c - mean).max())
+        slope = np.abs(np.diff(np.concatenate([c, c[:1]]) if per_y else c)) / (py / bins) * ratio
+        if drift < 1e-6 * step or float(slope.max()) > np.tan(tilt):
+            continue  # a level already (crease_levels takes it), or too steep to follow
+        edges_found.append((mean, c, drift, float(np.degrees(np.arctan(slope.max())))))
+    if not edges_found:
+        return st.copy(), None
+    edges_found.sort(key=lambda q: q[0])
+    # Consecutive edges keep the strips between them within half their width again or less:
+    # an edge that comes closer to the one before, or much farther, is left as it is.
+    kept = []
+    for q in edges_found:
+        if kept:
+            gap = q[1] - kept[-1][1]
+            if gap.min() < 0.2 * step or np.abs(gap / gap.mean() - 1).max() > GAP_VARIATION:
+                continue
+        kept.append(q)
+    while per_x and len(kept) > 1:
+        gap = kept[0][1] + px - kept[-1][1]
+        if gap.min() >= 0.2 * step and np.abs(gap / gap.mean() - 1).max() <= GAP_VARIATION:
+            break
+        kept = kept[:-1]
+    if not per_x and kept:  # nor against the family's ends
+        kept = [q for q in kept if (q[1] - x_lo).min() > 0.5 * step and (x_hi - q[1]).min() > 0.5 * step]
+    if not kept:
+        return st.copy(), None
+    means = np.array([q[0] for q in kept])
+    curves = np.stack([q[1] for q in kept])  # (K, bins)
+    # How much the strips between consecutive edges are stretched or squeezed along the leaves.
+    loop = np.concatenate([curves, curves[:1] + px]) if per_x else np.concatenate(
+        [np.full((1, bins), x_lo), curves, np.full((1, bins), x_hi)])
+    gaps = np.diff(loop, axis=0)
+    variation = float(np.abs(gaps / gaps.mean(axis=1, keepdims=True) - 1).max())
+    out = st.copy()
+    x = st[:, :, axis].ravel()
+    y = st[:, :, other].ravel()
+    yy = np.mod(y - y_lo, py) + y_lo if per_y else y
+    # Each edge's level at every corner's place along the leaf.
+    at = np.stack([np.interp(yy, centres, cv, period=py if per_y else None) for cv in curves], axis=1)  # (p, K)
+    src, dst = at, np.broadcast_to(means, at.shape)
+    if per_x:  # the knots continued a period either way
+        src = np.concatenate([src[:, -1:] - px, src, src[:, :1] + px], axis=1)
+        dst = np.concatenate([dst[:, -1:] - px, dst, dst[:, :1] + px], axis=1)
+        turns = np.floor((x - src[:, 1]) / px)  # x moved into the knots' period, then back
+        xr = x - turns * px
+    else:
+        src = np.concatenate([np.full((len(x), 1), x_lo), src, np.full((len(x), 1), x_hi)], axis=1)
+        dst = np.concatenate([np.full((len(x), 1), x_lo), dst, np.full((len(x), 1), x_hi)], axis=1)
+        turns = np.zeros(len(x))
+        xr = x
+    j = np.clip((xr[:, None] >= src).sum(axis=1) - 1, 0, src.shape[1] - 2)
+    r = np.arange(len(x))
+    s0, s1, d0, d1 = src[r, j], src[r, j + 1], dst[r, j], dst[r, j + 1]
+    lam = (xr - s0) / np.where(s1 > s0, s1 - s0, 1.0)
+    out[:, :, axis] = (d0 + lam * (d1 - d0) + turns * px).reshape(st.shape[:2])
+    return out, {"edges": len(kept), "gap_variation": round(variation, 3),
+                 "drift_strips": round(max(q[2] for q in kept) / step, 3),
+                 "max_tilt_deg": round(max(q[3] for q in kept), 2)}

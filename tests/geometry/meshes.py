@@ -163,6 +163,41 @@ def square_ring(R=3.0, a=0.6, b=0.08, nu=200, n_a=24, n_b=6, rng=None):
     return V, F, rows / nv
 
 
+def swept_frame(a=0.5, b=0.25, p=8.0, R=3.0, Ry=2.0, nu=400, n_a=20, n_b=10, on_edges=True, rng=None):
+    """A frame of rectangular section swept round a rounded square: a mechanical genus-1 part that
+    is not of revolution, its four edges sharp.
+
+    The path is the superellipse ``|x / R|^p + |y / Ry|^p = 1``; the section is ``2a`` wide (in
+    the path's plane) and ``2b`` high, with ``n_a`` (``n_b``) grid rows per wide (narrow) side and
+    the corner rows on the edges, as :func:`square_ring` (``on_edges=False``: jittered like the
+    rest, so faces cut the corners as a scan's do). Its edges run round the frame, along one
+    family's leaves, but not along its levels: where the path turns, the conformal coordinate
+    across the section shifts.
+
+    Returns
+    -------
+    V, F
+    """
+    nv = 2 * (n_a + n_b)
+    S, F = param_grid(nu, nv, periodic_u=True, periodic_v=True, rng=rng)
+    rows = np.array([0, n_a, n_a + n_b, 2 * n_a + n_b])
+    if on_edges:
+        G = S.reshape(nu, nv, 2)
+        G[:, rows, 1] = rows / nv
+    u = 2 * np.pi * S[:, 0]
+    c, s_ = np.cos(u), np.sin(u)
+    P = np.stack([R * np.sign(c) * np.abs(c) ** (2 / p), Ry * np.sign(s_) * np.abs(s_) ** (2 / p)], axis=1)
+    # The outward normal of the path in its plane: from the superellipse's gradient.
+    g = np.stack([np.sign(P[:, 0]) * np.abs(P[:, 0] / R) ** (p - 1) / R,
+                  np.sign(P[:, 1]) * np.abs(P[:, 1] / Ry) ** (p - 1) / Ry], axis=1)
+    g /= np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
+    knots = np.concatenate([rows, [nv]]) / nv
+    x = np.interp(S[:, 1], knots, [-a, a, a, -a, -a])
+    z = np.interp(S[:, 1], knots, [-b, -b, b, b, -b])
+    V = np.stack([P[:, 0] + x * g[:, 0], P[:, 1] + x * g[:, 1], z], axis=1)
+    return V, F
+
+
 def double_plate(nx=60, ny=30, holes=((12, 27, 8, 22), (33, 48, 8, 22)), thickness=0.3, rng=None):
     """Closed surface of genus ``len(holes)``: a plate with rectangular holes, doubled.
 

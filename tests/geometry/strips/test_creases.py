@@ -3,7 +3,8 @@
 The truth is the ring of rectangular section (a washer): a surface of revolution, whose conformal
 coordinate along the section is the integral of arc length over the distance from the axis, so its
 four edges lie at levels known in closed form, and a strip whose flat rungs folded over an edge
-would lose the corner's area.
+would lose the corner's area. A frame swept round a rounded square is not of revolution: its
+edges run along the leaves but drift across their levels, and are made levels first.
 """
 from __future__ import annotations
 
@@ -12,10 +13,10 @@ import pytest
 
 from geometry.conformal import conformal_map
 from geometry.strips import build_strips
-from geometry.strips.creases import crease_levels, snap_levels
+from geometry.strips.creases import DRIFT_MAX_ANGLE_DEG, crease_levels, snap_levels, straighten_creases
 from geometry.strips.frame import st_coordinates, strip_frame
 from rig.strips_stage import scaled_to_size
-from tests.geometry.meshes import square_ring, torus
+from tests.geometry.meshes import square_ring, swept_frame, torus
 
 R, A, B = 3.0, 0.6, 0.08
 
@@ -85,3 +86,58 @@ def test_a_washers_strips_cover_it_with_cut_lines_on_its_edges(ring):
         assert 0.98 <= report["coverage"][f] <= 1.03, report["coverage"]  # 0.990 / 1.000
     assert report["rung_widths_mm"][fam]["spread"] <= 3.0
     assert report["distance_to_mesh_mm"]["max_rel_diagonal"] <= 0.015
+
+
+@pytest.fixture(scope="module")
+def frame_part():
+    V, F = swept_frame()
+    cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
+    return cmap
+
+
+def _edge_levels(cmap, st, axis, nv=60, rows=(0, 20, 30, 50)):
+    """The family's coordinate along the frame's four edges: the mesh edges joining two nodes of
+    one corner row of :func:`swept_frame`'s grid (node ``i * nv + j``, row ``j``)."""
+    F = cmap.F
+    a, b = F.ravel(), F[:, [1, 2, 0]].ravel()
+    on = np.isin(a % nv, rows) & (a % nv == b % nv)
+    face, corner = np.repeat(np.arange(len(F)), 3)[on], np.tile(np.arange(3), len(F))[on]
+    return 0.5 * (st[face, corner, axis] + st[face, (corner + 1) % 3, axis])
+
+
+def test_a_swept_frames_edges_drift_across_the_levels_until_straightened(frame_part):
+    frame = strip_frame(frame_part)
+    st = st_coordinates(frame_part, frame)
+    axis = next(a for a in (0, 1) if straighten_creases(frame_part.V, frame_part.F, st, frame, a, 24)[1])
+    assert len(crease_levels(frame_part.V, frame_part.F, st, frame, axis, 24)) == 0  # no level follows them
+    moved, info = straighten_creases(frame_part.V, frame_part.F, st, frame, axis, 24)
+    assert info["edges"] == 4 and info["max_tilt_deg"] <= DRIFT_MAX_ANGLE_DEG
+    assert info["drift_strips"] > 0.3  # they drift by most of a strip
+    levels = crease_levels(frame_part.V, frame_part.F, moved, frame, axis, 24)
+    assert len(levels) == 4
+    # The edges now lie on the four levels, to a twentieth of a strip; before, they spread.
+    for coords, most in ((moved, 0.05 / 24), (st, None)):
+        x = np.mod(_edge_levels(frame_part, coords, axis), 1.0)
+        d = np.abs(x[:, None] - levels[None])
+        off = np.minimum(d, 1 - d).min(axis=1)
+        if most:
+            assert np.percentile(off, 99) < most
+        else:
+            assert np.percentile(off, 90) > 0.2 / 24
+    # The other coordinate is untouched, and the input too.
+    np.testing.assert_array_equal(moved[:, :, 1 - axis], st[:, :, 1 - axis])
+    np.testing.assert_array_equal(st, st_coordinates(frame_part, frame))
+
+
+def test_a_swept_frames_strips_cover_it_once_its_edges_are_followed(frame_part):
+    ss = build_strips(frame_part, 24, 24, min_width=3.0)
+    rep = ss.report
+    assert rep["creases"]["straightened_kept"]
+    for f in "hv":
+        assert 0.98 <= rep["coverage"][f] <= 1.03, rep["coverage"]  # 0.990 / 0.996
+        assert rep["rung_widths_mm"][f]["spread"] <= 3.0
+    assert rep["distance_to_mesh_mm"]["max_rel_diagonal"] <= 0.015
+    assert rep["marks_apart_mm"]["max"] <= 1.0
+    plain = build_strips(frame_part, 24, 24, min_width=3.0, follow_edges=False).report
+    assert "creases" not in plain
+    assert min(plain["coverage"].values()) < 0.97  # 0.965 / 0.959: the rungs fold over the edges
