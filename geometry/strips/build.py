@@ -438,6 +438,7 @@ def _min_width_report(pieces, min_width, info, even_widths=None):
     (p5, p95 and their ratio, on the flattened strips, tips apart), the rungs still narrower."""
     fig = width_figures(pieces, min_width)  # an open strip's end rungs are its tips: left out
     narrow = {f: fig[f]["narrow"] if f in fig else 0 for f in "hv"}
+    beyond = {f: fig[f]["narrow_beyond_tapers"] if f in fig else 0 for f in "hv"}
     rungs = {f: fig[f]["rungs"] if f in fig else 0 for f in "hv"}
     if info is None:
         info = {"h": {"junctions": 0}, "v": {"junctions": 0}, "merged_cells": 0,
@@ -445,13 +446,16 @@ def _min_width_report(pieces, min_width, info, even_widths=None):
     fams = {f: {**info[f], **({"p5_mm": round(fig[f]["p5"], 3), "p95_mm": round(fig[f]["p95"], 3),
                                "spread": round(fig[f]["spread"], 3)} if f in fig else {})} for f in "hv"}
     return {"min_width_mm": min_width, "even_widths": even_widths, **fams, "merged_cells": info["merged_cells"],
-            "applied": info.get("applied", "yes"), "narrow_rungs": narrow, "rungs": rungs,
+            "applied": info.get("applied", "yes"), "narrow_rungs": narrow,
+            "narrow_rungs_beyond_tapers": beyond, "rungs": rungs,
             "note": "junctions: places where two neighbouring strips end side by side and the strips beside "
                     "them widen (or, read the other way, two strips begin between two that narrow); spread: "
                     "p95 / p5 of the family's rung widths as cut, aimed at even_widths or less; refined: the "
                     "family's cut lines were doubled ('halfway' lines or 'placed' for twice the strips) where "
                     "the asked count could not be evened; narrow_rungs: inner rungs still narrower than "
-                    "min_width (where a widened strip is still narrow, or no group of four could take the strip)"}
+                    "min_width (where a widened strip is still narrow, or no group of four could take the strip); "
+                    "narrow_rungs_beyond_tapers: of those, the ones not in a tapered tip (from an open strip's "
+                    "end inward, its rungs widening up to min_width)"}
 
 
 def _subdivision(Qc, max_sub, max_len=None, aspect=(1.5, 1.5)):

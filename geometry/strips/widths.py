@@ -42,7 +42,7 @@ import numpy as np
 
 __all__ = ["cell_widths", "half_sag", "plan_merges", "square_blocks", "strip_lines", "strip_segments", "merged_cells",
            "family_chains", "regroup", "inner_rungs", "width_figures", "rung_widths", "even_plan", "finer_levels",
-           "merged_subdivision",
+           "merged_subdivision", "beyond_tapers",
            "DEFAULT_MIN_WIDTH_MM", "SPREAD_TARGET"]
 
 # Paper strips narrower than about 3 mm tear when woven and lose a good part of their width to the
@@ -935,6 +935,29 @@ def inner_rungs(strip):
     return r if strip.closed else r[1:-1]
 
 
+def beyond_tapers(strip, min_width: float):
+    """A strip's rungs narrower than ``min_width`` that are not part of a tapered tip, ``(r,) bool``
+    over :func:`inner_rungs`.
+
+    At an open strip's end (a boundary, a zero, a junction) the strip may taper: from the end
+    inward its rungs widen up to ``min_width``. Those rungs are its tip (issue 15: "no strip is
+    narrower anywhere, except for a tapered tip"); a rung under ``min_width`` after the strip has
+    narrowed again, or in a closed strip, is not.
+    """
+    q = np.asarray(strip.quads2d, float)
+    r = np.concatenate([np.linalg.norm(q[:, 3] - q[:, 0], axis=1), np.linalg.norm(q[-1:, 2] - q[-1:, 1], axis=1)])
+    narrow = r < min_width * (1 - 1e-9)
+    if strip.closed:
+        return narrow
+    tip = np.zeros(len(r), bool)
+    for order in (np.arange(len(r)), np.arange(len(r))[::-1]):
+        k = 1
+        while k < len(r) and narrow[order[k]] and r[order[k]] >= r[order[k - 1]] - 1e-9:
+            k += 1
+        tip[order[:k]] = True
+    return (narrow & ~tip)[1:-1]
+
+
 def width_figures(strips, min_width: float | None = None):
     """Width figures of both families: what issue 15 measures.
 
@@ -942,7 +965,9 @@ def width_figures(strips, min_width: float | None = None):
     -------
     figures : dict
         Per family: ``p5``, ``p95`` (mm) and ``spread`` (p95 / p5) of its inner rungs,
-        ``rungs``; with ``min_width``, ``narrow``: how many are narrower.
+        ``rungs``; with ``min_width``, ``narrow``: how many are narrower, and
+        ``narrow_beyond_tapers``: of those, how many are not part of a tapered tip
+        (:func:`beyond_tapers`).
     """
     out = {}
     for fam in "hv":
@@ -955,4 +980,6 @@ def width_figures(strips, min_width: float | None = None):
                     "rungs": int(len(r))}
         if min_width is not None:
             out[fam]["narrow"] = int((r < min_width * (1 - 1e-9)).sum())
+            out[fam]["narrow_beyond_tapers"] = int(sum(beyond_tapers(s, min_width).sum()
+                                                       for s in strips if s.family == fam))
     return out

@@ -184,7 +184,9 @@ def _strips_lines(s: dict) -> list:
         still = sum(mw["narrow_rungs"].values())
         out.append(f"  min width {mw['min_width_mm']:g} mm: {mw['h']['junctions']} h and {mw['v']['junctions']} v junctions "
                    f"(strips ending in pairs, their neighbours widening); "
-                   + (f"{still} of {sum(mw['rungs'].values())} inner rungs still narrower" if still else
+                   + (f"{still} of {sum(mw['rungs'].values())} inner rungs still narrower"
+                      + (f", {sum(mw['narrow_rungs_beyond_tapers'].values())} of them beyond the tapered tips"
+                         if "narrow_rungs_beyond_tapers" in mw else "") if still else
                       "no strip narrower but at its tips"))
         spread = _spread_line(mw)
         if spread:

@@ -209,25 +209,29 @@ def test_the_kitten_says_where_it_took_twice_the_cut_lines():
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("6 of the Kitten's 2792 inner h rungs and 34 of its 3511 v rungs stay under "
-                                        "3 mm (39 of 3280 and 58 of 3975 with the minimum width alone): where a "
-                                        "widened strip would stand off the surface beyond the sag tolerance")),
-    pytest.param("bimba", marks=_xfail("7 of the Bimba's 6531 inner h rungs and 12 of its 4293 v rungs stay under 3 mm "
-                                       "(measured; 35 v and no h with the even mean widths it used to fall back to): "
-                                       "the strips the measured placement narrows for the sag are not all widened "
-                                       "back, and next to the punctures all the meridians converge")),
-    pytest.param("sophie_quad", marks=_xfail("2 of the face's 2348 inner h rungs and 3 of its 1080 v rungs stay under "
-                                             "3 mm, next to its boundary (3 of 2408 with the minimum width alone)")),
+    pytest.param("kitten", marks=_xfail("1 of the Kitten's 2694 inner h rungs and 34 of its 3479 v rungs stay under "
+                                        "3 mm, none in a tapered tip: 25 in one closed strip round its thinnest part, "
+                                        "where sixteen strips merged are still narrow (39 of 3280 and 58 of 3975 "
+                                        "with the minimum width alone)")),
+    pytest.param("bimba", marks=_xfail("7 of the Bimba's 6525 inner h rungs and 8 of its 4271 v rungs stay under 3 mm, "
+                                       "2 and 2 of them beyond the tapered tips (measured): where a widened strip "
+                                       "would stand off the surface beyond the sag tolerance")),
+    pytest.param("sophie_quad", marks=_xfail("2 of the face's 2276 inner h rungs stay under 3 mm, 1 beyond a tapered "
+                                             "tip, next to its boundary (3 of 2408 with the minimum width alone)")),
     "eight"])
 def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
+    """Tips: an open strip's end rung, and the rungs it widens through from there up to 3 mm."""
+    from geometry.strips.widths import beyond_tapers
     ss = _paper(name)
     for fam in "hv":
-        assert _inner_rungs(ss, fam).min() >= 3.0 * (1 - 1e-9), fam
+        assert _inner_rungs(ss, fam).min() > 0, fam
+        beyond = sum(int(beyond_tapers(s, 3.0).sum()) for s in ss.strips if s.family == fam)
+        assert beyond == 0, (fam, beyond)
 
 
 @pytest.mark.parametrize("name", [
-    # Measured: Kitten 2.63 / 2.40 (7.49 / 3.95 with the minimum width alone, 2.83 / 2.48 without
-    # the quasi-conformal 15 degrees), Bimba 2.48 / 2.45, Sophie 1.93 / 2.48, Eight 2.06 / 2.13.
+    # Measured: Kitten 2.50 / 2.47 (7.49 / 3.95 with the minimum width alone, 3.67 / 3.56 without
+    # the quasi-conformal 15 degrees), Bimba 2.49 / 2.45, Sophie 2.04 / 2.58, Eight 2.06 / 2.13.
     "kitten",
     "bimba", "sophie_quad", "eight"])
 def test_paper_widths_within_a_family_spread_at_most_3(name):

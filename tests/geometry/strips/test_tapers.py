@@ -1,0 +1,42 @@
+"""Tapered tips: the rungs an open strip narrows through to its end are not counted as too narrow."""
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+
+from geometry.conformal import conformal_map
+from geometry.strips import build_strips
+from geometry.strips.widths import beyond_tapers
+from rig.strips_stage import scaled_to_size
+from tests.geometry.meshes import dumbbell
+
+
+def _strip(rungs, closed=False):
+    """A flat strip whose rung ``j`` runs from ``(j, 0)`` to ``(j, rungs[j])``."""
+    r = np.asarray(rungs, float)
+    j = np.arange(len(r) - 1)
+    q = np.stack([np.stack([j, 0 * j], 1), np.stack([j + 1, 0 * j], 1), np.stack([j + 1, r[1:]], 1),
+                  np.stack([j, r[:-1]], 1)], axis=1).astype(float)
+    return SimpleNamespace(quads2d=q, closed=closed)
+
+
+def test_only_a_narrowing_after_the_strip_has_widened_counts():
+    s = _strip([0, 1, 2, 2.5, 4, 5, 2, 5, 4, 2, 1, 0])
+    out = beyond_tapers(s, 3.0)
+    assert out.shape == (10,)  # the inner rungs: the two end rungs apart
+    assert out.sum() == 1 and out[5]  # the 2 mm rung between 5 mm ones
+    # A strip that never reaches the minimum is all taper from both ends: none beyond.
+    assert beyond_tapers(_strip([0, 1, 2, 1, 0]), 3.0).sum() == 0
+    # A tip that narrows again before the end is no taper there.
+    assert beyond_tapers(_strip([0, 2, 1, 4, 4, 0]), 3.0).sum() == 1
+    # A closed strip has no tips.
+    assert beyond_tapers(_strip([2, 4, 4, 2], closed=True), 3.0).sum() == 2
+
+
+def test_a_long_dumbbells_narrow_rungs_are_its_meridians_tapering_to_the_poles():
+    V, F = dumbbell(length=3.0, neck=0.15)
+    cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
+    mw = build_strips(cmap, 24, 24, min_width=3.0).report["min_width"]
+    assert sum(mw["narrow_rungs"].values()) > 20  # 49: every meridian ends at a pole
+    assert sum(mw["narrow_rungs_beyond_tapers"].values()) == 0
