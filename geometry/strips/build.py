@@ -362,7 +362,7 @@ def _build_strips(cmap, strips, strips_v, *, width, equalize, sag, tolerance, ma
         if any(finer.values()):
             pick = _finer_strips(place, levels, asked, finer, frame, st, lambda fr, s_, lv, fine: _regrouped(
                 V, F, s_, fr, lv, tol, kappa, max_sub, fine, float(min_width), sag_tol, even_widths),
-                lambda spread: spread <= even_widths)
+                lambda spread: spread <= even_widths and not __import__("os").environ.get("TRY2"))
             if max(pick[4][1][f]["spread"] for f in "hv") < max(coarse[f]["spread"] for f in "hv"):
                 how, frame, st, levels, chosen = pick
         g, raw, centre_pts, merge_info = _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, how,
@@ -514,8 +514,9 @@ def _finer_strips(place, levels, asked, finer, frame, st, run, good):
     each two (:func:`geometry.strips.widths.finer_levels`; on the Kitten's v strips the sag
     placement at 48 narrows the round parts to 1.5 mm, and the halfway lines do better). Each try
     is regrouped (``run(frame, st, levels, finer) -> (grids, info)``, :func:`_regrouped`): the
-    placement first, and where a family's spread is not ``good`` with it, that family's halfway
-    lines with the other family as it was; the try with the lesser spread is kept.
+    placement first, and where a family's spread is not ``good`` with it or its plan leaves cells
+    under the minimum width, that family's halfway lines with the other family as it was; the try
+    with fewer families over the target, then fewer cells too narrow, then the lesser spread is kept.
 
     Returns
     -------
@@ -553,16 +554,24 @@ def _finer_strips(place, levels, asked, finer, frame, st, run, good):
         fr, st2 = moved(sh)
         return how, fr, st2, lv, run(fr, st2, lv, how)
 
-    # The placement first: on most shapes it is enough. Where it leaves a family uneven, that
-    # family takes the halfway lines instead (the other keeps its placement); the more even of
-    # the two is kept.
+    def still_narrow(t, f):  # cells the plan leaves under the minimum width
+        return t[4][1]["plan"][2 if f == "h" else 3]["still_narrow"]
+
+    def score(t):  # families over the target, then cells left too narrow, then the worst spread
+        info = t[4][1]
+        return (sum(not good(info[f]["spread"]) for f in "hv"), sum(still_narrow(t, f) for f in "hv"),
+                max(info[f]["spread"] for f in "hv"))
+
+    # The placement first: on most shapes it is enough. Where it leaves a family uneven, or cells
+    # too narrow, that family takes the halfway lines instead (the other keeps its placement);
+    # the better of the two is kept. On the Kitten the v family's halfway lines leave 7 cells
+    # under 3 mm where its placement left 11 (its rungs under 3 mm 34 -> 15, spread 2.47 -> 2.34).
     first = tried({f: finer[f] and ("placed" if "placed" in ways else "halfway") for f in "hv"})
-    uneven = [f for f in "hv" if finer[f] and not good(first[4][1][f]["spread"])]
-    if "placed" not in ways or not uneven:
+    bad = [f for f in "hv" if finer[f] and (not good(first[4][1][f]["spread"]) or still_narrow(first, f))]
+    if "placed" not in ways or not bad:
         return first
-    second = tried({f: "halfway" if f in uneven else first[0][f] for f in "hv"})
-    worst = [max(t[4][1][f]["spread"] for f in "hv") for t in (first, second)]
-    return second if worst[1] < worst[0] else first
+    second = tried({f: "halfway" if f in bad else first[0][f] for f in "hv"})
+    return second if score(second) < score(first) else first
 
 
 @dataclasses.dataclass

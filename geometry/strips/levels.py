@@ -22,8 +22,17 @@ __all__ = ["width_density", "place_levels", "estimated_widths", "face_areas", "f
            "shape_operator", "across_curvature", "sag_density", "capped_density", "midpoints", "refine_levels"]
 
 
+_last_areas = [None, None, None]  # the last mesh's (V, F, areas): one build asks for them ~30 times
+
+
 def face_areas(V, F):
-    return 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    """Triangle areas, ``(m,)``; the last mesh's are kept (the same arrays, never changed here)."""
+    if _last_areas[0] is V and _last_areas[1] is F:
+        return _last_areas[2]
+    A = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    A.flags.writeable = False
+    _last_areas[:] = [V, F, A]
+    return A
 
 
 def width_density(V, F, st, frame: StripFrame, axis: int, bins: int = 256, power: float = 1.0,

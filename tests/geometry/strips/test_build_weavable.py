@@ -209,10 +209,10 @@ def test_the_kitten_says_where_it_took_twice_the_cut_lines():
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("1 of the Kitten's 2694 inner h rungs and 34 of its 3479 v rungs stay under "
-                                        "3 mm, none in a tapered tip: 25 in one closed strip round its thinnest part, "
-                                        "where sixteen strips merged are still narrow (39 of 3280 and 58 of 3975 "
-                                        "with the minimum width alone)")),
+    pytest.param("kitten", marks=_xfail("3 of the Kitten's 2744 inner h rungs and 15 of its 4218 v rungs stay under "
+                                        "3 mm, 3 and 11 beyond the tapered tips: round its thinnest part, where "
+                                        "sixteen strips merged are still narrow (39 of 3280 and 58 of 3975 with the "
+                                        "minimum width alone)")),
     pytest.param("bimba", marks=_xfail("7 of the Bimba's 6525 inner h rungs and 8 of its 4271 v rungs stay under 3 mm, "
                                        "2 and 2 of them beyond the tapered tips (measured): where a widened strip "
                                        "would stand off the surface beyond the sag tolerance")),
@@ -230,8 +230,8 @@ def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
 
 
 @pytest.mark.parametrize("name", [
-    # Measured: Kitten 2.50 / 2.47 (7.49 / 3.95 with the minimum width alone, 3.67 / 3.56 without
-    # the quasi-conformal 15 degrees), Bimba 2.49 / 2.45, Sophie 2.04 / 2.58, Eight 2.06 / 2.13.
+    # Measured: Kitten 2.52 / 2.34 (7.49 / 3.95 with the minimum width alone), Bimba 2.49 / 2.45,
+    # Sophie 2.04 / 2.58, Eight 2.06 / 2.13.
     "kitten",
     "bimba", "sophie_quad", "eight"])
 def test_paper_widths_within_a_family_spread_at_most_3(name):
