@@ -31,7 +31,8 @@ from .levels import (along_leaf_variation, capped_density, estimated_widths, fac
 from .measured_levels import sag_levels, strip_sags
 from .creases import CREASE_ANGLE_DEG, crease_levels, sharp_edges, snap_levels, straighten_creases
 from .quasiconformal import EVEN_WIDTHS_MAX_ANGLE_DEG, even_area_coordinates
-from .widths import PLAN_MARGIN, SPREAD_TARGET, finer_levels, merged_subdivision, regroup, width_figures
+from .widths import (PLAN_MARGIN, SPREAD_TARGET, WIDTH_MARGIN, finer_levels, merged_subdivision, regroup,
+                     width_figures)
 
 
 # The share of the sag tolerance the rungs get when the cut lines are placed by measured sag: a
@@ -352,7 +353,8 @@ def _build_strips(cmap, strips, strips_v, *, width, equalize, sag, tolerance, ma
         used = [sag_info.get(f, {}).get("tolerance_used_rel_diagonal", RUNG_SHARE * sag) for f in "hv"]
         sag_tol = max(used) * diag
         how = {"h": False, "v": False}
-        chosen = _regrouped(V, F, st, frame, levels, tol, kappa, max_sub, how, float(min_width), sag_tol, even_widths)
+        planned_width = float(min_width) * WIDTH_MARGIN  # the rungs cut come out a little narrower
+        chosen = _regrouped(V, F, st, frame, levels, tol, kappa, max_sub, how, planned_width, sag_tol, even_widths)
         coarse = chosen[1]
         # A family whose widths cannot be evened at the asked count (a body on a thin handle: wide
         # flat strips where sag allows, narrow ones where the surface is round) gets twice the cut
@@ -361,12 +363,12 @@ def _build_strips(cmap, strips, strips_v, *, width, equalize, sag, tolerance, ma
         finer = {f: even_widths is not None and coarse[f]["spread"] > PLAN_MARGIN * even_widths for f in "hv"}
         if any(finer.values()):
             pick = _finer_strips(place, levels, asked, finer, frame, st, lambda fr, s_, lv, fine: _regrouped(
-                V, F, s_, fr, lv, tol, kappa, max_sub, fine, float(min_width), sag_tol, even_widths),
+                V, F, s_, fr, lv, tol, kappa, max_sub, fine, planned_width, sag_tol, even_widths),
                 lambda spread: spread <= even_widths and not __import__("os").environ.get("TRY2"))
             if max(pick[4][1][f]["spread"] for f in "hv") < max(coarse[f]["spread"] for f in "hv"):
                 how, frame, st, levels, chosen = pick
         g, raw, centre_pts, merge_info = _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, how,
-                                                       float(min_width), sag_tol, even_widths, chosen)
+                                                       planned_width, sag_tol, even_widths, chosen)
         for f in "hv":
             merge_info[f]["refined"] = how[f]
             if how[f]:

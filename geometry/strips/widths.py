@@ -43,7 +43,7 @@ import numpy as np
 __all__ = ["cell_widths", "half_sag", "plan_merges", "square_blocks", "strip_lines", "strip_segments", "merged_cells",
            "family_chains", "regroup", "inner_rungs", "width_figures", "rung_widths", "even_plan", "finer_levels",
            "merged_subdivision", "beyond_tapers",
-           "DEFAULT_MIN_WIDTH_MM", "SPREAD_TARGET"]
+           "DEFAULT_MIN_WIDTH_MM", "SPREAD_TARGET", "WIDTH_MARGIN"]
 
 # Paper strips narrower than about 3 mm tear when woven and lose a good part of their width to the
 # kerf (0.1-0.2 mm a side) and to the engraved marks (a 1 mm tick at each edge): 3 mm is the
@@ -53,6 +53,12 @@ DEFAULT_MIN_WIDTH_MM = 3.0
 # Even widths: within a family, the 95th percentile of the strips' rung widths at most this many
 # times the 5th (issue 15). The regrouping aims for it; where it cannot, it takes the least spread.
 SPREAD_TARGET = 3.0
+# The regrouping plans on the crossing grid's chords; the rungs cut are the flattened sub-quads,
+# which come out up to a few percent narrower where a cell's width varies along it (the dumbbell's
+# neck: 2.96 mm rungs from cells planned at 3): so it plans for this much more than the minimum.
+# At 1.06 the dumbbell's and the Sophie face's rungs under 3 mm went 2 -> 0 and 1 -> 0, nothing
+# else changed by more than the figures' noise.
+WIDTH_MARGIN = 1.06
 # A plan's spread is measured on its rungs before the two families' blocks are made to meet and
 # the quads are cut again for the widened strips; those moved it by up to 12% (the Kitten's h
 # strips: 2.97 planned, 3.31 cut). Plans aim this much below the target.

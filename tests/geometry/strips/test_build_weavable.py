@@ -209,15 +209,14 @@ def test_the_kitten_says_where_it_took_twice_the_cut_lines():
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("3 of the Kitten's 2744 inner h rungs and 15 of its 4218 v rungs stay under "
+    pytest.param("kitten", marks=_xfail("3 of the Kitten's 2744 inner h rungs and 14 of its 4218 v rungs stay under "
                                         "3 mm, 3 and 11 beyond the tapered tips: round its thinnest part, where "
                                         "sixteen strips merged are still narrow (39 of 3280 and 58 of 3975 with the "
                                         "minimum width alone)")),
     pytest.param("bimba", marks=_xfail("7 of the Bimba's 6525 inner h rungs and 8 of its 4271 v rungs stay under 3 mm, "
                                        "2 and 2 of them beyond the tapered tips (measured): where a widened strip "
                                        "would stand off the surface beyond the sag tolerance")),
-    pytest.param("sophie_quad", marks=_xfail("2 of the face's 2276 inner h rungs stay under 3 mm, 1 beyond a tapered "
-                                             "tip, next to its boundary (3 of 2408 with the minimum width alone)")),
+    "sophie_quad",  # 1 rung beyond a taper until the regrouping planned for 6% more than the minimum
     "eight"])
 def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
     """Tips: an open strip's end rung, and the rungs it widens through from there up to 3 mm."""
