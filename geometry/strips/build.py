@@ -364,7 +364,7 @@ def _build_strips(cmap, strips, strips_v, *, width, equalize, sag, tolerance, ma
         if any(finer.values()):
             pick = _finer_strips(place, levels, asked, finer, frame, st, lambda fr, s_, lv, fine: _regrouped(
                 V, F, s_, fr, lv, tol, kappa, max_sub, fine, planned_width, sag_tol, even_widths),
-                lambda spread: spread <= even_widths and not __import__("os").environ.get("TRY2"))
+                float(even_widths))
             if max(pick[4][1][f]["spread"] for f in "hv") < max(coarse[f]["spread"] for f in "hv"):
                 how, frame, st, levels, chosen = pick
         g, raw, centre_pts, merge_info = _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, how,
@@ -508,7 +508,7 @@ def _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width
     return g, raw, centre_pts, info
 
 
-def _finer_strips(place, levels, asked, finer, frame, st, run, good):
+def _finer_strips(place, levels, asked, finer, frame, st, run, target):
     """Twice the cut lines for the families in ``finer``, the way that evens their widths most.
 
     Two ways: the family's placement asked for twice the strips (on the Kitten's h strips it
@@ -516,9 +516,10 @@ def _finer_strips(place, levels, asked, finer, frame, st, run, good):
     each two (:func:`geometry.strips.widths.finer_levels`; on the Kitten's v strips the sag
     placement at 48 narrows the round parts to 1.5 mm, and the halfway lines do better). Each try
     is regrouped (``run(frame, st, levels, finer) -> (grids, info)``, :func:`_regrouped`): the
-    placement first, and where a family's spread is not ``good`` with it or its plan leaves cells
+    placement first, and where a family's spread is over ``target`` with it or its plan leaves cells
     under the minimum width, that family's halfway lines with the other family as it was; the try
-    with fewer families over the target, then fewer cells too narrow, then the lesser spread is kept.
+    whose families are less over the ``target`` spread in all, then with fewer cells too narrow,
+    then the lesser spread is kept.
 
     Returns
     -------
@@ -559,17 +560,17 @@ def _finer_strips(place, levels, asked, finer, frame, st, run, good):
     def still_narrow(t, f):  # cells the plan leaves under the minimum width
         return t[4][1]["plan"][2 if f == "h" else 3]["still_narrow"]
 
-    def score(t):  # families over the target, then cells left too narrow, then the worst spread
+    def score(t):  # how far the families are over the target, then cells left too narrow, the worst spread
         info = t[4][1]
-        return (sum(not good(info[f]["spread"]) for f in "hv"), sum(still_narrow(t, f) for f in "hv"),
-                max(info[f]["spread"] for f in "hv"))
+        over = sum(max(info[f]["spread"] - target, 0.0) for f in "hv")
+        return (round(over, 3), sum(still_narrow(t, f) for f in "hv"), max(info[f]["spread"] for f in "hv"))
 
     # The placement first: on most shapes it is enough. Where it leaves a family uneven, or cells
     # too narrow, that family takes the halfway lines instead (the other keeps its placement);
     # the better of the two is kept. On the Kitten the v family's halfway lines leave 7 cells
     # under 3 mm where its placement left 11 (its rungs under 3 mm 34 -> 15, spread 2.47 -> 2.34).
     first = tried({f: finer[f] and ("placed" if "placed" in ways else "halfway") for f in "hv"})
-    bad = [f for f in "hv" if finer[f] and (not good(first[4][1][f]["spread"]) or still_narrow(first, f))]
+    bad = [f for f in "hv" if finer[f] and (first[4][1][f]["spread"] > target or still_narrow(first, f))]
     if "placed" not in ways or not bad:
         return first
     second = tried({f: "halfway" if f in bad else first[0][f] for f in "hv"})
