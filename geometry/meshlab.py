@@ -18,7 +18,7 @@ import pymeshlab
 from .errors import InputError
 from .topology import boundary_loops, connected_components, remove_unreferenced
 
-__all__ = ["edge_for_vertices", "remesh", "topological_measures", "self_intersections", "surface_area"]
+__all__ = ["edge_for_vertices", "fill_holes", "remesh", "topological_measures", "self_intersections", "surface_area"]
 
 
 def _meshset(V, F):
@@ -228,3 +228,66 @@ def _close_small_holes(ms, max_hole_edges):
     ms.meshing_close_holes(maxholesize=int(max_hole_edges) + 1, selected=False, newfaceselected=False,
                            selfintersection=True, refinehole=False)
     return len(small)
+
+
+def fill_holes(V, F, keep: int = 1):
+    """Close every boundary loop of a surface but its ``keep`` longest.
+
+    A scan's small holes (where the scanner saw nothing) make a sphere with several boundaries,
+    whose strips cannot be evened the way a disc's or an annulus's are; closed, the strips run
+    over them. The patches are pymeshlab's hole filling on the loops' own vertices (no
+    self-intersections) where every loop to close has fewer edges than the loops kept (its
+    filter closes by edge count), else a fan round a new vertex at each loop's centre. The
+    given vertices and faces keep their indices.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    keep : int
+        How many of the longest loops (by length) stay open.
+
+    Returns
+    -------
+    V : (n + a, 3) float64
+    F : (m + k, 3) int64
+        Copies, new vertices and the patches' faces after the given ones.
+    report : dict
+        ``filled`` (loops closed), ``filled_mm`` (their lengths), ``kept_mm`` (the open loops'),
+        ``how`` (``"pymeshlab"`` or ``"fans"``).
+    """
+    V = np.asarray(V, np.float64)
+    F = np.asarray(F, np.int64)
+    loops = boundary_loops(F)
+
+    def length(loop):
+        return float(np.linalg.norm(V[np.roll(loop, -1)] - V[loop], axis=1).sum())
+
+    loops = sorted(loops, key=length, reverse=True)
+    kept, small = loops[:keep], loops[keep:]
+    report = {"filled": 0, "filled_mm": [round(length(x), 3) for x in small],
+              "kept_mm": [round(length(x), 3) for x in kept], "how": None}
+    if not small:
+        return V.copy(), F.copy(), report
+    if not kept or max(len(x) for x in small) < min(len(x) for x in kept):
+        limit = min(len(x) for x in kept) if kept else max(len(x) for x in small) + 1
+        ms = _meshset(V, F)
+        try:
+            ms.meshing_close_holes(maxholesize=int(limit), selected=False, newfaceselected=False,
+                                   selfintersection=True, refinehole=False)
+            V2, F2 = _arrays(ms)
+        except pymeshlab.PyMeshLabException:
+            V2, F2 = V, F
+        if len(V2) == len(V) and np.array_equal(F2[:len(F)], F) and len(boundary_loops(F2)) == len(kept):
+            report.update(filled=len(small), how="pymeshlab")
+            return V2, F2, report
+    # A fan round each loop's centre: the loop runs with the faces beside it, so the patch's
+    # faces take the loop backwards to face the same way.
+    newV, newF = [V], [F]
+    n = len(V)
+    for loop in small:
+        c = n + sum(len(x) for x in newV[1:])
+        newV.append(V[loop].mean(axis=0, keepdims=True))
+        newF.append(np.stack([np.roll(loop, -1), loop, np.full(len(loop), c)], axis=1))
+    report.update(filled=len(small), how="fans")
+    return np.concatenate(newV), np.concatenate(newF).astype(np.int64), report

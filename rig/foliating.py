@@ -26,7 +26,7 @@ from geometry.files import atomic_write_json
 from geometry.mesh_io import read_mesh, write_obj
 from geometry.quality import conformality
 from geometry.strips.widths import SPREAD_TARGET
-from geometry.topology import connected_components, keep_largest_component
+from geometry.topology import boundary_loops, connected_components, keep_largest_component, mesh_topology
 
 log = logging.getLogger(__name__)
 
@@ -35,6 +35,31 @@ __all__ = ["foliate", "write_conformal_obj"]
 
 def _quiet(fraction, message=""):
     return None
+
+
+def _filled(V, F):
+    """The surface with the holes closed whose strips would not regroup (see :func:`foliate`):
+    ``(V, F, report or None)``."""
+    topo = mesh_topology(V, F)
+    g, b = topo["genus"], topo["boundaries"]
+    if b == 0 or (g == 0 and b <= 2):  # a sphere, a disc or an annulus: its strips regroup
+        return V, F, None
+    keep = 0  # a surface of genus 1 or more: closed (a torus maps as one, its strips regroup)
+    if g == 0:
+        # A sphere with holes: its boundaries that are much longer than the rest stay (a face
+        # scan's edge, with an eye hole), up to two; holes alike are all closed (a bust's).
+        L = sorted((float(np.linalg.norm(V[np.roll(x, -1)] - V[x], axis=1).sum()) for x in boundary_loops(F)),
+                   reverse=True)
+        keep = 1 if L[0] >= 2 * L[1] else (2 if L[1] >= 2 * L[2] else 0)
+    from geometry.meshlab import fill_holes  # pymeshlab, only when there are holes to close
+
+    V2, F2, rep = fill_holes(V, F, keep=keep)
+    kind = {0: "a closed surface", 1: "a disc", 2: "an annulus"}[keep]
+    rep = {**rep, "new_vertices": int(len(V2) - len(V)), "boundaries_before": int(b), "genus": int(g),
+           "note": f"{rep['filled']} of the surface's {b} holes were closed, so that it maps as {kind} and its "
+                   "strips regroup and even out (a surface with more boundaries maps by traced leaves, whose "
+                   "strips do not yet); the strips run over the patches. --keep-holes keeps them"}
+    return V2, F2, rep
 
 
 def write_conformal_obj(path, cmap):
@@ -63,7 +88,7 @@ def write_conformal_obj(path, cmap):
 
 def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, width=None, size=None, min_width=None,
             quasi_conformal=None, even_widths=SPREAD_TARGET,
-            keep_largest=False, punctures=None, form="auto", progress=None) -> dict:
+            keep_largest=False, punctures=None, form="auto", keep_holes=False, progress=None) -> dict:
     """Conformal map of a mesh file, with its report, OBJ and preview (and strips when asked).
 
     Parameters
@@ -89,6 +114,14 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
         (None or 0: off; see :func:`rig.strips_stage.write_strips`).
     keep_largest : bool
         Keep only the largest component instead of refusing a mesh of several.
+    keep_holes : bool
+        With strips asked for: keep a surface's holes as they are. By default a sphere with
+        three or more boundaries keeps those much longer than the rest (twice the next, up to
+        two: a face scan's edge beside an eye hole) and a surface of genus 1 or more none: the
+        others are closed
+        (:func:`geometry.meshlab.fill_holes`), since the strips of a disc, an annulus or a closed
+        surface regroup and even out and those of the rest do not; ``report["holes_filled"]``
+        says so.
     punctures : sequence of 2 int, optional
         Sphere case: the vertices to puncture (input vertex indices).
     form : {"auto", "even", "uniform"}
@@ -129,8 +162,15 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
         V, F, input_index = keep_largest_component(V, F)
         dropped = {"components": int(count - 1), "faces": int(sizes[1:].sum())}
         log.info("kept the largest of %d components", count)
-    to_local = np.full(len(input_index) and int(input_index.max()) + 1, -1, np.int64)
-    to_local[input_index] = np.arange(len(input_index))
+    holes = None
+    if wants_strips and not keep_holes and (count == 1 or keep_largest):
+        V, F, holes = _filled(V, F)
+        if holes:
+            log.info("closed %d holes of the surface for its strips", holes["filled"])
+            input_index = np.concatenate([input_index, np.full(holes["new_vertices"], -1, np.int64)])
+    known = input_index >= 0  # the patches' centres are no vertices of the file
+    to_local = np.full(int(input_index[known].max()) + 1 if known.any() else 0, -1, np.int64)
+    to_local[input_index[known]] = np.flatnonzero(known)
 
     def local(idx, what):
         if idx is None:
@@ -202,6 +242,8 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
     }
     if dropped:
         report["dropped"] = dropped  # the topology above is that of the kept component
+    if holes:
+        report["holes_filled"] = holes  # and of the surface with its holes closed
     if cmap.case == "quad":
         report["corners"] = to_input(cmap.corners).tolist()
         report["corners_auto"] = info["corners_auto"]

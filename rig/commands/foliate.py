@@ -66,6 +66,11 @@ def register(subparsers) -> None:
     p.add_argument("--form", choices=("auto", "even", "uniform"), default="auto",
                    help="genus 2 and above: the holomorphic form with the most even strip widths, the most "
                         "uniform one, or auto (even on genus 2, uniform above; default)")
+    p.add_argument("--keep-holes", action="store_true",
+                   help="with strips: keep the surface's holes. By default a sphere with three or more holes "
+                        "keeps the boundaries much longer than the rest (twice the next, up to two) and a "
+                        "surface of genus 1 or more none: the rest are closed and the strips run over them, "
+                        "since only a disc's, an annulus's or a closed surface's strips regroup and even out")
     p.add_argument("--json", action="store_true", help="print the report as JSON on standard output")
     p.set_defaults(func=run)
 
@@ -79,7 +84,7 @@ def run(args) -> int:
                          strips_v=args.strips_v, width=args.width, size=args.size, min_width=args.min_width,
                          quasi_conformal=args.quasi_conformal, even_widths=args.even_widths,
                          keep_largest=args.keep_largest, punctures=args.punctures, form=args.form,
-                         progress=progress)
+                         keep_holes=args.keep_holes, progress=progress)
     if args.json:
         print_json(report)
     else:
@@ -91,6 +96,8 @@ def _print_summary(report, out) -> None:
     t = report["topology"]
     lines = [f"{report['mesh']}: {t['vertices']} vertices, {t['faces']} faces, genus {t['genus']}, "
              f"{t['boundaries']} boundary loop{'' if t['boundaries'] == 1 else 's'} -> case {report['case']}"]
+    if "holes_filled" in report:
+        lines.append(f"note: {report['holes_filled']['note']}")
     if "corners" in report:
         lines.append(f"corners {report['corners']}{' (automatic)' if report['corners_auto'] else ''}")
     if "punctures" in report:

@@ -288,3 +288,29 @@ def test_bad_strip_options_are_refused_before_any_work(tmp_path):
     with pytest.raises(InputError, match="--width must be a positive number"):
         foliate(tmp_path / "missing.ply", out, width=-3.0)
     assert not out.exists()
+
+
+def test_a_sphere_with_holes_is_closed_for_its_strips_unless_kept(tmp_path, capsys):
+    """Three holes alike in a sphere (a bust a scanner missed in three places): closed, it maps as
+    a sphere and its strips regroup; kept, it is a bordered surface of traced leaves."""
+    V, F = meshes.icosphere(4, jitter=0.1, rng=np.random.default_rng(2))
+    for c in ([1.0, 0, 0], [-0.5, 0.8, 0.2], [0, -0.6, -0.8]):
+        V, F = meshes.cut_hole(V, F, np.array(c) / np.linalg.norm(c), 0.25)
+    write_ply(tmp_path / "holes.ply", V, F)
+    args = ["foliate", str(tmp_path / "holes.ply"), "--strips", "16", "--strips-v", "16", "--size", "150", "--json"]
+    code, out, err = _run(args + ["--out", str(tmp_path / "a")], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["case"] == "sphere" and report["topology"]["boundaries"] == 0
+    filled = report["holes_filled"]
+    assert filled["filled"] == 3 and filled["boundaries_before"] == 3 and "--keep-holes" in filled["note"]
+    strips = report["strips"]
+    assert all(0.97 <= strips["coverage"][f] <= 1.03 for f in "hv")
+    assert all(strips["rung_widths_mm"][f]["spread"] <= 3.0 for f in "hv")
+    code, out, err = _run(args + ["--out", str(tmp_path / "b"), "--keep-holes"], capsys)
+    assert code == 0, err
+    report = json.loads(out)
+    assert report["case"] == "bordered" and "holes_filled" not in report
+    # The summary says what was done.
+    code, out, err = _run(args[:-1] + ["--out", str(tmp_path / "c")], capsys)
+    assert code == 0 and "3 of the surface's 3 holes were closed" in out
