@@ -56,9 +56,11 @@ def _filled(V, F):
     V2, F2, rep = fill_holes(V, F, keep=keep)
     kind = {0: "a closed surface", 1: "a disc", 2: "an annulus"}[keep]
     rep = {**rep, "new_vertices": int(len(V2) - len(V)), "boundaries_before": int(b), "genus": int(g),
-           "note": f"{rep['filled']} of the surface's {b} holes were closed, so that it maps as {kind} and its "
-                   "strips regroup and even out (a surface with more boundaries maps by traced leaves, whose "
-                   "strips do not yet); the strips run over the patches. --keep-holes keeps them"}
+           "note": (("the surface's hole was closed" if b == 1 else f"the surface's {b} holes were closed")
+                    if rep["filled"] == b else f"{rep['filled']} of the surface's {b} holes were closed")
+                   + f", so that it maps as {kind} and its strips regroup and even out (with its holes it "
+                   "maps by traced leaves, whose strips do not yet); the strips run over the patches. "
+                   "--keep-holes keeps them"}
     return V2, F2, rep
 
 

@@ -313,4 +313,4 @@ def test_a_sphere_with_holes_is_closed_for_its_strips_unless_kept(tmp_path, caps
     assert report["case"] == "bordered" and "holes_filled" not in report
     # The summary says what was done.
     code, out, err = _run(args[:-1] + ["--out", str(tmp_path / "c")], capsys)
-    assert code == 0 and "3 of the surface's 3 holes were closed" in out
+    assert code == 0 and "the surface's 3 holes were closed" in out
