@@ -292,7 +292,42 @@ def meeting_marks(scene: RayScene, cell, centres, Q3, Q2, diag02, rounds: int = 
             better = apart < best_apart[cell[pair[:, 0]]]
             best3[mv[better]], best2[mv[better]] = at3[better], at2[better]
             best_apart[cell[pair[better, 0]]] = apart[better]
+        # Last, where a paper cuts a sharp edge's corner, closest points carry a whole wedge of it
+        # onto the edge and no step of a fixed point gets across: search the mark's own quads
+        # for the point that lands nearest the other mark's landing (on a plate with a square
+        # hole, 24 + 24 at 200 mm, the worst crossing's marks 1.08 -> 0.67 mm apart).
+        still = best_apart[cell[pair[:, 0]]] > 1e-3 * diag
+        if still.any():
+            for keep, move in ((0, 1), (1, 0)):
+                sel = np.flatnonzero(best_apart[cell[pair[:, 0]]] > 1e-3 * diag)
+                if not len(sel):
+                    break
+                mv, kp = pair[sel, move], pair[sel, keep]
+                target, _ = surface_points(scene, best3[kp])
+                at3, at2, apart = _nearest_landing(scene, target, Q3[mv], Q2[mv], diag02[mv])
+                better = apart < best_apart[cell[kp]]
+                best3[mv[better]], best2[mv[better]] = at3[better], at2[better]
+                best_apart[cell[kp[better]]] = apart[better]
     return best3, best2, np.where(count > 0, best_apart, np.nan)
+
+
+def _nearest_landing(scene, target, Q3, Q2, diag02, k: int = 12):
+    """The point of each mark's quads (``Q3 (p, q, 4, 3)``, on a barycentric grid of ``k`` steps
+    per triangle) whose closest point of the mesh lies nearest ``target (p, 3)``: the point in 3D,
+    flattened, and how far its landing is from the target."""
+    p, q = Q3.shape[:2]
+    T3 = quad_triangles(Q3.reshape(p * q, 4, 3), diag02.reshape(-1)).reshape(p, 2 * q, 3, 3)
+    T2 = quad_triangles(Q2.reshape(p * q, 4, 2), diag02.reshape(-1)).reshape(p, 2 * q, 3, 2)
+    i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
+    inside = i + j <= k
+    b = np.stack([k - i[inside] - j[inside], i[inside], j[inside]], axis=1) / k  # (g, 3)
+    P3 = np.einsum("gc,ptcd->ptgd", b, T3).reshape(p, -1, 3)
+    P2 = np.einsum("gc,ptcd->ptgd", b, T2).reshape(p, -1, 2)
+    L, _ = surface_points(scene, P3.reshape(-1, 3))
+    d = np.linalg.norm(L.reshape(p, -1, 3) - target[:, None], axis=2)
+    best = np.argmin(d, axis=1)
+    r = np.arange(p)
+    return P3[r, best], P2[r, best], d[r, best]
 
 
 def marks_apart(scene: RayScene, strips):
