@@ -163,8 +163,9 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         With ``equalize``: a part's sharp edges that run along a family's leaves take cut lines
         (:func:`geometry.strips.creases.snap_levels`), and edges that drift across the levels
         are made levels first (:func:`geometry.strips.creases.straighten_creases`, tilting the
-        leaves by up to 15 degrees there). With ``min_width``, the straightened strips are kept
-        unless they leave more rungs under it (by 0.2% of the rungs) than the strips without:
+        leaves by up to 35 degrees there). With ``min_width``, the straightened strips are kept
+        unless they fall further short of the paper's targets (spread, coverage, width, distance,
+        marks; :func:`_shortfall`) than the strips without:
         ``report["creases"]["straightened_kept"]`` says which. False: neither.
     progress : callable, optional
         ``progress(fraction, message)``.
@@ -180,16 +181,37 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     if not (min_width and any(isinstance(c, dict) and "straightened" in c for c in creases.values())):
         return ss
     # The edges were made levels by tilting the leaves, which squeezes strips beside them: where
-    # that leaves strips too narrow to weave (a thin frame at 3 mm strips), keep them as they were.
+    # that leaves more of the paper's figures off their targets, or more strips too narrow to
+    # weave (a thin frame at 3 mm strips), keep them as they were.
     plain = _build_strips(cmap, strips, strips_v, follow_edges="levels", progress=None, **kw)
     narrow = [sum(x.report["min_width"]["narrow_rungs"].values()) for x in (ss, plain)]
     rungs = sum(ss.report["min_width"]["rungs"].values())
-    keep = narrow[0] <= narrow[1] + 0.002 * rungs
+    short = [_shortfall(x.report, even_widths) for x in (ss, plain)]
+    keep = short[0] < short[1] or (short[0] == short[1] and narrow[0] <= narrow[1] + 0.002 * rungs)
     chosen = ss if keep else plain
     chosen.report.setdefault("creases", {"note": creases.get("note", "")})
     chosen.report["creases"]["straightened_kept"] = bool(keep)
     chosen.report["creases"]["straightened_narrow_rungs"] = {"straightened": int(narrow[0]), "not": int(narrow[1])}
+    chosen.report["creases"]["straightened_shortfall"] = {"straightened": short[0], "not": short[1]}
     return chosen
+
+
+def _shortfall(report, even_widths):
+    """How far a strip set falls short of the paper's targets, summed, each in its own scale: a
+    family's spread over ``even_widths`` (per unit of it), coverage under 0.97 (per 0.03), rungs
+    under the minimum width beyond the tapers (per 0.5% of the rungs), the quads' distance over
+    1.5% of the diagonal (per 1.5%) and the marks over 1 mm apart (per mm). 0: all met."""
+    mw, widths = report["min_width"], report["rung_widths_mm"]
+    narrow = mw.get("narrow_rungs_beyond_tapers", mw["narrow_rungs"])
+    short = 0.0
+    for f in "hv":
+        if f in widths and even_widths is not None:
+            short += max(widths[f]["spread"] - even_widths, 0.0) / even_widths
+        short += max(0.97 - report["coverage"][f], report["coverage"][f] - 1.03, 0.0) / 0.03
+        short += narrow[f] / max(mw["rungs"][f], 1) / 0.005
+    short += max(report["distance_to_mesh_mm"]["max_rel_diagonal"] - 0.015, 0.0) / 0.015
+    short += max(report.get("marks_apart_mm", {}).get("max", 0.0) - 1.0, 0.0)
+    return round(float(short), 3)
 
 
 def _build_strips(cmap, strips, strips_v, *, width, equalize, sag, tolerance, max_sub, min_width,

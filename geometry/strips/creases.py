@@ -22,8 +22,11 @@ CREASE_ANGLE_DEG = 35.0
 # A crease is a level of a family where it makes at least this share of the level's length.
 CREASE_SHARE = 0.8
 # A crease that drifts across a family's levels is straightened into one where it runs the whole
-# leaf and tilts from the leaves by at most this angle (the bound of the quasi-conformal option).
-DRIFT_MAX_ANGLE_DEG = 15.0
+# leaf and, its level smoothed along the leaf, tilts from the leaves by at most this angle (the
+# leaves then cross at up to that angle off square there); its edges may turn further where it
+# rounds a corner (a plate's rim round a square hole turns 45 degrees from the leaves there).
+DRIFT_MAX_ANGLE_DEG = 35.0
+CHAIN_MAX_ANGLE_DEG = 50.0
 GAP_VARIATION = 0.5  # edges whose distance apart varies more along the leaves are not straightened
 
 
@@ -278,7 +281,8 @@ def straighten_creases(V, F, st, frame: StripFrame, axis: int, n_strips: int, bi
     On a part that is not of revolution (a frame swept along a rounded square, a bracket) an edge
     runs along the leaves but drifts across their levels: no level follows it, and every strip
     beside it folds its rungs over it. Each edge that runs the whole length of the leaves, as a
-    chain of sharp edges tilted from them by at most ``DRIFT_MAX_ANGLE_DEG``, is taken to its mean
+    chain of sharp edges within ``CHAIN_MAX_ANGLE_DEG`` of them whose level along them tilts by at
+    most ``DRIFT_MAX_ANGLE_DEG``, is taken to its mean
     level: the coordinate moves, along each leaf of the other family, piecewise linearly between
     the edges (the leaves cross at up to that angle off square there). Edges whose distance apart
     varies by more than half along the leaves (the strips between would be stretched or squeezed
@@ -317,7 +321,7 @@ def straighten_creases(V, F, st, frame: StripFrame, axis: int, n_strips: int, bi
     # The coordinates run over [0, 1) a period: a unit of each is its period's conformal length.
     lx, ly = (abs(frame.e2), abs(frame.e1)) if axis == 1 else (abs(frame.e1), abs(frame.e2))
     ratio = lx / ly  # conformal slope per slope in the coordinates
-    along = np.abs(x1 - x0) * ratio <= np.tan(tilt) * np.abs(y1 - y0) + 1e-12
+    along = np.abs(x1 - x0) * ratio <= np.tan(np.radians(CHAIN_MAX_ANGLE_DEG)) * np.abs(y1 - y0) + 1e-12
     if not along.any():
         return st.copy(), None
     from scipy.sparse import coo_matrix

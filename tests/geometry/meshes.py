@@ -198,6 +198,54 @@ def swept_frame(a=0.5, b=0.25, p=8.0, R=3.0, Ry=2.0, nu=400, n_a=20, n_b=10, on_
     return V, F
 
 
+def holed_block(a=2.0, b=1.0, c=0.5, t=0.2, h=0.1, nz=4, rng=None):
+    """A plate ``2a x 2b x 2t`` with a square hole ``2c x 2c`` through it: a mechanical part of
+    genus 1 with sharp edges, not of revolution (its rims turn square corners round the hole and
+    the plate's outline), triangulated on grids of step ``h`` (``nz`` rows on each wall), the
+    diagonals random.
+    """
+    rng = np.random.default_rng(0) if rng is None else rng
+    xs = np.round(np.arange(-a, a + h / 2, h), 12)
+    ys = np.round(np.arange(-b, b + h / 2, h), 12)
+    zs = np.linspace(-t, t, nz + 1)
+    quads = []
+    for z in (-t, t):  # the two faces, the hole's cells left out
+        for x0, x1 in zip(xs[:-1], xs[1:]):
+            for y0, y1 in zip(ys[:-1], ys[1:]):
+                if -c <= x0 and x1 <= c and -c <= y0 and y1 <= c:
+                    continue
+                quads.append([(x0, y0, z), (x1, y0, z), (x1, y1, z), (x0, y1, z)])
+
+    def walls(u, v, fixed, axis):  # a wall where coordinate ``axis`` is ``fixed``, over u (a line) and z
+        for u0, u1 in zip(u[:-1], u[1:]):
+            for z0, z1 in zip(zs[:-1], zs[1:]):
+                pts = []
+                for uu, zz in ((u0, z0), (u1, z0), (u1, z1), (u0, z1)):
+                    p = [0.0, 0.0, zz]
+                    p[axis], p[1 - axis] = fixed, uu
+                    pts.append(tuple(p))
+                quads.append(pts)
+
+    cs = np.round(np.arange(-c, c + h / 2, h), 12)
+    for fixed in (-a, a):
+        walls(ys, None, fixed, 0)
+    for fixed in (-b, b):
+        walls(xs, None, fixed, 1)
+    for fixed in (-c, c):
+        walls(cs, None, fixed, 0)
+        walls(cs, None, fixed, 1)
+    P = np.array(quads, float).reshape(-1, 3)
+    key = np.round(P / (h * 1e-3)).astype(np.int64)
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    V = P[first]
+    Q = inverse.reshape(-1, 4)
+    d = rng.random(len(Q)) < 0.5
+    F = np.concatenate([np.where(d[:, None], Q[:, [0, 1, 2]], Q[:, [0, 1, 3]]),
+                        np.where(d[:, None], Q[:, [0, 2, 3]], Q[:, [1, 2, 3]])])
+    from geometry.topology import orient_faces  # noqa: PLC0415
+    return V, orient_faces(F, V)[0]
+
+
 def double_plate(nx=60, ny=30, holes=((12, 27, 8, 22), (33, 48, 8, 22)), thickness=0.3, rng=None):
     """Closed surface of genus ``len(holes)``: a plate with rectangular holes, doubled.
 

@@ -16,7 +16,7 @@ from geometry.strips import build_strips
 from geometry.strips.creases import DRIFT_MAX_ANGLE_DEG, crease_levels, snap_levels, straighten_creases
 from geometry.strips.frame import st_coordinates, strip_frame
 from rig.strips_stage import scaled_to_size
-from tests.geometry.meshes import square_ring, swept_frame, torus
+from tests.geometry.meshes import holed_block, square_ring, swept_frame, torus
 
 R, A, B = 3.0, 0.6, 0.08
 
@@ -141,3 +141,22 @@ def test_a_swept_frames_strips_cover_it_once_its_edges_are_followed(frame_part):
     plain = build_strips(frame_part, 24, 24, min_width=3.0, follow_edges=False).report
     assert "creases" not in plain
     assert min(plain["coverage"].values()) < 0.97  # 0.965 / 0.959: the rungs fold over the edges
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "measured on the block 4 x 2 x 0.4 with a 1 x 1 hole (8,160 vertices), 24 + 24 at 200 mm: its rims "
+    "turn square corners, 27 degrees off the leaves at most once straightened; with them straightened "
+    "the h spread is 3.81, the v coverage 0.956 and the marks 1.30 mm apart (one rung under 3 mm); "
+    "without, 57 v rungs under 3 mm beyond the tapers and the v coverage 0.969; the straightened "
+    "strips are kept (shortfall 1.15 against 2.45)"))
+def test_a_block_with_a_square_hole_meets_the_papers_targets():
+    V, F = holed_block(h=0.05, nz=8)
+    cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
+    rep = build_strips(cmap, 24, 24, min_width=3.0).report
+    assert rep["creases"]["straightened_kept"]
+    for f in "hv":
+        assert rep["rung_widths_mm"][f]["spread"] <= 3.0, f
+        assert 0.97 <= rep["coverage"][f] <= 1.03, f
+        assert rep["min_width"]["narrow_rungs_beyond_tapers"][f] == 0, f
+    assert rep["marks_apart_mm"]["max"] <= 1.0
+    assert rep["distance_to_mesh_mm"]["max_rel_diagonal"] <= 0.015
