@@ -282,9 +282,9 @@ def straighten_creases(V, F, st, frame: StripFrame, axis: int, n_strips: int, bi
     runs along the leaves but drifts across their levels: no level follows it, and every strip
     beside it folds its rungs over it. Each edge that runs the whole length of the leaves, as a
     chain of sharp edges within ``CHAIN_MAX_ANGLE_DEG`` of them whose level along them tilts by at
-    most ``DRIFT_MAX_ANGLE_DEG``, is taken to its mean
-    level: the coordinate moves, along each leaf of the other family, piecewise linearly between
-    the edges (the leaves cross at up to that angle off square there). Edges whose distance apart
+    most ``DRIFT_MAX_ANGLE_DEG``, is taken to its mean level: the coordinate moves, along each leaf
+    of the other family, piecewise linearly between the edges (the leaves cross at up to that
+    angle off square there). Edges whose distance apart
     varies by more than half along the leaves (the strips between would be stretched or squeezed
     by as much) are left as they are. :func:`crease_levels` then finds them and the cut lines follow.
 
@@ -300,7 +300,8 @@ def straighten_creases(V, F, st, frame: StripFrame, axis: int, n_strips: int, bi
     st : (m, 3, 2) float
         A copy, the family's coordinate moved (unchanged where no edge qualifies).
     info : dict or None
-        ``edges`` straightened, ``drift_strips`` (the greatest drift, in strips),
+        ``edges`` straightened, ``gap_variation`` (how much the strips between consecutive edges
+        are stretched or squeezed), ``drift_strips`` (the greatest drift, in strips),
         ``max_tilt_deg``.
     """
     V = np.asarray(V, float)
@@ -344,7 +345,7 @@ def straighten_creases(V, F, st, frame: StripFrame, axis: int, n_strips: int, bi
     for k in np.flatnonzero(reach >= 0.95 * py):
         e = order[first[k]:first[k + 1]]
         yb = np.clip(((ym[e] - y_lo) / py * bins).astype(np.int64), 0, bins - 1)
-        has = np.bincount(yb, length[e], bins) > 0  # the bins holding an edge's midpoint
+        hit = np.bincount(yb, length[e], bins) > 0  # the bins holding an edge's midpoint
         # The bins each edge spans (a long edge on a flat side spans many): along the whole leaf?
         lo_b = np.floor((np.minimum(y0[e], y1[e]) - y_lo) / py * bins).astype(np.int64)
         hi_b = np.floor((np.maximum(y0[e], y1[e]) - y_lo) / py * bins).astype(np.int64)
@@ -363,7 +364,6 @@ def straighten_creases(V, F, st, frame: StripFrame, axis: int, n_strips: int, bi
             np.add.at(cover, np.clip(hi_b + 1, 0, bins), -1)
         if (np.cumsum(cover)[:bins] > 0).mean() < 0.95:  # not along the whole leaf
             continue
-        hit = has
         ref = xm[e[np.argmax(length[e])]]
         dx = xm[e] - ref
         if per_x:
