@@ -185,9 +185,8 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     # weave (a thin frame at 3 mm strips), keep them as they were.
     plain = _build_strips(cmap, strips, strips_v, follow_edges="levels", progress=None, **kw)
     narrow = [sum(x.report["min_width"]["narrow_rungs"].values()) for x in (ss, plain)]
-    rungs = sum(ss.report["min_width"]["rungs"].values())
     short = [_shortfall(x.report, even_widths) for x in (ss, plain)]
-    keep = short[0] < short[1] or (short[0] == short[1] and narrow[0] <= narrow[1] + 0.002 * rungs)
+    keep = short[0] <= short[1]
     chosen = ss if keep else plain
     chosen.report.setdefault("creases", {"note": creases.get("note", "")})
     chosen.report["creases"]["straightened_kept"] = bool(keep)
