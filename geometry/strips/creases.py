@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..topology import edge_topology
 from .frame import StripFrame
 
 __all__ = ["sharp_edges", "crease_levels", "snap_levels", "straighten_creases"]
@@ -31,17 +32,14 @@ GAP_VARIATION = 0.5  # edges whose distance apart varies more along the leaves a
 
 
 def _edges_with_faces(F):
-    """Interior edges of a manifold mesh with their two faces and the first face's corner."""
-    F = np.asarray(F, np.int64)
-    m = len(F)
-    a, b = F.ravel(), F[:, [1, 2, 0]].ravel()
-    face, corner = np.repeat(np.arange(m), 3), np.tile(np.arange(3), m)
-    key = np.minimum(a, b) * (F.max() + 1) + np.maximum(a, b)
-    order = np.argsort(key, kind="stable")
-    k = key[order]
-    twin = np.flatnonzero(k[1:] == k[:-1])
+    """Interior edges of a manifold mesh with their two faces and the first face's corner, from
+    :func:`geometry.topology.edge_topology` (``FE[f, k]``: the edge from corner ``k``)."""
+    _, FE, counts = edge_topology(F)
+    ids = FE.ravel()
+    order = np.argsort(ids, kind="stable")
+    twin = np.flatnonzero((ids[order][1:] == ids[order][:-1]) & (counts[ids[order][1:]] == 2))
     first, second = order[twin], order[twin + 1]
-    return face[first], corner[first], face[second]
+    return first // 3, first % 3, second // 3
 
 
 def sharp_edges(V, F, angle_deg: float = CREASE_ANGLE_DEG):
