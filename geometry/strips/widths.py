@@ -933,11 +933,16 @@ def merged_subdivision(X, blocks_h, blocks_v, ps: bool, pt: bool, need_len_h, ne
     return out[0], out[1]
 
 
+def _all_rungs(strip):
+    """A strip's flattened rung lengths, its ends included, ``(q + 1,)``."""
+    q = np.asarray(strip.quads2d, float)
+    return np.concatenate([np.linalg.norm(q[:, 3] - q[:, 0], axis=1), np.linalg.norm(q[-1:, 2] - q[-1:, 1], axis=1)])
+
+
 def inner_rungs(strip):
     """A strip's flattened rung lengths, its tips left out: an open strip's two end rungs (where it
     meets a boundary, a zero or a junction), ``(r,)``."""
-    q = np.asarray(strip.quads2d, float)
-    r = np.concatenate([np.linalg.norm(q[:, 3] - q[:, 0], axis=1), np.linalg.norm(q[-1:, 2] - q[-1:, 1], axis=1)])
+    r = _all_rungs(strip)
     return r if strip.closed else r[1:-1]
 
 
@@ -950,8 +955,7 @@ def beyond_tapers(strip, min_width: float):
     narrower anywhere, except for a tapered tip"); a rung under ``min_width`` after the strip has
     narrowed again, or in a closed strip, is not.
     """
-    q = np.asarray(strip.quads2d, float)
-    r = np.concatenate([np.linalg.norm(q[:, 3] - q[:, 0], axis=1), np.linalg.norm(q[-1:, 2] - q[-1:, 1], axis=1)])
+    r = _all_rungs(strip)
     narrow = r < min_width * (1 - 1e-9)
     if strip.closed:
         return narrow
