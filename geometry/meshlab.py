@@ -16,7 +16,7 @@ import numpy as np
 import pymeshlab
 
 from .errors import InputError
-from .topology import boundary_loops, connected_components, remove_unreferenced
+from .topology import boundary_loops, connected_components, loop_length, remove_unreferenced
 
 __all__ = ["edge_for_vertices", "fill_holes", "remesh", "topological_measures", "self_intersections", "surface_area"]
 
@@ -258,15 +258,10 @@ def fill_holes(V, F, keep: int = 1):
     """
     V = np.asarray(V, np.float64)
     F = np.asarray(F, np.int64)
-    loops = boundary_loops(F)
-
-    def length(loop):
-        return float(np.linalg.norm(V[np.roll(loop, -1)] - V[loop], axis=1).sum())
-
-    loops = sorted(loops, key=length, reverse=True)
+    loops = sorted(boundary_loops(F), key=lambda x: loop_length(V, x), reverse=True)
     kept, small = loops[:keep], loops[keep:]
-    report = {"filled": 0, "filled_mm": [round(length(x), 3) for x in small],
-              "kept_mm": [round(length(x), 3) for x in kept], "how": None}
+    report = {"filled": 0, "filled_mm": [round(loop_length(V, x), 3) for x in small],
+              "kept_mm": [round(loop_length(V, x), 3) for x in kept], "how": None}
     if not small:
         return V.copy(), F.copy(), report
     if not kept or max(len(x) for x in small) < min(len(x) for x in kept):

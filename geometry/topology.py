@@ -14,7 +14,7 @@ from .errors import InputError
 from .laplacian import cross as _cross
 
 __all__ = [
-    "edges", "edge_topology", "boundary_loops", "connected_components", "mesh_topology",
+    "edges", "edge_topology", "boundary_loops", "loop_length", "connected_components", "mesh_topology",
     "check_mesh", "prepare_mesh", "orient_faces", "keep_largest_component", "remove_unreferenced",
 ]
 
@@ -126,6 +126,13 @@ def boundary_loops(F, *, edge_topo=None):
         loops.append(np.asarray(loop, dtype=np.int64))
     loops.sort(key=len, reverse=True)
     return loops
+
+
+def loop_length(V, loop) -> float:
+    """Length of a closed vertex loop (a boundary loop of :func:`boundary_loops`)."""
+    V = np.asarray(V, float)
+    loop = np.asarray(loop, np.int64)
+    return float(np.linalg.norm(V[np.roll(loop, -1)] - V[loop], axis=1).sum())
 
 
 def connected_components(F):

@@ -26,7 +26,8 @@ from geometry.files import atomic_write_json
 from geometry.mesh_io import read_mesh, write_obj
 from geometry.quality import conformality
 from geometry.strips.widths import SPREAD_TARGET
-from geometry.topology import boundary_loops, connected_components, keep_largest_component, mesh_topology
+from geometry.topology import (boundary_loops, connected_components, keep_largest_component, loop_length,
+                               mesh_topology)
 
 log = logging.getLogger(__name__)
 
@@ -48,8 +49,7 @@ def _filled(V, F):
     if g == 0:
         # A sphere with holes: its boundaries that are much longer than the rest stay (a face
         # scan's edge, with an eye hole), up to two; holes alike are all closed (a bust's).
-        L = sorted((float(np.linalg.norm(V[np.roll(x, -1)] - V[x], axis=1).sum()) for x in boundary_loops(F)),
-                   reverse=True)
+        L = sorted((loop_length(V, x) for x in boundary_loops(F)), reverse=True)
         keep = 1 if L[0] >= 2 * L[1] else (2 if L[1] >= 2 * L[2] else 0)
     from geometry.meshlab import fill_holes  # pymeshlab, only when there are holes to close
 
