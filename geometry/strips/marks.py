@@ -122,6 +122,14 @@ def _on_paper(P, T3):
     return best, lam.reshape(p, j, 3)[np.arange(p), best]
 
 
+def _paper_triangles(Q3, Q2, diag02):
+    """Each mark's quads ``(p, k, 4, 3)`` and flattened ``(p, k, 4, 2)`` as their folded triangles:
+    ``(p, 2 k, 3, 3)`` and ``(p, 2 k, 3, 2)``."""
+    p, k = Q3.shape[:2]
+    return (quad_triangles(Q3.reshape(p * k, 4, 3), diag02.reshape(-1)).reshape(p, 2 * k, 3, 3),
+            quad_triangles(Q2.reshape(p * k, 4, 2), diag02.reshape(-1)).reshape(p, 2 * k, 3, 2))
+
+
 def pierce_marks(X, N, Q3, Q2, diag02, scene: RayScene | None = None, steps: int = 4):
     """The marks of crossings on their strips: where the normal line at each crossing meets the strip.
 
@@ -162,8 +170,7 @@ def pierce_marks(X, N, Q3, Q2, diag02, scene: RayScene | None = None, steps: int
     X = np.asarray(X, float)
     N = np.asarray(N, float)
     p, k = Q3.shape[:2]
-    T3 = quad_triangles(Q3.reshape(p * k, 4, 3), diag02.reshape(-1)).reshape(p, 2 * k, 3, 3)
-    T2 = quad_triangles(Q2.reshape(p * k, 4, 2), diag02.reshape(-1)).reshape(p, 2 * k, 3, 2)
+    T3, T2 = _paper_triangles(Q3, Q2, diag02)
     rows = np.repeat(np.arange(p), 2 * k)
     A, B, C = (T3[:, :, i].reshape(-1, 3) for i in range(3))
     lam, bary = _line_triangle(X[rows], N[rows], A, B, C)
@@ -295,19 +302,17 @@ def meeting_marks(scene: RayScene, cell, centres, Q3, Q2, diag02, rounds: int = 
         # Last, where a paper cuts a sharp edge's corner, closest points carry a whole wedge of it
         # onto the edge and no step of a fixed point gets across: search the mark's own quads
         # for the point that lands nearest the other mark's landing (on a plate with a square
-        # hole, 24 + 24 at 200 mm, the worst crossing's marks 1.08 -> 0.67 mm apart).
-        still = best_apart[cell[pair[:, 0]]] > 1e-3 * diag
-        if still.any():
-            for keep, move in ((0, 1), (1, 0)):
-                sel = np.flatnonzero(best_apart[cell[pair[:, 0]]] > 1e-3 * diag)
-                if not len(sel):
-                    break
-                mv, kp = pair[sel, move], pair[sel, keep]
-                target, _ = surface_points(scene, best3[kp])
-                at3, at2, apart = _nearest_landing(scene, target, Q3[mv], Q2[mv], diag02[mv])
-                better = apart < best_apart[cell[kp]]
-                best3[mv[better]], best2[mv[better]] = at3[better], at2[better]
-                best_apart[cell[kp[better]]] = apart[better]
+        # hole, 24 + 24 at 200 mm, the worst crossing's marks 1.08 -> 0.92 mm apart).
+        for keep, move in ((0, 1), (1, 0)):
+            sel = np.flatnonzero(best_apart[cell[pair[:, 0]]] > 1e-3 * diag)
+            if not len(sel):
+                break
+            mv, kp = pair[sel, move], pair[sel, keep]
+            target, _ = surface_points(scene, best3[kp])
+            at3, at2, apart = _nearest_landing(scene, target, Q3[mv], Q2[mv], diag02[mv])
+            better = apart < best_apart[cell[kp]]
+            best3[mv[better]], best2[mv[better]] = at3[better], at2[better]
+            best_apart[cell[kp[better]]] = apart[better]
     return best3, best2, np.where(count > 0, best_apart, np.nan)
 
 
@@ -315,9 +320,8 @@ def _nearest_landing(scene, target, Q3, Q2, diag02, k: int = 12):
     """The point of each mark's quads (``Q3 (p, q, 4, 3)``, on a barycentric grid of ``k`` steps
     per triangle) whose closest point of the mesh lies nearest ``target (p, 3)``: the point in 3D,
     flattened, and how far its landing is from the target."""
-    p, q = Q3.shape[:2]
-    T3 = quad_triangles(Q3.reshape(p * q, 4, 3), diag02.reshape(-1)).reshape(p, 2 * q, 3, 3)
-    T2 = quad_triangles(Q2.reshape(p * q, 4, 2), diag02.reshape(-1)).reshape(p, 2 * q, 3, 2)
+    p = len(Q3)
+    T3, T2 = _paper_triangles(Q3, Q2, diag02)
     i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
     inside = i + j <= k
     b = np.stack([k - i[inside] - j[inside], i[inside], j[inside]], axis=1) / k  # (g, 3)
