@@ -26,8 +26,8 @@ from geometry.files import atomic_write_json
 from geometry.mesh_io import read_mesh, write_obj
 from geometry.quality import conformality
 from geometry.strips.widths import SPREAD_TARGET
-from geometry.topology import (boundary_loops, connected_components, keep_largest_component, loop_length,
-                               mesh_topology)
+from geometry.topology import (boundary_loops, connected_components, edge_topology, keep_largest_component,
+                               loop_length, mesh_topology)
 
 log = logging.getLogger(__name__)
 
@@ -41,7 +41,8 @@ def _quiet(fraction, message=""):
 def _filled(V, F):
     """The surface with the holes closed whose strips would not regroup (see :func:`foliate`):
     ``(V, F, report or None)``."""
-    topo = mesh_topology(V, F)
+    et = edge_topology(F)  # for the topology and the loops both
+    topo = mesh_topology(V, F, edge_topo=et)
     g, b = topo["genus"], topo["boundaries"]
     if b == 0 or (g == 0 and b <= 2):  # a sphere, a disc or an annulus: its strips regroup
         return V, F, None
@@ -49,7 +50,7 @@ def _filled(V, F):
     if g == 0:
         # A sphere with holes: its boundaries that are much longer than the rest stay (a face
         # scan's edge, with an eye hole), up to two; holes alike are all closed (a bust's).
-        L = sorted((loop_length(V, x) for x in boundary_loops(F)), reverse=True)
+        L = sorted((loop_length(V, x) for x in boundary_loops(F, edge_topo=et)), reverse=True)
         keep = 1 if L[0] >= 2 * L[1] else (2 if L[1] >= 2 * L[2] else 0)
     from geometry.meshlab import fill_holes  # pymeshlab, only when there are holes to close
 
