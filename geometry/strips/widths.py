@@ -196,49 +196,60 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     floor_cap = max(2.0 * cap, 3.0 * floor, 2.0 * float(np.median(w)))
     if sag is not None:
         sag, sag_tol = sag
-    fixed = {}
-    best = None
-    for phase in range(0, sizes[-1], phase_step):
-        blocks = []
-        width = w.copy()  # the width each strip's cell has once widened (0 where it ended)
-        for size in sizes:
-            half = size // 2
-            if (size, phase % size) not in fixed:  # what does not change with the phase, once per start
-                starts = [k0 for k0 in range(phase % size, n, size) if periodic_across or k0 + size <= n]
-                if periodic_across:
-                    starts = [k0 for k0 in starts if k0 + size <= n or n % size == 0]
-                ks = (np.asarray(starts, np.int64)[:, None] + np.arange(size)) % n  # (blocks, size)
-                total = w[:, ks]  # (n_cols, blocks, size)
-                lo_half, hi_half = total[:, :, :half].sum(axis=2), total[:, :, half:].sum(axis=2)
-                # Not where a half would come out wider than the cap: strips that wide stand off
-                # a curved surface (a block across a body's flank next to a thin handle).
-                halves = np.maximum(lo_half, hi_half)
-                # Nor where a widened strip would stand off the surface; but the blocks that
-                # regroup into the asked strips (``trusted``) make the placement's own strips.
-                if sag is not None and size != trusted:
-                    flat = np.stack([np.maximum(sag(k0, half), sag(k0 + half, half)) <= sag_tol
-                                     for k0 in starts], axis=1) if starts else np.ones((n_cols, 0), bool)
-                else:
-                    flat = np.ones((n_cols, len(starts)), bool)
-                fixed[size, phase % size] = (starts, ks, lo_half, hi_half, (halves <= cap) & flat,
-                                             (halves <= floor_cap) & flat)
-            starts, ks, lo_half, hi_half, fits, fits_floor = fixed[size, phase % size]
+    # The blocks of a size start at ``phase % size``, so what the sizes up to one do depends only on
+    # the phase modulo it: each size regroups from the states of the one before, once per residue.
+    # In a closed family whose count a size does not divide, the blocks start at the phase and go
+    # round as long as they stay clear of the first (past the last line too): there every phase
+    # up to the count gives other blocks.
+    states, mod = {0: ([], w.copy())}, phase_step  # blocks so far, the width each strip's cell has (0: ended)
+    for size in sizes:
+        half = size // 2
+        grown = {}
+        modulus = n if periodic_across and n % size else size
+        for residue in range(0, modulus, phase_step):
+            blocks, width = states[residue % mod]
+            if periodic_across:
+                starts = list(range(residue, residue + n - size + 1, size))
+            else:
+                starts = list(range(residue, n - size + 1, size))
             if not starts:
+                grown[residue] = (blocks, width)
                 continue
+            ks = (np.asarray(starts, np.int64)[:, None] + np.arange(size)) % n  # (blocks, size)
+            total = w[:, ks]  # (n_cols, blocks, size)
+            lo_half, hi_half = total[:, :, :half].sum(axis=2), total[:, :, half:].sum(axis=2)
+            # Not where a half would come out wider than the cap: strips that wide stand off
+            # a curved surface (a block across a body's flank next to a thin handle).
+            halves = np.maximum(lo_half, hi_half)
+            # Nor where a widened strip would stand off the surface; but the blocks that
+            # regroup into the asked strips (``trusted``) make the placement's own strips.
+            if sag is not None and size != trusted:
+                flat = np.stack([np.maximum(sag(k0 % n, half), sag((k0 + half) % n, half)) <= sag_tol
+                                 for k0 in starts], axis=1)
+            else:
+                flat = np.ones((n_cols, len(starts)), bool)
             # The blocks of one size and phase are disjoint: all at once.
             sub = width[:, ks]
             active = ((sub > 0) & (sub < min_width)).any(axis=2)
             too_narrow = ((sub > 0) & (sub < floor)).any(axis=2)
-            active &= fits | (too_narrow & fits_floor)
+            active &= ((halves <= cap) | (too_narrow & (halves <= floor_cap))) & flat
             if not active.any():
+                grown[residue] = (blocks, width)
                 continue
-            for b in np.flatnonzero(active.any(axis=0)):
-                active[:, b] = _widen_single_runs(active[:, b], m, periodic_along)
-                blocks.append((size, int(starts[b] % n), active[:, b].copy()))
+            blocks = list(blocks)
+            for q in np.flatnonzero(active.any(axis=0)):
+                active[:, q] = _widen_single_runs(active[:, q], m, periodic_along)
+                blocks.append((size, int(starts[q] % n), active[:, q].copy()))
             sub = np.where(active[:, :, None], 0.0, sub)
             sub[:, :, 0] = np.where(active, lo_half, sub[:, :, 0])
             sub[:, :, -1] = np.where(active, hi_half, sub[:, :, -1])
+            width = width.copy()
             width[:, ks] = sub
+            grown[residue] = (blocks, width)
+        states, mod = grown, modulus
+    best = None
+    for phase in range(0, mod, phase_step):
+        blocks, width = states[phase]
         still = int(((width > 0) & (width < min_width)).sum())
         cost = (still, sum(int(a.sum()) * size for size, _, a in blocks))
         if best is None or cost < best[0]:
@@ -446,7 +457,16 @@ def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_
     # The pairs are visited in the same order as a double loop over (h block, v block), with the
     # test for each pair made on the activity as the pairs before it have left it; the test is
     # vectorized over the v blocks still to come and redone after each change.
-    for _ in range(4 * (nv + nh)):
+    # A block can grow for one block of the other family and give way to another in turn (a block
+    # nested in a larger one that grows): where the sweeps come back to a state seen before, the
+    # rest is settled by giving way alone, which only takes activity away and so ends (as it does
+    # after as many sweeps as four times the blocks' columns and rows).
+    seen, growing = set(), True
+    while True:
+        state = act_h.tobytes() + act_v.tobytes()
+        if state in seen or len(seen) > 4 * (nv + nh):
+            growing = False
+        seen.add(state)
         changed = False
         for h, (sh, k0, _) in enumerate(blocks_h):
             rows = np.flatnonzero(rows_of_h[h])
@@ -464,9 +484,9 @@ def square_blocks(blocks_h, blocks_v, nv: int, nh: int, ps: bool, pt: bool, may_
                 ah, av = act_h[h], act_v[v]
                 grow_h, grow_v = cols[~ah[cols]], rows[~av[rows]]
                 cost_h = cost_v = None
-                grow = may_widen is None or (may_widen("h", sh, k0, grow_h).all()
-                                             and may_widen("v", sv, j0, grow_v).all())
-                if not grow and exposes is not None:
+                grow = growing and (may_widen is None or (may_widen("h", sh, k0, grow_h).all()
+                                                          and may_widen("v", sv, j0, grow_v).all()))
+                if growing and not grow and exposes is not None:
                     cost_h = (exposes("h", sh, k0, cols[ah[cols]]), ah[cols].sum() * sh)
                     cost_v = (exposes("v", sv, j0, rows[av[rows]]), av[rows].sum() * sv)
                     # Either way a strip would stay narrower than the paper's minimum: grow both
@@ -565,7 +585,7 @@ def family_chains(pid, lo, hi, col, owned, rep, cell_of, periodic_along: bool, p
 
 
 def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int, ps: bool, pt: bool,
-            min_width: float, sag_tol: float | None = None, target: float = SPREAD_TARGET, levels: int = 2,
+            min_width: float, sag_tol: float | None = None, target: float = SPREAD_TARGET, levels: int = 3,
             finer=(False, False), plan=None, chains: bool = True):
     """Both families' quad chains with no strip narrower than ``min_width`` where it can be helped.
 

@@ -7,7 +7,7 @@ import pytest
 from geometry.conformal import conformal_map
 from geometry.errors import InputError
 from geometry.strips import build_strips
-from geometry.strips.widths import merged_cells, plan_merges, strip_lines, strip_segments
+from geometry.strips.widths import merged_cells, plan_merges, square_blocks, strip_lines, strip_segments
 from rig.strips_stage import scaled_to_size, strip_options
 from tests.geometry.meshes import dumbbell
 from tests.geometry.strip_checks import assert_crossings_paired
@@ -51,6 +51,49 @@ def test_a_block_of_eight_where_a_pair_is_still_too_narrow():
     assert plan["still_narrow"] == 0
     ((size, k0, active),) = [b for b in plan["blocks"] if b[0] == 8]
     assert k0 == 4 and active.tolist() == [False, True, False, False]
+
+
+def test_a_block_wraps_round_a_ring_whose_count_it_does_not_divide():
+    # 12 closed strips in a closed family; strips 10, 11, 0 .. 5 are 1 wide (a thin part all
+    # round): pairs of them make 2, fours 4, so only the block of eight 10 .. 5 (past the last
+    # line) leaves none under 3. The Kitten's 48 v lines round its tail needed a block of 32.
+    w = np.full((3, 12), 5.0)
+    w[1, [10, 11, 0, 1, 2, 3, 4, 5]] = 1.0
+    plan = plan_merges(w, 3.0, np.full(3, 2), True, True, levels=2)
+    assert plan["still_narrow"] == 0
+    assert [(size, k0, active.tolist()) for size, k0, active in plan["blocks"] if size == 8] == \
+        [(8, 10, [False, True, False])]
+
+
+def test_blocks_that_grow_for_one_block_and_give_way_to_another_still_meet_whole():
+    # One h block (rows 0 .. 3) against two nested v blocks: the four (columns 4 .. 7) may not
+    # grow over the h block's rows and leaves narrow cells if it gives way, so the h block gives
+    # up its columns; the eight round it (columns 0 .. 7) grows both, the h block over those
+    # columns again: each sweep undoes the last. However it ends, every h block and v block meet
+    # in whole blocks or not at all.
+    nv = nh = 8
+    act = np.zeros(nv, bool)
+    act[:6] = True
+    blocks_h = [(4, 0, act)]
+    four, eight = np.zeros(nh, bool), np.zeros(nh, bool)
+    four[[0, 4, 5, 6, 7]] = True
+    eight[[0, 1]] = True
+    blocks_v = [(4, 4, four), (8, 0, eight)]
+
+    def may_widen(fam, size, k0, cols, floor=False):
+        return np.full(len(cols), not (fam == "v" and size == 4))
+
+    def exposes(fam, size, k0, cols):
+        return int(fam == "v") * len(cols)
+
+    gh, gv = square_blocks(blocks_h, blocks_v, nv, nh, False, False, may_widen, exposes)
+    assert act.tolist() == [True] * 6 + [False] * 2  # the input is not changed
+    for size, k0, a_h in gh:
+        rows = np.arange(k0, k0 + size)
+        for size_v, j0, a_v in gv:
+            cols = np.arange(j0, j0 + size_v)
+            on_h, on_v = a_h[cols].sum(), a_v[rows].sum()
+            assert (on_h == 0 or on_v == 0) or (on_h == len(cols) and on_v == len(rows))
 
 
 @pytest.fixture(scope="module")
