@@ -141,8 +141,10 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     inner two end and the outer two take a half each. Where a half is still too narrow, the block
     of eight around it (level 2) regroups the same way (its outer two strips take four strips'
     width each, the inner six end), and so on up to ``levels`` (blocks of ``2 ** (levels + 1)``).
-    Blocks start at ``phase + size * q``; the phase is the one that leaves the fewest cells
-    narrower than ``min_width``, then merges the fewest. A run of one column whose single sub-quad
+    Blocks start at ``phase + size * q``; in a closed family that a size does not divide, they go
+    on round past the last line as long as they stay clear of the first one (one block of 32 in
+    48 lines: the Kitten's v strips round its tail, all narrow). The phase is the one that leaves
+    the fewest cells narrower than ``min_width``, then merges the fewest. A run of one column whose single sub-quad
     could not taper both ways is widened by a column.
 
     Parameters

@@ -209,10 +209,12 @@ def test_the_kitten_says_where_it_took_twice_the_cut_lines():
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("3 of the Kitten's 2744 inner h rungs and 14 of its 4218 v rungs stay under "
-                                        "3 mm, 3 and 11 beyond the tapered tips: round its thinnest part, where "
-                                        "sixteen strips merged are still narrow (39 of 3280 and 58 of 3975 with the "
-                                        "minimum width alone)")),
+    pytest.param("kitten", marks=_xfail("3 of the Kitten's 2764 inner h rungs and 4 of its 4050 v rungs stay under "
+                                        "3 mm, 3 and 0 beyond the tapered tips (measured; the v rungs round its "
+                                        "thinnest part went 11 -> 0 with blocks of 32 that wrap round the family's "
+                                        "48 lines): one h strip 2.2 mm wide between 7 mm ones, which every block of "
+                                        "four would pair with an 18 mm half standing off the surface beyond the sag "
+                                        "tolerance (39 of 3280 and 58 of 3975 with the minimum width alone)")),
     pytest.param("bimba", marks=_xfail("7 of the Bimba's 6525 inner h rungs and 8 of its 4271 v rungs stay under 3 mm, "
                                        "2 and 2 of them beyond the tapered tips (measured): where a widened strip "
                                        "would stand off the surface beyond the sag tolerance")),
