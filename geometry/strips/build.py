@@ -31,8 +31,8 @@ from .levels import (along_leaf_variation, capped_density, estimated_widths, fac
 from .measured_levels import sag_levels, strip_sags
 from .creases import CREASE_ANGLE_DEG, crease_levels, sharp_edges, snap_levels, straighten_creases
 from .quasiconformal import EVEN_WIDTHS_MAX_ANGLE_DEG, even_area_coordinates
-from .widths import (PLAN_MARGIN, SPREAD_TARGET, WIDTH_MARGIN, finer_levels, merged_subdivision, regroup,
-                     width_figures)
+from .widths import (PLAN_MARGIN, SPREAD_TARGET, WIDTH_MARGIN, beyond_tapers, finer_levels, inner_rungs,
+                     merged_subdivision, regroup, width_figures)
 
 
 # The share of the sag tolerance the rungs get when the cut lines are placed by measured sag: a
@@ -142,7 +142,8 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         No strip narrower (length units of ``cmap.V``) except at tips: where a strip would be,
         two neighbouring strips end side by side and the strips beside them widen
         (:mod:`geometry.strips.widths`); the report's ``min_width`` says what was done and what
-        is left. Maps with more than two periods do not regroup yet (reported).
+        is left. Maps with more than two periods (traced leaves) do not regroup: there the cut
+        lines are spaced wider until no strip is narrower, and ``placement_notes`` says so.
     even_widths : float or None
         With ``min_width``: regroup the strips for even widths as well, aiming for the 95th
         percentile of a family's rung widths at most this many times the 5th
@@ -237,7 +238,8 @@ def _build_strips(cmap, strips, strips_v, *, width, equalize, sag, tolerance, ma
         1e-6 * abs(periods[0]) * abs(periods[1]))
     if len(periods) > 2 or collinear or cmap.case in ("higher_genus", "bordered"):
         ss = genus_strips(cmap, strips, strips_v, width, say, t0)
-        if min_width:  # traced leaves do not regroup yet: say so, and how narrow they are
+        if min_width:  # traced leaves do not regroup: fewer, wider strips where they are too narrow
+            ss = _genus_min_width(cmap, ss, strips, strips_v, width, float(min_width), say, t0)
             ss.report["min_width"] = _min_width_report(ss.strips, float(min_width), None)
         return ss
     frame = strip_frame(cmap)
@@ -456,6 +458,49 @@ def _build_strips(cmap, strips, strips_v, *, width, equalize, sag, tolerance, ma
                     centre_pts.reshape(nv, nh, 3))
 
 
+def _narrowest_beyond_tapers(pieces, min_width):
+    """The narrowest rung under ``min_width`` outside the tapered tips, or None."""
+    narrow = [inner_rungs(s)[beyond_tapers(s, min_width)] for s in pieces]
+    narrow = np.concatenate(narrow) if narrow else np.zeros(0)
+    return float(narrow.min()) if len(narrow) else None
+
+
+def _genus_min_width(cmap, ss, strips, strips_v, width, min_width, say, t0, tries: int = 5):
+    """Traced strips (genus 2 and more) no narrower than ``min_width`` outside their tips.
+
+    Traced leaves do not regroup, but their widths vary little (the form is chosen for even
+    widths): where some are too narrow, the cut lines are spaced wider, in the ratio of the
+    narrowest to the minimum (with the planning margin), until none is, and a note says how many
+    strips were made instead of the asked.
+    """
+    narrowest = _narrowest_beyond_tapers(ss.strips, min_width)
+    if narrowest is None:
+        return ss
+    scale, first = 1.0, narrowest
+    for _ in range(tries):
+        # At most a fifth wider a try: the spacing that closes the weave round the periods jumps
+        # (the Fertility's narrowest 2.2 mm at 40 strips and still under 3 at 1.45 times wider), and
+        # a sliver far under the minimum is no measure of the rest.
+        scale *= min(min_width * WIDTH_MARGIN / narrowest, 1.2)
+        ss = genus_strips(cmap, strips, strips_v, width, say, t0, scale=scale)
+        narrowest = _narrowest_beyond_tapers(ss.strips, min_width)
+        if narrowest is None:
+            break
+    if strips is not None:
+        n_h, n_v = int(strips), int(strips_v if strips_v is not None else strips)
+        asked = f"{n_h} + {n_v} strips"
+        instead = f"about {max(round(n_h / scale), 1)} + {max(round(n_v / scale), 1)} strips' spacing"
+    else:
+        asked, instead = f"strips {float(width):g} mm wide", f"strips about {float(width) * scale:.3g} mm wide"
+    note = (f"{asked} would be {first:.2f} mm at the narrowest, under the {min_width:g} mm minimum width: "
+            f"the cut lines are spaced {scale:.2f} times wider instead ({instead}; traced strips, on a surface "
+            f"of genus 2 and more, do not regroup)")
+    if narrowest is not None:
+        note += f"; still {narrowest:.2f} mm at the narrowest"
+    ss.report["placement_notes"] = ss.report.get("placement_notes", []) + [note]
+    return ss
+
+
 def _min_width_report(pieces, min_width, info, even_widths=None):
     """What the minimum width (and the even widths) did: junctions per family, the widths as cut
     (p5, p95 and their ratio, on the flattened strips, tips apart), the rungs still narrower."""
@@ -465,7 +510,8 @@ def _min_width_report(pieces, min_width, info, even_widths=None):
     rungs = {f: fig[f]["rungs"] if f in fig else 0 for f in "hv"}
     if info is None:
         info = {"h": {"junctions": 0}, "v": {"junctions": 0}, "merged_cells": 0,
-                "applied": "no: the strips of a surface of genus 2 and more (traced leaves) do not regroup yet"}
+                "applied": "no: the strips of a surface of genus 2 and more (traced leaves) do not regroup; "
+                           "where they would be narrower, their cut lines are spaced wider (placement_notes)"}
     fams = {f: {**info[f], **({"p5_mm": round(fig[f]["p5"], 3), "p95_mm": round(fig[f]["p95"], 3),
                                "spread": round(fig[f]["spread"], 3)} if f in fig else {})} for f in "hv"}
     return {"min_width_mm": min_width, "even_widths": even_widths, **fams, "merged_cells": info["merged_cells"],

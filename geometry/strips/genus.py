@@ -23,7 +23,7 @@ from .tracing import genus_grid, independent_periods, round_axis
 __all__ = ["genus_strips"]
 
 
-def genus_strips(cmap, strips, strips_v, width, say, t0):
+def genus_strips(cmap, strips, strips_v, width, say, t0, scale: float = 1.0):
     """Strips of a map with more than two periods (genus >= 2): traced leaves, branching at zeros.
 
     See :mod:`geometry.strips.tracing`. Cut lines are evenly spaced (the same spacing in both
@@ -40,6 +40,8 @@ def genus_strips(cmap, strips, strips_v, width, say, t0):
         ``say(fraction, message)``, progress.
     t0 : float
         ``time.perf_counter()`` when the build started (for the report's timings).
+    scale : float
+        The cut lines' spacing times this (above 1: fewer, wider strips than asked).
 
     Returns
     -------
@@ -65,6 +67,7 @@ def genus_strips(cmap, strips, strips_v, width, say, t0):
             raise InputError(f"the number of strips must be at least 1, got {n1} and {n2}")
         # Spacing so that the crossings number about n1 * n2 (square cells in the conformal image).
         h = float(np.sqrt(area_c / (n1 * n2)))
+    h *= float(scale)
     if area_c / (h * h) > 250_000:
         raise InputError("so many strips make more crossings than anyone can weave",
                          hint="use fewer strips or a larger --width")

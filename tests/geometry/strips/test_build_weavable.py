@@ -292,3 +292,20 @@ def test_paper_strips_weave_and_their_labels_pair(name):
         assert all(labels.count(x) == 2 for x in labels)
     fl = ss.report["flattening"]
     assert fl["sides"]["within"]
+
+
+def test_traced_strips_too_narrow_for_paper_are_spaced_wider_and_say_so():
+    """Genus 2 (traced leaves, which do not regroup): 40 + 40 strips on the Eight at 200 mm are
+    2.8 mm at their narrowest; with the paper's minimum their cut lines are spaced wider."""
+    from geometry.strips.widths import beyond_tapers
+    cmap, _ = scaled_to_size(_map("eight"), 200.0)
+    plain = build_strips(cmap, 40, 40)
+    assert min(float(_inner_rungs(plain, f).min()) for f in "hv") < 3.0  # the case is real
+    ss = build_strips(cmap, 40, 40, min_width=3.0)
+    for fam in "hv":
+        assert sum(int(beyond_tapers(s, 3.0).sum()) for s in ss.strips if s.family == fam) == 0, fam
+    (note,) = [n for n in ss.report["placement_notes"] if "minimum width" in n]
+    assert note.startswith("40 + 40 strips would be") and "spaced" in note
+    assert ss.report["crossings"] < plain.report["crossings"]
+    assert_crossings_paired(ss)
+    assert ss.report["weave"]["conflicts"] == 0
