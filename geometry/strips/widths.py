@@ -17,7 +17,7 @@ cycle stays even, and over/under alternates along every strip, through the junct
 
 Where a widened strip is still too narrow, the block of eight around it regroups the same way
 (its outer two strips take four strips' width each, the six inside end), up to a set number of
-levels. No strip is widened where it would stand further off the surface than the sag tolerance
+levels, and one more for strips under the paper's minimum alone. No strip is widened where it would stand further off the surface than the sag tolerance
 (measured: :func:`half_sag`) or grow wider than a cap: there the narrow strip stays, and is reported.
 
 Even widths (:func:`even_plan`): the same regrouping, below a threshold higher than the paper's
@@ -134,7 +134,7 @@ def _column_max(x, off, periodic_along):
 
 def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: bool, levels: int = 2,
                 max_width: float | None = None, sag=None, floor: float | None = None, phase_step: int = 1,
-                trusted: int = 0):
+                trusted: int = 0, rescue: bool = True):
     """Which blocks of strips regroup over which columns (see the module docstring).
 
     Level 1 blocks are four strips ``k0 .. k0 + 3``: where one is narrower than ``min_width``, the
@@ -172,6 +172,10 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
         Blocks of this size skip the sag check: they regroup into the strips the placement chose
         (blocks of four from an even line, on lines halfway between the asked ones), whose sag it
         already measured its own way.
+    rescue : bool
+        One level more, whose blocks regroup only cells narrower than ``floor`` (the paper's
+        minimum), within the looser bounds such a cell has: the sixteen strips round the Kitten's
+        tail that blocks of 16 leave as halves of 2.4 mm merge in a block of 32.
 
     Returns
     -------
@@ -182,7 +186,8 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     """
     w = np.asarray(w, float)
     n_cols, n = w.shape
-    sizes = [4 * 2 ** lv for lv in range(levels) if 4 * 2 ** lv <= n]
+    sizes = [4 * 2 ** lv for lv in range(levels + bool(rescue)) if 4 * 2 ** lv <= n]
+    rescuing = rescue and len(sizes) == levels + 1  # the last size only takes cells under the floor
     floor = min_width if floor is None else float(floor)
     narrow = w < min_width
     if not sizes or not narrow.any():
@@ -203,19 +208,24 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     # In a closed family whose count a size does not divide, the blocks start at the phase and go
     # round as long as they stay clear of the first (past the last line too): there every phase
     # up to the count gives other blocks.
-    states, mod = {0: ([], w.copy())}, phase_step  # blocks so far, the width each strip's cell has (0: ended)
+    # The state: the blocks so far, the width each strip's cell has (0: ended), the cells merged.
+    states, mod = {0: ([], w.copy(), 0)}, phase_step
     for size in sizes:
         half = size // 2
         grown = {}
         modulus = n if periodic_across and n % size else size
         for residue in range(0, modulus, phase_step):
-            blocks, width = states[residue % mod]
+            blocks, width, merged = states[residue % mod]
+            only_floor = rescuing and size == sizes[-1]
+            if only_floor and not ((width > 0) & (width < floor)).any():
+                grown[residue] = (blocks, width, merged)
+                continue
             if periodic_across:
                 starts = list(range(residue, residue + n - size + 1, size))
             else:
                 starts = list(range(residue, n - size + 1, size))
             if not starts:
-                grown[residue] = (blocks, width)
+                grown[residue] = (blocks, width, merged)
                 continue
             ks = (np.asarray(starts, np.int64)[:, None] + np.arange(size)) % n  # (blocks, size)
             total = w[:, ks]  # (n_cols, blocks, size)
@@ -234,9 +244,12 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
             sub = width[:, ks]
             active = ((sub > 0) & (sub < min_width)).any(axis=2)
             too_narrow = ((sub > 0) & (sub < floor)).any(axis=2)
-            active &= ((halves <= cap) | (too_narrow & (halves <= floor_cap))) & flat
+            if only_floor:
+                active &= too_narrow & (halves <= floor_cap) & flat
+            else:
+                active &= ((halves <= cap) | (too_narrow & (halves <= floor_cap))) & flat
             if not active.any():
-                grown[residue] = (blocks, width)
+                grown[residue] = (blocks, width, merged)
                 continue
             blocks = list(blocks)
             for q in np.flatnonzero(active.any(axis=0)):
@@ -247,13 +260,13 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
             sub[:, :, -1] = np.where(active, hi_half, sub[:, :, -1])
             width = width.copy()
             width[:, ks] = sub
-            grown[residue] = (blocks, width)
+            grown[residue] = (blocks, width, merged + size * int(active.sum()))
         states, mod = grown, modulus
     best = None
     for phase in range(0, mod, phase_step):
-        blocks, width = states[phase]
+        blocks, width, merged = states[phase]
         still = int(((width > 0) & (width < min_width)).sum())
-        cost = (still, sum(int(a.sum()) * size for size, _, a in blocks))
+        cost = (still, merged)
         if best is None or cost < best[0]:
             best = (cost, phase, blocks, int(((width > 0) & (width < floor)).sum()))
     _, phase, blocks, still = best
@@ -587,7 +600,7 @@ def family_chains(pid, lo, hi, col, owned, rep, cell_of, periodic_along: bool, p
 
 
 def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int, ps: bool, pt: bool,
-            min_width: float, sag_tol: float | None = None, target: float = SPREAD_TARGET, levels: int = 3,
+            min_width: float, sag_tol: float | None = None, target: float = SPREAD_TARGET, levels: int = 2,
             finer=(False, False), plan=None, chains: bool = True):
     """Both families' quad chains with no strip narrower than ``min_width`` where it can be helped.
 
@@ -613,7 +626,8 @@ def regroup(grid_h, grid_v, off_s, off_t, m_h, m_v, centre_pts, nv: int, nh: int
         The spread of widths within a family to aim for (:func:`even_plan`); None: regroup only
         below ``min_width``.
     levels : int
-        Blocks of up to ``2 ** (levels + 1)`` strips.
+        Blocks of up to ``2 ** (levels + 1)`` strips (and one level more for strips under the
+        paper's minimum, :func:`plan_merges`' ``rescue``).
     finer : (str or False, str or False)
         How the h (v) cut lines were made twice as many: ``"halfway"`` (a line halfway between each
         two asked ones, :func:`finer_levels`) or ``"placed"`` (the placement asked for twice the
@@ -866,10 +880,13 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
     top = max(float(floor), float(np.percentile(w, 95)) / 1.5)
     thresholds = float(floor) * (top / float(floor)) ** (np.arange(steps) / max(steps - 1, 1))
     plans = []
-    for a in thresholds:
-        plan = measured(plan_merges(w, a, m, periodic_along, periodic_across, levels=levels,
+    def planned(a, rescue):
+        return measured(plan_merges(w, a, m, periodic_along, periodic_across, levels=levels,
                                     max_width=0.95 * target * a, sag=sag, floor=floor, phase_step=phase_step,
-                                    trusted=trusted), a)
+                                    trusted=trusted, rescue=rescue), a)
+
+    for a in thresholds:
+        plan = planned(a, False)
         if plan["spread"] <= PLAN_MARGIN * target and not plan["narrow_rungs"]:
             return plan
         plans.append(plan)
@@ -879,7 +896,12 @@ def even_plan(P, off, w, m, floor: float, periodic_along: bool, periodic_across:
     fewest = min(p["narrow_rungs"] for p in plans)
     ok = [p for p in plans if p["narrow_rungs"] <= fewest + 0.01 * max(p["rungs"], 1)]
     met = [p for p in ok if p["spread"] <= PLAN_MARGIN * target]
-    return met[0] if met else min(ok, key=lambda p: p["spread"])
+    plan = met[0] if met else min(ok, key=lambda p: p["spread"])
+    if not plan["narrow_rungs"]:
+        return plan
+    # The rescue level (cells under the floor alone) for the plan chosen: once, not per threshold.
+    rescued = planned(plan["threshold"], True)
+    return rescued if rescued["narrow_rungs"] < plan["narrow_rungs"] else plan
 
 
 def finer_levels(levels, periodic: bool):

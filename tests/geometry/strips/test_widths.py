@@ -65,6 +65,26 @@ def test_a_block_wraps_round_a_ring_whose_count_it_does_not_divide():
         [(8, 10, [False, True, False])]
 
 
+def test_the_rescue_level_takes_only_cells_under_the_paper_floor():
+    # Evening at 5 with the paper's floor at 3, blocks of four and one level of rescue: column 1
+    # has strips 0 .. 7 of 1 (pairs 2, under the floor), column 3 strips 8 .. 15 of 2 (pairs 4:
+    # over the floor, under the evening threshold). Only column 1 takes a block of eight; a
+    # second full level would take column 3 as well.
+    w = np.full((4, 16), 6.0)
+    w[1, 0:8] = 1.0
+    w[3, 8:16] = 2.0
+
+    def eights(plan):
+        return [(k0, active.tolist()) for size, k0, active in plan["blocks"] if size == 8]
+
+    plan = plan_merges(w, 5.0, np.full(4, 3), False, False, levels=1, floor=3.0)
+    assert eights(plan) == [(0, [False, True, False, False])] and plan["still_narrow"] == 0
+    plain = plan_merges(w, 5.0, np.full(4, 3), False, False, levels=1, floor=3.0, rescue=False)
+    assert eights(plain) == [] and plain["still_narrow"] == 4
+    full = plan_merges(w, 5.0, np.full(4, 3), False, False, levels=2, floor=3.0, rescue=False)
+    assert eights(full) == [(0, [False, True, False, False]), (8, [False, False, False, True])]
+
+
 def test_blocks_that_grow_for_one_block_and_give_way_to_another_still_meet_whole():
     # One h block (rows 0 .. 3) against two nested v blocks: the four (columns 4 .. 7) may not
     # grow over the h block's rows and leaves narrow cells if it gives way, so the h block gives
