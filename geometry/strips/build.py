@@ -29,10 +29,11 @@ from .genus import genus_strips
 from .levels import (along_leaf_variation, capped_density, estimated_widths, face_curvature, midpoints,
                      place_levels, refine_levels, sag_density, shape_operator, width_density)
 from .measured_levels import sag_levels, strip_sags
+from .pinches import ease_pinches
 from .creases import CREASE_ANGLE_DEG, crease_levels, sharp_edges, snap_levels, straighten_creases
 from .quasiconformal import EVEN_WIDTHS_MAX_ANGLE_DEG, even_area_coordinates
 from .widths import (PLAN_MARGIN, SPREAD_TARGET, WIDTH_MARGIN, beyond_tapers, finer_levels, inner_rungs,
-                     merged_subdivision, regroup, width_figures)
+                     merged_subdivision, regroup, strip_lines, width_figures)
 
 
 # The share of the sag tolerance the rungs get when the cut lines are placed by measured sag: a
@@ -141,8 +142,9 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
     min_width : float, optional
         No strip narrower (length units of ``cmap.V``) except at tips: where a strip would be,
         two neighbouring strips end side by side and the strips beside them widen
-        (:mod:`geometry.strips.widths`); the report's ``min_width`` says what was done and what
-        is left. Maps with more than two periods (traced leaves) do not regroup: there the cut
+        (:mod:`geometry.strips.widths`); where one strip alone stays narrower between strips with
+        width to give, its cut lines are eased apart there (:mod:`geometry.strips.pinches`); the
+        report's ``min_width`` says what was done and what is left. Maps with more than two periods (traced leaves) do not regroup: there the cut
         lines are spaced wider until no strip is narrower, and ``placement_notes`` says so.
     even_widths : float or None
         With ``min_width``: regroup the strips for even widths as well, aiming for the 95th
@@ -524,7 +526,9 @@ def _min_width_report(pieces, min_width, info, even_widths=None):
                     "the asked count could not be evened; narrow_rungs: inner rungs still narrower than "
                     "min_width (where a widened strip is still narrow, or no group of four could take the strip); "
                     "narrow_rungs_beyond_tapers: of those, the ones not in a tapered tip (from an open strip's "
-                    "end inward, its rungs widening up to min_width)"}
+                    "end inward, its rungs widening up to min_width); pinched_lines_eased: cut lines moved "
+                    "apart along the rungs, tapering over a few rungs, where one strip alone was narrower "
+                    "between strips that could give it the width"}
 
 
 def _subdivision(Qc, max_sub, max_len=None, aspect=(1.5, 1.5)):
@@ -571,8 +575,24 @@ def _resubdivided(V, F, st, frame, levels, tol, kappa, max_sub, finer, min_width
                            max_sub)
     if not (np.array_equal(m[0], g.m_h) and np.array_equal(m[1], g.m_v)):
         g = _grids(V, F, st, frame, levels, tol, kappa, max_sub, (finer["h"], finer["v"]), m=m, like=g)
+    g, eased = _eased(V, F, st, frame, levels, g, info["plan"], min_width)
     raw, centre_pts, _, info = regroup(*g.regroup_args, min_width, sag_tol, target=target, plan=info["plan"])
+    for f in "hv":
+        info[f]["pinched_lines_eased"] = eased["lines"][f]
     return g, raw, centre_pts, info
+
+
+def _eased(V, F, st, frame, levels, g, plan, target):
+    """The grids ``g`` with the strips the plan leaves pinched under ``target`` eased apart
+    (:func:`geometry.strips.pinches.ease_pinches`), and what moved."""
+    gh, gv = plan[:2]
+    bounds = (strip_lines(gh, g.nh, np.repeat(np.arange(g.nv), g.m_h), g.ps, g.pt),
+              strip_lines(gv, g.nv, np.repeat(np.arange(g.nh), g.m_v), g.pt, g.ps))
+    sub_s, _ = refine_levels(levels["v"], g.m_h, g.ps, *g.dens[0])
+    sub_t, _ = refine_levels(levels["h"], g.m_v, g.pt, *g.dens[1])
+    grid_h, grid_v, info = ease_pinches(V, F, st, frame, levels, sub_s, sub_t, g.off_s, g.off_t, g.grid_h,
+                                        g.grid_v, bounds, target)
+    return dataclasses.replace(g, grid_h=grid_h, grid_v=grid_v), info
 
 
 def _finer_strips(place, levels, asked, finer, frame, st, run, target):

@@ -16,7 +16,7 @@ from ..errors import InputError
 from ..mesh_distance import closest_by_edges
 from .frame import StripFrame
 
-__all__ = ["Crossings", "locate_crossings", "cell_corners", "count_le", "bary2"]
+__all__ = ["Crossings", "locate_crossings", "locate_points", "cell_corners", "count_le", "bary2"]
 
 
 @dataclass(frozen=True)
@@ -141,6 +141,56 @@ def locate_crossings(V, F, st, frame: StripFrame, levels_s, levels_t) -> Crossin
     points = np.einsum("pc,pcd->pd", bary, V[F[face]])
     pid = np.arange(Js * Kt).reshape(Js, Kt)
     return Crossings(points, pid, face, bary, snapped)
+
+
+def locate_points(V, F, st, frame: StripFrame, s, t, candidates: int = 24):
+    """The surface points at given strip-frame coordinates ``(s[p], t[p])``.
+
+    Each point is looked for in the ``candidates`` faces whose conformal centres are nearest (the
+    coordinates wrap for a closed family); the face holding it, or else the one it lies closest
+    to, gives its barycentric coordinates.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+    F : (m, 3) int
+    st : (m, 3, 2) float
+    frame : StripFrame
+    s, t : (p,) float
+        In ``[0, 1)`` along a closed family's coordinate.
+    candidates : int
+
+    Returns
+    -------
+    points : (p, 3) float
+    face : (p,) int
+    bary : (p, 3) float
+    """
+    from scipy.spatial import cKDTree
+
+    q = np.stack([np.asarray(s, float), np.asarray(t, float)], axis=1)
+    if len(q) == 0:
+        return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros((0, 3))
+    per = np.array([frame.periodic_s, frame.periodic_t])
+    centre = st.mean(axis=1)  # (m, 2), continuous within each face
+    lo = np.minimum(centre.min(axis=0), q.min(axis=0))
+    span = np.maximum(centre.max(axis=0), q.max(axis=0)) - lo + 1.0
+    box = np.where(per, 1.0, 4.0 * span)  # a closed coordinate wraps; an open one never meets its box
+    wrap = lambda x: np.where(per, np.mod(x, 1.0), x - lo)  # noqa: E731
+    tree = cKDTree(np.mod(wrap(centre), box), boxsize=box)
+    k = min(int(candidates), len(F))
+    _, cand = tree.query(np.mod(wrap(q), box), k=k)
+    cand = np.asarray(cand).reshape(len(q), k)
+    Q = np.repeat(q[:, None, :], k, axis=1)  # each query in the frame of each candidate face
+    Q = np.where(per, Q + np.round(centre[cand] - Q), Q)
+    T = st[cand.ravel()]
+    d, lam = _closest_in_triangles_2d(Q.reshape(-1, 2), T[:, 0], T[:, 1], T[:, 2])
+    best = np.argmin(d.reshape(len(q), k), axis=1)
+    rows = np.arange(len(q))
+    face = cand[rows, best]
+    bary = np.clip(lam.reshape(len(q), k, 3)[rows, best], 0.0, 1.0)
+    bary /= bary.sum(axis=1, keepdims=True)
+    return np.einsum("pc,pcd->pd", bary, V[F[face]]), face, bary
 
 
 def _snap(j, k, F, st, ls, lt, ps, pt):

@@ -209,15 +209,11 @@ def test_the_kitten_says_where_it_took_twice_the_cut_lines():
 
 
 @pytest.mark.parametrize("name", [
-    pytest.param("kitten", marks=_xfail("3 of the Kitten's 2764 inner h rungs and 4 of its 4050 v rungs stay under "
-                                        "3 mm, 3 and 0 beyond the tapered tips (measured; the v rungs round its "
-                                        "thinnest part went 11 -> 0 with blocks of 32 that wrap round the family's "
-                                        "48 lines): one h strip 2.2 mm wide between 7 mm ones, which every block of "
-                                        "four would pair with an 18 mm half standing off the surface beyond the sag "
-                                        "tolerance (39 of 3280 and 58 of 3975 with the minimum width alone)")),
-    pytest.param("bimba", marks=_xfail("7 of the Bimba's 6525 inner h rungs and 8 of its 4271 v rungs stay under 3 mm, "
-                                       "2 and 2 of them beyond the tapered tips (measured): where a widened strip "
-                                       "would stand off the surface beyond the sag tolerance")),
+    # Measured: the Kitten's rungs beyond the tapers 3 (h) + 11 (v) -> 3 + 0 with blocks of 32
+    # round its tail, -> 0 + 0 with its one pinched h strip (2.2 mm between 7 mm ones) eased
+    # apart; the Bimba's 2 + 2 -> 0 + 0 eased.
+    "kitten",
+    "bimba",
     "sophie_quad",  # 1 rung beyond a taper until the regrouping planned for 6% more than the minimum
     "eight"])
 def test_no_paper_strip_is_narrower_than_3_mm_but_at_its_tips(name):
