@@ -146,14 +146,13 @@ def test_a_swept_frames_strips_cover_it_once_its_edges_are_followed(frame_part):
 @pytest.mark.xfail(strict=True, reason=(
     "measured on the block 4 x 2 x 0.4 with a 1 x 1 hole (8,160 vertices), 24 + 24 at 200 mm: its rims "
     "turn square corners, 27 degrees off the leaves at most once straightened; with them straightened "
-    "the h spread is 3.81, the v coverage 0.956 and the marks 1.30 mm apart (one rung under 3 mm); "
-    "without, 57 v rungs under 3 mm beyond the tapers and the v coverage 0.969; the straightened "
-    "strips are kept (shortfall 1.15 against 2.45)"))
+    "the h spread was 3.81, the v coverage 0.956 and the marks 1.30 mm apart; with pinched strips eased "
+    "apart the strips not straightened are kept (shortfall 0.73 against 1.03): spread 2.72 / 2.28, marks "
+    "0.22 mm, distance 0.75%, but the v coverage 0.968 and 16 v rungs under 3 mm beyond the tapers"))
 def test_a_block_with_a_square_hole_meets_the_papers_targets():
     V, F = holed_block(h=0.05, nz=8)
     cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
     rep = build_strips(cmap, 24, 24, min_width=3.0).report
-    assert rep["creases"]["straightened_kept"]
     for f in "hv":
         assert rep["rung_widths_mm"][f]["spread"] <= 3.0, f
         assert 0.97 <= rep["coverage"][f] <= 1.03, f
