@@ -17,7 +17,7 @@ from geometry.conformal_result import ConformalMap
 from geometry.errors import InputError
 from geometry.files import atomic_path, atomic_write_json, atomic_write_text
 from geometry.strips import assembly_guide, build_strips, strips_json, strips_svg
-from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET
+from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET, beyond_tapers, inner_rungs
 
 __all__ = ["write_strips", "scaled_to_size", "strip_options", "narrow_strips", "DEFAULT_STRIPS",
            "MIN_CUTTABLE_MM"]
@@ -35,18 +35,19 @@ MIN_CUTTABLE_MM = 2.0
 def narrow_strips(strip_set, min_width: float = MIN_CUTTABLE_MM) -> list[tuple[str, float]]:
     """The strips narrower than ``min_width`` mm somewhere along them, narrowest first.
 
-    An open strip's two end rungs do not count: a strip that ends at a boundary it meets at a slant,
-    or at a fork, tapers to a tip there, which cuts and weaves fine; a narrow waist does not.
+    An open strip's tapered tips do not count (:func:`geometry.strips.widths.beyond_tapers`: from
+    its end inward, the rungs it widens through up to ``min_width``): a strip that ends at a
+    boundary it meets at a slant, at a fork or at a junction tapers to a tip there, which cuts and
+    weaves fine; a narrow waist, or a strip too narrow all along, does not.
 
-    Returns ``[(strip id, narrowest flattened rung in mm), ...]``.
+    Returns ``[(strip id, narrowest flattened rung beyond the tips in mm), ...]``.
     """
     out = []
     for s in strip_set.strips:
-        q = np.asarray(s.quads2d, dtype=float)
-        r0, r1 = np.linalg.norm(q[:, 3] - q[:, 0], axis=1), np.linalg.norm(q[:, 2] - q[:, 1], axis=1)
-        rungs = np.concatenate([r0, r1] if s.closed else [r0[1:], r1[:-1]])
-        if len(rungs) and rungs.min() < min_width:
-            out.append((s.id, float(rungs.min())))
+        rungs = inner_rungs(s)
+        beyond = beyond_tapers(s, min_width)
+        if beyond.any():
+            out.append((s.id, float(rungs[beyond].min())))
     return sorted(out, key=lambda item: item[1])
 
 

@@ -72,7 +72,7 @@ def _tapers(d, alive, periodic_along: bool, target: float):
         for r0, r1 in zip(edges[::2], edges[1::2]):  # a piece: rungs r0 .. r1 - 1
             for seq in (np.arange(r0, r1), np.arange(r1 - 1, r0 - 1, -1)):
                 j = 0
-                while j < len(seq) and x[seq[j]] < target and (j == 0 or x[seq[j]] >= x[seq[j - 1]] - 1e-9 * target):
+                while j < len(seq) and x[seq[j]] < target and (j == 0 or x[seq[j]] > x[seq[j - 1]] + 1e-9 * target):
                     j += 1
                 tip[k, order[seq[:j]]] = True
     return tip

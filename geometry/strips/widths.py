@@ -998,7 +998,8 @@ def beyond_tapers(strip, min_width: float):
     At an open strip's end (a boundary, a zero, a junction) the strip may taper: from the end
     inward its rungs widen up to ``min_width``. Those rungs are its tip (issue 15: "no strip is
     narrower anywhere, except for a tapered tip"); a rung under ``min_width`` after the strip has
-    narrowed again, or in a closed strip, is not.
+    narrowed again or stopped widening (a strip too narrow all along is no taper), or in a closed
+    strip, is not.
     """
     r = _all_rungs(strip)
     narrow = r < min_width * (1 - 1e-9)
@@ -1007,7 +1008,7 @@ def beyond_tapers(strip, min_width: float):
     tip = np.zeros(len(r), bool)
     for order in (np.arange(len(r)), np.arange(len(r))[::-1]):
         k = 1
-        while k < len(r) and narrow[order[k]] and r[order[k]] >= r[order[k - 1]] - 1e-9:
+        while k < len(r) and narrow[order[k]] and r[order[k]] > r[order[k - 1]] + 1e-9 * min_width:
             k += 1
         tip[order[:k]] = True
     return (narrow & ~tip)[1:-1]

@@ -26,8 +26,10 @@ def test_only_a_narrowing_after_the_strip_has_widened_counts():
     out = beyond_tapers(s, 3.0)
     assert out.shape == (10,)  # the inner rungs: the two end rungs apart
     assert out.sum() == 1 and out[5]  # the 2 mm rung between 5 mm ones
-    # A strip that never reaches the minimum is all taper from both ends: none beyond.
+    # A strip that widens from both ends and turns before the minimum is all taper: none beyond.
     assert beyond_tapers(_strip([0, 1, 2, 1, 0]), 3.0).sum() == 0
+    # One that stops widening is no taper from there: a strip too narrow all along counts.
+    assert beyond_tapers(_strip([0, 2, 2, 2, 2, 0]), 3.0).tolist() == [False, True, True, False]
     # A tip that narrows again before the end is no taper there.
     assert beyond_tapers(_strip([0, 2, 1, 4, 4, 0]), 3.0).sum() == 1
     # A closed strip has no tips.
