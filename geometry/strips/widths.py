@@ -39,6 +39,8 @@ the strips (the sub-quads' rungs), ``line`` the family's cut lines.
 """
 from __future__ import annotations
 
+import string
+
 import numpy as np
 
 __all__ = ["cell_widths", "half_sag", "plan_merges", "square_blocks", "strip_lines", "strip_segments", "merged_cells",
@@ -772,7 +774,8 @@ def _chains(grid_h, grid_v, Ph, Pv, gh, gv, plan_h, plan_v, m_h, m_v, centre_pts
             ends = sorted(tips[key], key=lambda e: (e[0] - key[0]) % n)
             junctions += 1
             for p in range(0, len(ends), 2):
-                name = f"{fam}.T{junctions}" + (f"{'abcdefgh'[p // 2]}" if len(ends) > 2 else "")
+                # A block of 32 ends 30 strips at one junction: 15 pairs, lettered a .. o.
+                name = f"{fam}.T{junctions}" + (string.ascii_lowercase[p // 2] if len(ends) > 2 else "")
                 for e in ends[p:p + 2]:
                     labels[(e[1], e[2])] = name
         # Names count the strips there are: with lines halfway (``finer``) or strips that end

@@ -305,3 +305,16 @@ def test_traced_strips_too_narrow_for_paper_are_spaced_wider_and_say_so():
     assert ss.report["crossings"] < plain.report["crossings"]
     assert_crossings_paired(ss)
     assert ss.report["weave"]["conflicts"] == 0
+
+
+def test_a_block_of_32_ends_its_strips_in_lettered_pairs():
+    """The Bimba without the cut-line placement or the quasi-conformal map: a block of 32 ends 30
+    strips at one junction (15 pairs; the labels once ran out at 8 letters)."""
+    cmap, _ = scaled_to_size(_map("bimba"), 200.0)
+    ss = build_strips(cmap, 24, 24, equalize=False, min_width=3.0, even_widths=3.0, quasi_conformal=0.0)
+    labels = [j["label"] for s in ss.strips for j in s.joins]
+    assert all(labels.count(x) == 2 for x in labels)
+    tips = {x for x in labels if ".T" in x}
+    assert any(x[-1] > "h" for x in tips)  # more than eight pairs at one junction
+    assert ss.report["weave"]["conflicts"] == 0
+    assert_crossings_paired(ss)
