@@ -55,11 +55,35 @@ def crossing_angles(V, F, st):
         The angle between the gradients of ``s`` and ``t`` (that of their level lines), in
         ``[0, 180]``.
     """
+    return _angles(_metric(V, F), st)
+
+
+def _metric(V, F):
+    """Each face's first fundamental form in its edges ``e1 = v1 - v0``, ``e2 = v2 - v0``:
+    ``(g11, g12, g22, det)``, each ``(m,)``."""
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64)
-    gs = _face_gradients(V, F, st[:, :, 0])
-    gt = _face_gradients(V, F, st[:, :, 1])
-    c = (gs * gt).sum(1) / np.maximum(np.linalg.norm(gs, axis=1) * np.linalg.norm(gt, axis=1), 1e-300)
+    e1 = V[F[:, 1]] - V[F[:, 0]]
+    e2 = V[F[:, 2]] - V[F[:, 0]]
+    g11, g12, g22 = (e1 * e1).sum(1), (e1 * e2).sum(1), (e2 * e2).sum(1)
+    return g11, g12, g22, np.maximum(g11 * g22 - g12 ** 2, 1e-300)
+
+
+def _angles(metric, st):
+    """:func:`crossing_angles` from the faces' metric (:func:`_metric`): the gradients are
+    ``a e1 + b e2``, and their dot products need only the metric, not the 3D edges."""
+    g11, g12, g22, det = metric
+
+    def coefficients(x):
+        d1, d2 = x[:, 1] - x[:, 0], x[:, 2] - x[:, 0]
+        return (g22 * d1 - g12 * d2) / det, (g11 * d2 - g12 * d1) / det
+
+    a_s, b_s = coefficients(st[:, :, 0])
+    a_t, b_t = coefficients(st[:, :, 1])
+    dot = a_s * a_t * g11 + (a_s * b_t + b_s * a_t) * g12 + b_s * b_t * g22
+    n_s = np.sqrt(np.maximum(a_s * a_s * g11 + 2 * a_s * b_s * g12 + b_s * b_s * g22, 0.0))
+    n_t = np.sqrt(np.maximum(a_t * a_t * g11 + 2 * a_t * b_t * g12 + b_t * b_t * g22, 0.0))
+    c = dot / np.maximum(n_s * n_t, 1e-300)
     return np.degrees(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
@@ -176,10 +200,11 @@ def even_area_coordinates(V, F, st, frame, *, max_angle: float = 15.0, families=
     V = np.asarray(V, float)
     F = np.asarray(F, np.int64)
     st = np.asarray(st, float)
-    e1 = V[F[:, 1]] - V[F[:, 0]]
-    area = 0.5 * np.linalg.norm(np.cross(e1, V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    metric = _metric(V, F)
+    area = 0.5 * np.sqrt(metric[3])
+
     def deviation(x):
-        d = np.abs(crossing_angles(V, F, x) - 90.0)
+        d = np.abs(_angles(metric, x) - 90.0)
         d = np.where(np.isfinite(d), d, 0.0)
         idx = np.argsort(d)
         cum = np.cumsum(area[idx]) / area.sum()
