@@ -144,8 +144,9 @@ def build_strips(cmap: ConformalMap, strips=None, strips_v=None, *, width=None, 
         two neighbouring strips end side by side and the strips beside them widen
         (:mod:`geometry.strips.widths`); where one strip alone stays narrower between strips with
         width to give, its cut lines are eased apart there (:mod:`geometry.strips.pinches`); the
-        report's ``min_width`` says what was done and what is left. Maps with more than two periods (traced leaves) do not regroup: there the cut
-        lines are spaced wider until no strip is narrower, and ``placement_notes`` says so.
+        report's ``min_width`` says what was done and what is left. Maps with more than two
+        periods (traced leaves) do not regroup: there the cut lines are spaced wider until no
+        strip is narrower, and ``placement_notes`` says so.
     even_widths : float or None
         With ``min_width``: regroup the strips for even widths as well, aiming for the 95th
         percentile of a family's rung widths at most this many times the 5th

@@ -4,11 +4,13 @@ The regrouping (:mod:`geometry.strips.widths`) ends strips in pairs where a fami
 Where one strip alone narrows (the Kitten's 2.2 mm h strip between 7 mm ones, for two crossings),
 no block of four can take it: a block pairs it with a neighbour and the other half with the two
 beyond, which stand off the surface further than the sag tolerance. Its two cut lines are eased
-apart there instead: each moves along the rungs into the neighbour beyond it (which has the width
-to give), by as much as brings the strip to the minimum, tapering to nothing over a few rungs on
-either side. The rungs keep their level of the other coordinate, so the crossing stays square to
-first order; the other family's quads across the moved line follow it (their rungs between the
-lines are respaced in proportion), and both families keep sharing every crossing point.
+apart there instead: each moves along the rungs into the strip beside it, by as much as brings the
+strip to the minimum, tapering to nothing over a few rungs on either side. Where the strip beside
+has less to give, its far line moves on by the rest (up to three strips on each side), and no
+strip that gives width goes under the minimum for it. The rungs keep their level of the other
+coordinate, so the crossing stays square to first order; the other family's quads across the moved
+line follow it (their rungs between the lines are respaced in proportion), and both families keep
+sharing every crossing point.
 
 Everything is in the family's grid of points ``P[i, line]`` (:mod:`geometry.strips.widths`) and the
 strip frame's coordinates: a line's offsets are levels of its own coordinate, per rung.
@@ -31,6 +33,9 @@ PINCH_SHARE = 0.5
 MOVE_SHARE = 0.4
 # Rungs over which the offset tapers to nothing on each side of the pinch.
 TAPER_RUNGS = 4
+# The width comes from up to this many strips on each side, the nearest first (a strip beside
+# the boundary, or beside one only a little wider than the minimum, takes it from further on).
+REACH = 3
 
 
 def _dilate(x, radius: int, periodic: bool):
@@ -82,10 +87,12 @@ def pinch_offsets(P, levels, lo, hi, periodic_along: bool, periodic_across: bool
     """Level offsets of a family's cut lines, per rung, that widen its pinched strips to ``target``.
 
     A strip is pinched at a rung where it is narrower than ``target`` but at least
-    ``PINCH_SHARE`` of it, outside its tapered tips, and the strips beside it there can give the difference and stay at
-    ``target`` or wider. Its lower line then moves down (into the strip below) and its upper line
-    up, by half the difference each where both can give it (otherwise the one that can, all of
-    it), converted to levels by that neighbour's own width per level at that rung.
+    ``PINCH_SHARE`` of it, outside its tapered tips, and the strips on its two sides (up to
+    ``REACH`` each, the nearest first) can give the difference and stay at ``target`` or wider.
+    Its lower line then moves down and its upper line up, by half the difference each where both
+    sides can give it (otherwise the one that can, all of it); where a neighbour gives less than
+    that, its far line moves on by the rest. Each move is converted to levels by the width per
+    level, at that rung, of the strip the line moves into.
 
     Parameters
     ----------
@@ -139,22 +146,36 @@ def pinch_offsets(P, levels, lo, hi, periodic_along: bool, periodic_across: bool
     def of(x, idx):
         return np.where(idx >= 0, x[np.maximum(idx, 0), rung], 0.0)
 
-    d_above, d_below = of(d, above), of(d, below)
-    room_above = np.where(above >= 0, d_above - target, 0.0).clip(min=0.0)
-    room_below = np.where(below >= 0, d_below - target, 0.0).clip(min=0.0)
-    down = np.minimum(0.5 * need, room_below)
-    up = np.minimum(need - down, room_above)
-    down = np.minimum(need - up, room_below)
+    # The strips beside each strip, nearest first, on each side (-1 past the boundary).
+    reach = max(1, min(REACH, (n - 1) // 2))
+    sides = {}
+    for side, first, bound, owner in (("below", below, lo, ends), ("above", above, hi, starts)):
+        chain = [first]
+        for _ in range(reach - 1):
+            c = chain[-1]
+            chain.append(np.where(c >= 0, owner[bound[np.maximum(c, 0), rung], rung], -1))
+        rooms = [np.where(c >= 0, of(d, c) - target, 0.0).clip(min=0.0) for c in chain]
+        sides[side] = (chain, rooms, sum(rooms))
+    down = np.minimum(0.5 * need, sides["below"][2])
+    up = np.minimum(need - down, sides["above"][2])
+    down = np.minimum(need - up, sides["below"][2])
     ok = pinched & (down + up >= need - 1e-9 * target)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        up_lv = np.where(ok & (up > 0), up * of(gap, above) / d_above, 0.0)
-        down_lv = np.where(ok & (down > 0), down * of(gap, below) / d_below, 0.0)
     raise_line = np.zeros((L, A))  # a strip's upper line moves up, into the strip above
     lower_line = np.zeros((L, A))  # its lower line down, into the strip below
-    sel = up_lv > 0
-    np.maximum.at(raise_line, (hi[sel], rung[sel]), up_lv[sel])
-    sel = down_lv > 0
-    np.maximum.at(lower_line, (lo[sel], rung[sel]), down_lv[sel])
+    for side, amount, out in (("below", down, lower_line), ("above", up, raise_line)):
+        chain, rooms, _ = sides[side]
+        bound = lo if side == "below" else hi
+        line = bound  # the line moved next: the pinched strip's own, then each neighbour's far one
+        left = np.where(ok, amount, 0.0)  # how far it moves: what the strips beyond still give
+        for c, room in zip(chain, rooms):
+            move = (left > 0) & (c >= 0)
+            if not move.any():
+                break
+            with np.errstate(divide="ignore", invalid="ignore"):
+                lv = np.where(move, left * of(gap, c) / of(d, c), 0.0)
+            np.maximum.at(out, (line[move], rung[move]), np.nan_to_num(lv[move]))
+            left = np.where(move, left - np.minimum(left, room), 0.0)
+            line = np.where(c >= 0, bound[np.maximum(c, 0), rung], line)
     raise_line = _dilate(raise_line, TAPER_RUNGS, periodic_along)
     lower_line = _dilate(lower_line, TAPER_RUNGS, periodic_along)
     # A line moves only where it bounds the strip it moves into, by at most MOVE_SHARE of its gap.
@@ -163,10 +184,32 @@ def pinch_offsets(P, levels, lo, hi, periodic_along: bool, periodic_across: bool
     raise_line = np.minimum(raise_line, MOVE_SHARE * gap_into_above)
     lower_line = np.minimum(lower_line, MOVE_SHARE * gap_into_below)
     both = (raise_line > 0) & (lower_line > 0)  # two pinches pulling one line both ways: it stays
-    offsets = np.where(both, 0.0, raise_line - lower_line).T  # (A, L)
+    off = np.where(both, 0.0, raise_line - lower_line)  # (L, A)
     if not periodic_across:
-        offsets[:, [0, L - 1]] = 0.0
-    return offsets
+        off[[0, L - 1]] = 0.0
+    # Along the tapers the lines move into strips that may be narrower than at the pinch: no strip
+    # that gives width goes under the target for it (to first order in the moves).
+    rung_of_line = np.broadcast_to(np.arange(A), (L, A))
+    for _ in range(2):
+        into = np.where(off > 0, starts, ends)  # the strip each line moves into
+        k_into = np.maximum(into, 0)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mm = np.where(into >= 0, off * d[k_into, rung_of_line] / gap[k_into, rung_of_line], 0.0)
+        mm = np.nan_to_num(mm)
+        top, bottom = mm[hi, rung], mm[lo, rung]  # each strip's upper and lower line's moves (mm, up)
+        taken = np.where(alive, np.maximum(-top, 0.0) + np.maximum(bottom, 0.0), 0.0)
+        given = np.where(alive, np.maximum(top, 0.0) + np.maximum(-bottom, 0.0), 0.0)
+        allowed = np.maximum(d - target, 0.0) + given
+        over = alive & ~pinched & (taken > allowed + 1e-12 * target)
+        if not over.any():
+            break
+        f = np.where(over, allowed / np.maximum(taken, 1e-300), 1.0)
+        scale = np.ones((L, A))
+        for bound, moving in ((hi, top < 0), (lo, bottom > 0)):
+            sel = over & moving
+            np.minimum.at(scale, (bound[sel], rung[sel]), f[sel])
+        off = off * scale
+    return off.T  # (A, L)
 
 
 def _shifted(x, knots, offsets, periodic: bool):

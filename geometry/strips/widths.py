@@ -17,9 +17,10 @@ cycle stays even, and over/under alternates along every strip, through the junct
 
 Where a widened strip is still too narrow, the block of eight around it regroups the same way
 (its outer two strips take four strips' width each, the six inside end), up to a set number of
-levels, and one more for strips under the paper's minimum alone. No strip is widened where it would stand further off the surface than the sag tolerance
-(measured: :func:`half_sag`) or grow wider than a cap: there the narrow strip stays (eased apart
-where its neighbours can give it the width, :mod:`geometry.strips.pinches`), or is reported.
+levels, and one more for strips under the paper's minimum alone. No strip is widened where it
+would stand further off the surface than the sag tolerance (measured: :func:`half_sag`) or grow
+wider than a cap: there the narrow strip stays (eased apart where the strips beside it can give
+it the width, :mod:`geometry.strips.pinches`), or is reported.
 
 Even widths (:func:`even_plan`): the same regrouping, below a threshold higher than the paper's
 minimum, evens a family's widths: strips narrower than ``a`` regroup, none widens past about three

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from geometry.strips.pinches import MOVE_SHARE, TAPER_RUNGS, pinch_offsets
 
@@ -38,21 +39,42 @@ def test_a_pinched_strip_is_widened_to_the_target_by_its_neighbours():
     assert 0 < off[11, 4] < off[12, 4] and 0 < off[15, 4] < off[14, 4]
 
 
-def test_no_easing_at_a_tip_or_where_the_neighbours_have_no_width_to_give():
-    # Strip 2 tapers from nothing at rung 0 (its tip) and is 7 wide beyond; strip 4 is pinched to
-    # 2 with neighbours of 3.5 (they would go under 3.18); strip 0 pinches beside the boundary
-    # (line 0 stays), so its upper line alone moves, as long as strip 1 can give it all.
-    w = np.full((20, 6), 7.0)
+def _eased_widths(w, off, rung):
+    """The flat family's strip widths at ``rung`` once its lines move by ``off`` (in levels, 0.1
+    per strip): a line moving down goes into the strip below it, up into the one above."""
+    w = np.asarray(w, float)[rung]
+    y = np.concatenate([[0.0], np.cumsum(w)])
+    o = off[rung]
+    into = np.where(o < 0, np.arange(len(y)) - 1, np.arange(len(y))).clip(0, len(w) - 1)
+    return np.diff(y + o * w[into] / 0.1)
+
+
+def test_no_easing_at_a_tip_or_where_the_strips_beside_have_no_width_to_give():
+    # Strip 2 tapers from nothing at rung 0 (its tip) and is 7 wide beyond; at rung 10 strip 4 is
+    # pinched to 2 among strips of 3.3, which within reach could give 0.12 each, not 1.18.
+    w = np.full((20, 8), 7.0)
     w[0:3, 2] = [0.5, 1.5, 2.5]
+    w[10, 1:8] = 3.3
+    w[10, 4] = 2.0
+    P, levels, lo, hi = _flat_family(w)
+    off = pinch_offsets(P, levels, lo, hi, False, False, 3.18)
+    assert np.all(off == 0)
+
+
+def test_the_width_comes_from_further_on_where_the_neighbours_have_too_little():
+    # Strip 4 pinched to 2 between strips of 3.5 (0.32 to give each), strip 2 beyond 7 wide and
+    # strip 5 beside the boundary: the below side gives 0.86 (0.32 from strip 3, 0.54 from strip
+    # 2, line 3 moving on), the above side its 0.32; strip 0 pinched to 2.4 beside the boundary
+    # takes all of its 0.78 from above.
+    w = np.full((20, 6), 7.0)
     w[10, 3] = w[10, 5] = 3.5
     w[10, 4] = 2.0
     w[15, 0] = 2.4
     P, levels, lo, hi = _flat_family(w)
     off = pinch_offsets(P, levels, lo, hi, False, False, 3.18)
-    assert np.all(off[:, [2, 3]][:3] == 0)  # the tip (strip 2's lines) does not move
-    assert np.all(off[:, [4, 5]] == 0)      # strip 4's neighbours cannot give 1.18 and stay at 3.18
-    assert np.all(off[:, 0] == 0) and off[15, 1] > 0
-    np.testing.assert_allclose(off[15, 1] * 70.0, 0.78, atol=1e-9)
+    np.testing.assert_allclose(_eased_widths(w, off, 10), [7.0, 7.0, 6.46, 3.18, 3.18, 3.18], atol=1e-9)
+    np.testing.assert_allclose(_eased_widths(w, off, 15), [3.18, 6.22, 7.0, 7.0, 7.0, 7.0], atol=1e-9)
+    assert np.all(off[:, [0, 6]] == 0)  # the boundary stays
 
 
 def test_a_closed_family_eases_across_its_last_line():
@@ -93,3 +115,18 @@ def test_points_located_one_by_one_are_the_crossings_of_their_levels():
     pts, face, bary = locate_points(cmap.V, cmap.F, st, frame, S.ravel(), T.ravel())
     np.testing.assert_allclose(pts, grid.points[grid.pid].reshape(-1, 3), atol=1e-9)
     np.testing.assert_allclose(bary.sum(axis=1), 1.0)
+
+
+def test_along_the_taper_no_strip_that_gives_width_goes_under_the_target():
+    # Strip 3 pinched to 2 at rung 10 between strips of 7; a rung on, strip 2 is only 3.3 wide:
+    # the taper would take more than its 0.12 there, so the move is scaled down to what it has.
+    w = np.full((20, 6), 7.0)
+    w[10, 3] = 2.0
+    w[11, 2] = 3.3
+    P, levels, lo, hi = _flat_family(w)
+    off = pinch_offsets(P, levels, lo, hi, False, False, 3.18)
+    np.testing.assert_allclose(_eased_widths(w, off, 10)[3], 3.18, atol=1e-9)
+    for r in range(20):
+        eased = _eased_widths(w, off, r)
+        assert np.all(eased >= np.minimum(w[r], 3.18) - 1e-9), r
+    assert _eased_widths(w, off, 11)[2] == pytest.approx(3.18)
