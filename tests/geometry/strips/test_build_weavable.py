@@ -251,7 +251,7 @@ def _but_bimba(reason):
     "to 1.2% (h) and 1.5% (v) of the diagonal off it: paper over mesh within 1 mm of it has 1.03 / 1.01 times "
     "that mesh's area, over mesh 1 to 3 mm off (38% / 30% of the bust) 0.84 / 0.86 times, further off 0.70 / "
     "0.68 times; and the scan's fine relief (a Taubin smoothing takes 1% of its area, 0.1% of the Kitten's); "
-    "36 strips per family (no minimum width) cover 0.961, 48 0.966, 72 0.972"))
+    "36 strips per family (no minimum width) cover 0.961, 48 0.966, 72 0.972; the punctures moved to the ends of each principal axis: 0.955 to 0.961"))
 def test_paper_strips_cover_the_surface_once_per_family(name):
     ss = _paper(name)
     for fam in "hv":
