@@ -17,7 +17,7 @@ from geometry.conformal_result import ConformalMap
 from geometry.errors import InputError
 from geometry.files import atomic_path, atomic_write_json, atomic_write_text
 from geometry.strips import assembly_guide, build_strips, strips_json, strips_svg
-from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET, beyond_tapers, inner_rungs
+from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET, narrowest_beyond_tapers
 
 __all__ = ["write_strips", "scaled_to_size", "strip_options", "narrow_strips", "DEFAULT_STRIPS",
            "MIN_CUTTABLE_MM"]
@@ -42,13 +42,8 @@ def narrow_strips(strip_set, min_width: float = MIN_CUTTABLE_MM) -> list[tuple[s
 
     Returns ``[(strip id, narrowest flattened rung beyond the tips in mm), ...]``.
     """
-    out = []
-    for s in strip_set.strips:
-        rungs = inner_rungs(s)
-        beyond = beyond_tapers(s, min_width)
-        if beyond.any():
-            out.append((s.id, float(rungs[beyond].min())))
-    return sorted(out, key=lambda item: item[1])
+    narrowest = ((s.id, narrowest_beyond_tapers(s, min_width)) for s in strip_set.strips)
+    return sorted(((sid, w) for sid, w in narrowest if w is not None), key=lambda item: item[1])
 
 
 def _ratio_or_off(value) -> bool:

@@ -32,8 +32,8 @@ from .measured_levels import sag_levels, strip_sags
 from .pinches import ease_pinches
 from .creases import CREASE_ANGLE_DEG, crease_levels, sharp_edges, snap_levels, straighten_creases
 from .quasiconformal import EVEN_WIDTHS_MAX_ANGLE_DEG, even_area_coordinates
-from .widths import (PLAN_MARGIN, SPREAD_TARGET, WIDTH_MARGIN, beyond_tapers, finer_levels, inner_rungs,
-                     merged_subdivision, regroup, strip_lines, width_figures)
+from .widths import (PLAN_MARGIN, SPREAD_TARGET, WIDTH_MARGIN, finer_levels, merged_subdivision,
+                     narrowest_beyond_tapers, regroup, strip_lines, width_figures)
 
 
 # The share of the sag tolerance the rungs get when the cut lines are placed by measured sag: a
@@ -462,10 +462,9 @@ def _build_strips(cmap, strips, strips_v, *, width, equalize, sag, tolerance, ma
 
 
 def _narrowest_beyond_tapers(pieces, min_width):
-    """The narrowest rung under ``min_width`` outside the tapered tips, or None."""
-    narrow = [inner_rungs(s)[beyond_tapers(s, min_width)] for s in pieces]
-    narrow = np.concatenate(narrow) if narrow else np.zeros(0)
-    return float(narrow.min()) if len(narrow) else None
+    """The narrowest rung under ``min_width`` outside the tapered tips of any piece, or None."""
+    narrow = [w for w in (narrowest_beyond_tapers(s, min_width) for s in pieces) if w is not None]
+    return min(narrow) if narrow else None
 
 
 def _genus_min_width(cmap, ss, strips, strips_v, width, min_width, say, t0, tries: int = 5):

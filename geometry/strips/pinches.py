@@ -22,6 +22,7 @@ import dataclasses
 import numpy as np
 
 from .crossings import locate_points
+from .widths import tip_rungs
 
 __all__ = ["pinch_offsets", "ease_pinches"]
 
@@ -58,9 +59,8 @@ def _dilate(x, radius: int, periodic: bool):
 
 
 def _tapers(d, alive, periodic_along: bool, target: float):
-    """``(n, A) bool``: the rungs of each strip's tapered tips, from each end of each of its pieces
-    (where it is absent, and an open strip's ends) inward while it widens up to ``target``
-    (:func:`geometry.strips.widths.beyond_tapers` on the flattened strips)."""
+    """``(n, A) bool``: the rungs of each strip's tapered tips, at both ends of each of its pieces
+    (runs where it is present) as :func:`geometry.strips.widths.tip_rungs` finds them."""
     n, A = d.shape
     tip = np.zeros((n, A), bool)
     for k in np.flatnonzero((alive & (d < target)).any(axis=1)):
@@ -68,18 +68,13 @@ def _tapers(d, alive, periodic_along: bool, target: float):
         if a.all() and periodic_along:
             continue  # a closed strip has no ends
         if periodic_along:  # start the walk at an absent rung, so no piece wraps the seam
-            first = int(np.flatnonzero(~a)[0])
-            order = np.roll(np.arange(A), -first)
+            order = np.roll(np.arange(A), -int(np.flatnonzero(~a)[0]))
         else:
             order = np.arange(A)
-        x, on = d[k, order], a[order]
-        edges = np.flatnonzero(np.diff(np.r_[0, on.astype(np.int8), 0]))
+        edges = np.flatnonzero(np.diff(np.r_[0, a[order].astype(np.int8), 0]))
         for r0, r1 in zip(edges[::2], edges[1::2]):  # a piece: rungs r0 .. r1 - 1
-            for seq in (np.arange(r0, r1), np.arange(r1 - 1, r0 - 1, -1)):
-                j = 0
-                while j < len(seq) and x[seq[j]] < target and (j == 0 or x[seq[j]] > x[seq[j - 1]] + 1e-9 * target):
-                    j += 1
-                tip[k, order[seq[:j]]] = True
+            piece = order[r0:r1]
+            tip[k, piece] = tip_rungs(d[k, piece], target)
     return tip
 
 
@@ -258,37 +253,32 @@ def ease_pinches(V, F, st, frame, levels, sub_s, sub_t, off_s, off_t, grid_h, gr
     info = {"lines": {"h": int((dt != 0).any(axis=0).sum()), "v": int((ds != 0).any(axis=0).sum())}}
     if not (dt.any() or ds.any()):
         return grid_h, grid_v, {**info, "moved_points": {"h": 0, "v": 0}}
+    sub_s, sub_t = np.asarray(sub_s, float), np.asarray(sub_t, float)
     # The h grid's point (i, L) at (sub_s[i], lh[L]): t by the h line's own offset, s by the v
     # lines' offsets at the v rung that is h line L, between the v lines it lies.
-    s_h = np.repeat(np.asarray(sub_s, float)[:, None], len(lh), axis=1)
-    t_h = np.repeat(lh[None, :], len(sub_s), axis=0) + dt
+    s_h0, t_h0 = np.meshgrid(sub_s, lh, indexing="ij")  # (A_s, Lh)
+    s_h, t_h = s_h0.copy(), t_h0 + dt
     for L in range(len(lh)):
         if ds[off_t[L]].any():
-            s_h[:, L] = _shifted(s_h[:, L], lv, ds[off_t[L]], ps)
+            s_h[:, L] = _shifted(s_h0[:, L], lv, ds[off_t[L]], ps)
     # The v grid's point (j, r) at (lv[j], sub_t[r]): the mirror.
-    t_v = np.repeat(np.asarray(sub_t, float)[None, :], len(lv), axis=0)
-    s_v = np.repeat(lv[:, None], len(sub_t), axis=1) + ds.T
+    s_v0, t_v0 = np.meshgrid(lv, sub_t, indexing="ij")  # (Lv, A_t)
+    s_v, t_v = s_v0 + ds.T, t_v0.copy()
     for j in range(len(lv)):
         if dt[off_s[j]].any():
-            t_v[j] = _shifted(t_v[j], lh, dt[off_s[j]], pt)
+            t_v[j] = _shifted(t_v0[j], lh, dt[off_s[j]], pt)
     out, moved = [], {}
-    for fam, grid, s_new, t_new, s_old, t_old in (
-            ("h", grid_h, s_h, t_h, np.repeat(np.asarray(sub_s, float)[:, None], len(lh), axis=1),
-             np.repeat(lh[None, :], len(sub_s), axis=0)),
-            ("v", grid_v, s_v, t_v, np.repeat(lv[:, None], len(sub_t), axis=1),
-             np.repeat(np.asarray(sub_t, float)[None, :], len(lv), axis=0))):
+    for fam, grid, s_new, t_new, s_old, t_old in (("h", grid_h, s_h, t_h, s_h0, t_h0),
+                                                  ("v", grid_v, s_v, t_v, s_v0, t_v0)):
         change = (s_new != s_old) | (t_new != t_old)
         moved[fam] = int(change.sum())
         if not moved[fam]:
             out.append(grid)
             continue
-        ids = grid.pid[change]
         s_q, t_q = s_new[change], t_new[change]
-        if ps:
-            s_q = np.mod(s_q, 1.0)
-        if pt:
-            t_q = np.mod(t_q, 1.0)
-        pts, face, bary = locate_points(V, F, st, frame, s_q, t_q)
+        pts, face, bary = locate_points(V, F, st, frame, np.mod(s_q, 1.0) if ps else s_q,
+                                        np.mod(t_q, 1.0) if pt else t_q)
+        ids = grid.pid[change]
         points, faces, barys = grid.points.copy(), grid.face.copy(), grid.bary.copy()
         points[ids], faces[ids], barys[ids] = pts, face, bary
         out.append(dataclasses.replace(grid, points=points, face=faces, bary=barys))

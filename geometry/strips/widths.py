@@ -46,7 +46,7 @@ import numpy as np
 
 __all__ = ["cell_widths", "half_sag", "plan_merges", "square_blocks", "strip_lines", "strip_segments", "merged_cells",
            "family_chains", "regroup", "inner_rungs", "width_figures", "rung_widths", "even_plan", "finer_levels",
-           "merged_subdivision", "beyond_tapers",
+           "merged_subdivision", "beyond_tapers", "tip_rungs", "narrowest_beyond_tapers",
            "DEFAULT_MIN_WIDTH_MM", "SPREAD_TARGET", "WIDTH_MARGIN"]
 
 # Paper strips narrower than about 3 mm tear when woven and lose a good part of their width to the
@@ -1009,13 +1009,29 @@ def beyond_tapers(strip, min_width: float):
     narrow = r < min_width * (1 - 1e-9)
     if strip.closed:
         return narrow
+    return (narrow & ~tip_rungs(r, min_width))[1:-1]
+
+
+def narrowest_beyond_tapers(strip, min_width: float):
+    """A strip's narrowest rung under ``min_width`` outside its tapered tips (:func:`beyond_tapers`),
+    or None where it has none."""
+    beyond = beyond_tapers(strip, min_width)
+    return float(inner_rungs(strip)[beyond].min()) if beyond.any() else None
+
+
+def tip_rungs(r, min_width: float):
+    """The rungs of an open piece's two tapered tips, ``(len(r),) bool`` over its rung widths
+    ``r``: each end rung, and from there inward the rungs under ``min_width`` while each is wider
+    than the one before (:func:`beyond_tapers`)."""
+    r = np.asarray(r, float)
+    narrow = r < min_width * (1 - 1e-9)
     tip = np.zeros(len(r), bool)
     for order in (np.arange(len(r)), np.arange(len(r))[::-1]):
         k = 1
         while k < len(r) and narrow[order[k]] and r[order[k]] > r[order[k - 1]] + 1e-9 * min_width:
             k += 1
         tip[order[:k]] = True
-    return (narrow & ~tip)[1:-1]
+    return tip
 
 
 def width_figures(strips, min_width: float | None = None):
