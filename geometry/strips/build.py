@@ -588,9 +588,7 @@ def _eased(V, F, st, frame, levels, g, plan, target):
     gh, gv = plan[:2]
     bounds = (strip_lines(gh, g.nh, np.repeat(np.arange(g.nv), g.m_h), g.ps, g.pt),
               strip_lines(gv, g.nv, np.repeat(np.arange(g.nh), g.m_v), g.pt, g.ps))
-    sub_s, _ = refine_levels(levels["v"], g.m_h, g.ps, *g.dens[0])
-    sub_t, _ = refine_levels(levels["h"], g.m_v, g.pt, *g.dens[1])
-    grid_h, grid_v, info = ease_pinches(V, F, st, frame, levels, sub_s, sub_t, g.off_s, g.off_t, g.grid_h,
+    grid_h, grid_v, info = ease_pinches(V, F, st, frame, levels, g.sub_s, g.sub_t, g.off_s, g.off_t, g.grid_h,
                                         g.grid_v, bounds, target)
     return dataclasses.replace(g, grid_h=grid_h, grid_v=grid_v), info
 
@@ -673,6 +671,8 @@ class _Grids:
     m_v: np.ndarray
     off_s: np.ndarray
     off_t: np.ndarray
+    sub_s: np.ndarray  # the refined levels along the h strips (off_s[j]: v cut line j's)
+    sub_t: np.ndarray  # and along the v strips
     grid_h: object
     grid_v: object
     ps: bool
@@ -747,4 +747,4 @@ def _grids(V, F, st, frame, levels, tol, kappa, max_sub, finer=(False, False), m
     # very same crossing points: the corners the two families share.
     grid_h = locate_crossings(V, F, st, frame, sub_s, levels["h"])
     grid_v = locate_crossings(V, F, st, frame, levels["v"], sub_t)
-    return _Grids(cr, C, m_h, m_v, off_s, off_t, grid_h, grid_v, ps, pt, *need_len, centres, dens)
+    return _Grids(cr, C, m_h, m_v, off_s, off_t, sub_s, sub_t, grid_h, grid_v, ps, pt, *need_len, centres, dens)
