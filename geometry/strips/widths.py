@@ -148,8 +148,8 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
     Blocks start at ``phase + size * q``; in a closed family that a size does not divide, they go
     on round past the last line as long as they stay clear of the first one (one block of 32 in
     48 lines: the Kitten's v strips round its tail, all narrow). The phase is the one that leaves
-    the fewest cells narrower than ``min_width``, then merges the fewest. A run of one column whose single sub-quad
-    could not taper both ways is widened by a column.
+    the fewest cells narrower than ``min_width``, then merges the fewest. A run of one column
+    whose single sub-quad could not taper both ways is widened by a column.
 
     Parameters
     ----------
@@ -218,9 +218,9 @@ def plan_merges(w, min_width: float, m, periodic_along: bool, periodic_across: b
         half = size // 2
         grown = {}
         modulus = n if periodic_across and n % size else size
+        only_floor = rescuing and size == sizes[-1]
         for residue in range(0, modulus, phase_step):
             blocks, width, merged = states[residue % mod]
-            only_floor = rescuing and size == sizes[-1]
             if only_floor and not ((width > 0) & (width < floor)).any():
                 grown[residue] = (blocks, width, merged)
                 continue
