@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import re
 import signal
 import threading
 import time
@@ -42,20 +41,22 @@ from typing import Callable
 from geometry.errors import DeviceError, InputError, LeafweaveError, SafetyStop
 
 from . import cut_events as ev
-from .drivers.grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError, clean_line
+from .drivers.grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError
 from .drivers.station_io import InterlockWatcher, StationIO
-from .gcode_reader import GcodeReader
+from .gcode_reader import GcodeReader, estimated_seconds, sendable
 
 log = logging.getLogger(__name__)
 
 MAX_LINE = 80
-_ESTIMATE = re.compile(r"^\s*;\s*estimated_s\s*:\s*([0-9.eE+-]+)")
 
 
 # ---------------------------------------------------------------------------------------------
 # reading jobs
 def read_gcode(path) -> dict:
     """Read a G-code file: its sendable lines with their line numbers, and the time estimate.
+
+    The lines are read by :mod:`fabricate.gcode_reader` (:func:`~fabricate.gcode_reader.sendable`,
+    :func:`~fabricate.gcode_reader.estimated_seconds`), as the checker and the resume read them.
 
     Returns
     -------
@@ -84,12 +85,9 @@ def read_gcode(path) -> dict:
         if len(raw) > MAX_LINE:
             raise InputError(f"line {number} has {len(raw)} characters; GRBL takes at most {MAX_LINE}",
                              path=path, hint="regenerate the sheet's G-code")
-        if estimate is None and (m := _ESTIMATE.match(raw)):
-            try:
-                estimate = float(m.group(1))
-            except ValueError:
-                pass
-        cleaned = clean_line(raw)
+        if estimate is None:
+            estimate = estimated_seconds(raw)
+        cleaned = sendable(raw)
         if cleaned:
             if not cleaned.isascii() or any(ord(c) < 32 for c in cleaned) or any(c in "?!~" for c in cleaned):
                 raise InputError(f"line {number} holds a character GRBL treats as a real-time command",

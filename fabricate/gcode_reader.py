@@ -7,8 +7,11 @@ Every part of the station that reads G-code goes through here: the checker
 pictures (:mod:`rig.pictures`). So they agree on what a line says and on where the machine is
 after it.
 
-A line is read as GRBL reads it: comments in ``( )`` and after ``;`` are left out, letters are
-case-insensitive, blanks between a letter and its number are allowed. The modal state follows
+A line is read as GRBL 1.1 reads it (its ``protocol.c``): comments in ``( )`` and after ``;`` are left
+out (a ``;`` inside ``( )`` belongs to that comment; a ``(`` never closed runs to the end of the line),
+letters are case-insensitive, blanks between a letter and its number are allowed. What is sent of a
+line (:func:`sendable`) and the ``; estimated_s:`` header (:func:`estimated_seconds`) are read here
+too, for :func:`fabricate.cutting.read_gcode`. The modal state follows
 GRBL's power-on defaults (G21 millimetres, G90 absolute, laser off) and the words::
 
     G0 G1 G2 G3   motion mode (None until one is given; GRBL would move in G0)
@@ -27,20 +30,37 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["ModalState", "Block", "GcodeReader", "parse_line", "strip_comment", "operation",
-           "waits_for_planner", "has_axes", "parse_moves"]
+__all__ = ["ModalState", "Block", "GcodeReader", "parse_line", "strip_comment", "sendable", "operation",
+           "estimated_seconds", "waits_for_planner", "has_axes", "parse_moves"]
 
 _WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
 _LINE = re.compile(r"(?:\s*[A-Za-z]\s*[-+]?(?:\d+\.?\d*|\.\d+))+\s*")
 _OP = re.compile(r";\s*op:\s*(\w+)")
+_ESTIMATE = re.compile(r"^\s*;\s*estimated_s\s*:\s*([0-9.eE+-]+)")
+# GRBL's pre-parse: a "(" starts a comment that ends at the next ")" or, left open, at the end of the
+# line; a ";" inside it does not end the line.
+_PAREN_COMMENT = re.compile(r"\([^)]*\)?")
 INCH_MM = 25.4
 
 
 def strip_comment(line: str) -> str:
-    """``line`` without its ``( )`` and ``;`` comments."""
+    """``line`` without its ``( )`` and ``;`` comments, as GRBL 1.1 drops them.
+
+    A ``( )`` comment may sit anywhere, hold a ``;``, and run to the end of the line if it is never
+    closed; a ``;`` outside one ends the line. Removing every ``( )`` comment first, then cutting at the
+    first ``;`` left, is GRBL's left-to-right scan: a ``(`` after the ``;`` is cut away either way.
+    """
     if "(" in line:           # most lines hold no comment: skip the regular expression
-        line = re.sub(r"\([^)]*\)", "", line)
+        line = _PAREN_COMMENT.sub("", line)
     return line.split(";", 1)[0] if ";" in line else line
+
+
+def sendable(line: str) -> str:
+    """What of ``line`` is sent to GRBL: no comments, no blanks, upper case ('' if nothing is left).
+
+    GRBL ignores blanks and comments, but they would take room in its 128-byte RX buffer.
+    """
+    return "".join(strip_comment(line).split()).upper()
 
 
 def parse_line(line: str) -> tuple[list[tuple[str, float]], str | None]:
@@ -67,6 +87,18 @@ def operation(line: str) -> str | None:
     """The section a ``; op: NAME`` comment starts (lower case), or None."""
     m = _OP.search(line)
     return m.group(1).lower() if m else None
+
+
+def estimated_seconds(line: str) -> float | None:
+    """The job's time estimate if ``line`` is the ``; estimated_s: SECONDS`` header that
+    :mod:`fabricate.gcode` writes, else None (also for a value that is not a number)."""
+    m = _ESTIMATE.match(line)
+    if m is None:
+        return None
+    try:
+        return float(m.group(1))
+    except ValueError:
+        return None
 
 
 def waits_for_planner(words) -> bool:

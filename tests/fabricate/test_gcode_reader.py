@@ -1,11 +1,14 @@
 """The one G-code reader: words, the modal state, and its four users agreeing on a program."""
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
-from fabricate.cutting import resume_preamble
+from fabricate.cutting import read_gcode, resume_preamble
+from fabricate.drivers.grbl import clean_line
 from fabricate.gcode_check import check_gcode
-from fabricate.gcode_reader import GcodeReader, has_axes, parse_line, parse_moves, waits_for_planner
+from fabricate.gcode_reader import (GcodeReader, estimated_seconds, has_axes, parse_line, parse_moves, sendable,
+                                    waits_for_planner)
 from rig.cutting_job import line_times
 from rig.pictures import gcode_paths
 
@@ -16,6 +19,67 @@ def test_a_line_is_read_as_grbl_reads_it():
     assert parse_line("   ; only a comment") == ([], None)
     words, error = parse_line("G1 X10 #5")
     assert words == [("G", 1.0), ("X", 10.0)] and error == "cannot read '#5'"
+
+
+#: Every comment form GRBL 1.1 accepts (grbl/protocol.c: "(" ignores all characters until ")" or the end
+#: of the line, ";" ignores the rest of the line, blanks are thrown away, letters upper-cased), each line
+#: with what GRBL keeps of it, written out by hand.
+COMMENT_FORMS = [
+    ("; a whole-line semicolon comment", ""),
+    ("(a whole-line comment in parentheses)", ""),
+    ("; estimated_s: 12.5", ""),
+    ("G21 G90 ; a comment after the words", "G21G90"),
+    ("G0 X1 (between words) Y2", "G0X1Y2"),
+    ("G0(no blanks around it)X3Y4", "G0X3Y4"),
+    ("G1 X5 (one) Y6 (two) F600", "G1X5Y6F600"),
+    ("G1 X7 (a ; inside parentheses ends nothing) Y8", "G1X7Y8"),
+    ("G1 X9 ; (parentheses after a semicolon) Y99", "G1X9"),
+    ("G1 Y10 (never closed: GRBL drops the rest of the line Y99", "G1Y10"),
+    ("G1 X11 () Y12", "G1X11Y12"),
+    ("(a ( inside and a ; too)", ""),
+    ("m4 s500 (lower case words)", "M4S500"),
+    ("\tG1 X 13\tY14 ;tabs, and a blank between a letter and its number", "G1X13Y14"),
+    ("   ", ""),
+    ("", ""),
+    ("M5 ;", "M5"),
+]
+
+
+def test_read_gcode_and_the_reader_agree_on_every_comment_form(tmp_path):
+    path = tmp_path / "comments.gcode"
+    path.write_text("\n".join(raw for raw, _ in COMMENT_FORMS) + "\n")
+    job = read_gcode(path)
+    expected = [(n, kept) for n, (_, kept) in enumerate(COMMENT_FORMS, start=1) if kept]
+    assert job["lines"] == expected  # file line numbers, and the text GRBL keeps of each line
+    assert job["estimated_s"] == 12.5
+    for n, (raw, kept) in enumerate(COMMENT_FORMS, start=1):
+        assert sendable(raw) == kept == clean_line(raw), raw  # the driver's cleaning agrees too
+        words, error = parse_line(raw)
+        assert error is None, raw
+        assert words == parse_line(kept)[0], raw  # the same words, read raw or as sent
+        assert bool(words) == bool(kept), raw
+    # the reader follows the file as written and as sent to the same place, in the same modal state
+    raw_reader, sent_reader = GcodeReader(), GcodeReader()
+    list(raw_reader.blocks(path.read_text()))
+    list(sent_reader.blocks(job["lines"]))
+    assert raw_reader.state == sent_reader.state
+    assert raw_reader.state.position == [13.0, 14.0, 0.0] and raw_reader.state.spindle == 5
+
+
+def test_what_is_sent_of_a_line_agrees_with_the_drivers_cleaning_on_random_lines():
+    rng = np.random.default_rng(25)
+    alphabet = np.array(list("GXYFm0129.-+ \t();;(("))
+    for _ in range(5000):
+        raw = "".join(rng.choice(alphabet, rng.integers(0, 40)))
+        assert sendable(raw) == clean_line(raw), raw
+
+
+def test_the_estimate_header_is_read_from_a_comment_line_only():
+    assert estimated_seconds("; estimated_s: 42.0") == 42.0
+    assert estimated_seconds("  ;estimated_s:1e2") == 100.0
+    assert estimated_seconds("; estimated_s: 1.2.3") is None  # not a number
+    assert estimated_seconds("G1 X1 ; estimated_s: 5") is None  # a header, not a trailing comment
+    assert estimated_seconds("; job: estimated_s: 5") is None
 
 
 def test_the_planner_waits_for_laser_changes_program_ends_and_dwells_only():
