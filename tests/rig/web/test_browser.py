@@ -3,7 +3,8 @@
 The server (the app of `rig serve --sim`) runs in a thread of the test with uvicorn; the GRBL and
 Modbus station emulators are the test's own, handed to the console as the station's machine, so
 the test can watch the laser hold and open the lid. Jobs run in the console's worker processes.
-One long test walks what an operator does; it writes the screenshots of docs/screenshots/.
+One long test walks what an operator does and takes screenshots on the way: into the test's tmp_path,
+or, with ``LEAFWEAVE_SCREENSHOTS=1``, over the README's in docs/screenshots/ (how they are refreshed).
 """
 from __future__ import annotations
 
@@ -91,20 +92,32 @@ def browser(tmp_path):
             context.close()
 
 
+@pytest.fixture
+def screenshots(tmp_path) -> Path:
+    """Where the screenshots go: docs/screenshots/ only when asked (``LEAFWEAVE_SCREENSHOTS=1``), so a
+    plain run leaves the tracked files alone."""
+    if os.environ.get("LEAFWEAVE_SCREENSHOTS") == "1":
+        return SCREENSHOTS
+    return tmp_path / "screenshots"
+
+
 def _state(page) -> str:
     return page.get_by_test_id("job-state").inner_text()
 
 
-def _shot(page, name: str, width: int = 800) -> None:
-    """A screenshot for the README, shrunk to ``width`` pixels so the committed PNGs stay small."""
+def _shot(page, folder: Path, name: str, width: int = 800) -> None:
+    """A screenshot for the README, shrunk to ``width`` pixels so the committed PNGs stay small; read
+    back from the file to check it was taken."""
     import cv2
     import numpy as np
 
     image = cv2.imdecode(np.frombuffer(page.screenshot(full_page=True), np.uint8), cv2.IMREAD_COLOR)
     scale = width / image.shape[1]
     small = cv2.resize(image, (width, round(image.shape[0] * scale)), interpolation=cv2.INTER_AREA)
-    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-    assert cv2.imwrite(str(SCREENSHOTS / name), small, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    folder.mkdir(parents=True, exist_ok=True)
+    assert cv2.imwrite(str(folder / name), small, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    written = cv2.imread(str(folder / name), cv2.IMREAD_COLOR)
+    assert written is not None and written.shape == small.shape and written.std() > 0, name  # not blank
 
 
 def _rig_status_json(store, job_id: str) -> dict:
@@ -113,7 +126,7 @@ def _rig_status_json(store, job_id: str) -> dict:
     return json.loads(out.stdout)
 
 
-def test_an_operator_runs_pauses_frames_and_aborts_from_the_browser(station, browser):
+def test_an_operator_runs_pauses_frames_and_aborts_from_the_browser(station, browser, screenshots):
     url, store, grbl, io = station
     page = browser.new_page()
     page.goto(url + "/")
@@ -152,7 +165,7 @@ def test_an_operator_runs_pauses_frames_and_aborts_from_the_browser(station, bro
     _wait(lambda: "Hold" in page.locator("#laser").inner_text(), 5, "the laser's status on the page")
     _wait(lambda: "laser-enable: off" in page.get_by_test_id("interlocks").inner_text(), 5,
           "the page to show laser enable off")
-    _shot(page, "job-paused.png")
+    _shot(page, screenshots, "job-paused.png")
     second = browser.new_page()  # a second browser sees the same state
     second.goto(url + "/jobs/web-1")
     _wait(lambda: _state(second) == "paused", 5, "the second page to say paused")
@@ -177,7 +190,7 @@ def test_an_operator_runs_pauses_frames_and_aborts_from_the_browser(station, bro
     corners = {tuple(round(v, 1) for v in m.end[:2]) for m in frame}
     assert len(corners) == 4  # the four corners of the outline
     assert not any(on for _, on in io.coil_changes("laser_enable")[coil_before:])
-    _shot(page, "job-done.png")
+    _shot(page, screenshots, "job-done.png")
 
     # --- open the lid: the page shows it, start is disabled and refused by the server
     page.goto(url + "/")
@@ -188,7 +201,7 @@ def test_an_operator_runs_pauses_frames_and_aborts_from_the_browser(station, bro
         headers: {'Content-Type': 'application/json'}, body: JSON.stringify({object: 'sample:ring'})});
         return [r.status, (await r.json()).error]; }""")
     assert refused[0] == 423 and "lid open" in refused[1]
-    _shot(page, "jobs-lid-open.png")
+    _shot(page, screenshots, "jobs-lid-open.png")
     io.close_lid()
     _wait(lambda: not page.get_by_test_id("start").is_disabled(), 5, "start enabled again")
     assert page.get_by_test_id("job-row").count() == 1
@@ -197,7 +210,7 @@ def test_an_operator_runs_pauses_frames_and_aborts_from_the_browser(station, bro
     made = page.request.post(url + "/api/jobs", data={"object": "sample:ring", "params": {**SMALL, "name": "web-2"}})
     assert made.status == 201 and made.json() == {"id": "web-2"}
     _wait(lambda: page.get_by_test_id("job-row").count() == 2, 5, "the second job's row")
-    _shot(page, "jobs.png")
+    _shot(page, screenshots, "jobs.png")
     page.goto(url + "/jobs/web-2")
     _wait(lambda: _state(page) == "cutting", 240, "the second cut to start", step=0.2)
     _wait(lambda: grbl.snapshot()["laser"] > 0, 20, "the laser to burn")
@@ -209,3 +222,5 @@ def test_an_operator_runs_pauses_frames_and_aborts_from_the_browser(station, bro
     assert grbl.snapshot()["laser"] == 0 and not io.coil("laser_enable")
     assert grbl.snapshot()["resets"] > 0  # the abort's soft reset: GRBL comes back with the laser off (M5)
     assert page.get_by_test_id("abort").is_disabled() and page.get_by_test_id("pause").is_disabled()
+    assert sorted(p.name for p in screenshots.glob("*.png")) == ["job-done.png", "job-paused.png", "jobs-lid-open.png",
+                                                                 "jobs.png"]
