@@ -12,6 +12,7 @@ import time
 
 import pytest
 
+from fabricate import cut_events as ev
 from fabricate.cutting import JobControl, cut_files, resume_preamble, sigint_pauses
 from fabricate.drivers.grbl import ConnectionLost
 from geometry.errors import InputError, SafetyStop
@@ -73,9 +74,10 @@ def _run_in_thread(fn, **kwargs):
 def test_lid_opened_mid_job_holds_and_resumes_losing_nothing(tmp_path, controller, station):
     lines = write_job(tmp_path / "sheet_01.gcode", 240)
     control = JobControl()
-    acked = []
+    acked, events = [], []
     thread, out = _run_in_thread(cut_files, gcode_paths=[tmp_path / "sheet_01.gcode"], port=controller.url,
-                                 io=station.address, control=control, on_ack=acked.append)
+                                 io=station.address, control=control, on_ack=acked.append,
+                                 listeners=[events.append])
     assert wait_until(lambda: len(controller.executed_lines("motion")) > 30, 10)
     assert station.coil("air_assist") and station.coil("exhaust") and station.coil("laser_enable")
     t_open = time.monotonic()
@@ -85,13 +87,18 @@ def test_lid_opened_mid_job_holds_and_resumes_losing_nothing(tmp_path, controlle
     t_hold = next(t for t, e in controller.events if e == "hold" and t >= t_open)
     laser_off = lambda: [t for t, v in station.coil_changes("laser_enable", t_open) if not v]
     assert wait_until(lambda: laser_off(), 1.0)
-    time.sleep(0.6)
+    # the head has stopped (Hold:0): GRBL itself would now take a resume, so only the cutter can refuse one
+    assert wait_until(lambda: controller.snapshot()["state"] == "Hold:0", 5.0)
     control.resume()  # the operator presses resume with the lid still open: refused
-    time.sleep(0.3)
+    assert wait_until(lambda: any(isinstance(e, ev.ResumeRefused) for e in events), 2.0)
+    assert [e.reason for e in events if isinstance(e, ev.ResumeRefused)] == ["lid open"]
     assert not any(e == "resume" and t >= t_open for t, e in controller.events)
     t_close = time.monotonic()
     station.close_lid()
-    time.sleep(0.2)
+    # an observation window, counted in the interlock watcher's readings (it alone asks the station
+    # now): four requests, so at least two readings of the closed lid and the cutter's ticks after them
+    n_requests = station.requests
+    assert wait_until(lambda: station.requests >= n_requests + 4, 5.0)
     assert not any(e == "resume" and t >= t_open for t, e in controller.events)  # closing alone is not enough
     control.resume()
     thread.join(30)
@@ -192,19 +199,23 @@ def test_bad_gcode_files_are_input_errors(tmp_path, controller):
 def test_first_ctrl_c_pauses_second_aborts(tmp_path, controller):
     write_job(tmp_path / "a.gcode", 300)
     control = JobControl()
+    events = []
 
     def interrupt_twice():
         wait_until(lambda: len(controller.executed_lines("motion")) > 20, 10)
         os.kill(os.getpid(), signal.SIGINT)
+        # the first paused: the cutter says so, and the head has stopped
+        wait_until(lambda: any(isinstance(e, ev.Held) for e in events), 5.0)
         wait_until(lambda: controller.snapshot()["state"] == "Hold:0", 2.0)
-        time.sleep(0.2)
         os.kill(os.getpid(), signal.SIGINT)
 
     helper = threading.Thread(target=interrupt_twice, daemon=True)
     helper.start()
     with sigint_pauses(control), pytest.raises(SafetyStop, match="aborted"):
-        cut_files([tmp_path / "a.gcode"], port=controller.url, control=control)
+        cut_files([tmp_path / "a.gcode"], port=controller.url, control=control, listeners=[events.append])
     helper.join(5)
+    stops = [e for e in events if isinstance(e, (ev.Held, ev.Resumed, ev.Aborted))]
+    assert [type(e) for e in stops] == [ev.Held, ev.Aborted] and stops[0].reason == "paused by the operator"
     first_hold_done = min(t for t, e in controller.events if e == "hold complete")
     last_reset = max(t for t, e in controller.events if e == "reset")
     assert first_hold_done < last_reset  # paused first; the abort reset only a stopped machine
@@ -283,8 +294,10 @@ def test_losing_the_station_mid_cut_holds_the_job(tmp_path, controller):
         assert wait_until(lambda: controller.snapshot()["state"] == "Hold:0", 5.0)
         assert wait_until(lambda: any(m.startswith("held: station I/O not answering") for m in messages), 2.0)
         control.resume()  # refused: the interlocks cannot be read
-        time.sleep(0.3)
+        assert wait_until(lambda: any(m.startswith("cannot resume: station I/O not answering") for m in messages),
+                          2.0)
         assert controller.snapshot()["state"] == "Hold:0"
+        assert not any(e == "resume" for _, e in controller.events)
     finally:
         control.abort()
         thread.join(20)

@@ -23,6 +23,7 @@ import serial.rfc2217
 from fabricate.drivers.grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError, clean_line, parse_status
 from geometry.errors import DeviceError
 from sim.grbl_emulator import GrblEmulator
+from tests.waiting import wait_for
 
 # pyserial 3.5's rfc2217 client calls Thread.setDaemon/setName
 pytestmark = [pytest.mark.filterwarnings("ignore::DeprecationWarning:serial.rfc2217"),
@@ -234,9 +235,13 @@ def test_check_mode_reports_every_bad_line_and_moves_nothing(grbl, backend):
 def test_status_reports_parse_and_arrive_at_about_5_hz(grbl, backend):
     status = grbl.query_status()
     assert status.state in ("Idle", "Alarm") and status.mpos is not None and len(status.mpos) >= 3
-    count0 = grbl._status_count
-    time.sleep(1.0)
-    assert 3 <= grbl._status_count - count0 <= 8
+    # The driver asks on its own: time two of its polling periods (from the arrival of one report to
+    # the second after it), whatever the phase of its polling when the test looks.
+    count = lambda: (grbl._status_count, time.monotonic())
+    count0, _ = count()
+    first, t_first = wait_for(count, lambda seen: seen[0] > count0, "a status report", 2.0, step=0.002)
+    _, t_last = wait_for(count, lambda seen: seen[0] >= first + 2, "two more status reports", 3.0, step=0.002)
+    assert 3 <= 2 / (t_last - t_first) <= 8  # reports per second
 
 
 def test_hold_stops_motion_and_resume_waits_for_hold_complete(grbl, backend):
@@ -251,7 +256,7 @@ def test_hold_stops_motion_and_resume_waits_for_hold_complete(grbl, backend):
     grbl.feed_hold()
     held = grbl.wait_hold_complete(5)
     assert held.hold_complete
-    time.sleep(0.1)
+    time.sleep(0.1)  # an observation window: held, nothing may move
     still = grbl.query_status()
     assert still.hold_complete and still.mpos == pytest.approx(held.mpos, abs=1e-3)
     grbl.resume()

@@ -5,7 +5,6 @@ from __future__ import annotations
 import math
 import os
 import threading
-import time
 
 import pytest
 
@@ -125,6 +124,19 @@ def test_unreachable_station_is_a_device_error():
         ModbusLink.tcp("127.0.0.1", port, timeout=0.2)
 
 
+def readings(watcher, n, timeout=5.0) -> bool:
+    """Wait until the watcher has read the inputs ``n`` more times (each reading a new object), so that
+    what it decided on every reading before the last is done."""
+    seen = [watcher.last]
+
+    def fresh():
+        if watcher.last is not seen[-1]:
+            seen.append(watcher.last)
+        return len(seen) > n
+
+    return wait_until(fresh, timeout, step=0.002)
+
+
 def test_watcher_polls_and_trips_once_per_opening(station, io):
     trips = []
     with pytest.raises(InputError):
@@ -135,13 +147,15 @@ def test_watcher_polls_and_trips_once_per_opening(station, io):
         n0 = station.requests
         assert wait_until(lambda: station.requests - n0 >= 3, 5.0)
         station.open_lid()
-        time.sleep(0.2)
+        assert wait_until(lambda: watcher.last.reason == "lid open", 5.0)  # it has read the lid open...
+        assert readings(watcher, 1)  # ...and read again: what it did about the open lid is done
         assert trips == []  # not armed: no cut running
         station.close_lid()
         watcher.arm()
         io.set_laser_enable(True)
         station.open_lid()
-        time.sleep(0.3)
+        assert wait_until(lambda: trips, 5.0)
+        assert readings(watcher, 3)  # three more readings of the open lid: a chance to trip again
         assert trips == ["lid open"] and not station.coil("laser_enable")
         assert not watcher.clear_trip()  # still open
         station.close_lid()
