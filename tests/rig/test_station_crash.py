@@ -24,6 +24,7 @@ from fabricate.cutting import read_gcode
 from geometry.errors import InputError
 from rig.jobstore import JobStore
 from sim.grbl_emulator import GrblEmulator
+from tests.waiting import wait_until
 
 pytestmark = pytest.mark.slow
 
@@ -240,8 +241,8 @@ def test_kill_during_scan_foliation_and_cut_then_resume(tmp_path):
             n_events = len(emulator.events)
             os.kill(p.pid, signal.SIGINT)
             wait_for(store, p, lambda j: j.state.value == "paused", "the pause", log5, timeout=10)
-            time.sleep(0.3)
-            assert emulator.snapshot()["state"].startswith("Hold")
+            # the job says paused once the feed hold is written: the controller holds a moment later
+            assert wait_until(lambda: emulator.snapshot()["state"].startswith("Hold"), 5.0)
             os.kill(p.pid, signal.SIGINT)
             assert p.wait(timeout=30) == 130, log5.read_text()[-2000:]
         job = store.job(JOB)
