@@ -9,9 +9,11 @@ import math
 import os
 import threading
 import time
+import types
 
 import pytest
 import serial
+from serial.urlhandler import protocol_socket
 
 from sim.grbl_emulator import GrblEmulator
 from tests.waiting import wait_for, wait_until
@@ -21,7 +23,7 @@ pytestmark = pytest.mark.usefixtures("nothing_left_running")  # see tests/confte
 
 
 @pytest.fixture
-def link(request):
+def link(request, monkeypatch):
     params = getattr(request, "param", {})
     emu = GrblEmulator(**{"time_scale": 1.0, "settings": {32: 1, 10: 3}, **params})
     url = emu.start_socket()
@@ -30,6 +32,9 @@ def link(request):
         assert read_until(ser, lambda l: l.startswith("Grbl 1.1"))
         yield emu, ser
     finally:
+        # pyserial's socket:// close sleeps 0.3 s "in case of quick reconnects" (the only use of `time`
+        # in serial/urlhandler/protocol_socket.py); nothing reconnects to an emulator about to close
+        monkeypatch.setattr(protocol_socket, "time", types.SimpleNamespace(sleep=lambda seconds: None))
         ser.close()
         emu.close()
 
