@@ -137,6 +137,11 @@ def graycode_patterns(projector_size, *, white_black: bool = True, low: int = 0,
     return out
 
 
+#: ``column_weak`` / ``row_weak`` values: every bit of the axis is strong, or two or more are weak.
+NO_WEAK_BIT = -1
+SEVERAL_WEAK_BITS = -2
+
+
 @dataclass(frozen=True)
 class GrayCodeMaps:
     """Per-camera-pixel result of Gray-code decoding.
@@ -154,6 +159,11 @@ class GrayCodeMaps:
         OpenCV's shadow mask: white minus black above the black threshold.
     contrast : (h, w) float32
         The smallest pattern/inverse difference over all bits, in image units: a per-pixel quality.
+    column_weak, row_weak : (h, w) int8, or None
+        Per axis, which of its bits is weak (pattern and inverse closer than the white threshold):
+        :data:`NO_WEAK_BIT` (-1) when none, the bit's index (0 = most significant) when exactly
+        one, :data:`SEVERAL_WEAK_BITS` (-2) when more. ``row_weak`` is None without rows. The bit
+        read from a weak pair is kept in ``column`` / ``row`` (its sign, however small).
     """
 
     column: np.ndarray
@@ -162,12 +172,40 @@ class GrayCodeMaps:
     code_ok: np.ndarray
     lit: np.ndarray
     contrast: np.ndarray
+    column_weak: np.ndarray | None = None
+    row_weak: np.ndarray | None = None
 
 
 #: What an operator is told when a Gray-code capture holds the wrong number of images.
 ORDER_HINT = "pattern and inverse per bit, columns then rows, then white, then black"
 #: The same for a columns-only recording.
 COLUMNS_ORDER_HINT = "pattern and inverse per column bit, then white, then black"
+
+
+def _pair_reader(stack, white_threshold):
+    """``read(i)``: for the pattern/inverse pair at images ``i, i + 1``, the bit (pattern brighter)
+    and whether the pair is weak (closer than the threshold), as bool maps, and the absolute
+    difference (for the contrast map)."""
+    if stack.dtype == np.uint8:
+        import cv2  # saturating 8-bit arithmetic, vectorised and threaded
+
+        thr = float(white_threshold)
+
+        def read(i):
+            a, b = stack[i], stack[i + 1]
+            mag = cv2.absdiff(a, b)
+            return a > b, mag < thr, mag
+
+        return read
+    # Signed differences in a type that cannot overflow: int32 for integers, float32 otherwise.
+    work = np.int32 if np.issubdtype(stack.dtype, np.integer) else np.float32
+
+    def read(i):
+        diff = stack[i].astype(work) - stack[i + 1].astype(work)
+        mag = np.abs(diff)
+        return diff > 0, mag < white_threshold, mag
+
+    return read
 
 
 def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_WHITE_THRESHOLD,
@@ -203,138 +241,345 @@ def decode_graycode(images, projector_size, *, white_threshold: float = DEFAULT_
     n_expected = n_patterns + 2 if white_black else n_patterns
     stack = as_image_stack(images, n_expected, "Gray-code sequence" + ("" if rows else " (columns only)"),
                            order_hint=ORDER_HINT if rows else COLUMNS_ORDER_HINT, grey_dtype=np.float64)
-    # Signed differences in a type that cannot overflow: int16 for 8-bit, int32 for 16-bit.
-    if stack.dtype == np.uint8:
-        work = np.int16
-    elif np.issubdtype(stack.dtype, np.integer):
-        work = np.int32
-    else:
-        work = np.float32
     shape = stack.shape[1:]
-    code_ok = np.ones(shape, dtype=bool)
-    contrast = np.full(shape, np.inf, dtype=np.float32)
+    read = _pair_reader(stack, white_threshold)
+    contrast = None
 
     def decode_axis(first: int, n_bits: int):
+        nonlocal contrast
         value = np.zeros(shape, dtype=np.int32)
         binary = np.zeros(shape, dtype=bool)
+        weak_bit = np.full(shape, NO_WEAK_BIT, np.int8)
+        n_weak = np.zeros(shape, np.uint8)
         for i in range(n_bits):
-            diff = stack[first + 2 * i].astype(work) - stack[first + 2 * i + 1].astype(work)
-            mag = np.abs(diff)
-            np.minimum(contrast, mag, out=contrast, casting="unsafe")
-            code_ok[mag < white_threshold] = False
+            bit, weak, mag = read(first + 2 * i)
+            contrast = mag.copy() if contrast is None else np.minimum(contrast, mag, out=contrast)
+            n_weak += weak
+            np.copyto(weak_bit, np.int8(i), where=weak)
             # Gray to binary: b_i = b_(i-1) xor g_i, most significant bit first.
-            np.logical_xor(binary, diff > 0, out=binary)
+            np.logical_xor(binary, bit, out=binary)
             value |= binary.astype(np.int32) << (n_bits - 1 - i)
-        return value
+        weak_bit[n_weak > 1] = SEVERAL_WEAK_BITS
+        return value, weak_bit
 
-    column = decode_axis(0, layout.n_col_bits)
-    row = decode_axis(2 * layout.n_col_bits, layout.n_row_bits) if rows else np.zeros(shape, np.int32)
-    code_ok &= (column < width) & (row < height)
+    column, column_weak = decode_axis(0, layout.n_col_bits)
+    code_ok = (column_weak == NO_WEAK_BIT) & (column < width)
+    if rows:
+        row, row_weak = decode_axis(2 * layout.n_col_bits, layout.n_row_bits)
+        code_ok &= (row_weak == NO_WEAK_BIT) & (row < height)
+    else:
+        row, row_weak = np.zeros(shape, np.int32), None
     if white_black:
-        white = stack[n_patterns].astype(work)
-        black = stack[n_patterns + 1].astype(work)
-        lit = np.abs(white - black) > black_threshold
+        if stack.dtype == np.uint8:
+            import cv2
+
+            lit = cv2.absdiff(stack[n_patterns], stack[n_patterns + 1]) > black_threshold
+        else:
+            work = np.int32 if np.issubdtype(stack.dtype, np.integer) else np.float32
+            lit = np.abs(stack[n_patterns].astype(work) - stack[n_patterns + 1].astype(work)) > black_threshold
     else:
         lit = np.ones(shape, dtype=bool)
     return GrayCodeMaps(column=column, row=row, valid=code_ok & lit, code_ok=code_ok, lit=lit,
-                        contrast=contrast)
+                        contrast=contrast.astype(np.float32), column_weak=column_weak, row_weak=row_weak)
 
 
-def subpixel_columns(images, maps: GrayCodeMaps, projector_size):
-    """Sub-pixel projector columns from the crossings of each column bit's pattern and inverse.
+@dataclass(frozen=True)
+class SubpixelCodes:
+    """Sub-pixel projector coordinates of one axis (:func:`subpixel_codes`).
 
-    Between two neighbouring camera pixels of one row whose whole-pixel columns are ``c`` and
-    ``c + 1``, exactly one Gray-code bit flips, and its pattern-minus-inverse difference changes
-    sign: linear interpolation of that difference puts the projector's column boundary
-    ``c + 1/2`` at a sub-pixel position along the camera row. Each pixel's column is then
-    interpolated between the boundaries before and after it in its run (a stretch of the row
-    decoded without a jump of more than one column); a pixel with no boundary on one side keeps its
-    whole-pixel column.
+    Attributes
+    ----------
+    value : (h, w) float64
+        Projector column (or row), pixel centres at whole numbers; NaN where not ``decoded``.
+    std : (h, w) float32
+        Its predicted standard deviation, projector pixels (inf where not ``decoded``): from the
+        crossings' noise where interpolated, 0.5 where the whole-pixel code is kept.
+    interpolated : (h, w) bool
+        Pixels whose coordinate lies between two crossings of their run (sub-pixel).
+    decoded : (h, w) bool
+        Pixels with a coordinate on this axis: lit, and every bit of the axis strong, or one bit
+        weak where the crossings around the pixel say which way it reads.
+    direction : str
+        The camera axis the crossings were found along, ``"x"`` (along camera rows) or ``"y"``.
+    """
+
+    value: np.ndarray
+    std: np.ndarray
+    interpolated: np.ndarray
+    decoded: np.ndarray
+    direction: str
+
+
+#: Largest number of pixels with one weak bit between two strong pixels of a run.
+MAX_WEAK_RUN = 3
+
+
+def sum_noise_model(images, n_pairs: int, pixels) -> tuple:
+    """The image noise of a Gray-code capture from the pattern + inverse sums, which should not vary.
+
+    Pattern plus inverse is the same light for every bit (white), so its spread over the bits is
+    noise: fitted over ``pixels`` as ``var(pattern + inverse) = alpha + beta (pattern + inverse)``
+    (read plus shot noise), which is also the variance of pattern minus inverse.
+
+    Parameters
+    ----------
+    images : (n, h, w) array
+    n_pairs : int
+        Pattern/inverse pairs at the start of the capture (all bits of all axes).
+    pixels : (m,) int
+        Flat indices of the pixels to fit over (strong and lit ones).
+
+    Returns
+    -------
+    (alpha, beta) : (float, float)
+    """
+    pixels = np.asarray(pixels)
+    if pixels.size > 60_000:
+        pixels = pixels[:: pixels.size // 60_000 + 1]
+    if pixels.size < 10 or n_pairs < 2:
+        return 0.0, 0.0
+    flat = np.asarray(images).reshape(len(images), -1)
+    sums = flat[0:2 * n_pairs:2, pixels].astype(np.float64) + flat[1:2 * n_pairs:2, pixels]
+    mean, var = sums.mean(axis=0), sums.var(axis=0, ddof=1)
+    M = np.stack([np.ones_like(mean), mean], axis=1)
+    (alpha, beta), *_ = np.linalg.lstsq(M, var, rcond=None)
+    if alpha < 0 or beta < 0:  # keep the model physical
+        if beta < 0:
+            alpha, beta = float(np.mean(var)), 0.0
+        else:
+            alpha, beta = 0.0, float(np.sum(var * mean) / np.sum(mean * mean))
+    return float(alpha), float(beta)
+
+
+def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "columns", *,
+                   direction: str | None = None, noise_model=None, max_weak_run: int = MAX_WEAK_RUN) -> SubpixelCodes:
+    """Sub-pixel projector columns (or rows) from the crossings of each bit's pattern and inverse.
+
+    Along a camera line, between two pixels whose codes on this axis are ``c`` and ``c + 1``,
+    exactly one Gray-code bit flips, and its pattern-minus-inverse difference changes sign: where
+    it crosses zero (linear interpolation between the samples) the projector's boundary
+    ``c + 1/2`` lies. Each pixel's coordinate is then interpolated between the crossings before and
+    after it in its run; a pixel with no crossing on one side keeps its whole-pixel code.
+
+    Only the axis's own bits count: a pixel weak in a bit of the other axis is as good here as any.
+    A run is a stretch of a line whose strong pixels (every bit of the axis strong) step by at most
+    one code, with up to ``max_weak_run`` pixels between two of them that have exactly one weak bit
+    and read as either neighbour (one of the two codes their weak bit allows is theirs). A pixel weak
+    in the bit that flips there is where the pattern and its inverse cross: it carries the crossing,
+    which is found from the signs along the whole stretch, and takes its coordinate from it.
 
     Parameters
     ----------
     images : (n, h, w) array
         The Gray-code capture (the decoder's input).
     maps : GrayCodeMaps
-        Its whole-pixel decoding.
+        Its whole-pixel decoding (with ``column_weak`` / ``row_weak``), over ``projector_size``.
     projector_size : (int, int)
+        The size the capture was decoded for.
+    axis : {"columns", "rows"}
+    direction : {"x", "y"}, optional
+        The camera axis to find crossings along; by default the one along which the code steps
+        most often (x for columns and y for rows on an upright rig).
+    noise_model : (float, float), optional
+        ``(alpha, beta)`` of :func:`sum_noise_model`; measured from the capture by default.
+    max_weak_run : int
 
     Returns
     -------
-    column : (h, w) float64
-        NaN where not ``maps.valid``.
-    coord_std : (h, w) float32
-        Predicted standard deviation of the column (projector pixels): from the image noise (the
-        spread of pattern plus inverse over the bits, which should not vary) over the slope of the
-        difference at the crossings; 0.5 for pixels that kept their whole-pixel column.
-    interpolated : (h, w) bool
-        Pixels whose column is sub-pixel.
+    SubpixelCodes
     """
     layout = GrayCodeLayout(*projector_size)
     stack = np.asarray(images)
-    h, w = maps.valid.shape
-    nb = layout.n_col_bits
+    if axis == "columns":
+        code_img, weak_img, nb, first, length = maps.column, maps.column_weak, layout.n_col_bits, 0, layout.width
+    elif axis == "rows":
+        if maps.row_weak is None:
+            raise InputError("the Gray-code decoding has no rows to make sub-pixel")
+        code_img, weak_img, nb = maps.row, maps.row_weak, layout.n_row_bits
+        first, length = 2 * layout.n_col_bits, layout.height
+    else:
+        raise InputError(f"axis must be 'columns' or 'rows', got {axis!r}")
+    if weak_img is None:
+        raise InputError("the Gray-code maps lack the weak-bit maps (decode them with rig.graycode.decode_graycode)")
+    h, w = code_img.shape
     f32 = np.float32
-    valid2 = maps.valid
-    col2 = maps.column.astype(np.int32)
-    step2 = np.abs(np.diff(col2, axis=1))
-    joined = valid2[:, :-1] & valid2[:, 1:]
-    # pairs (i, i + 1) along rows, both decoded, one column apart: a boundary lies between them
-    pairs = np.zeros((h, w), bool)
-    pairs[:, :-1] = joined & (step2 == 1)
-    i = np.flatnonzero(pairs)
+    code_img = code_img.astype(np.int32, copy=False)
+    strong_img = maps.lit & (weak_img == NO_WEAK_BIT) & (code_img < length)
+    single_img = maps.lit & (weak_img >= 0)
+    if direction is None:
+        steps_x = np.count_nonzero(strong_img[:, 1:] & strong_img[:, :-1] & (np.abs(np.diff(code_img, axis=1)) == 1))
+        steps_y = np.count_nonzero(strong_img[1:] & strong_img[:-1] & (np.abs(np.diff(code_img, axis=0)) == 1))
+        direction = "x" if steps_x >= steps_y else "y"
+    if direction not in ("x", "y"):
+        raise InputError(f"direction must be 'x' or 'y', got {direction!r}")
+    # Lines laid end to end: camera rows for "x", camera columns for "y" (transposed copies).
+    if direction == "x":
+        n_line = w
+
+        def lines(a):
+            return np.ascontiguousarray(a).ravel()
+
+        def to_image(q):
+            return q
+    else:
+        n_line = h
+
+        def lines(a):
+            return np.ascontiguousarray(a.T).ravel()
+
+        def to_image(q):
+            return (q % h) * w + q // h
+
+    code = lines(code_img)
+    strong = lines(strong_img)
+    single = lines(single_img)
+    weak = lines(weak_img)
     flat = stack.reshape(stack.shape[0], -1)
-    col = col2.ravel()
-    c0, c1 = col[i], col[i + 1]
-    flip = gray_code(c0) ^ gray_code(c1)  # one bit: which image pair crosses here
-    bit = nb - 1 - np.log2(flip).astype(np.int64)
-    d0 = np.empty(len(i), f32)
-    d1 = np.empty(len(i), f32)
-    for b in np.unique(bit):
-        sel = np.flatnonzero(bit == b)
-        at = i[sel]
-        d0[sel] = flat[2 * b, at].astype(f32) - flat[2 * b + 1, at]
-        d1[sel] = flat[2 * b, at + 1].astype(f32) - flat[2 * b + 1, at + 1]
+    if noise_model is None:
+        n_pairs = layout.n_col_bits + (layout.n_row_bits if maps.row_weak is not None else 0)
+        n_pairs = min(n_pairs, stack.shape[0] // 2)
+        noise_model = sum_noise_model(stack, n_pairs, np.flatnonzero(maps.lit & (maps.contrast > 0)))
+    alpha, beta = (f32(v) for v in noise_model)
+
+    # The other code a pixel with one weak bit may have: toggling Gray bit k toggles binary bits k..0.
+    alt = code.copy()
+    si = np.flatnonzero(single)
+    alt[si] = code[si] ^ ((np.int32(2) << (nb - 1 - weak[si].astype(np.int32))) - 1)
+
+    # Brackets: consecutive strong pixels p < r of a line with at most max_weak_run pixels between,
+    # every one of them with a single weak bit.
+    g = np.flatnonzero(strong)
+    p, r = g[:-1], g[1:]
+    gap = r - p
+    ok = (p // n_line == r // n_line) & (gap <= max_weak_run + 1)
+    not_single = np.cumsum(~single, dtype=np.int32)
+    ok &= not_single[r - 1] - not_single[p] == 0
+    cp, cr = code[p], code[r]
+    dc = cr - cp
+    ok &= np.abs(dc) <= 1
+    spanning = np.flatnonzero(ok & (gap > 1))  # the brackets with weak pixels between
+    for j in range(1, max_weak_run + 1):
+        sel = spanning[gap[spanning] > j]
+        q = p[sel] + j
+        fits = (code[q] == cp[sel]) | (code[q] == cr[sel]) | (alt[q] == cp[sel]) | (alt[q] == cr[sel])
+        ok[sel[~fits]] = False
+    # runs: a bracket that fails starts a new run at its right end
+    run_of_strong = np.cumsum(np.concatenate([[True], ~ok]), dtype=np.int32)
+
+    # crossings: the brackets of valid runs whose ends differ by one code, taken bit by bit (the
+    # samples of one bit come from one pair of images: gathers from two contiguous images)
+    cb = np.flatnonzero(ok & (dc != 0))
+    flip = gray_code(cp[cb]) ^ gray_code(cr[cb])
+    bit = (nb - 1 - np.log2(flip).astype(np.int64)).astype(np.uint8)
+    by_bit = np.argsort(bit, kind="stable")
+    cb, bit, flip = cb[by_bit], bit[by_bit], flip[by_bit]
+    edges = np.searchsorted(bit, np.arange(nb + 1))
+    bp, bg = p[cb], gap[cb]
+    n_cross = len(cb)
+    n_samples = max_weak_run + 2
+    D = np.empty((n_samples, n_cross), f32)  # pattern minus inverse along the bracket
+    Ssum = np.empty((n_samples, n_cross), f32)  # pattern plus inverse
+    for b in range(nb):
+        part = slice(edges[b], edges[b + 1])
+        if edges[b] == edges[b + 1]:
+            continue
+        pattern, inverse = flat[first + 2 * b], flat[first + 2 * b + 1]
+        for j in (0, 1):
+            at = to_image(bp[part] + j)
+            pat, inv = pattern[at].astype(f32), inverse[at].astype(f32)
+            D[j, part] = pat - inv
+            Ssum[j, part] = pat + inv
+    for j in range(2, n_samples):  # the longer brackets (weak pixels between): few
+        D[j], Ssum[j] = D[j - 1], Ssum[j - 1]  # past its end a bracket repeats its last sample
+        sel = np.flatnonzero(bg >= j)
+        if sel.size:
+            at = to_image(bp[sel] + j)
+            image_of = first + 2 * bit[sel].astype(np.int64)
+            pat, inv = flat[image_of, at].astype(f32), flat[image_of + 1, at].astype(f32)
+            D[j, sel] = pat - inv
+            Ssum[j, sel] = pat + inv
+    D *= np.where((gray_code(cp[cb]) & flip) != 0, f32(1), f32(-1))  # positive on p's side
+    # where the difference changes sign: the length of the bracket on p's side of zero (for a
+    # monotone difference exactly the interpolated crossing; noise in the weak samples averages;
+    # a repeated last sample adds nothing)
+    a, b = D[:-1], D[1:]
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = d0 / (d0 - d1)
-    good = (t >= 0) & (t < 1)
-    pairs.ravel()[i[~good]] = False
-    i, t, c0, c1, d0, d1 = i[good], t[good], c0[good], c1[good], d0[good], d1[good]
-    # noise of one image: pattern + inverse is the same light for every bit
-    sums = flat[0:2 * nb:2, i].astype(f32) + flat[1:2 * nb:2, i]
-    sigma_img = sums.std(axis=0) / f32(np.sqrt(2.0))
-    sigma_t = sigma_img * f32(np.sqrt(2.0)) / np.abs(d0 - d1)
-    pos = (i % w) + t  # camera column of the crossing
-    bound = np.maximum(c0, c1) - 0.5  # projector column of the boundary
-    # runs: stretches of a row decoded without gaps or jumps; a crossing belongs to its run
-    run_start = np.ones((h, w), bool)
-    run_start[:, 1:] = ~(joined & (step2 <= 1))
-    run = np.cumsum(run_start.ravel(), dtype=np.int32)
-    # crossings before pixel p are those of pairs (i, i + 1) with i < p: a running count, in the
-    # order of the flattened image (rows one after the other), numbers them
-    before = np.cumsum(pairs.ravel(), dtype=np.int32) - pairs.ravel()
-    pix = np.flatnonzero(valid2)
-    column = np.full(h * w, np.nan)
-    std = np.full(h * w, np.inf, f32)
-    column[pix] = col[pix]
-    std[pix] = 0.5
-    interpolated = np.zeros(h * w, bool)
-    if len(i):
-        nxt = before[pix]
-        prev = nxt - 1
-        ok = (prev >= 0) & (nxt < len(i))
-        prev_c, nxt_c = np.clip(prev, 0, len(i) - 1), np.clip(nxt, 0, len(i) - 1)
-        run_of_crossing = run[i]
-        ok &= (run_of_crossing[prev_c] == run[pix]) & (run_of_crossing[nxt_c] == run[pix])
-        span = pos[nxt_c] - pos[prev_c]
-        ok &= span > 0
-        with np.errstate(divide="ignore", invalid="ignore"):
-            frac = ((pix % w) - pos[prev_c]) / span
-            value = bound[prev_c] + frac * (bound[nxt_c] - bound[prev_c])
-        ok &= np.abs(value - col[pix]) <= 0.5 + 1e-6  # never leave the whole-pixel decode's column
-        sel = pix[ok]
-        column[sel] = value[ok]
-        slope = np.abs(bound[nxt_c] - bound[prev_c])[ok] / span[ok]
-        std[sel] = np.maximum(sigma_t[prev_c][ok], sigma_t[nxt_c][ok]) * slope
-        interpolated[sel] = True
-    return column.reshape(h, w), std.reshape(h, w), interpolated.reshape(h, w)
+        part = np.where(a > 0, np.where(b > 0, f32(1), a / (a - b)), np.where(b > 0, b / (b - a), f32(0)))
+    along = part.sum(axis=0, dtype=np.float64)
+    k = np.minimum(along.astype(np.int64), bg - 1)  # the interval the crossing lies in
+    t = (along - k).astype(f32)
+    cols = np.arange(n_cross)
+    var0 = alpha + beta * Ssum[k, cols]
+    var1 = alpha + beta * Ssum[k + 1, cols]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sigma = np.sqrt((1 - t) ** 2 * var0 + t ** 2 * var1) / np.abs(D[k, cols] - D[k + 1, cols])
+    # back to the order along the lines
+    pos = np.empty(n_cross)
+    pos[by_bit] = bp + along  # line position of each crossing
+    sigma_pos = np.empty(n_cross, f32)
+    sigma_pos[by_bit] = sigma
+    bound = np.empty(n_cross)
+    bound[by_bit] = np.minimum(cp[cb], cr[cb]) + 0.5  # projector coordinate of the boundary
+    cross_bracket = np.empty(n_cross, np.int64)
+    cross_bracket[by_bit] = cb
+    run_of_cross = run_of_strong[cross_bracket]
+
+    # the pixels with a coordinate: strong ones, and the weak ones inside valid brackets, with the
+    # codes they may have (lo..hi) and the whole-pixel code they keep without two crossings
+    whole = np.full(code.size, -1, np.int32)
+    lo = np.empty(code.size, np.int32)
+    hi = np.empty(code.size, np.int32)
+    whole[g] = code[g]
+    lo[g] = code[g]
+    hi[g] = code[g]
+    cross_of_bracket = np.full(len(p), -1, np.int64)
+    cross_of_bracket[cross_bracket] = cols
+    spanning = spanning[ok[spanning]]
+    for j in range(1, max_weak_run + 1):
+        sel = spanning[gap[spanning] > j]
+        q = p[sel] + j
+        lo[q] = np.minimum(cp[sel], cr[sel])
+        hi[q] = np.maximum(cp[sel], cr[sel])
+        xc = cross_of_bracket[sel]
+        before = (xc < 0) | (q < pos[np.maximum(xc, 0)])
+        whole[q] = np.where(before, cp[sel], cr[sel])
+    has = whole >= 0
+    out_value = np.where(has, whole, np.nan)
+    out_std = np.where(has, f32(0.5), f32(np.inf))
+    out_interp = np.zeros(code.size, bool)
+    if n_cross >= 2:
+        # the pixels between crossings c and c + 1 of one run (at or after the first, before the
+        # second): a stretch of the line each, every one of them with a code
+        span = np.diff(pos)
+        usable = (run_of_cross[:-1] == run_of_cross[1:]) & (span > 0)
+        start = np.ceil(pos[:-1]).astype(np.int64)
+        counts = np.where(usable, np.ceil(pos[1:]).astype(np.int64) - start, 0)
+        c = np.repeat(np.arange(n_cross - 1, dtype=np.int32), counts)
+        q = np.arange(c.size, dtype=np.int32) + np.repeat((start - (np.cumsum(counts) - counts)).astype(np.int32), counts)
+        dbound = bound[1:] - bound[:-1]
+        slope = dbound / np.where(usable, span, 1.0)
+        inter = (bound[:-1] - pos[:-1] * slope)[c] + slope[c] * q
+        # never leave the codes the pixel may have
+        fits = (inter >= lo[q] - 0.5 - 1e-6) & (inter <= hi[q] + 0.5 + 1e-6)
+        out_value[q] = np.where(fits, inter, out_value[q])
+        out_interp[q] = fits
+        lam = ((q - pos[c]) / span[c]).astype(f32)
+        s0, s1 = sigma_pos[:-1][c], sigma_pos[1:][c]
+        std = np.abs(slope.astype(f32)[c]) * np.sqrt((1 - lam) ** 2 * s0 * s0 + lam * lam * s1 * s1)
+        out_std[q] = np.where(fits, std, out_std[q])
+    shape = (h, w) if direction == "x" else (w, h)
+
+    def image(a):
+        a = a.reshape(shape)
+        return a if direction == "x" else np.ascontiguousarray(a.T)
+
+    out_value = image(out_value)
+    return SubpixelCodes(value=out_value, std=image(out_std), interpolated=image(out_interp),
+                         decoded=np.isfinite(out_value), direction=direction)
+
+
+def subpixel_columns(images, maps: GrayCodeMaps, projector_size):
+    """Sub-pixel projector columns (:func:`subpixel_codes` on the columns), as
+    ``(column, coord_std, interpolated)`` maps: NaN, inf and False where the column is not decoded."""
+    sub = subpixel_codes(images, maps, projector_size, "columns")
+    return sub.value, sub.std, sub.interpolated

@@ -62,11 +62,15 @@ class PhaseMaps:
     noise_sigma : float
         Estimated intensity noise (RMS over valid pixels), image units.
     phase_noise : float
-        Estimated phase noise of the finest column level (RMS over valid pixels), radians.
+        Estimated phase noise of the finest level of the first axis (RMS over valid pixels), radians.
     noise_model : (float, float)
         ``(a, b)`` of the fitted ``sigma^2 = a + b A``.
     stats : dict
-        JSON-able figures: pixel counts, valid fraction, unwrap failures, compensation applied.
+        JSON-able figures: pixel counts, valid fraction, unwrap failures, compensation applied;
+        ``axes`` (the axes decoded, ``["columns"]``, ``["rows"]`` or both), ``column_quantum`` /
+        ``row_quantum`` per axis decoded (1 for whole-pixel codes, 0 for sub-pixel).
+    row_std : float32 or None
+        Predicted standard deviation of ``row`` in projector pixels (inf where invalid); None when the sequence has no rows.
     """
 
     column: np.ndarray
@@ -83,6 +87,7 @@ class PhaseMaps:
     phase_noise: float
     noise_model: tuple
     stats: dict = field(default_factory=dict)
+    row_std: np.ndarray | None = None
 
 
 def full_scale_of(dtype) -> float | None:

@@ -20,7 +20,6 @@ cloud can be compared with the mesh directly.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from pathlib import Path
@@ -114,13 +113,22 @@ def graycode_maps(images, projector_size, *, full_scale=None, subpixel: bool = T
     full_scale : float, optional
         Saturation level (default: the integer type's maximum).
     subpixel : bool
-        Columns from the pattern/inverse crossings (:func:`rig.graycode.subpixel_columns`) rather
-        than whole projector pixels (their centres, about 0.29 px of quantisation: a staircase in
-        depth).
+        Columns and rows from the pattern/inverse crossings of each axis's own bits
+        (:func:`rig.graycode.subpixel_codes`) rather than whole projector pixels (their centres,
+        about 0.29 px of quantisation: a staircase in depth). A pixel with one weak bit whose
+        neighbours say which way it reads is decoded too.
     rows : bool
         Whether the capture holds the row bits (OpenCV's full layout); without, columns only.
+
+    Returns
+    -------
+    PhaseMaps
+        ``valid``: decoded on every axis of the sequence, lit, inside the projector. ``coord_std`` /
+        ``row_std`` and ``stats["column_quantum"]`` / ``stats["row_quantum"]`` per axis (0 for
+        sub-pixel, 1 for whole-pixel codes).
     """
-    from .graycode import COLUMNS_ORDER_HINT, ORDER_HINT, GrayCodeLayout, decode_graycode, subpixel_columns
+    from .graycode import (COLUMNS_ORDER_HINT, ORDER_HINT, GrayCodeLayout, decode_graycode, subpixel_codes,
+                           sum_noise_model)
 
     layout = GrayCodeLayout(*projector_size)
     n_images = layout.n_images if rows else 2 * layout.n_col_bits + 2
@@ -131,36 +139,57 @@ def graycode_maps(images, projector_size, *, full_scale=None, subpixel: bool = T
     full_range = (1 << layout.n_col_bits, 1 << layout.n_row_bits)
     gray = decode_graycode(stack, full_range, rows=rows)
     pw, ph = (int(v) for v in projector_size)
-    beyond = gray.valid & ((gray.column >= pw) | (gray.row >= ph))
     if full_scale is None:
         full_scale = full_scale_of(stack.dtype)
     white = stack[n_images - 2].astype(np.float32)
     saturated = (white >= full_scale) if full_scale is not None else np.zeros(white.shape, bool)
+    h, w = gray.valid.shape
+    quantum = 0.0 if subpixel else 1.0
+    if subpixel:
+        n_pairs = layout.n_col_bits + (layout.n_row_bits if rows else 0)
+        noise = sum_noise_model(stack, n_pairs, np.flatnonzero(gray.lit & (gray.contrast > 0)))
+        axes = [subpixel_codes(stack, gray, full_range, "columns", noise_model=noise)]
+        if rows:
+            axes.append(subpixel_codes(stack, gray, full_range, "rows", noise_model=noise))
+        decoded = axes[0].decoded if not rows else axes[0].decoded & axes[1].decoded
+        values = [a.value for a in axes]
+        stds = [a.std for a in axes]
+        interpolated = [a.interpolated for a in axes]
+    else:
+        decoded = gray.code_ok & gray.lit
+        values = [gray.column.astype(np.float64)] + ([gray.row.astype(np.float64)] if rows else [])
+        stds = [np.full((h, w), 1 / np.sqrt(12), np.float32)] * len(values)
+        interpolated = [np.zeros((h, w), bool)] * len(values)
+    # A code past the projector (the crossing at its last boundary counts as inside).
+    beyond = np.zeros((h, w), bool)
+    for value, length in zip(values, (pw, ph)):
+        beyond |= decoded & (value > length - 0.5)
     # A saturated white frame does not spoil a pattern/inverse comparison (lit against dark): such
     # pixels are counted, not dropped.
-    valid = gray.valid & ~beyond
-    h, w = valid.shape
+    valid = decoded & ~beyond
     n_valid = int(valid.sum())
+    column = np.where(valid, values[0], np.nan)
+    row = np.where(valid, values[1], np.nan) if rows else None
+    coord_std = np.where(valid, stds[0], np.inf).astype(np.float32)
+    row_std = np.where(valid, stds[1], np.inf).astype(np.float32) if rows else None
     contrast = np.where(np.isfinite(gray.contrast), gray.contrast, 0).astype(np.float32)
-    if subpixel:
-        column, coord_std, interpolated = subpixel_columns(stack, dataclasses.replace(gray, valid=valid), full_range)
-    else:
-        column = np.where(valid, gray.column, np.nan)
-        coord_std = np.where(valid, np.float32(1 / np.sqrt(12)), np.inf).astype(np.float32)
-        interpolated = np.zeros((h, w), bool)
+    stats = {"pixels": h * w, "valid_pixels": n_valid, "valid_fraction": n_valid / (h * w), "unwrap_failures": 0,
+             "unwrap_failure_fraction": 0.0, "saturated_pixels": int((saturated & gray.lit).sum()),
+             "axes": ["columns", "rows"] if rows else ["columns"], "column_quantum": quantum,
+             "out_of_range_pixels": int(beyond.sum()),
+             "subpixel_fraction": float((interpolated[0] & valid).sum() / max(n_valid, 1)),
+             "sequence": f"Gray code ({n_images} images, OpenCV layout{'' if rows else ', columns only'})"}
+    if rows:
+        stats["row_quantum"] = quantum
+        stats["row_subpixel_fraction"] = float((interpolated[1] & valid).sum() / max(n_valid, 1))
     return PhaseMaps(
-        column=column, row=np.where(valid, gray.row, np.nan) if rows else None, valid=valid,
+        column=column, row=row, valid=valid,
         mean=white, modulation=contrast, quality=np.where(valid, contrast, 0).astype(np.float32),
         coord_std=coord_std,
-        masks={"shadow": ~gray.lit, "low_modulation": gray.lit & ~gray.code_ok, "saturated": saturated & gray.lit,
+        masks={"shadow": ~gray.lit, "low_modulation": gray.lit & ~decoded, "saturated": saturated & gray.lit,
                "unwrap_failure": np.zeros((h, w), bool), "out_of_range": beyond},
         wrapped={}, level_modulation={}, noise_sigma=float("nan"), phase_noise=float("nan"), noise_model=(0.0, 0.0),
-        stats={"pixels": h * w, "valid_pixels": n_valid, "valid_fraction": n_valid / (h * w), "unwrap_failures": 0,
-               "unwrap_failure_fraction": 0.0, "saturated_pixels": int((saturated & gray.lit).sum()),
-               "column_quantum": 0.0 if subpixel else 1.0, "row_quantum": 1.0,
-               "out_of_range_pixels": int(beyond.sum()),
-               "subpixel_fraction": float(interpolated.sum() / max(n_valid, 1)),
-               "sequence": f"Gray code ({n_images} images, OpenCV layout{'' if rows else ', columns only'})"})
+        stats=stats, row_std=row_std)
 
 
 class RecordingCamera:
