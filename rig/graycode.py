@@ -293,7 +293,8 @@ class SubpixelCodes:
         Projector column (or row), pixel centres at whole numbers; NaN where not ``decoded``.
     std : (h, w) float32
         Its predicted standard deviation, projector pixels (inf where not ``decoded``): from the
-        crossings' noise where interpolated, 0.5 where the whole-pixel code is kept.
+        crossings' noise where interpolated, 1 / sqrt(12) (a uniform error within the pixel) where
+        the whole-pixel code is kept.
     interpolated : (h, w) bool
         Pixels whose coordinate lies between two crossings of their run (sub-pixel).
     decoded : (h, w) bool
@@ -363,10 +364,11 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
 
     Only the axis's own bits count: a pixel weak in a bit of the other axis is as good here as any.
     A run is a stretch of a line whose strong pixels (every bit of the axis strong) step by at most
-    one code, with up to ``max_weak_run`` pixels between two of them that have exactly one weak bit
-    and read as either neighbour (one of the two codes their weak bit allows is theirs). A pixel weak
-    in the bit that flips there is where the pattern and its inverse cross: it carries the crossing,
-    which is found from the signs along the whole stretch, and takes its coordinate from it.
+    two codes (two neighbouring boundaries never flip the same bit), with up to ``max_weak_run``
+    pixels between two of them that have exactly one weak bit and may read as a code between theirs
+    (one of the two codes their weak bit allows). A pixel weak in the bit that flips there is where
+    the pattern and its inverse cross: it carries the crossing, which is found from that bit's signs
+    along the whole stretch, and takes its coordinate from it.
 
     Parameters
     ----------
@@ -456,23 +458,37 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     ok &= not_single[r - 1] - not_single[p] == 0
     cp, cr = code[p], code[r]
     dc = cr - cp
-    ok &= np.abs(dc) <= 1
+    # Up to two codes apart: two neighbouring boundaries never flip the same bit, so each one's
+    # crossing is still found from its own bit's sign along the bracket (a pixel between them may
+    # be weak in either; or the camera samples the projector more coarsely than its pixels).
+    ok &= np.abs(dc) <= 2
+    c_min, c_max = np.minimum(cp, cr), np.maximum(cp, cr)
     spanning = np.flatnonzero(ok & (gap > 1))  # the brackets with weak pixels between
     for j in range(1, max_weak_run + 1):
         sel = spanning[gap[spanning] > j]
         q = p[sel] + j
-        fits = (code[q] == cp[sel]) | (code[q] == cr[sel]) | (alt[q] == cp[sel]) | (alt[q] == cr[sel])
+        lo_s, hi_s = c_min[sel], c_max[sel]
+        fits = ((code[q] >= lo_s) & (code[q] <= hi_s)) | ((alt[q] >= lo_s) & (alt[q] <= hi_s))
         ok[sel[~fits]] = False
     # runs: a bracket that fails starts a new run at its right end
     run_of_strong = np.cumsum(np.concatenate([[True], ~ok]), dtype=np.int32)
 
-    # crossings: the brackets of valid runs whose ends differ by one code, taken bit by bit (the
-    # samples of one bit come from one pair of images: gathers from two contiguous images)
-    cb = np.flatnonzero(ok & (dc != 0))
-    flip = gray_code(cp[cb]) ^ gray_code(cr[cb])
+    # crossings: one per boundary of the brackets of valid runs (the second of a bracket two codes
+    # apart is that from cp + 1 to cr), taken bit by bit (the samples of one bit come from one pair
+    # of images: gathers from two contiguous images)
+    one = np.flatnonzero(ok & (dc != 0))
+    two = one[np.abs(dc[one]) == 2]
+    cb = np.concatenate([one, two])
+    step = np.sign(dc[cb]).astype(np.int32)
+    second = np.arange(cb.size) >= one.size
+    x_from = np.where(second, cp[cb] + step, cp[cb])
+    x_to = np.where(second, cr[cb], cp[cb] + step)
+    flip = gray_code(x_from) ^ gray_code(x_to)
     bit = (nb - 1 - np.log2(flip).astype(np.int64)).astype(np.uint8)
     by_bit = np.argsort(bit, kind="stable")
     cb, bit, flip = cb[by_bit], bit[by_bit], flip[by_bit]
+    bound_sorted = np.minimum(x_from, x_to)[by_bit] + 0.5  # projector coordinate of the boundary
+    order_key = 2 * cb + second[by_bit]  # along the lines: by bracket, first before second
     edges = np.searchsorted(bit, np.arange(nb + 1))
     bp, bg = p[cb], gap[cb]
     n_cross = len(cb)
@@ -514,15 +530,16 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     with np.errstate(divide="ignore", invalid="ignore"):
         sigma = np.sqrt((1 - t) ** 2 * var0 + t ** 2 * var1) / np.abs(D[k, cols] - D[k + 1, cols])
     # back to the order along the lines
-    pos = np.empty(n_cross)
-    pos[by_bit] = bp + along  # line position of each crossing
-    sigma_pos = np.empty(n_cross, f32)
-    sigma_pos[by_bit] = sigma
-    bound = np.empty(n_cross)
-    bound[by_bit] = np.minimum(cp[cb], cr[cb]) + 0.5  # projector coordinate of the boundary
-    cross_bracket = np.empty(n_cross, np.int64)
-    cross_bracket[by_bit] = cb
+    along_lines = np.argsort(order_key)
+    pos = (bp + along)[along_lines]  # line position of each crossing
+    sigma_pos = sigma[along_lines]
+    bound = bound_sorted[along_lines]
+    cross_bracket = cb[along_lines]
     run_of_cross = run_of_strong[cross_bracket]
+    # the two crossings of one bracket found the wrong way round (noise): both at their middle
+    pair = np.flatnonzero(cross_bracket[1:] == cross_bracket[:-1])
+    swapped = pair[pos[pair + 1] < pos[pair]]
+    pos[swapped] = pos[swapped + 1] = (pos[swapped] + pos[swapped + 1]) / 2
 
     # the pixels with a coordinate: strong ones, and the weak ones inside valid brackets, with the
     # codes they may have (lo..hi) and the whole-pixel code they keep without two crossings
@@ -532,20 +549,25 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     whole[g] = code[g]
     lo[g] = code[g]
     hi[g] = code[g]
-    cross_of_bracket = np.full(len(p), -1, np.int64)
-    cross_of_bracket[cross_bracket] = cols
+    first_cross = np.full(len(p), -1, np.int64)  # each bracket's crossings (the first found last)
+    first_cross[cross_bracket[::-1]] = cols[::-1]
     spanning = spanning[ok[spanning]]
     for j in range(1, max_weak_run + 1):
         sel = spanning[gap[spanning] > j]
         q = p[sel] + j
-        lo[q] = np.minimum(cp[sel], cr[sel])
-        hi[q] = np.maximum(cp[sel], cr[sel])
-        xc = cross_of_bracket[sel]
-        before = (xc < 0) | (q < pos[np.maximum(xc, 0)])
-        whole[q] = np.where(before, cp[sel], cr[sel])
+        lo[q] = c_min[sel]
+        hi[q] = c_max[sel]
+        # the code of the pixel's side: cp before the first crossing, one step on past each
+        xc = first_cross[sel]
+        has_x = xc >= 0
+        xc = np.maximum(xc, 0)
+        steps = has_x & (q >= pos[xc])
+        two_x = has_x & (np.abs(dc[sel]) == 2)
+        steps = steps.astype(np.int32) + (two_x & (q >= pos[np.minimum(xc + 1, n_cross - 1)]))
+        whole[q] = cp[sel] + np.sign(dc[sel]).astype(np.int32) * steps
     has = whole >= 0
     out_value = np.where(has, whole, np.nan)
-    out_std = np.where(has, f32(0.5), f32(np.inf))
+    out_std = np.where(has, f32(1 / np.sqrt(12)), f32(np.inf))  # a whole pixel: uniform within it
     out_interp = np.zeros(code.size, bool)
     if n_cross >= 2:
         # the pixels between crossings c and c + 1 of one run (at or after the first, before the
@@ -565,7 +587,8 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
         out_interp[q] = fits
         lam = ((q - pos[c]) / span[c]).astype(f32)
         s0, s1 = sigma_pos[:-1][c], sigma_pos[1:][c]
-        std = np.abs(slope.astype(f32)[c]) * np.sqrt((1 - lam) ** 2 * s0 * s0 + lam * lam * s1 * s1)
+        with np.errstate(invalid="ignore"):
+            std = np.abs(slope.astype(f32)[c]) * np.sqrt((1 - lam) ** 2 * s0 * s0 + lam * lam * s1 * s1)
         out_std[q] = np.where(fits, std, out_std[q])
     shape = (h, w) if direction == "x" else (w, h)
 
