@@ -1,8 +1,8 @@
 """Fuse captures of one sequence taken at several exposures, per pixel.
 
 For shiny or dark objects no single exposure suits every pixel. Each pixel takes all the images of
-its sequence from one exposure: the unsaturated one with the highest modulation (of the finest column
-level), so the N-step fit stays consistent within the pixel. Values are rescaled to the longest
+its sequence from one exposure: the unsaturated one with the highest modulation (of the finest level
+of its first axis), so the N-step fit stays consistent within the pixel. Values are rescaled to the longest
 exposure, so the fused capture reads like one long exposure that never saturates.
 """
 from __future__ import annotations
@@ -52,7 +52,8 @@ def fuse_exposures(captures, sequence: PhaseShiftSequence, *, exposures=None, fu
     if full_scale is None:
         full_scale = full_scale_of(captures[0].dtype)
     N = sequence.steps
-    fine = [sequence.index("columns", len(sequence.column_periods) - 1, k) for k in range(N)]
+    axis = sequence.axes[0]  # the finest level of the first axis (columns, or rows for rows only)
+    fine = [sequence.index(axis, len(sequence.periods(axis)) - 1, k) for k in range(N)]
     scores, sats = [], []
     for c in captures:
         S, C, *_ = _level_sums(c, fine, sequence.shifts)

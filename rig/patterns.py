@@ -1,18 +1,21 @@
 """Multi-frequency N-step sinusoidal phase-shifting patterns.
 
-One sequence holds, for each axis (columns, then rows if asked), each frequency level from coarse
-to fine, ``N`` phase-shifted sinusoids:
+One sequence holds, for each of its axes (columns, then rows; either may be left out, so that the
+fringes run one way, the other way or both ways), each frequency level from coarse to fine, ``N``
+phase-shifted sinusoids:
 
     L_k(u) = 1/2 + 1/2 cos(Phi(u) - delta_k),   Phi(u) = 2 pi (u + 1/2) / P,   delta_k = 2 pi k / N
 
-with ``u`` the projector column (pixel centres at integers, see :mod:`rig.camera_model`), ``P`` the
+with ``u`` the projector column (or row: the fringes then run along the projector's rows;
+pixel centres at integers, see :mod:`rig.camera_model`), ``P`` the
 period of the level in projector pixels and ``L`` the *linear* light wanted. The 8-bit value sent to
 the projector is ``round(255 * L^(1 / gamma))``, pre-correcting a projector whose light goes as
 ``(value / 255)^gamma``. The coarsest period is at least the projector's width (height), so its phase
 is unique over the whole projector; each finer period is about 8 times shorter, the ratio at which
 temporal unwrapping stays essentially error-free.
 
-Image ``index(axis, level, step)`` is ``(axis * n_levels + level) * N + step``.
+Image ``index(axis, level, step)`` is ``(axis * n_levels + level) * N + step``, with the axes that
+the sequence has in the order columns, rows: a rows-only sequence starts with its rows.
 """
 from __future__ import annotations
 
@@ -51,9 +54,11 @@ class PhaseShiftSequence:
         Phase steps per level, ``N >= 3``.
     column_periods : tuple of float
         Periods (projector pixels), coarse to fine, of the column patterns (vertical stripes). The
-        first must be at least the projector width.
+        first must be at least the projector width. ``()`` captures rows only (for a rig whose
+        projector sits above or below the camera, where rows carry the depth).
     row_periods : tuple of float, optional
-        The same for rows (horizontal stripes); ``()`` captures columns only.
+        The same for rows (horizontal stripes); ``()`` captures columns only. At least one of the
+        two is needed.
     gamma : float
         Projector gamma the patterns are pre-corrected for (1 = none).
     """
@@ -71,8 +76,9 @@ class PhaseShiftSequence:
         object.__setattr__(self, "row_periods", tuple(float(p) for p in self.row_periods))
         if int(self.steps) != self.steps or self.steps < 3:
             raise InputError(f"phase shifting needs at least 3 steps, got {self.steps}")
-        if not self.column_periods:
-            raise InputError("the sequence needs at least one column period")
+        if not self.column_periods and not self.row_periods:
+            raise InputError("the sequence needs column or row periods (or both)",
+                             hint="give column_periods for vertical fringes, row_periods for horizontal ones")
         for name, periods, length in (("column", self.column_periods, w), ("row", self.row_periods, h)):
             if not periods:
                 continue
@@ -86,7 +92,8 @@ class PhaseShiftSequence:
 
     @property
     def axes(self) -> tuple:
-        return ("columns", "rows") if self.row_periods else ("columns",)
+        """The axes the sequence encodes, in image order: ``"columns"`` and/or ``"rows"``."""
+        return (("columns",) if self.column_periods else ()) + (("rows",) if self.row_periods else ())
 
     def periods(self, axis: str) -> tuple:
         return self.column_periods if axis == "columns" else self.row_periods

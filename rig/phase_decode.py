@@ -39,19 +39,22 @@ class PhaseMaps:
     Attributes
     ----------
     column : float64
-        Projector column (pixel centres at integers), NaN where not ``valid``.
+        Projector column (pixel centres at integers), NaN where not ``valid``, and NaN everywhere
+        when the sequence has no columns (rows only: ``stats["axes"]`` says which it has).
     row : float64 or None
         Projector row when the sequence has rows, NaN where not ``valid``.
     valid : bool
-        Decoded on every axis and not masked.
+        Decoded on every axis the sequence has and not masked.
     mean : float32
         Mean intensity over all images (the texture), image units.
     modulation : float32
-        Modulation ``B`` of the finest column level, image units.
+        Modulation ``B`` of the finest level of the first axis (columns, or rows for a rows-only
+        sequence), image units.
     quality : float32
-        Modulation-to-noise ratio ``B / sigma(A)`` of the finest column level; 0 where invalid.
+        Modulation-to-noise ratio ``B / sigma(A)`` of that level; 0 where invalid.
     coord_std : float32
-        Predicted standard deviation of ``column`` in projector pixels (inf where invalid).
+        Predicted standard deviation of ``column`` in projector pixels (inf where invalid, and
+        everywhere without columns).
     masks : dict of str -> bool
         ``shadow`` (no projector light), ``low_modulation``, ``saturated``, ``unwrap_failure``,
         ``out_of_range`` (decoded outside the projector).
@@ -251,9 +254,10 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
     if saturated is not None and np.shape(saturated) != (h, w):
         raise InputError(f"saturation mask is {np.shape(saturated)}, the images are {(h, w)}")
 
-    # Pixels the projector does not reach are dropped first (from the coarsest column level, which
-    # blur cannot attenuate); everything else works on the compacted list of lit pixels.
-    idx0 = [sequence.index("columns", 0, k) for k in range(N)]
+    # Pixels the projector does not reach are dropped first (from the coarsest level of the first
+    # axis, which blur cannot attenuate); everything else works on the compacted list of lit pixels.
+    first_axis = sequence.axes[0]
+    idx0 = [sequence.index(first_axis, 0, k) for k in range(N)]
     A0 = None
     if N == 4 and stack.dtype == np.uint8:
         # A loose superset of the lit pixels in saturating uint8 arithmetic (SIMD in OpenCV):
@@ -281,10 +285,14 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
     fail_c &= valid_c
     valid_c &= ~fail_c
 
-    mean_c, Bf_c, var_c = core["mean"], core["level_mod"]["columns"][-1], core["var"]
+    mean_c, Bf_c, var_c = core["mean"], core["level_mod"][first_axis][-1], core["var"]
     (a0, b0), noise_sigma, phase_noise, snr = fit_noise(mean_c, var_c, Bf_c, valid_c, N)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        std_c = np.float32(np.sqrt(2.0 / N) * sequence.column_periods[-1] / TWO_PI) / snr
+    sigma_c = np.sqrt(np.maximum(np.float32(a0) + np.float32(b0) * mean_c, np.float32(1e-12)))
+    std_of = {}  # per axis: sqrt(2 / N) sigma / B of its finest level, in projector pixels
+    for axis in sequence.axes:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            std_of[axis] = np.float32(np.sqrt(2.0 / N) * sequence.periods(axis)[-1] / TWO_PI) * sigma_c / \
+                core["level_mod"][axis][-1]
 
     def full(values, fill, dtype):
         out = np.full(h * w, fill, dtype)
@@ -292,10 +300,16 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
         return out.reshape(h, w)
 
     valid = full(valid_c, False, bool)
-    column = full(np.where(valid_c, core["coords"]["columns"], np.nan), np.nan, np.float64)
-    row = None
+    if "columns" in core["coords"]:
+        column = full(np.where(valid_c, core["coords"]["columns"], np.nan), np.nan, np.float64)
+        coord_std = full(np.where(valid_c, std_of["columns"], np.inf), np.inf, np.float32)
+    else:  # rows only: no column anywhere
+        column = np.full((h, w), np.nan)
+        coord_std = np.full((h, w), np.inf, np.float32)
+    row = row_std = None
     if "rows" in core["coords"]:
         row = full(np.where(valid_c, core["coords"]["rows"], np.nan), np.nan, np.float64)
+        row_std = full(np.where(valid_c, std_of["rows"], np.inf), np.inf, np.float32)
     mean = np.zeros(h * w, np.float32)
     mean[keep] = mean_c
     if n_kept < h * w:  # texture of the unlit pixels: the mean of the coarsest column level is enough
@@ -334,13 +348,16 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
         "phase_noise_rad": phase_noise,
         "compensation_rad": core["compensation"],
         "sequence": sequence.describe(),
+        "axes": list(sequence.axes),
     }
+    for axis in sequence.axes:
+        stats["column_quantum" if axis == "columns" else "row_quantum"] = 0.0
     return PhaseMaps(column=column, row=row, valid=valid, mean=mean, modulation=modulation,
                      quality=full(np.where(valid_c, snr, 0), 0, np.float32),
-                     coord_std=full(np.where(valid_c, std_c, np.inf), np.inf, np.float32),
+                     coord_std=coord_std,
                      masks=masks, wrapped=wrapped, level_modulation=level_mod,
                      noise_sigma=noise_sigma, phase_noise=phase_noise, noise_model=(float(a0), float(b0)),
-                     stats=stats)
+                     stats=stats, row_std=row_std)
 
 
 def _decode_compact(sub, sequence, full_scale, shadow_modulation, min_modulation, tol, compensate):
@@ -403,7 +420,7 @@ def _decode_compact(sub, sequence, full_scale, shadow_modulation, min_modulation
                     phi = phi - corr
                     resid = predicted - Phi_new
                     compensation[f"{axis}[{level}]"] = float(np.hypot(coef[0], coef[1]))
-            if axis == "columns" and level == len(periods) - 1:
+            if axis == sequence.axes[0] and level == len(periods) - 1:
                 consistency.append((resid, mods[level - 1], B, ratio))
             axis_fail |= np.abs(resid) > tol
             Phi = Phi_new
@@ -418,7 +435,7 @@ def _decode_compact(sub, sequence, full_scale, shadow_modulation, min_modulation
     if rss_acc is not None:
         var = rss_acc / np.float32(n_levels_total * (N - 3))
     else:
-        # N = 3 has no residual: use the disagreement of the two finest column levels,
+        # N = 3 has no residual: use the disagreement of the two finest levels of the first axis,
         # var(resid) = ratio^2 v_coarse + v_fine with v = (2 / N) sigma^2 / B^2.
         resid, B_c, B_f, ratio = consistency[0] if consistency else (np.zeros(m, np.float32),) * 3 + (1.0,)
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -244,7 +244,11 @@ def _unpack_devices(devices):
 
 
 #: The sequences a scan can project or a recording can hold (``rig scan --sequence``).
-SEQUENCES = ("phase", "graycode", "graycode-columns", "slmaster")
+SEQUENCES = ("phase", "phase-rows", "graycode", "graycode-columns", "slmaster")
+#: Those of them that are our phase shifting (gamma pre-corrected, exposures fused): "phase" has
+#: vertical fringes (columns; with ``rows`` both ways), "phase-rows" horizontal ones only (rows),
+#: for a rig whose projector sits above or below the camera.
+PHASE_SEQUENCES = ("phase", "phase-rows")
 
 
 class _Sequence:
@@ -256,10 +260,12 @@ class _Sequence:
         pw, ph = self.projector_size
         self.phase = None
         self.layout = None
-        if name == "phase":
+        if name in PHASE_SEQUENCES:
+            with_rows = rows or name == "phase-rows"
             self.phase = PhaseShiftSequence((pw, ph), steps=4 if steps is None else steps,
-                                            column_periods=default_periods(pw),
-                                            row_periods=default_periods(ph, finest=16.0) if rows else (), gamma=gamma)
+                                            column_periods=default_periods(pw) if name == "phase" else (),
+                                            row_periods=default_periods(ph, finest=16.0) if with_rows else (),
+                                            gamma=gamma)
             self.images = phase_patterns(self.phase)
         elif name in ("graycode", "graycode-columns"):
             from .graycode import graycode_patterns
@@ -316,7 +322,7 @@ def _recorded_frames(recording, sequence_name, views, per_view, rig, calibration
 
     files = recording_files(recording)
     n = len(files)
-    gamma_frames = len(GAMMA_LEVELS) if sequence_name == "phase" else 0
+    gamma_frames = len(GAMMA_LEVELS) if sequence_name in PHASE_SEQUENCES else 0
     if n == views * per_view:
         with_gamma = False
     elif gamma_frames and n == gamma_frames + views * per_view:
@@ -331,7 +337,8 @@ def _recorded_frames(recording, sequence_name, views, per_view, rig, calibration
                                     "is --sequence graycode",
                 "slmaster": "SLMaster's order: the phase-shifted fringes, then the complementary Gray code "
                             "(set --steps and --cycles to the recording's)",
-                "phase": "per axis, per level (coarse to fine), the phase steps"}[sequence_name]
+                "phase": "per axis, per level (coarse to fine), the phase steps",
+                "phase-rows": "per level of the rows (coarse to fine), the phase steps"}[sequence_name]
         raise InputError(f"the recording has {n} images, but {what}", path=Path(str(recording)).parent,
                          hint=hint + "; and check --views and the calibration's projector size")
     frames = read_recording(files)
@@ -422,12 +429,14 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         check each point), or the midpoint of the camera and projector rays (needs rows).
     patterns : str
         The sequence (one of :data:`SEQUENCES`): "phase", multi-frequency phase shifting (accurate,
-        ours); "graycode", OpenCV's complementary Gray code with rows; "graycode-columns", the same
+        ours; vertical fringes, with ``rows`` horizontal ones too); "phase-rows", the same with
+        horizontal fringes only (a projector above or below the camera); "graycode", OpenCV's complementary Gray code with rows; "graycode-columns", the same
         without rows; "slmaster", SLMaster's SinusCompleGrayCode (``steps`` shifts, ``cycles``
         periods over the projector's width).
     recording : str or os.PathLike, optional
         Decode the images of a recording (see :mod:`rig.recording`) instead of capturing: ``views``
-        times the sequence's images, in its order (for "phase", optionally after the gamma frames).
+        times the sequence's images, in its order (for "phase" and "phase-rows", optionally after the
+        gamma frames).
     cycles : int
         Fringe periods of the SLMaster sequence.
 
@@ -452,10 +461,11 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         raise InputError(f"the sequence must be one of {', '.join(SEQUENCES)}, got {patterns!r}")
     if triangulation not in ("plane", "ray"):
         raise InputError(f"triangulation must be 'plane' or 'ray', got {triangulation!r}")
-    has_rows = rows if patterns == "phase" else patterns == "graycode"
-    if triangulation == "ray" and not has_rows:
-        raise InputError("triangulating by rays needs rows", hint="add rows=True (--rows), or a sequence with rows")
-    if patterns != "phase" and len(exposures) > 1:
+    has_rows = (rows or patterns == "phase-rows") if patterns in PHASE_SEQUENCES else patterns == "graycode"
+    if triangulation == "ray" and (not has_rows or patterns == "phase-rows"):
+        raise InputError("triangulating by rays needs rows and columns",
+                         hint="add rows=True (--rows) to the phase sequence, or use a sequence with both")
+    if patterns not in PHASE_SEQUENCES and len(exposures) > 1:
         raise InputError("exposure fusion is for phase shifting; scan other sequences at one exposure")
     if recording is not None and (sim or devices is not None):
         raise InputError("a recording replaces the devices: give no simulator and no devices with it")
@@ -526,12 +536,12 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
                     gamma = _calibration_gamma(calibration)
                     gamma_note = ("from the calibration" if gamma is not None else
                                   "not recorded: the decoder measured the projector's non-linearity from the fringes")
-        elif gamma == "auto" and patterns == "phase":
+        elif gamma == "auto" and patterns in PHASE_SEQUENCES:
             if turntable is not None:
                 turntable.move_to(0.0)
             progress(0.0, "measuring the projector's gamma")
             gamma = gamma_measured = measure_gamma(camera, projector)
-        if patterns == "phase" and gamma not in (None, "auto") and gamma != sequence.phase.gamma:
+        if patterns in PHASE_SEQUENCES and gamma not in (None, "auto") and gamma != sequence.phase.gamma:
             sequence = _Sequence(patterns, rig.projector.size, steps=steps, rows=rows, gamma=float(gamma))
         per_view = sequence.count * len(exposures)
         summaries = []
@@ -565,7 +575,7 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         "triangulation": triangulation,
         "sequence": sequence.to_json(),
         "images_per_view": sequence.count * len(exposures),
-        "gamma": None if patterns != "phase" else (gamma if not isinstance(gamma, str) else None),
+        "gamma": None if patterns not in PHASE_SEQUENCES else (gamma if not isinstance(gamma, str) else None),
         "gamma_measured": gamma_measured is not None,
         "gamma_note": gamma_note,
         "camera_size": list(rig.camera.size),

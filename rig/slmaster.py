@@ -200,7 +200,7 @@ def decode_slmaster(images, layout: SinusCompleGrayCode, *, full_scale: float | 
              "unwrap_failures": n_fail, "unwrap_failure_fraction": n_fail / max(n_valid + n_fail, 1),
              "saturated_pixels": int(saturated.sum()), "shadow_pixels": int(shadow.sum()),
              "low_modulation_pixels": int(low.sum()), "noise_sigma": noise_sigma, "phase_noise_rad": phase_noise,
-             "sequence": layout.describe()}
+             "sequence": layout.describe(), "axes": ["columns"], "column_quantum": 0.0}
     return PhaseMaps(column=np.where(valid, column, np.nan).astype(np.float64), row=None, valid=valid, mean=A,
                      modulation=B, quality=np.where(valid, snr, 0).astype(f32),
                      coord_std=np.where(valid, std, np.inf).astype(f32),

@@ -46,13 +46,16 @@ def register(subparsers) -> None:
                    help="real projector: seconds to wait after each pattern before capturing (default 0.15)")
     p.add_argument("--sequence", "--patterns", dest="patterns", choices=SEQUENCES, default="phase",
                    help="the pattern sequence projected, or held by the recording: phase (ours, multi-frequency "
-                        "phase shifting; the default), graycode (OpenCV's layout with rows, then white and black), "
-                        "graycode-columns (the same without rows), slmaster (SLMaster's SinusCompleGrayCode)")
+                        "phase shifting, vertical fringes; with --rows horizontal ones too; the default), phase-rows "
+                        "(the same with horizontal fringes only, for a projector above or below the camera), graycode "
+                        "(OpenCV's layout with rows, then white and black), graycode-columns (the same without rows), "
+                        "slmaster (SLMaster's SinusCompleGrayCode)")
     p.add_argument("--steps", type=int, default=None, metavar="N",
                    help="phase steps per frequency (>= 3; default 4, or 12 for slmaster)")
     p.add_argument("--cycles", type=int, default=32, metavar="C",
                    help="slmaster: fringe periods over the projector's width (a power of two, default 32)")
-    p.add_argument("--rows", action="store_true", help="also capture rows (a consistency check per point)")
+    p.add_argument("--rows", action="store_true",
+                   help="phase: also capture rows (horizontal fringes), so that the fringes run both ways")
     p.add_argument("--triangulation", choices=("plane", "ray"), default="plane",
                    help="camera ray against the projector column (default) or midpoint of both rays (--rows)")
     p.add_argument("--gamma", default="auto",

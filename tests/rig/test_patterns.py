@@ -23,6 +23,24 @@ def test_layout_and_values():
     assert np.all(img == img[:, :1])  # horizontal stripes
 
 
+def test_rows_only_layout():
+    """Horizontal fringes only (a projector above the camera): the rows come first, nothing else."""
+    seq = PhaseShiftSequence((64, 40), steps=3, column_periods=(), row_periods=(48, 6))
+    assert seq.axes == ("rows",) and seq.count == 6 and "rows" in seq.describe() and "columns" not in seq.describe()
+    assert seq.index("rows", 0, 0) == 0 and seq.index("rows", 1, 2) == 5
+    pats = phase_patterns(seq)
+    assert pats.shape == (6, 40, 64)
+    v = np.arange(40)
+    for level, period in enumerate(seq.row_periods):
+        for k in range(3):
+            img = pats[seq.index("rows", level, k)]
+            want = np.round(255 * (0.5 + 0.5 * np.cos(2 * np.pi * (v + 0.5) / period - 2 * np.pi * k / 3)))
+            assert np.array_equal(img, np.repeat(want[:, None], 64, axis=1))
+    assert PhaseShiftSequence.from_json(seq.to_json()) == seq
+    with pytest.raises(InputError, match="column or row periods"):
+        PhaseShiftSequence((64, 40), column_periods=(), row_periods=())
+
+
 def test_gamma_precorrection_gives_linear_light():
     seq = PhaseShiftSequence((200, 10), steps=3, column_periods=(210, 25), gamma=2.2)
     pats = phase_patterns(seq)

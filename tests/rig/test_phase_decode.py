@@ -48,6 +48,19 @@ def test_exact_decoding_columns_and_rows(steps):
     assert np.allclose(maps.mean, 100, atol=1e-3) and np.allclose(maps.modulation, 80, atol=1e-2)
 
 
+@pytest.mark.parametrize("steps", [3, 4, 6])
+def test_exact_decoding_rows_only(steps):
+    """Horizontal fringes only: rows decoded, columns NaN everywhere (the sequence has none)."""
+    u, v = _truth(None)
+    seq = PhaseShiftSequence(PROJ, steps=steps, column_periods=(), row_periods=(1024, 128, 16))
+    maps = decode_phase(_capture(seq, u, v), seq, full_scale=None)
+    assert maps.valid.all() and maps.stats["axes"] == ["rows"]
+    assert np.max(np.abs(maps.row - v)) < 1e-3
+    assert np.isnan(maps.column).all() and np.isinf(maps.coord_std).all()
+    assert np.isfinite(maps.row_std).all() and maps.stats["row_quantum"] == 0 and "column_quantum" not in maps.stats
+    assert np.allclose(maps.modulation, 80, atol=1e-2)
+
+
 def test_noise_estimate_matches_theory():
     rng = np.random.default_rng(5)
     u, v = _truth(rng)
@@ -135,3 +148,82 @@ def test_exposure_fusion_picks_the_best_unsaturated_exposure():
     for single in captures:  # each exposure alone loses one half (saturated or too dark)
         assert decode_phase(single, seq).valid.mean() < 0.8 or \
             np.sqrt(np.nanmean((decode_phase(single, seq).column - u) ** 2)) > 0.1
+
+
+@pytest.fixture(scope="module")
+def board_sim():
+    """A tilted board 500 mm away with a real rig's noise (3.4 grey levels at 110) and depth-dependent
+    defocus, as the simulator renders any projector image: the truth of every camera pixel's
+    projector column and row is known."""
+    from sim.rigs import flat_board, rig_at
+    from sim.structured_light_sim import StructuredLightSim, real_rig_optics
+
+    rig = rig_at(500, 150, camera_size=(320, 256), camera_fov_mm=220, projector_fov_mm=400)
+    V, F, _ = flat_board(rig, 500, 300, 250, tilt_deg=20)
+    sim = StructuredLightSim(V, F, rig, real_rig_optics(focus_mm=480, aperture_px=3))
+    return sim, sim.truth(0.0)
+
+
+@pytest.mark.parametrize("axes", ["rows", "both"])
+@pytest.mark.parametrize("steps", [4, 5])
+def test_fringes_the_other_way_or_both_ways_against_the_simulator(board_sim, axes, steps):
+    """The RMS error of each decoded axis against the truth is the predicted std (within 1.2x)."""
+    from rig.patterns import default_periods, phase_patterns
+
+    sim, truth = board_sim
+    pw, ph = sim.rig.projector.size
+    seq = PhaseShiftSequence((pw, ph), steps=steps, column_periods=default_periods(pw) if axes == "both" else (),
+                             row_periods=default_periods(ph, finest=16.0), gamma=2.2)
+    images = sim.render_sequence(phase_patterns(seq), 0.0, rng=np.random.default_rng(steps))
+    maps = decode_phase(images, seq)
+    ok = maps.valid & truth.lit
+    assert ok.sum() > 0.99 * truth.lit.sum()
+    checks = [(maps.row, maps.row_std, 1)]
+    if axes == "both":
+        checks.append((maps.column, maps.coord_std, 0))
+    else:
+        assert np.isnan(maps.column).all()
+    for value, std, axis in checks:
+        err = value[ok] - truth.proj_uv[..., axis][ok]
+        rms, predicted = np.sqrt(np.mean(err ** 2)), np.sqrt(np.mean(std[ok].astype(float) ** 2))
+        assert 1 / 1.2 < rms / predicted < 1.2, (axis, rms, predicted)
+        assert rms < 0.2
+        assert np.isinf(std[~maps.valid]).all()
+
+
+def test_phase_rows_for_live_scans_and_their_recordings(tmp_path, capsys):
+    """`rig scan --sequence phase-rows` projects horizontal fringes only (a projector above the camera):
+    the maps hold rows and no columns, and its recording (gamma frames first) replays to the same maps."""
+    import json
+
+    from rig.calibration import calibration_document, save_calibration
+    from rig.camera_model import default_rig
+    from rig.cli import main
+
+    rig = default_rig().scaled(0.15)
+    cal = save_calibration(tmp_path / "calibration.json", calibration_document(
+        camera=rig.camera, projector=rig.projector, R_proj_from_cam=rig.R_proj_from_cam,
+        t_proj_from_cam=rig.t_proj_from_cam, turntable_axis_point_cam=rig.turntable_axis_point_cam,
+        turntable_axis_dir_cam=rig.turntable_axis_dir_cam, rms={}))
+    rec = tmp_path / "recording"
+    assert main(["scan", "--sim", "--object", "sample:ring", "--views", "1", "--calibration", str(cal),
+                 "--sequence", "phase-rows", "--out", str(tmp_path / "a"), "--save-captures", str(rec), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["sequence"]["column_periods"] == [] and summary["sequence"]["row_periods"][-1] == 16
+    assert summary["images_per_view"] == 12 and summary["gamma_measured"]
+    assert len(list(rec.glob("frame_*.png"))) == 9 + 12
+    live = np.load(tmp_path / "a" / "views" / "00" / "maps.npz")
+    valid = live["valid"]
+    assert valid.mean() > 0.1 and np.isfinite(live["row"][valid]).all() and np.isnan(live["column"]).all()
+    assert main(["scan", "--captures", str(rec / "frame_%04d.png"), "--calibration", str(cal), "--views", "1",
+                 "--sequence", "phase-rows", "--out", str(tmp_path / "b")]) == 0
+    replay = np.load(tmp_path / "b" / "views" / "00" / "maps.npz")
+    assert np.array_equal(replay["valid"], valid) and np.array_equal(replay["row"][valid], live["row"][valid])
+    capsys.readouterr()
+    assert main(["scan", "--captures", str(rec / "frame_000*.png"), "--calibration", str(cal), "--views", "1",
+                 "--sequence", "phase-rows", "--out", str(tmp_path / "c")]) == 3
+    assert "per level of the rows" in capsys.readouterr().err
+    with pytest.raises(InputError, match="needs rows and columns"):
+        from rig.scanning import scan_job
+
+        scan_job(tmp_path / "d", "sample:ring", views=1, patterns="phase-rows", triangulation="ray")
