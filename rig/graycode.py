@@ -409,8 +409,9 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     strong_img = maps.lit & (weak_img == NO_WEAK_BIT) & (code_img < length)
     single_img = maps.lit & (weak_img >= 0)
     if direction is None:
-        steps_x = np.count_nonzero(strong_img[:, 1:] & strong_img[:, :-1] & (np.abs(np.diff(code_img, axis=1)) == 1))
-        steps_y = np.count_nonzero(strong_img[1:] & strong_img[:-1] & (np.abs(np.diff(code_img, axis=0)) == 1))
+        s_, c_ = strong_img[::4, ::4], code_img[::4, ::4]  # a sample of the image is enough to tell
+        steps_x = np.count_nonzero(s_[:, 1:] & s_[:, :-1] & (np.diff(c_, axis=1) != 0))
+        steps_y = np.count_nonzero(s_[1:] & s_[:-1] & (np.diff(c_, axis=0) != 0))
         direction = "x" if steps_x >= steps_y else "y"
     if direction not in ("x", "y"):
         raise InputError(f"direction must be 'x' or 'y', got {direction!r}")
@@ -485,16 +486,17 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     x_to = np.where(second, cr[cb], cp[cb] + step)
     flip = gray_code(x_from) ^ gray_code(x_to)
     bit = (nb - 1 - np.log2(flip).astype(np.int64)).astype(np.uint8)
+    bound_concat = np.minimum(x_from, x_to) + 0.5  # projector coordinate of the boundary
+    cb_concat = cb
+    order_key = 2 * cb + second  # along the lines: by bracket, first before second
     by_bit = np.argsort(bit, kind="stable")
     cb, bit, flip = cb[by_bit], bit[by_bit], flip[by_bit]
-    bound_sorted = np.minimum(x_from, x_to)[by_bit] + 0.5  # projector coordinate of the boundary
-    order_key = 2 * cb + second[by_bit]  # along the lines: by bracket, first before second
     edges = np.searchsorted(bit, np.arange(nb + 1))
     bp, bg = p[cb], gap[cb]
     n_cross = len(cb)
-    n_samples = max_weak_run + 2
-    D = np.empty((n_samples, n_cross), f32)  # pattern minus inverse along the bracket
-    Ssum = np.empty((n_samples, n_cross), f32)  # pattern plus inverse
+    # the first two samples of every bracket (p and the pixel after it), one bit at a time
+    D = np.empty((2, n_cross), f32)  # pattern minus inverse, made positive on p's side
+    Ssum = np.empty((2, n_cross), f32)  # pattern plus inverse
     for b in range(nb):
         part = slice(edges[b], edges[b + 1])
         if edges[b] == edges[b + 1]:
@@ -505,37 +507,56 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
             pat, inv = pattern[at].astype(f32), inverse[at].astype(f32)
             D[j, part] = pat - inv
             Ssum[j, part] = pat + inv
-    for j in range(2, n_samples):  # the longer brackets (weak pixels between): few
-        D[j], Ssum[j] = D[j - 1], Ssum[j - 1]  # past its end a bracket repeats its last sample
-        sel = np.flatnonzero(bg >= j)
-        if sel.size:
-            at = to_image(bp[sel] + j)
-            image_of = first + 2 * bit[sel].astype(np.int64)
-            pat, inv = flat[image_of, at].astype(f32), flat[image_of + 1, at].astype(f32)
-            D[j, sel] = pat - inv
-            Ssum[j, sel] = pat + inv
-    D *= np.where((gray_code(cp[cb]) & flip) != 0, f32(1), f32(-1))  # positive on p's side
-    # where the difference changes sign: the length of the bracket on p's side of zero (for a
-    # monotone difference exactly the interpolated crossing; noise in the weak samples averages;
-    # a repeated last sample adds nothing)
-    a, b = D[:-1], D[1:]
+    sign = np.where((gray_code(cp[cb]) & flip) != 0, f32(1), f32(-1))
+    D *= sign
+    # Where the difference changes sign. Between two strong pixels it is positive at p and
+    # negative at r: the crossing is interpolated. Across weak pixels: the length of the bracket
+    # on p's side of zero (for a monotone difference exactly the interpolated crossing; noise in
+    # the weak samples averages out).
     with np.errstate(divide="ignore", invalid="ignore"):
-        part = np.where(a > 0, np.where(b > 0, f32(1), a / (a - b)), np.where(b > 0, b / (b - a), f32(0)))
-    along = part.sum(axis=0, dtype=np.float64)
-    k = np.minimum(along.astype(np.int64), bg - 1)  # the interval the crossing lies in
-    t = (along - k).astype(f32)
-    cols = np.arange(n_cross)
-    var0 = alpha + beta * Ssum[k, cols]
-    var1 = alpha + beta * Ssum[k + 1, cols]
+        along = (D[0] / (D[0] - D[1])).astype(np.float64)
+    t = along.astype(f32)
+    d0, d1, s0, s1 = D[0], D[1], Ssum[0], Ssum[1]
+    longer = np.flatnonzero(bg > 1)
+    if longer.size:
+        bg_l = bg[longer]
+        Dl = np.empty((max_weak_run + 2, longer.size), f32)
+        Sl = np.empty((max_weak_run + 2, longer.size), f32)
+        Dl[:2], Sl[:2] = D[:, longer], Ssum[:, longer]
+        for j in range(2, max_weak_run + 2):
+            Dl[j], Sl[j] = Dl[j - 1], Sl[j - 1]  # past its end a bracket repeats its last sample
+            sel = np.flatnonzero(bg_l >= j)
+            if sel.size:
+                at = to_image(bp[longer[sel]] + j)
+                image_of = first + 2 * bit[longer[sel]].astype(np.int64)
+                pat, inv = flat[image_of, at].astype(f32), flat[image_of + 1, at].astype(f32)
+                Dl[j, sel] = (pat - inv) * sign[longer[sel]]
+                Sl[j, sel] = pat + inv
+        a, b = Dl[:-1], Dl[1:]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            part = np.where(a > 0, np.where(b > 0, f32(1), a / (a - b)), np.where(b > 0, b / (b - a), f32(0)))
+        along_l = part.sum(axis=0, dtype=np.float64)
+        k = np.minimum(along_l.astype(np.int64), bg_l - 1)  # the interval the crossing lies in
+        cl = np.arange(longer.size)
+        along[longer] = along_l
+        t[longer] = along_l - k
+        d0[longer], d1[longer], s0[longer], s1[longer] = Dl[k, cl], Dl[k + 1, cl], Sl[k, cl], Sl[k + 1, cl]
     with np.errstate(divide="ignore", invalid="ignore"):
-        sigma = np.sqrt((1 - t) ** 2 * var0 + t ** 2 * var1) / np.abs(D[k, cols] - D[k + 1, cols])
-    # back to the order along the lines
-    along_lines = np.argsort(order_key)
-    pos = (bp + along)[along_lines]  # line position of each crossing
-    sigma_pos = sigma[along_lines]
-    bound = bound_sorted[along_lines]
-    cross_bracket = cb[along_lines]
+        sigma = np.sqrt((1 - t) ** 2 * (alpha + beta * s0) + t ** 2 * (alpha + beta * s1)) / np.abs(d0 - d1)
+    # back to the order along the lines: brackets in order, a bracket's first crossing before its second
+    merge = np.argsort(order_key, kind="stable") if two.size else None  # two sorted runs: linear
+
+    def in_line_order(values_by_bit):
+        out = np.empty_like(values_by_bit)
+        out[by_bit] = values_by_bit
+        return out if merge is None else out[merge]
+
+    pos = in_line_order(bp + along)  # line position of each crossing
+    sigma_pos = in_line_order(sigma)
+    bound = bound_concat if merge is None else bound_concat[merge]
+    cross_bracket = cb_concat if merge is None else cb_concat[merge]
     run_of_cross = run_of_strong[cross_bracket]
+    cols = np.arange(n_cross)
     # the two crossings of one bracket found the wrong way round (noise): both at their middle
     pair = np.flatnonzero(cross_bracket[1:] == cross_bracket[:-1])
     swapped = pair[pos[pair + 1] < pos[pair]]
@@ -578,18 +599,23 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
         counts = np.where(usable, np.ceil(pos[1:]).astype(np.int64) - start, 0)
         c = np.repeat(np.arange(n_cross - 1, dtype=np.int32), counts)
         q = np.arange(c.size, dtype=np.int32) + np.repeat((start - (np.cumsum(counts) - counts)).astype(np.int32), counts)
-        dbound = bound[1:] - bound[:-1]
-        slope = dbound / np.where(usable, span, 1.0)
-        inter = (bound[:-1] - pos[:-1] * slope)[c] + slope[c] * q
+        # per interval, in float32 and line-local terms (a pixel's offset from the interval's first)
+        inv_span = np.where(usable, 1 / np.where(usable, span, 1.0), 0).astype(f32)
+        lead = (start - pos[:-1]).astype(f32)  # first pixel's distance past the crossing, [0, 1)
+        start32 = start.astype(np.int32)
+        lam = ((q - start32[c]).astype(f32) + lead[c]) * inv_span[c]
+        dbound = (bound[1:] - bound[:-1]).astype(f32)
+        inter = bound[:-1].astype(f32)[c] + lam * dbound[c]
         # never leave the codes the pixel may have
-        fits = (inter >= lo[q] - 0.5 - 1e-6) & (inter <= hi[q] + 0.5 + 1e-6)
-        out_value[q] = np.where(fits, inter, out_value[q])
-        out_interp[q] = fits
-        lam = ((q - pos[c]) / span[c]).astype(f32)
-        s0, s1 = sigma_pos[:-1][c], sigma_pos[1:][c]
+        fits = (inter >= lo[q] - f32(0.5 + 1e-3)) & (inter <= hi[q] + f32(0.5 + 1e-3))
+        scale = np.abs(dbound) * inv_span
+        var0, var1 = sigma_pos[:-1] ** 2, sigma_pos[1:] ** 2
         with np.errstate(invalid="ignore"):
-            std = np.abs(slope.astype(f32)[c]) * np.sqrt((1 - lam) ** 2 * s0 * s0 + lam * lam * s1 * s1)
-        out_std[q] = np.where(fits, std, out_std[q])
+            std = scale[c] * np.sqrt((1 - lam) ** 2 * var0[c] + lam * lam * var1[c])
+        q = q[fits]
+        out_value[q] = inter[fits]
+        out_std[q] = std[fits]
+        out_interp[q] = True
     shape = (h, w) if direction == "x" else (w, h)
 
     def image(a):
