@@ -454,7 +454,8 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     g = np.flatnonzero(strong)
     p, r = g[:-1], g[1:]
     gap = r - p
-    ok = (p // n_line == r // n_line) & (gap <= max_weak_run + 1)
+    line_of = g // n_line
+    ok = (line_of[:-1] == line_of[1:]) & (gap <= max_weak_run + 1)
     not_single = np.cumsum(~single, dtype=np.int32)
     ok &= not_single[r - 1] - not_single[p] == 0
     cp, cr = code[p], code[r]
@@ -484,7 +485,7 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     second = np.arange(cb.size) >= one.size
     x_from = np.where(second, cp[cb] + step, cp[cb])
     x_to = np.where(second, cr[cb], cp[cb] + step)
-    flip = gray_code(x_from) ^ gray_code(x_to)
+    flip = (x_from ^ (x_from >> 1)) ^ (x_to ^ (x_to >> 1))  # the Gray codes' one differing bit
     bit = (nb - 1 - np.log2(flip).astype(np.int64)).astype(np.uint8)
     bound_concat = np.minimum(x_from, x_to) + 0.5  # projector coordinate of the boundary
     cb_concat = cb
@@ -507,7 +508,8 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
             pat, inv = pattern[at].astype(f32), inverse[at].astype(f32)
             D[j, part] = pat - inv
             Ssum[j, part] = pat + inv
-    sign = np.where((gray_code(cp[cb]) & flip) != 0, f32(1), f32(-1))
+    cpb = cp[cb]
+    sign = np.where(((cpb ^ (cpb >> 1)) & flip) != 0, f32(1), f32(-1))
     D *= sign
     # Where the difference changes sign. Between two strong pixels it is positive at p and
     # negative at r: the crossing is interpolated. Across weak pixels: the length of the bracket
@@ -565,8 +567,8 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     # the pixels with a coordinate: strong ones, and the weak ones inside valid brackets, with the
     # codes they may have (lo..hi) and the whole-pixel code they keep without two crossings
     whole = np.full(code.size, -1, np.int32)
-    lo = np.empty(code.size, np.int32)
-    hi = np.empty(code.size, np.int32)
+    lo = np.empty(code.size, f32)
+    hi = np.empty(code.size, f32)
     whole[g] = code[g]
     lo[g] = code[g]
     hi[g] = code[g]

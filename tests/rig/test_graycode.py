@@ -242,3 +242,30 @@ def test_columns_only_and_whole_pixel_maps(board):
     assert np.array_equal(whole.valid, decode_graycode(images, (1 << layout.n_col_bits, 1 << layout.n_row_bits)).valid)
     err = (whole.row - truth.proj_uv[..., 1])[whole.valid & truth.lit]
     assert 0.2 < np.sqrt(np.mean(err ** 2)) < 0.4  # a whole pixel: 1 / sqrt(12)
+
+
+@pytest.mark.parametrize("projector_fov_mm", [1300, 2600])  # 1.7 and 3.4 camera pixels per projector pixel
+def test_sub_pixel_codes_over_samplings_and_camera_orientations(projector_fov_mm):
+    """Each axis finds its crossings along the camera direction it changes along: a camera turned a
+    quarter turn (the images transposed) gives the transposed maps."""
+    from rig.scanning import graycode_maps
+    from sim.rigs import flat_board, rig_at
+    from sim.structured_light_sim import StructuredLightSim, real_rig_optics
+
+    rig = rig_at(600, 200, camera_size=(400, 320), camera_fov_mm=300, projector_fov_mm=projector_fov_mm)
+    V, F, _ = flat_board(rig, 600, 330, 270, tilt_deg=20)
+    sim = StructuredLightSim(V, F, rig, real_rig_optics(focus_mm=580, aperture_px=3))
+    truth = sim.truth(0.0)
+    images = sim.render_sequence(graycode_patterns(rig.projector.size), 0.0, rng=np.random.default_rng(4))
+    maps = graycode_maps(images, rig.projector.size)
+    ok = maps.valid & truth.lit
+    assert ok.sum() > 0.98 * truth.lit.sum()
+    for value, std, axis in ((maps.column, maps.coord_std, 0), (maps.row, maps.row_std, 1)):
+        sub = ok & (std < 0.2)
+        assert sub.sum() > 0.97 * truth.lit.sum()
+        err = value[sub] - truth.proj_uv[..., axis][sub]
+        assert 1 / 1.2 < np.sqrt(np.mean(err ** 2)) / np.sqrt(np.mean(std[sub].astype(float) ** 2)) < 1.2
+    turned = graycode_maps(np.ascontiguousarray(images.transpose(0, 2, 1)), rig.projector.size)
+    assert np.array_equal(turned.valid, maps.valid.T)
+    assert np.allclose(turned.column, maps.column.T, equal_nan=True, atol=1e-4)
+    assert np.allclose(turned.row, maps.row.T, equal_nan=True, atol=1e-4)
