@@ -572,8 +572,10 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     whole[g] = code[g]
     lo[g] = code[g]
     hi[g] = code[g]
-    first_cross = np.full(len(p), -1, np.int64)  # each bracket's crossings (the first found last)
-    first_cross[cross_bracket[::-1]] = cols[::-1]
+    first_cross = np.full(len(p), -1, np.int64)  # each bracket's first crossing (its second follows)
+    is_first = np.ones(n_cross, bool)
+    is_first[1:] = cross_bracket[1:] != cross_bracket[:-1]
+    first_cross[cross_bracket[is_first]] = cols[is_first]
     spanning = spanning[ok[spanning]]
     for j in range(1, max_weak_run + 1):
         sel = spanning[gap[spanning] > j]
