@@ -21,7 +21,17 @@ with ``n_col_bits = ceil(log2(width))``, ``n_row_bits = ceil(log2(height))`` and
 Decoding follows ``GrayCodePattern::getProjPixel`` exactly (a bit is 1 where the pattern is brighter
 than its inverse; a pixel fails where any pair differs by less than ``white_threshold`` or the code
 falls outside the projector), plus OpenCV's shadow mask (white minus black above ``black_threshold``),
-but for all pixels at once in numpy instead of one ``getProjPixel`` call per pixel.
+but for all pixels at once in numpy instead of one ``getProjPixel`` call per pixel. It also keeps,
+per axis, which bit of a pixel is weak (``column_weak``, ``row_weak``).
+
+:func:`subpixel_codes` then makes either axis sub-pixel from the zero crossings of pattern minus
+inverse, each axis from its own bits: a pixel weak only in a row bit keeps its sub-pixel column,
+and a pixel weak in the bit that flips between its neighbours (where the pattern and its inverse
+cross) carries that crossing. Each coordinate gets its predicted standard deviation from the
+intensity noise and the local slope of pattern minus inverse. The prediction covers the noise, not
+the interpolation between camera samples: it holds (within 1.2x, ``tests/rig/test_graycode.py``)
+where a projector pixel spans more than about 1.5 camera pixels, and is 3 to 4 times optimistic
+where the camera samples the projector more coarsely than its pixels.
 """
 from __future__ import annotations
 

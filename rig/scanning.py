@@ -158,7 +158,7 @@ def graycode_maps(images, projector_size, *, full_scale=None, subpixel: bool = T
     else:
         decoded = gray.code_ok & gray.lit
         values = [gray.column.astype(np.float64)] + ([gray.row.astype(np.float64)] if rows else [])
-        stds = [np.full((h, w), 1 / np.sqrt(12), np.float32)] * len(values)
+        stds = [np.full((h, w), 1 / np.sqrt(12), np.float32) for _ in values]
         interpolated = [np.zeros((h, w), bool)] * len(values)
     # A code past the projector (the crossing at its last boundary counts as inside).
     beyond = np.zeros((h, w), bool)
@@ -168,10 +168,12 @@ def graycode_maps(images, projector_size, *, full_scale=None, subpixel: bool = T
     # pixels are counted, not dropped.
     valid = decoded & ~beyond
     n_valid = int(valid.sum())
-    column = np.where(valid, values[0], np.nan)
-    row = np.where(valid, values[1], np.nan) if rows else None
-    coord_std = np.where(valid, stds[0], np.inf).astype(np.float32)
-    row_std = np.where(valid, stds[1], np.inf).astype(np.float32) if rows else None
+    invalid = ~valid
+    for value, std in zip(values, stds):  # arrays of this call's own: masked in place
+        value[invalid] = np.nan
+        std[invalid] = np.inf
+    column, coord_std = values[0], stds[0]
+    row, row_std = (values[1], stds[1]) if rows else (None, None)
     contrast = np.where(np.isfinite(gray.contrast), gray.contrast, 0).astype(np.float32)
     stats = {"pixels": h * w, "valid_pixels": n_valid, "valid_fraction": n_valid / (h * w), "unwrap_failures": 0,
              "unwrap_failure_fraction": 0.0, "saturated_pixels": int((saturated & gray.lit).sum()),
