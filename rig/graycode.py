@@ -461,7 +461,7 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
 
     # Brackets: consecutive strong pixels p < r of a line with at most max_weak_run pixels between,
     # every one of them with a single weak bit.
-    g = np.flatnonzero(strong)
+    g = np.flatnonzero(strong).astype(np.int32)  # int32: half the memory traffic of the default
     p, r = g[:-1], g[1:]
     gap = r - p
     line_of = g // n_line
@@ -568,7 +568,7 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     bound = bound_concat if merge is None else bound_concat[merge]
     cross_bracket = cb_concat if merge is None else cb_concat[merge]
     run_of_cross = run_of_strong[cross_bracket]
-    cols = np.arange(n_cross)
+    cols = np.arange(n_cross, dtype=np.int32)
     # the two crossings of one bracket found the wrong way round (noise): both at their middle
     pair = np.flatnonzero(cross_bracket[1:] == cross_bracket[:-1])
     swapped = pair[pos[pair + 1] < pos[pair]]
@@ -582,7 +582,7 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     whole[g] = code[g]
     lo[g] = code[g]
     hi[g] = code[g]
-    first_cross = np.full(len(p), -1, np.int64)  # each bracket's first crossing (its second follows)
+    first_cross = np.full(len(p), -1, np.int32)  # each bracket's first crossing (its second follows)
     is_first = np.ones(n_cross, bool)
     is_first[1:] = cross_bracket[1:] != cross_bracket[:-1]
     first_cross[cross_bracket[is_first]] = cols[is_first]
@@ -636,9 +636,8 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
         a = a.reshape(shape)
         return a if direction == "x" else np.ascontiguousarray(a.T)
 
-    out_value = image(out_value)
-    return SubpixelCodes(value=out_value, std=image(out_std), interpolated=image(out_interp),
-                         decoded=np.isfinite(out_value), direction=direction)
+    return SubpixelCodes(value=image(out_value), std=image(out_std), interpolated=image(out_interp),
+                         decoded=image(has), direction=direction)
 
 
 def subpixel_columns(images, maps: GrayCodeMaps, projector_size):
