@@ -20,7 +20,6 @@ cloud can be compared with the mesh directly.
 """
 from __future__ import annotations
 
-import dataclasses
 import math
 import time
 from pathlib import Path
@@ -114,13 +113,22 @@ def graycode_maps(images, projector_size, *, full_scale=None, subpixel: bool = T
     full_scale : float, optional
         Saturation level (default: the integer type's maximum).
     subpixel : bool
-        Columns from the pattern/inverse crossings (:func:`rig.graycode.subpixel_columns`) rather
-        than whole projector pixels (their centres, about 0.29 px of quantisation: a staircase in
-        depth).
+        Columns and rows from the pattern/inverse crossings of each axis's own bits
+        (:func:`rig.graycode.subpixel_codes`) rather than whole projector pixels (their centres,
+        about 0.29 px of quantisation: a staircase in depth). A pixel with one weak bit whose
+        neighbours say which way it reads is decoded too.
     rows : bool
         Whether the capture holds the row bits (OpenCV's full layout); without, columns only.
+
+    Returns
+    -------
+    PhaseMaps
+        ``valid``: decoded on every axis of the sequence, lit, inside the projector. ``coord_std`` /
+        ``row_std`` and ``stats["column_quantum"]`` / ``stats["row_quantum"]`` per axis (0 for
+        sub-pixel, 1 for whole-pixel codes).
     """
-    from .graycode import COLUMNS_ORDER_HINT, ORDER_HINT, GrayCodeLayout, decode_graycode, subpixel_columns
+    from .graycode import (COLUMNS_ORDER_HINT, ORDER_HINT, GrayCodeLayout, decode_graycode, subpixel_codes,
+                           sum_noise_model)
 
     layout = GrayCodeLayout(*projector_size)
     n_images = layout.n_images if rows else 2 * layout.n_col_bits + 2
@@ -131,36 +139,59 @@ def graycode_maps(images, projector_size, *, full_scale=None, subpixel: bool = T
     full_range = (1 << layout.n_col_bits, 1 << layout.n_row_bits)
     gray = decode_graycode(stack, full_range, rows=rows)
     pw, ph = (int(v) for v in projector_size)
-    beyond = gray.valid & ((gray.column >= pw) | (gray.row >= ph))
     if full_scale is None:
         full_scale = full_scale_of(stack.dtype)
     white = stack[n_images - 2].astype(np.float32)
     saturated = (white >= full_scale) if full_scale is not None else np.zeros(white.shape, bool)
+    h, w = gray.valid.shape
+    quantum = 0.0 if subpixel else 1.0
+    if subpixel:
+        n_pairs = layout.n_col_bits + (layout.n_row_bits if rows else 0)
+        noise = sum_noise_model(stack, n_pairs, np.flatnonzero(gray.lit & (gray.contrast > 0)))
+        axes = [subpixel_codes(stack, gray, full_range, "columns", noise_model=noise)]
+        if rows:
+            axes.append(subpixel_codes(stack, gray, full_range, "rows", noise_model=noise))
+        decoded = axes[0].decoded if not rows else axes[0].decoded & axes[1].decoded
+        values = [a.value for a in axes]
+        stds = [a.std for a in axes]
+        interpolated = [a.interpolated for a in axes]
+    else:
+        decoded = gray.code_ok & gray.lit
+        values = [gray.column.astype(np.float64)] + ([gray.row.astype(np.float64)] if rows else [])
+        stds = [np.full((h, w), 1 / np.sqrt(12), np.float32) for _ in values]
+        interpolated = [np.zeros((h, w), bool)] * len(values)
+    # A code past the projector (the crossing at its last boundary counts as inside).
+    beyond = np.zeros((h, w), bool)
+    for value, length in zip(values, (pw, ph)):
+        beyond |= decoded & (value > length - 0.5)
     # A saturated white frame does not spoil a pattern/inverse comparison (lit against dark): such
     # pixels are counted, not dropped.
-    valid = gray.valid & ~beyond
-    h, w = valid.shape
+    valid = decoded & ~beyond
     n_valid = int(valid.sum())
+    invalid = ~valid
+    for value, std in zip(values, stds):  # arrays of this call's own: masked in place
+        value[invalid] = np.nan
+        std[invalid] = np.inf
+    column, coord_std = values[0], stds[0]
+    row, row_std = (values[1], stds[1]) if rows else (None, None)
     contrast = np.where(np.isfinite(gray.contrast), gray.contrast, 0).astype(np.float32)
-    if subpixel:
-        column, coord_std, interpolated = subpixel_columns(stack, dataclasses.replace(gray, valid=valid), full_range)
-    else:
-        column = np.where(valid, gray.column, np.nan)
-        coord_std = np.where(valid, np.float32(1 / np.sqrt(12)), np.inf).astype(np.float32)
-        interpolated = np.zeros((h, w), bool)
+    stats = {"pixels": h * w, "valid_pixels": n_valid, "valid_fraction": n_valid / (h * w), "unwrap_failures": 0,
+             "unwrap_failure_fraction": 0.0, "saturated_pixels": int((saturated & gray.lit).sum()),
+             "axes": ["columns", "rows"] if rows else ["columns"], "column_quantum": quantum,
+             "out_of_range_pixels": int(beyond.sum()),
+             "subpixel_fraction": float((interpolated[0] & valid).sum() / max(n_valid, 1)),
+             "sequence": f"Gray code ({n_images} images, OpenCV layout{'' if rows else ', columns only'})"}
+    if rows:
+        stats["row_quantum"] = quantum
+        stats["row_subpixel_fraction"] = float((interpolated[1] & valid).sum() / max(n_valid, 1))
     return PhaseMaps(
-        column=column, row=np.where(valid, gray.row, np.nan) if rows else None, valid=valid,
+        column=column, row=row, valid=valid,
         mean=white, modulation=contrast, quality=np.where(valid, contrast, 0).astype(np.float32),
         coord_std=coord_std,
-        masks={"shadow": ~gray.lit, "low_modulation": gray.lit & ~gray.code_ok, "saturated": saturated & gray.lit,
+        masks={"shadow": ~gray.lit, "low_modulation": gray.lit & ~decoded, "saturated": saturated & gray.lit,
                "unwrap_failure": np.zeros((h, w), bool), "out_of_range": beyond},
         wrapped={}, level_modulation={}, noise_sigma=float("nan"), phase_noise=float("nan"), noise_model=(0.0, 0.0),
-        stats={"pixels": h * w, "valid_pixels": n_valid, "valid_fraction": n_valid / (h * w), "unwrap_failures": 0,
-               "unwrap_failure_fraction": 0.0, "saturated_pixels": int((saturated & gray.lit).sum()),
-               "column_quantum": 0.0 if subpixel else 1.0, "row_quantum": 1.0,
-               "out_of_range_pixels": int(beyond.sum()),
-               "subpixel_fraction": float(interpolated.sum() / max(n_valid, 1)),
-               "sequence": f"Gray code ({n_images} images, OpenCV layout{'' if rows else ', columns only'})"})
+        stats=stats, row_std=row_std)
 
 
 class RecordingCamera:
@@ -215,7 +246,11 @@ def _unpack_devices(devices):
 
 
 #: The sequences a scan can project or a recording can hold (``rig scan --sequence``).
-SEQUENCES = ("phase", "graycode", "graycode-columns", "slmaster")
+SEQUENCES = ("phase", "phase-rows", "graycode", "graycode-columns", "slmaster")
+#: Those of them that are our phase shifting (gamma pre-corrected, exposures fused): "phase" has
+#: vertical fringes (columns; with ``rows`` both ways), "phase-rows" horizontal ones only (rows),
+#: for a rig whose projector sits above or below the camera.
+PHASE_SEQUENCES = ("phase", "phase-rows")
 
 
 class _Sequence:
@@ -227,10 +262,12 @@ class _Sequence:
         pw, ph = self.projector_size
         self.phase = None
         self.layout = None
-        if name == "phase":
+        if name in PHASE_SEQUENCES:
+            with_rows = rows or name == "phase-rows"
             self.phase = PhaseShiftSequence((pw, ph), steps=4 if steps is None else steps,
-                                            column_periods=default_periods(pw),
-                                            row_periods=default_periods(ph, finest=16.0) if rows else (), gamma=gamma)
+                                            column_periods=default_periods(pw) if name == "phase" else (),
+                                            row_periods=default_periods(ph, finest=16.0) if with_rows else (),
+                                            gamma=gamma)
             self.images = phase_patterns(self.phase)
         elif name in ("graycode", "graycode-columns"):
             from .graycode import graycode_patterns
@@ -287,7 +324,7 @@ def _recorded_frames(recording, sequence_name, views, per_view, rig, calibration
 
     files = recording_files(recording)
     n = len(files)
-    gamma_frames = len(GAMMA_LEVELS) if sequence_name == "phase" else 0
+    gamma_frames = len(GAMMA_LEVELS) if sequence_name in PHASE_SEQUENCES else 0
     if n == views * per_view:
         with_gamma = False
     elif gamma_frames and n == gamma_frames + views * per_view:
@@ -302,7 +339,8 @@ def _recorded_frames(recording, sequence_name, views, per_view, rig, calibration
                                     "is --sequence graycode",
                 "slmaster": "SLMaster's order: the phase-shifted fringes, then the complementary Gray code "
                             "(set --steps and --cycles to the recording's)",
-                "phase": "per axis, per level (coarse to fine), the phase steps"}[sequence_name]
+                "phase": "per axis, per level (coarse to fine), the phase steps",
+                "phase-rows": "per level of the rows (coarse to fine), the phase steps"}[sequence_name]
         raise InputError(f"the recording has {n} images, but {what}", path=Path(str(recording)).parent,
                          hint=hint + "; and check --views and the calibration's projector size")
     frames = read_recording(files)
@@ -393,12 +431,14 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         check each point), or the midpoint of the camera and projector rays (needs rows).
     patterns : str
         The sequence (one of :data:`SEQUENCES`): "phase", multi-frequency phase shifting (accurate,
-        ours); "graycode", OpenCV's complementary Gray code with rows; "graycode-columns", the same
+        ours; vertical fringes, with ``rows`` horizontal ones too); "phase-rows", the same with
+        horizontal fringes only (a projector above or below the camera); "graycode", OpenCV's complementary Gray code with rows; "graycode-columns", the same
         without rows; "slmaster", SLMaster's SinusCompleGrayCode (``steps`` shifts, ``cycles``
         periods over the projector's width).
     recording : str or os.PathLike, optional
         Decode the images of a recording (see :mod:`rig.recording`) instead of capturing: ``views``
-        times the sequence's images, in its order (for "phase", optionally after the gamma frames).
+        times the sequence's images, in its order (for "phase" and "phase-rows", optionally after the
+        gamma frames).
     cycles : int
         Fringe periods of the SLMaster sequence.
 
@@ -423,10 +463,11 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         raise InputError(f"the sequence must be one of {', '.join(SEQUENCES)}, got {patterns!r}")
     if triangulation not in ("plane", "ray"):
         raise InputError(f"triangulation must be 'plane' or 'ray', got {triangulation!r}")
-    has_rows = rows if patterns == "phase" else patterns == "graycode"
-    if triangulation == "ray" and not has_rows:
-        raise InputError("triangulating by rays needs rows", hint="add rows=True (--rows), or a sequence with rows")
-    if patterns != "phase" and len(exposures) > 1:
+    has_rows = (rows or patterns == "phase-rows") if patterns in PHASE_SEQUENCES else patterns == "graycode"
+    if triangulation == "ray" and (not has_rows or patterns == "phase-rows"):
+        raise InputError("triangulating by rays needs rows and columns",
+                         hint="add rows=True (--rows) to the phase sequence, or use a sequence with both")
+    if patterns not in PHASE_SEQUENCES and len(exposures) > 1:
         raise InputError("exposure fusion is for phase shifting; scan other sequences at one exposure")
     if recording is not None and (sim or devices is not None):
         raise InputError("a recording replaces the devices: give no simulator and no devices with it")
@@ -497,12 +538,12 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
                     gamma = _calibration_gamma(calibration)
                     gamma_note = ("from the calibration" if gamma is not None else
                                   "not recorded: the decoder measured the projector's non-linearity from the fringes")
-        elif gamma == "auto" and patterns == "phase":
+        elif gamma == "auto" and patterns in PHASE_SEQUENCES:
             if turntable is not None:
                 turntable.move_to(0.0)
             progress(0.0, "measuring the projector's gamma")
             gamma = gamma_measured = measure_gamma(camera, projector)
-        if patterns == "phase" and gamma not in (None, "auto") and gamma != sequence.phase.gamma:
+        if patterns in PHASE_SEQUENCES and gamma not in (None, "auto") and gamma != sequence.phase.gamma:
             sequence = _Sequence(patterns, rig.projector.size, steps=steps, rows=rows, gamma=float(gamma))
         per_view = sequence.count * len(exposures)
         summaries = []
@@ -536,7 +577,7 @@ def scan_job(job_dir, mesh_path=None, *, views: int = 8, calibration=None, sim: 
         "triangulation": triangulation,
         "sequence": sequence.to_json(),
         "images_per_view": sequence.count * len(exposures),
-        "gamma": None if patterns != "phase" else (gamma if not isinstance(gamma, str) else None),
+        "gamma": None if patterns not in PHASE_SEQUENCES else (gamma if not isinstance(gamma, str) else None),
         "gamma_measured": gamma_measured is not None,
         "gamma_note": gamma_note,
         "camera_size": list(rig.camera.size),
