@@ -67,6 +67,8 @@ class PhaseMaps:
         ``(a, b)`` of the fitted ``sigma^2 = a + b A``.
     stats : dict
         JSON-able figures: pixel counts, valid fraction, unwrap failures, compensation applied.
+    row_std : float32 or None
+        Predicted standard deviation of ``row`` in projector pixels (inf where invalid); None when the sequence has no rows.
     """
 
     column: np.ndarray
@@ -83,6 +85,7 @@ class PhaseMaps:
     phase_noise: float
     noise_model: tuple
     stats: dict = field(default_factory=dict)
+    row_std: np.ndarray | None = None
 
 
 def full_scale_of(dtype) -> float | None:
