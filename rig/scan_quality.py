@@ -2,10 +2,11 @@
 
 ``views/NN/quality.png`` shows the view's texture in grey where nothing was projected, and a colour
 for every lit pixel: green where it made a point, and one colour per reason it did not (too weak,
-saturated, a misread code, no triangulation, a decoded row that disagrees, a flying pixel or lonely
-outlier). An operator sees at once why a view is empty: all dark (no light: exposure, projector),
-all orange (saturated), all blue (the calibration does not fit: no solution), all purple (rows
-disagree: the calibration's pose), or a thin green rim (everything an outlier).
+saturated, a misread code, no triangulation, a decoded row that disagrees, a depth step or lonely
+outlier, a flying pixel on the border of the decoded region, no normal). An operator sees at once
+why a view is empty: all dark (no light: exposure, projector), all orange (saturated), all blue (the
+calibration does not fit: no solution), all purple (rows disagree: the calibration's pose), or a
+thin green rim (everything an outlier). Each filter's count goes to ``scan.json`` too.
 """
 from __future__ import annotations
 
@@ -24,8 +25,9 @@ CLASSES = (
     ("no_solution", (255, 120, 0), "no triangulation"),
     ("row_disagrees", (160, 40, 120), "row disagrees"),
     ("ray_gap", (160, 100, 40), "rays miss"),
-    ("outliers", (40, 40, 230), "outlier or flying pixel"),
+    ("outliers", (40, 40, 230), "depth step or lonely outlier"),
     ("no_normal", (150, 150, 230), "no normal"),
+    ("border_step", (200, 200, 40), "flying pixel on a border"),
 )
 CODES = {name: i for i, (name, _, _) in enumerate(CLASSES)}
 

@@ -11,8 +11,11 @@ For each of ``views`` turntable angles ``2 pi k / views``, the job folder gets::
     scan.json            the summary this function returns: per view ("views": points,
                          valid_fraction, phase_noise_rad, noise_sigma, unwrap_failures (pixels whose
                          frequency levels disagreed; masked out), saturated_pixels, rejected points by
-                         reason, timings_s, and with the simulator truth_rms_mm), plus the sequence,
-                         the measured gamma, totals and timings_s
+                         reason, depth_axis (which projector axis carried the depth: carried_by
+                         "column", "row" or "both", each axis's weight, the median mm of depth one
+                         projector pixel of each axis stands for, the median predicted depth spread),
+                         timings_s, and with the simulator truth_rms_mm), plus the sequence, the
+                         measured gamma, totals and timings_s
 
 The object's frame is the turntable frame (:mod:`rig.camera_model`). With the simulator it is the
 object mesh's own coordinates (times ``object_scale`` when the mesh is fitted to a size), so a
@@ -682,6 +685,8 @@ def _scan_view(job_dir, k, angle, views, captures, capture_s, rig, sequence, exp
         [float(v) for v in np.percentile(cloud_cam.points[:, 2], [0, 50, 100])],
         "timings_s": timings,
     }
+    if "depth" in cloud_cam.stats:
+        out["depth_axis"] = cloud_cam.stats["depth"]
     if "subpixel_fraction" in maps.stats:
         out["subpixel_fraction"] = maps.stats["subpixel_fraction"]
     if truth_rms is not None:

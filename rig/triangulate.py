@@ -167,6 +167,175 @@ def _solve_columns(proj, t, dY, columns, *, iterations: int = 12, tol_px: float 
     return s, np.where(bad, np.nan, row_at), du_ds
 
 
+def _distorted_uv(proj, x, y):
+    """Distorted projector pixel ``(u, v)`` of normalised points ``(x, y)`` ((n,) arrays) and the
+    partial derivatives ``du/dx, du/dy, dv/dx, dv/dy``. Analytic for the 5-term model; others by
+    finite differences. Python-float constants keep float32 input float32."""
+    K = [[float(v) for v in row] for row in proj.K]
+    k = [0.0] * 12
+    k[:proj.dist.size] = [float(v) for v in proj.dist]
+    if any(k[5:]):
+        h = 1e-6
+
+        def uv(xx, yy):
+            d = proj.distort_normalized(np.stack([xx, yy], 1).astype(np.float64))
+            return K[0][0] * d[:, 0] + K[0][1] * d[:, 1] + K[0][2], K[1][1] * d[:, 1] + K[1][2]
+
+        u, v = uv(x, y)
+        ua, va = uv(x + h, y)
+        ub, vb = uv(x, y + h)
+        out = (u, v, (ua - u) / h, (ub - u) / h, (va - v) / h, (vb - v) / h)
+        return tuple(a.astype(x.dtype) for a in out)
+    k1, k2, p1, p2, k3 = k[:5]
+    xx, yy, xy = x * x, y * y, x * y
+    r2 = xx + yy
+    rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    rad_r = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d rad / d r^2
+    xd = x * rad + 2 * p1 * xy + p2 * (r2 + 2 * xx)
+    yd = y * rad + p1 * (r2 + 2 * yy) + 2 * p2 * xy
+    cross = 2 * xy * rad_r + 2 * p1 * x + 2 * p2 * y  # d xd / dy = d yd / dx
+    xd_x = rad + 2 * xx * rad_r + 2 * p1 * y + 6 * p2 * x
+    yd_y = rad + 2 * yy * rad_r + 6 * p1 * y + 2 * p2 * x
+    fx, sk, fy = K[0][0], K[0][1], K[1][1]
+    return (fx * xd + sk * yd + K[0][2], fy * yd + K[1][2], fx * xd_x + sk * cross, fx * cross + sk * yd_y,
+            fy * cross, fy * yd_y)
+
+
+def _solve_weighted(proj, t, dY, columns, rows, w_col, w_row, *, iterations: int = 12, tol_px: float = 1e-4,
+                    max_resid_px: float = 2e-3):
+    """Where rays ``s -> dY * s + t`` (projector frame; three (n,) arrays) best meet the decoded
+    projector pixel ``(columns, rows)``, each coordinate weighted by its inverse variance
+    (``w_col``, ``w_row``: 1 / px^2; ``w_row`` 0 or ``rows`` None for columns only).
+
+    The ray's image in the projector's normalised plane is the epipolar line ``q = V + lam E``
+    (``V`` the ray's vanishing point, ``E`` the unit direction of ``D = t_xy dY_z - dY_xy t_z``).
+    Gauss-Newton in ``lam`` minimises ``w_col (u(q) - column)^2 + w_row (v(q) - row)^2`` through the
+    projector's distortion, from the undistorted weighted fit. Along the line both coordinates
+    are nearly linear in ``lam`` whatever the layout, so this is as well posed with the projector
+    beside, above or diagonal to the camera as the column solve is beside it. With columns only it
+    is the column solve. ``s`` then follows in closed form (least squares over both coordinates
+    of ``q``, in float64).
+
+    Returns
+    -------
+    s : (n,) float64
+        Distance along the ray, NaN where no solution in front of both devices or no convergence.
+    du_ds, dv_ds : (n,) float64
+        How fast the projector column and row change along the ray there (px per ray unit): the
+        depth each coordinate carries.
+    off_line : (n,) float
+        Signed distance (projector px) of the decoded pixel from the ray's epipolar line: what no
+        depth can explain (a misdecode or the calibration); the row's miss for a projector beside.
+    """
+    dt = dY[0].dtype
+    f = dt.type
+    K = proj.K
+    tx, ty, tz = (f(v) for v in t)
+    with_rows = rows is not None
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        vx, vy = dY[0] / dY[2], dY[1] / dY[2]
+        Dx = tx * dY[2] - dY[0] * tz
+        Dy = ty * dY[2] - dY[1] * tz
+        nD = np.sqrt(Dx * Dx + Dy * Dy)
+        ex, ey = Dx / nD, Dy / nD
+        fx, fy = f(K[0, 0]), f(K[1, 1])
+        yo = ((rows - f(K[1, 2])) / fy).astype(dt) if with_rows else None
+        xo = ((columns - f(K[0, 2]) - (f(K[0, 1]) * yo if with_rows else 0)) / fx).astype(dt)
+        wc = np.asarray(w_col, dt)
+        wr = np.asarray(w_row, dt) if with_rows else None
+        # the undistorted start: the weighted nearest point of the line
+        a_c = wc * fx * fx * ex
+        num = a_c * (xo - vx)
+        den = a_c * ex
+        if with_rows:
+            a_r = wr * fy * fy * ey
+            num = num + a_r * (yo - vy)
+            den = den + a_r * ey
+        lam = (num / den).astype(dt)
+        active = np.arange(len(lam))
+        for _ in range(iterations):
+            la = lam[active]
+            exa, eya = ex[active], ey[active]
+            u, v, ux, uy, vx_, vy_ = _distorted_uv(proj, vx[active] + la * exa, vy[active] + la * eya)
+            Ju = ux * exa + uy * eya
+            wca = wc[active]
+            num = wca * Ju * (columns[active] - u)
+            den = wca * Ju * Ju
+            if with_rows:
+                Jv = vx_ * exa + vy_ * eya
+                wra = wr[active]
+                num = num + wra * Jv * (rows[active] - v)
+                den = den + wra * Jv * Jv
+                moved = np.abs(num / den) * np.sqrt(Ju * Ju + Jv * Jv)
+            else:
+                moved = np.abs(num / den * Ju)
+            lam[active] = la + num / den
+            active = active[~(moved < tol_px)]  # NaN stays active, then fails
+            if active.size == 0:
+                break
+        qx, qy = vx + lam * ex, vy + lam * ey
+        u, v, ux, uy, vx_, vy_ = _distorted_uv(proj, qx, qy)
+        Ju = ux * ex + uy * ey
+        Jv = vx_ * ex + vy_ * ey
+        rc = (columns - u).astype(np.float64)
+        if with_rows:
+            rr = (rows - v).astype(np.float64)
+            nJ = np.sqrt(Ju.astype(np.float64) ** 2 + Jv.astype(np.float64) ** 2)
+            off_line = (rc * Jv - rr * Ju) / nJ
+            # converged: the last Gauss-Newton step moves the point by less than max_resid_px
+            step = (wc * Ju * rc + wr * Jv * rr) / (wc * Ju * Ju + wr * Jv * Jv)
+            settled = np.abs(step) * nJ <= max_resid_px
+        else:
+            off_line = np.full(len(lam), np.nan)
+            settled = np.abs(rc) <= max_resid_px
+        # s from both coordinates of q (least squares): well posed whichever way the line runs
+        q64x, q64y = qx.astype(np.float64), qy.astype(np.float64)
+        d0, d1, d2 = (c.astype(np.float64) for c in dY)
+        ax, bx = d0 - q64x * d2, q64x * float(t[2]) - float(t[0])
+        ay, by = d1 - q64y * d2, q64y * float(t[2]) - float(t[1])
+        s = (ax * bx + ay * by) / (ax * ax + ay * ay)
+        z_proj = d2 * s + float(t[2])
+        bad = ~settled | ~(s > 0) | ~(z_proj > 0) | ~(dY[2] > 0) | ~np.isfinite(lam)
+        s = np.where(bad, np.nan, s)
+        # d lam / ds along the ray is -|D| / z_proj^2
+        dlam_ds = -nD.astype(np.float64) / (z_proj * z_proj)
+    return s, Ju.astype(np.float64) * dlam_ds, Jv.astype(np.float64) * dlam_ds, off_line
+
+
+def _axis_weights(maps, idx):
+    """Standard deviations (projector px) of the decoded column and row of pixels ``idx``.
+
+    The column's is ``coord_std``, at least a uniform quantum's (``column_quantum / sqrt(12)``);
+    the row's is ``row_std``, else the row quantum's (a whole-pixel row code: 1 / sqrt(12) px),
+    else (a phase decode that predicts only its columns) the column's. Floored at 1e-3 px so
+    that exact coordinates weigh finitely. None for the row without rows.
+    """
+    floor = np.float32(1e-3)
+
+    def clean(values, fallback):
+        v = np.asarray(values, np.float32)
+        return np.maximum(np.where(np.isfinite(v), v, fallback), floor)
+
+    q_col = float(maps.stats.get("column_quantum", 0.0) or 0.0)
+    if maps.coord_std is not None:
+        sig_c = clean(maps.coord_std.ravel()[idx], max(q_col, 1.0) / np.sqrt(12))
+        sig_c = np.maximum(sig_c, np.float32(q_col / np.sqrt(12)))
+    else:
+        sig_c = np.full(len(idx), np.float32(max(q_col, 1.0) / np.sqrt(12)))
+    if maps.row is None:
+        return sig_c, None
+    q_row = float(maps.stats.get("row_quantum", 0.0) or 0.0)
+    row_std = getattr(maps, "row_std", None)
+    if row_std is not None:
+        sig_r = np.maximum(clean(row_std.ravel()[idx], max(q_row, 1.0) / np.sqrt(12)),
+                           np.float32(q_row / np.sqrt(12)))
+    elif q_row > 0:
+        sig_r = np.full(len(idx), np.float32(q_row / np.sqrt(12)))
+    else:
+        sig_r = sig_c.copy()
+    return sig_c, sig_r
+
+
 def intersect_columns(rig: RigGeometry, rays_cam: np.ndarray, columns: np.ndarray, *, iterations: int = 12):
     """Distance along each camera ray to the surface of projector column ``columns`` (float64).
 
@@ -265,22 +434,6 @@ def _ray_midpoints(rig: RigGeometry, rays_cam, columns, rows):
     return X, gap, (s > 0) & (q > 0)
 
 
-def _neighbours(rows, cols):
-    """Indices (into the point list, -1 where none) of the right, left, down and up neighbours of
-    points at pixels ``(rows, cols)``; works inside the bounding box of the points only."""
-    if len(rows) == 0:
-        empty = np.zeros(0, np.int64)
-        return empty, empty, empty, empty
-    r0, c0 = rows.min(), cols.min()
-    h, w = rows.max() - r0 + 1, cols.max() - c0 + 1
-    grid = np.full((h + 2, w + 2), -1, np.int32)  # padded: every neighbour lookup stays in range
-    rr, cc = rows - r0 + 1, cols - c0 + 1
-    grid[rr, cc] = np.arange(len(rows), dtype=np.int32)
-    pos = rr * (w + 2) + cc
-    flat = grid.ravel()
-    return flat[pos + 1], flat[pos - 1], flat[pos + w + 2], flat[pos - w - 2]
-
-
 def _normals(X, right, left, down, up):
     """Normals of points ``X = (x, y, z)`` (three (n + 1,) arrays, the last entry NaN so that index
     -1 means "no neighbour") from neighbour differences, central where both neighbours exist, one-sided
@@ -369,16 +522,29 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     rays_cam, rays_proj = _cached_rays(rig)
     rays = [c[idx] for c in rays_cam]
     rejected = {}
-    quantum = float(maps.stats.get("column_quantum", 0.0) or 0.0)
+    depth = None
     if method == "plane":
         cols = maps.column.ravel()[idx].astype(np.float32)
-        s, row_at, du_ds = _solve_columns(rig.projector, rig.t_proj_from_cam, tuple(x[idx] for x in rays_proj), cols)
+        sig_c, sig_r = _axis_weights(maps, idx)
+        rows_dec = None if maps.row is None else maps.row.ravel()[idx].astype(np.float32)
+        s, du_ds, dv_ds, off_line = _solve_weighted(
+            rig.projector, rig.t_proj_from_cam, tuple(x[idx] for x in rays_proj), cols, rows_dec,
+            1 / (sig_c * sig_c), None if sig_r is None else 1 / (sig_r * sig_r))
         ok = np.isfinite(s)
         reason[idx[~ok]] = REJECTION_CODES["no_solution"]
         rejected["no_solution"] = int((~ok).sum())
+        # the depth (camera z) each coordinate carries, and the depth's predicted spread
+        ray_z = rays[2].astype(np.float64)
+        info_c = (du_ds / sig_c) ** 2
+        info_r = np.zeros_like(info_c) if sig_r is None else (dv_ds / sig_r) ** 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            sigma_z = (ray_z / np.sqrt(info_c + info_r)).astype(np.float32)
+            depth = _depth_summary(ray_z[ok] / np.abs(du_ds[ok]),
+                                   None if sig_r is None else ray_z[ok] / np.abs(dv_ds[ok]),
+                                   info_c[ok], info_r[ok], sigma_z[ok])
         if maps.row is not None:
             rr0, cc0 = np.divmod(idx[ok], w)
-            resid = row_at[ok] - maps.row.ravel()[idx[ok]]
+            resid = off_line[ok]
             if max_row_error is None:
                 quant_floor = 1.0 if float(maps.stats.get("row_quantum", 0.0) or 0.0) > 0 else 0.5
                 bad_ok, band = row_disagreement_tolerance(resid, rr0, cc0, floor=max(quant_floor, 1.0))
@@ -391,8 +557,6 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
             reason[idx[bad_row]] = REJECTION_CODES["row_disagrees"]
             ok &= ~bad_row
         X = [r * s.astype(np.float32) for r in rays]
-        # the depth along the camera's z that one projector column stands for here
-        dz_du = np.abs(rays[2] / du_ds).astype(np.float32)
     else:
         rays64 = np.stack(rays, axis=1).astype(np.float64)
         rays64 /= np.linalg.norm(rays64, axis=1, keepdims=True)
@@ -405,45 +569,62 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
         reason[idx[bad_gap]] = REJECTION_CODES["ray_gap"]
         ok &= ~bad_gap
         X = [P[:, k].astype(np.float32) for k in range(3)]
-        dz_du = np.zeros(len(idx), np.float32)
+        sigma_z = np.zeros(len(idx), np.float32)
     if not ok.all():
         idx = idx[ok]
         X = [x[ok] for x in X]
-        dz_du = dz_du[ok]
+        sigma_z = sigma_z[ok]
     nan = np.full(1, np.nan, np.float32)
     X = [np.concatenate([x, nan]) for x in X]  # the extra entry answers the neighbour index -1
     rr, cc = np.divmod(idx, w)
-    right, left, down, up = _neighbours(rr, cc)
+    grid, origin = _index_grid(rr, cc)
+    right, left, down, up = _neighbours(grid, origin, rr, cc)
     keep = np.ones(len(idx), bool)
     if min_neighbours > 0:
         z = X[2]
         zs = z[:-1]
-        sigma_u = np.maximum(maps.coord_std.ravel()[idx], np.float32(0)) if maps.coord_std is not None else 0
-        sigma_u = np.where(np.isfinite(sigma_u), sigma_u, 0).astype(np.float32)
-        # one quantum of a whole-pixel code is a full step between neighbours: allow one and a half
-        step = np.maximum(np.float32(3 * np.sqrt(2)) * sigma_u, np.float32(1.5 * quantum)) * dz_du
-        tol = np.float32(jump_pixels / cam.K[0, 0]) * zs + step
+        sig = np.concatenate([np.where(np.isfinite(sigma_z), sigma_z, 0).astype(np.float32), nan])
+        foot = np.float32(jump_pixels / cam.K[0, 0]) * zs
         with np.errstate(invalid="ignore"):
-            gaps = [np.abs(z[nb] - zs) for nb in (right, left, down, up)]  # NaN where no neighbour
-            support = sum((g <= tol).astype(np.int8) for g in gaps)
-            present = sum((nb >= 0).astype(np.int8) for nb in (right, left, down, up))
+            # A pair of neighbours agrees when their depths differ by at most a few footprints plus
+            # four times the spread of their difference, from *both* predicted spreads: the verdict
+            # on a pair is the same seen from either side.
+            nbs = (right, left, down, up)
+            pair_sig = [np.sqrt(sig[:-1] * sig[:-1] + sig[nb] * sig[nb]) for nb in nbs]
+            gaps = [np.abs(z[nb] - zs) for nb in nbs]  # NaN where no neighbour
+            within = [g <= foot + np.float32(4) * ps for g, ps in zip(gaps, pair_sig)]
+            support = sum(a.astype(np.int8) for a in within)
+            present = sum((nb >= 0).astype(np.int8) for nb in nbs)
             lonely = support < np.minimum(min_neighbours, np.maximum(present, 1))
             if reject_edges:
-                # A pixel next to a depth step, or on the edge of the decoded region (silhouette,
-                # shadow border), integrates two different things and triangulates between them.
-                # Holes of a pixel or two inside the region (one failed decode) are no edge.
-                steps = sum(((nb >= 0) & ~(g <= tol)).astype(np.int8) for nb, g in
-                            zip((right, left, down, up), gaps))
-                region = np.zeros(h * w, np.uint8)
-                region[idx] = 1
-                on_border = _region_border(region.reshape(h, w)).ravel()[idx]
-                lonely |= (steps > 0) | on_border
+                # A pixel next to a depth step integrates both sides and triangulates between them.
+                # Of a pair that steps, the less certain one goes (both when they are alike): a good
+                # sub-pixel point is not lost to a whole-pixel neighbour's wider error.
+                blame = sum(((nb >= 0) & ~a & ~(np.float32(STEP_CERTAINTY_RATIO) * sig[:-1] < sig[nb]))
+                            .astype(np.int8) for nb, a in zip(nbs, within))
+                lonely |= blame > 0
         rejected["outliers"] = int(lonely.sum())
         reason[idx[lonely]] = REJECTION_CODES["outliers"]
+        flying = np.zeros(len(idx), bool)
+        if reject_edges:
+            # The edge of the decoded region (a silhouette, a shadow border) is a flying pixel only
+            # where its depth steps off the surface its inner neighbours continue; a colour edge
+            # (a black square of a board that did not decode) steps in light, not in depth.
+            region = np.zeros(h * w, np.uint8)
+            region[idx] = 1
+            on_border = _region_border(region.reshape(h, w)).ravel()[idx] & ~lonely
+            flying = _steps_off_surface(np.flatnonzero(on_border), X, sig, np.float32(1 / cam.K[0, 0]) * zs, grid,
+                                        origin, rr, cc, lonely)
+            rejected["border_step"] = int(flying.sum())
+            reason[idx[flying]] = REJECTION_CODES["border_step"]
+        dropped = lonely | flying
         for x in X:
-            x[:-1][lonely] = np.nan
-        keep &= ~lonely
+            x[:-1][dropped] = np.nan
+        keep &= ~dropped
     normals = _normals(X, right, left, down, up)
+    lacking = np.flatnonzero(keep & ~np.isfinite(normals[:, 0]))
+    if lacking.size:
+        normals[lacking] = _window_normals(lacking, X, grid, origin, rr, cc)
     good = keep & np.isfinite(normals[:, 0])
     rejected["no_normal"] = int((keep & ~good).sum())
     reason[idx[keep & ~good]] = REJECTION_CODES["no_normal"]
@@ -452,12 +633,14 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     mean = maps.mean.ravel()[idx]
     top = np.percentile(mean[:: max(1, mean.size // 20000)], 99.5) if mean.size else 1.0
     grey = np.clip(mean / max(float(top), 1e-6), 0, 1).astype(np.float32)
+    stats = {"points": int(good.sum()), "decoded_pixels": int(maps.valid.sum()), "rejected": rejected,
+             "method": method, "rejected_map": reason.reshape(h, w)}
+    if depth is not None:
+        stats["depth"] = depth
     cloud = PointCloud(points=points, normals=normals[good].astype(np.float64),
                        colors=np.repeat(grey[:, None], 3, axis=1),
                        pixels=np.stack([rr, cc], axis=1).astype(np.int32),
-                       quality=maps.quality.ravel()[idx],
-                       stats={"points": int(good.sum()), "decoded_pixels": int(maps.valid.sum()), "rejected": rejected,
-                              "method": method, "rejected_map": reason.reshape(h, w)})
+                       quality=maps.quality.ravel()[idx], stats=stats)
     if return_map:
         full = np.full((h * w, 3), np.nan)
         full[idx] = points
@@ -465,8 +648,134 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     return cloud
 
 
+#: Of two neighbours whose depths step, the one whose predicted depth spread is this many times the
+#: other's is rejected alone; nearer alike, both are.
+STEP_CERTAINTY_RATIO = 1.25
+
+
+def _depth_summary(mm_per_col, mm_per_row, info_c, info_r, sigma_z) -> dict:
+    """What carried the depth in a view, for ``scan.json``: each axis's share of the depth
+    information (inverse variance), the median depth (mm, camera z) one projector pixel of each
+    axis stands for, and the median predicted depth spread."""
+    total = info_c + info_r
+    fine = np.isfinite(total) & (total > 0)
+    share_c = float(np.sum(info_c[fine]) / max(np.sum(total[fine]), 1e-300)) if fine.any() else 1.0
+
+    def med(a):
+        a = a[np.isfinite(a)] if a is not None else None
+        return None if a is None or not a.size else round(float(np.median(a)), 4)
+
+    if mm_per_row is None:
+        carried = "column"
+    else:
+        carried = "column" if share_c >= 0.9 else "row" if share_c <= 0.1 else "both"
+    out = {"carried_by": carried, "weights": {"column": round(share_c, 4)},
+           "mm_per_px": {"column": med(mm_per_col)}, "predicted_std_mm": med(sigma_z)}
+    if mm_per_row is not None:
+        out["weights"]["row"] = round(1.0 - share_c, 4)
+        out["mm_per_px"]["row"] = med(mm_per_row)
+    return out
+
+
+def _index_grid(rows, cols):
+    """A padded (by 2) grid of point indices (-1 where none) over the points' bounding box, and the
+    pixel of its corner."""
+    if len(rows) == 0:
+        return np.full((5, 5), -1, np.int32), (0, 0)
+    r0, c0 = int(rows.min()) - 2, int(cols.min()) - 2
+    h, w = int(rows.max()) - r0 + 3, int(cols.max()) - c0 + 3
+    grid = np.full((h, w), -1, np.int32)
+    grid[rows - r0, cols - c0] = np.arange(len(rows), dtype=np.int32)
+    return grid, (r0, c0)
+
+
+def _neighbours(grid, origin, rows, cols):
+    """Indices (into the point list, -1 where none) of the right, left, down and up neighbours of
+    points at pixels ``(rows, cols)``."""
+    if len(rows) == 0:
+        empty = np.zeros(0, np.int64)
+        return empty, empty, empty, empty
+    gw = grid.shape[1]
+    pos = (rows - origin[0]) * gw + (cols - origin[1])
+    flat = grid.ravel()
+    return flat[pos + 1], flat[pos - 1], flat[pos + gw], flat[pos - gw]
+
+
+def _window(points, grid, origin, rows, cols, radius=2):
+    """Indices (-1 where none) of the points in the ``(2 radius + 1)^2`` window round each point of
+    ``points`` (indices into the point list), ``(k, (2 radius + 1)^2)``."""
+    gw = grid.shape[1]
+    d = np.arange(-radius, radius + 1)
+    offsets = (d[:, None] * gw + d[None, :]).ravel()
+    pos = (rows[points] - origin[0]) * gw + (cols[points] - origin[1])
+    return grid.ravel()[pos[:, None] + offsets[None, :]]
+
+
+def _steps_off_surface(border, X, sig, foot, grid, origin, rows, cols, dropped):
+    """Which ``border`` points (indices) step in depth off the surface their inner neighbours
+    continue: along each of the four directions with two surviving points inward, the straight
+    continuation ``2 z1 - z2`` predicts the border point's depth within one footprint ``foot``
+    (what is left of a smooth surface's curvature) plus four times the spread of that difference,
+    and the surface there is no steeper than two footprints a pixel (about 60 degrees from the
+    view: steeper, the pixel's footprint spans depths that mix, as on a silhouette). A point with no such pair is judged as before: a border.
+
+    Returns
+    -------
+    flying : (n,) bool
+        Over all points, True for the border points that step.
+    """
+    n = len(X[2]) - 1
+    flying = np.zeros(n, bool)
+    if not border.size:
+        return flying
+    gw = grid.shape[1]
+    flat = grid.ravel()
+    z = X[2]
+    pos = (rows[border] - origin[0]) * gw + (cols[border] - origin[1])
+    zb, sb, fb = z[border], sig[border], foot[border]
+    judged = np.zeros(border.size, bool)
+    steps = np.zeros(border.size, bool)
+    with np.errstate(invalid="ignore"):
+        for off in (1, -1, gw, -gw):
+            i1, i2 = flat[pos + off], flat[pos + 2 * off]
+            usable = (i1 >= 0) & (i2 >= 0)
+            usable[usable] = ~dropped[i1[usable]] & ~dropped[i2[usable]]
+            pred = 2 * z[i1] - z[i2]
+            spread = np.sqrt(sb * sb + 4 * sig[i1] * sig[i1] + sig[i2] * sig[i2])
+            off_surface = ~(np.abs(zb - pred) <= fb + np.float32(4) * spread)
+            # steeper than about 60 degrees from the view: the pixel's own footprint spans a depth
+            # range that mixes, as on a silhouette
+            steep = ~(np.abs(zb - z[i1]) <= 2 * fb + np.float32(4) * np.sqrt(sb * sb + sig[i1] * sig[i1]))
+            off_surface |= steep
+            judged |= usable
+            steps |= usable & off_surface
+    flying[border] = steps | ~judged
+    return flying
+
+
+def _window_normals(points, X, grid, origin, rows, cols):
+    """Normals of ``points`` (indices) from the plane through the surviving points of their 5 x 5
+    window (at least three, not in a line), facing the camera; NaN where too few."""
+    win = _window(points, grid, origin, rows, cols)
+    P = np.stack([np.where(win >= 0, c[win], np.nan) for c in X], axis=2).astype(np.float64)  # (k, 25, 3)
+    have = np.isfinite(P[..., 2])
+    count = have.sum(axis=1)
+    P = np.where(have[..., None], P, 0.0)
+    centre = P.sum(axis=1) / np.maximum(count, 1)[:, None]
+    Q = np.where(have[..., None], P - centre[:, None, :], 0.0)
+    C = np.einsum("nki,nkj->nij", Q, Q)
+    vals, vecs = np.linalg.eigh(C)
+    n = vecs[:, :, 0]
+    flat_enough = (count >= 3) & (vals[:, 1] > 1e-12 * np.maximum(vals[:, 2], 1e-300))
+    own = np.stack([c[points] for c in X], axis=1).astype(np.float64)
+    n = np.where((np.einsum("ij,ij->i", n, own) > 0)[:, None], -n, n)
+    n[~flat_enough] = np.nan
+    return n
+
+
 #: Why a decoded pixel made no point, as ``stats["rejected_map"]`` codes it (0: kept or not decoded).
-REJECTION_CODES = {"no_solution": 1, "row_disagrees": 2, "ray_gap": 3, "outliers": 4, "no_normal": 5}
+REJECTION_CODES = {"no_solution": 1, "row_disagrees": 2, "ray_gap": 3, "outliers": 4, "no_normal": 5,
+                   "border_step": 6}
 
 
 def _region_border(region):

@@ -160,9 +160,13 @@ def test_outliers_and_row_disagreement_are_rejected(exact_view):
     assert why[r, c] in (REJECTION_CODES["row_disagrees"], REJECTION_CODES["outliers"])
     # exact rows: the band is the 1 px floor, and only the two tampered pixels fall outside it
     assert cloud.stats["rejected"]["row_disagrees"] in (1, 2) and cloud.stats["rejected"]["row_band_px"] == 1.0
-    assert cloud.stats["rejected"]["outliers"] >= 1
+    # without rows nothing but its neighbours tells the flying pixel: the steps test does
+    far = column.copy()
+    far[r, c] += 25.0  # 40 columns: about 19 mm here, twice the neighbours' tolerance
+    columns_only, P1 = triangulate(_maps(truth, column=far, rows=False), rig, return_map=True)
+    assert np.isnan(P1[r, c, 2]) and columns_only.stats["rejected_map"][r, c] == REJECTION_CODES["outliers"]
     kept, _ = triangulate(_maps(truth, column=column, rows=False), rig, min_neighbours=0, return_map=True)
-    assert len(kept) > len(cloud)
+    assert len(kept) > len(columns_only)
 
 
 def test_triangulation_bad_input(exact_view):
