@@ -13,6 +13,8 @@ the row check out of the way, 67% of the whole-pixel board kept (82,220 refused 
 """
 from __future__ import annotations
 
+import dataclasses
+
 import cv2
 import numpy as np
 import pytest
@@ -148,3 +150,138 @@ def test_single_failed_decodes_are_no_edges(board_at_3600):
     assert pierced.stats["points"] > 0.965 * full.stats["points"]
     why = pierced.stats["rejected_map"]
     assert (why == REJECTION_CODES["outliers"]).sum() < 0.01 * holes.sum()
+
+
+# -- rigs of every layout: the depth from the axis that carries it, filters that judge depth ------
+
+from sim.rigs import LAYOUTS, chessboard_albedo  # noqa: E402
+
+#: Short and long range: (distance, baseline, camera field, projector field, board, square), mm.
+RANGES = {500: (500.0, 150.0, 275.0, 400.0, (220.0, 170.0), 25.0),
+          3600: (3600.0, 620.0, 800.0, 1500.0, (700.0, 520.0), 100.0)}
+
+
+def _predicted_flatness(rig, truth, pixels, plane, sigma_col, sigma_row):
+    """The flatness RMS (mm off the plane) that the decoded coordinates' spreads stand for, from the
+    simulator's truth and the true rig alone: how fast each projector coordinate moves along the
+    camera ray at the true point (central differences of the projection), the two combined by
+    their inverse variances, seen along the board's normal."""
+    P = truth.points_cam[pixels[:, 0], pixels[:, 1]]
+    d = P / np.linalg.norm(P, axis=1, keepdims=True)
+    step = 1e-3 * np.linalg.norm(P, axis=1, keepdims=True)
+    duv = (rig.projector.project(rig.cam_to_proj(P + step * d)) -
+           rig.projector.project(rig.cam_to_proj(P - step * d))) / (2 * step)
+    info = (duv[:, 0] / sigma_col) ** 2
+    if sigma_row is not None:
+        info = info + (duv[:, 1] / sigma_row) ** 2
+    return float(np.sqrt(np.mean((d @ plane[:3]) ** 2 / info)))
+
+
+def _layout_rig(distance, layout, camera_size=(320, 256), camera_fov=None):
+    dist, baseline, cam_fov, proj_fov, board, square = RANGES[distance]
+    rig = rig_at(dist, baseline, camera_size=camera_size, camera_fov_mm=camera_fov or cam_fov,
+                 projector_fov_mm=proj_fov, direction=LAYOUTS[layout])
+    return rig, board, square
+
+
+def _noisy_maps(truth, rng, *, sigma_col, rows=None, valid=None):
+    """Maps from the truth: columns with Gaussian noise of ``sigma_col`` px (and that spread
+    predicted), rows whole-pixel (``rows="whole"``, OpenCV's Gray code) or none."""
+    valid = truth.lit if valid is None else valid
+    h, w = valid.shape
+    ones = np.ones((h, w), np.float32)
+    sigma_col = np.broadcast_to(np.asarray(sigma_col, np.float32), (h, w))
+    column = truth.proj_uv[..., 0] + sigma_col * rng.standard_normal((h, w))
+    row = np.round(truth.proj_uv[..., 1]) if rows == "whole" else None
+    return PhaseMaps(column=np.where(valid, column, np.nan), row=None if row is None else np.where(valid, row, np.nan),
+                     valid=valid, mean=100 * ones, modulation=ones, quality=ones,
+                     coord_std=np.where(valid, sigma_col, np.inf).astype(np.float32), masks={}, wrapped={},
+                     level_modulation={}, noise_sigma=1.0, phase_noise=0.01, noise_model=(1.0, 0.0),
+                     stats={"column_quantum": 0.0, **({"row_quantum": 1.0} if rows == "whole" else {})})
+
+
+@pytest.mark.parametrize("distance", [500, 3600])
+@pytest.mark.parametrize("layout", ["beside", "above", "diagonal"])
+def test_depth_comes_from_the_axis_that_carries_it(layout, distance):
+    """Sub-pixel columns (0.1 px) and whole-pixel rows, as OpenCV's Gray code with a sub-pixel column
+    decode gives: with the projector above the camera the row carries the depth (at 3.6 m one column
+    is hundreds of mm of depth, one row about 16), and a solve from the column alone is tens of mm
+    off flat. Both coordinates, weighted by their spreads and the depth each carries, are flat to
+    what those spreads predict, on every layout; scan.json's figures say which axis it was."""
+    rig, board, _ = _layout_rig(distance, layout)
+    V, F, plane = flat_board(rig, distance, 0.6 * distance, 0.5 * distance, tilt_deg=20)
+    truth = StructuredLightSim(V, F, rig, SimOptics()).truth(0.0)
+    maps = _noisy_maps(truth, np.random.default_rng(3), sigma_col=0.1, rows="whole")
+    cloud = triangulate(maps, rig)
+    assert cloud.stats["points"] >= 0.95 * maps.valid.sum()
+    predicted = _predicted_flatness(rig, truth, cloud.pixels, plane, 0.1, 1 / np.sqrt(12))
+    assert _flatness(cloud.points, plane) <= 1.2 * predicted
+    depth = cloud.stats["depth"]
+    assert depth["carried_by"] == {"beside": "column", "above": "row", "diagonal": "both"}[layout]
+    # one projector pixel's depth, against the rule of thumb z^2 / (f_p b) for each axis
+    b = rig.projector_center_cam
+    f_p = rig.projector.K[0, 0]
+    for axis, component in (("column", b[0]), ("row", b[1])):
+        rule = distance ** 2 / (f_p * abs(component))
+        assert 0.6 * rule < depth["mm_per_px"][axis] < 1.6 * rule, (axis, depth)
+
+
+def test_steps_test_judges_both_neighbours():
+    """A sub-pixel point (0.03 px) next to a whole-pixel one (0.29 px, as where a crossing failed)
+    agrees with it within their joint spread and is kept; next to a wrong one (2.5 px off) the
+    less certain one goes, not both. Today's test took each pixel's tolerance from its own spread:
+    the good point was refused and the wide one judged by its own wide band."""
+    distance = 3600
+    rig = rig_at(distance, 200, camera_size=(320, 256), camera_fov_mm=200, projector_fov_mm=1500)
+    V, F, plane = flat_board(rig, distance, 300, 250, tilt_deg=20)
+    truth = StructuredLightSim(V, F, rig, SimOptics()).truth(0.0)
+    h, w = truth.lit.shape
+    rr, cc = np.mgrid[0:h, 0:w]
+    coarse = (rr % 5 == 2) & (cc % 5 == 2) & truth.lit  # isolated: 4% of the pixels
+    wrong = coarse & ((rr // 5 + cc // 5) % 2 == 0)
+    sigma = np.where(coarse, np.float32(1 / np.sqrt(12)), np.float32(0.03))
+    maps = _noisy_maps(truth, np.random.default_rng(5), sigma_col=sigma)
+    column = np.where(coarse, np.round(truth.proj_uv[..., 0]), maps.column)
+    column = np.where(wrong, truth.proj_uv[..., 0] + 2.5, column)
+    maps = dataclasses.replace(maps, column=np.where(maps.valid, column, np.nan))
+    _, P = triangulate(maps, rig, return_map=True)
+    kept = np.isfinite(P[..., 2])
+    fine = truth.lit & ~coarse
+    interior = np.zeros_like(fine)
+    interior[3:-3, 3:-3] = fine[3:-3, 3:-3]
+    assert kept[interior].mean() > 0.995
+    assert kept[coarse & ~wrong].mean() > 0.95
+    assert not kept[wrong].any()
+
+
+def test_border_rule_spares_colour_edges():
+    """A chessboard whose black squares did not decode: the white squares' borders are colour
+    edges, flat across, and keep their points (today a band round every white square went)."""
+    distance = 500
+    rig, board, square = _layout_rig(distance, "beside")
+    V, F, plane = flat_board(rig, distance, 0.6 * distance, 0.5 * distance, tilt_deg=20)
+    albedo = chessboard_albedo(rig, distance, 20.0, tilt_deg=20)
+    truth = StructuredLightSim(V, F, rig, SimOptics(), albedo=albedo).truth(0.0)
+    white = truth.lit & (truth.albedo > 0.5)
+    assert 0.3 < white.sum() / truth.lit.sum() < 0.7
+    maps = _noisy_maps(truth, np.random.default_rng(6), sigma_col=0.03, valid=white)
+    cloud = triangulate(maps, rig)
+    assert cloud.stats["points"] > 0.99 * white.sum()
+    assert _flatness(cloud.points, plane) < 0.2
+
+
+def test_points_without_immediate_neighbours_keep_their_normal():
+    """Where every other column failed to decode, a point has no neighbour left or right: its normal
+    comes from its 5 x 5 window, and it is kept (today it had none and was dropped)."""
+    distance = 500
+    rig, _, _ = _layout_rig(distance, "beside")
+    V, F, plane = flat_board(rig, distance, 0.6 * distance, 0.5 * distance, tilt_deg=20)
+    truth = StructuredLightSim(V, F, rig, SimOptics()).truth(0.0)
+    h, w = truth.lit.shape
+    cc = np.arange(w)[None, :].repeat(h, 0)
+    sparse = truth.lit & ~((cc % 2 == 1) & (cc > w // 3) & (cc < 2 * w // 3))
+    maps = _noisy_maps(truth, np.random.default_rng(8), sigma_col=0.03, valid=sparse)
+    cloud = triangulate(maps, rig)
+    assert cloud.stats["points"] > 0.99 * sparse.sum()
+    n_true = truth.normals_cam[cloud.pixels[:, 0], cloud.pixels[:, 1]]
+    assert np.percentile(np.einsum("ij,ij->i", cloud.normals, n_true), 1) > 0.99
