@@ -285,3 +285,64 @@ def test_points_without_immediate_neighbours_keep_their_normal():
     assert cloud.stats["points"] > 0.99 * sparse.sum()
     n_true = truth.normals_cam[cloud.pixels[:, 0], cloud.pixels[:, 1]]
     assert np.percentile(np.einsum("ij,ij->i", cloud.normals, n_true), 1) > 0.99
+
+
+#: Where the acceptance below fails for the decode's part of issue 24, not the triangulation's.
+_DECODE_SHORTFALLS = {
+    ("graycode", "above", 500): "the sub-pixel column crossings err by 0.078 px RMS where they predict 0.025 "
+                                "(issue 24 cause 2, rig/graycode.py): the column gets ten times its due weight",
+    ("phase-rows", "diagonal", 3600): "6% of the decoded pixels, all on black squares, have wrong fringe orders "
+                                      "(4.3 px RMS against 0.49 predicted) that the decode keeps as valid",
+}
+
+
+def _acceptance_case(sequence, layout, distance):
+    marks = []
+    if (sequence, layout, distance) in _DECODE_SHORTFALLS:
+        marks = [pytest.mark.xfail(strict=True, raises=AssertionError,
+                                   reason=_DECODE_SHORTFALLS[(sequence, layout, distance)])]
+    return pytest.param(sequence, layout, distance, marks=marks, id=f"{sequence}-{layout}-{distance}")
+
+
+@pytest.mark.parametrize("sequence, layout, distance", [
+    _acceptance_case(seq, layout, distance) for seq in ("graycode", "phase-rows")
+    for layout in ("above", "diagonal") for distance in (500, 3600)])
+def test_chessboard_of_any_layout_is_kept_and_flat_to_the_predicted_noise(sequence, layout, distance):
+    """Issue 24's acceptance on the simulator: a printed chessboard (black squares 8%, white 85%) tilted
+    20 degrees, the projector above or diagonal to the camera at 0.5 and 3.6 m, a real rig's noise
+    and defocus, OpenCV's Gray code with rows or phase shifting both ways. At least 95% of the
+    decoded board pixels become points, and the board is flat to within 1.2 times what the decoded
+    coordinates' own predicted spreads stand for (propagated through the true rig, not taken from
+    the triangulation's report). Measured before this issue's triangulation: 63% to 93% kept with
+    Gray code and 76% to 89% with phase shifting, and up to 56 times the predicted flatness with the
+    projector above (phase shifting at 3.6 m: 38.8 mm against 0.69; Gray code 12.9 against 2.2)."""
+    from rig.phase_decode import decode_phase
+    from rig.scanning import _Sequence
+
+    rig, (width, height), square = _layout_rig(distance, layout, camera_size=(640, 512))
+    V, F, plane = flat_board(rig, distance, width, height, tilt_deg=20)
+    optics = real_rig_optics(focus_mm=distance, aperture_px=3)
+    sim = StructuredLightSim(V, F, rig, optics, albedo=chessboard_albedo(rig, distance, square, tilt_deg=20))
+    truth = sim.truth(0.0)
+    rng = np.random.default_rng(1)
+    if sequence == "graycode":
+        maps = graycode_maps(sim.render_sequence(graycode_patterns(rig.projector.size), 0.0, rng=rng),
+                             rig.projector.size)
+    else:
+        seq = _Sequence("phase", rig.projector.size, rows=True, gamma=optics.projector_gamma)
+        maps = decode_phase(sim.render_sequence(seq.images, 0.0, rng=rng), seq.phase)
+    decoded = maps.valid & truth.hit
+    assert decoded.sum() > 0.4 * truth.lit.sum()  # the white squares at least
+    cloud = triangulate(maps, rig)
+    on_board = truth.hit[cloud.pixels[:, 0], cloud.pixels[:, 1]]
+    assert on_board.sum() >= 0.95 * decoded.sum()
+    px = cloud.pixels[on_board]
+    sigma_col = maps.coord_std[px[:, 0], px[:, 1]].astype(float)
+    if maps.row_std is not None:
+        sigma_row = maps.row_std[px[:, 0], px[:, 1]].astype(float)
+    elif maps.stats.get("row_quantum"):
+        sigma_row = np.full(len(px), 1 / np.sqrt(12))  # whole-pixel rows: a uniform quantum's spread
+    else:
+        sigma_row = sigma_col  # a phase decode that predicts its columns only: rows alike
+    predicted = _predicted_flatness(rig, truth, px, plane, sigma_col, sigma_row)
+    assert _flatness(cloud.points[on_board], plane) <= 1.2 * predicted
