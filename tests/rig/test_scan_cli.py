@@ -261,6 +261,17 @@ def test_graycode_scan_for_interoperability(tmp_path, capsys):
     assert summary["images_per_view"] == 44 and view["phase_noise_rad"] is None and view["points"] > 2000
     # whole projector pixels: about 0.29 px of quantisation, a few tenths of a millimetre
     assert 0.05 < summary["truth_rms_mm"] < 0.4
+    # scan.json as written says which axis carried the depth: the column, with the projector beside
+    # the camera, at about z^2 / (f_p b_x) mm a column; a row is worth many times more depth
+    written = json.loads((job / "scan.json").read_text())["views"][0]["depth_axis"]
+    assert written["carried_by"] == "column" and written["weights"]["column"] > 0.9
+    assert written["weights"]["column"] + written["weights"]["row"] == pytest.approx(1.0, abs=1e-3)
+    rig = default_rig()
+    z = view["depth_mm"][1]
+    rule = z * z / (rig.projector.K[0, 0] * abs(rig.projector_center_cam[0]))
+    assert 0.7 * rule < written["mm_per_px"]["column"] < 1.4 * rule
+    assert written["mm_per_px"]["row"] > 5 * written["mm_per_px"]["column"]
+    assert 0 < written["predicted_std_mm"] < written["mm_per_px"]["column"]
     with pytest.raises(InputError, match="exposure fusion"):
         scan_job(tmp_path / "x", "sample:vase", views=1, patterns="graycode", exposures=[5, 20])
 

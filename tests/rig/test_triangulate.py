@@ -177,3 +177,36 @@ def test_triangulation_bad_input(exact_view):
         triangulate(_maps(truth), default_rig())
     with pytest.raises(InputError, match="needs decoded rows"):
         triangulate(_maps(truth, rows=False), rig, method="ray")
+
+
+# -- the real plaque (../shared): what the filters that judge depth keep ------------------------
+
+from tests.shared_data import PLAQUE, needs_plaque  # noqa: E402
+
+
+def _patch_rms(P, t=7):
+    """Plane-fit RMS of every whole t x t patch (all points present) of an organised map (h, w, 3)."""
+    h, w, _ = P.shape
+    H, W = h // t * t, w // t * t
+    Q = P[:H, :W].reshape(H // t, t, W // t, t, 3).transpose(0, 2, 1, 3, 4).reshape(-1, t * t, 3)
+    Q = Q[np.isfinite(Q[..., 2]).all(axis=1)]
+    X = Q - Q.mean(axis=1, keepdims=True)
+    return np.sqrt(np.maximum(np.linalg.eigvalsh(np.einsum("nki,nkj->nij", X, X))[:, 0], 0) / (t * t))
+
+
+@needs_plaque
+def test_plaque_keeps_more_points_and_no_less_flat():
+    """SLMaster's real plaque: the triangulation before issue 24 made 213,751 points of 216,275
+    decoded, with 4,201 whole 7 x 7 patches at 0.2838 mm median plane-fit RMS; the depth-judging
+    filters keep at least as many points (216,195 measured: no band round the decoded region's
+    holes) and the patches are no rougher."""
+    from rig.recording import read_recording, recording_files
+    from rig.slmaster import SinusCompleGrayCode, decode_slmaster, read_slmaster_calibration
+
+    rig = RigGeometry.from_json(read_slmaster_calibration(PLAQUE / "caliInfo.yml", (1920, 1024)))
+    maps = decode_slmaster(read_recording(recording_files(PLAQUE / "images")), SinusCompleGrayCode())
+    cloud, P = triangulate(maps, rig, return_map=True)
+    assert cloud.stats["points"] >= 213_751
+    patches = _patch_rms(P)
+    assert len(patches) >= 4201 and np.median(patches) <= 0.2838 + 5e-4
+    assert cloud.stats["depth"]["carried_by"] == "column"
