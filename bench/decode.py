@@ -2,6 +2,11 @@
 
     .venv/bin/python bench/decode.py [--object ring] [--repeat 5] [--json]
 
+The two figures issue 24 tracks come first: the real plaque view (below) and a whole-frame Gray
+code with rows (a chessboard filling a 1280 x 1024 camera, OpenCV's 42-image layout for a
+1024 x 768 projector 620 mm above the camera at 3.6 m, the real rig's noise and defocus), each
+decoded and triangulated. Before issue 24: 0.18 s and 0.77 s; the targets 0.2 s and 0.5 s.
+
 First the real view: SLMaster's plaque recording in ``../shared/data/captures`` (1280 x 1024, 12
 phase shifts and 6 complementary Gray-code images), decoded and triangulated by us, timed over
 ``--repeat`` runs (the target: under 0.5 s), beside OpenCV's own phase decoder
@@ -227,6 +232,38 @@ def run_real(repeat):
     }
 
 
+def run_graycode_frame(repeat):
+    """A whole-frame Gray code with rows: decode (sub-pixel columns) and triangulate, timed."""
+    from rig.graycode import graycode_patterns
+    from rig.scanning import graycode_maps
+    from rig.triangulate import _cached_rays
+    from sim.rigs import LAYOUTS, chessboard_albedo, flat_board, rig_at
+    from sim.structured_light_sim import real_rig_optics
+
+    distance = 3600.0
+    rig = rig_at(distance, 620.0, camera_fov_mm=800.0, projector_fov_mm=1500.0, direction=LAYOUTS["above"])
+    V, F, _ = flat_board(rig, distance, 1100.0, 900.0, tilt_deg=20.0)
+    sim = StructuredLightSim(V, F, rig, real_rig_optics(focus_mm=distance, aperture_px=3.0),
+                             albedo=chessboard_albedo(rig, distance, 100.0, tilt_deg=20.0))
+    images = sim.render_sequence(graycode_patterns(rig.projector.size), 0.0, rng=np.random.default_rng(0))
+    _cached_rays(rig)
+    t_dec, t_tri, t_all = [], [], []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        maps = graycode_maps(images, rig.projector.size)
+        t1 = time.perf_counter()
+        cloud = triangulate(maps, rig)
+        t2 = time.perf_counter()
+        t_dec.append(t1 - t0)
+        t_tri.append(t2 - t1)
+        t_all.append(t2 - t0)
+    return {"view": f"Gray code with rows (simulated), {rig.camera.size[0]} x {rig.camera.size[1]}, "
+                    f"{len(images)} images, projector above at 3.6 m",
+            "time_s_min": min(t_all), "time_s_median": statistics.median(t_all), "decode_s_min": min(t_dec),
+            "triangulate_s_min": min(t_tri), "valid_pixels": int(maps.valid.sum()), "points": int(cloud.stats["points"]),
+            "depth_axis": cloud.stats.get("depth")}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--object", default="ring", help="sample object (ring, vase, dome)")
@@ -253,8 +290,10 @@ def main(argv=None):
     images = sim.render_sequence(phase_patterns(seq), args.angle, rng=rng)
     t_render = time.perf_counter() - t0
     real = run_real(args.repeat) if os.path.isdir(PLAQUE) else None
+    gray = run_graycode_frame(args.repeat)
     result = {
         "real_view": real,
+        "graycode_frame": gray,
         "load_average": os.getloadavg()[0],
         "camera": list(rig.camera.size), "object": args.object, "lit_fraction": float(truth.lit.mean()),
         "sim_truth_s": t_truth, "sim_render_12_s": t_render, "camera_rays_once_s": t_rays,
@@ -274,6 +313,9 @@ def main(argv=None):
         print(f"{'':10s}OpenCV SinusoidalPattern PSP (3 of the 12 shifts): {real['opencv_psp3_time_s_min']:.3f} s min, "
               f"{real['opencv_lit_pixels']} lit pixels, wrapped phase vs ours {real['opencv_wrapped_vs_ours_rms_rad']:.4f} "
               f"rad RMS; relative phase only, so no points")
+    print(f"{gray['view']}: {gray['time_s_min']:.3f} s min, {gray['time_s_median']:.3f} s median (decode "
+          f"{gray['decode_s_min']:.3f} + triangulate {gray['triangulate_s_min']:.3f}), {gray['points']} points of "
+          f"{gray['valid_pixels']} decoded")
     print(f"one view, camera {rig.camera.size[0]}x{rig.camera.size[1]}, object {args.object}, "
           f"lit {100 * result['lit_fraction']:.1f}% of pixels")
     print(f"simulator: truth {t_truth:.2f} s, 12 images {t_render:.2f} s; per-rig triangulation tables (once) "

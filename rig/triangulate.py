@@ -220,7 +220,7 @@ def _solve_weighted(proj, t, dY, columns, rows, w_col, w_row, *, iterations: int
     -------
     s : (n,) float64
         Distance along the ray, NaN where no solution in front of both devices or no convergence.
-    du_ds, dv_ds : (n,) float64
+    du_ds, dv_ds : (n,) float (the rays' type)
         How fast the projector column and row change along the ray there (px per ray unit): the
         depth each coordinate carries.
     off_line : (n,) float
@@ -252,42 +252,52 @@ def _solve_weighted(proj, t, dY, columns, rows, w_col, w_row, *, iterations: int
             num = num + a_r * (yo - vy)
             den = den + a_r * ey
         lam = (num / den).astype(dt)
-        active = np.arange(len(lam))
+        n = len(lam)
+        # what the last evaluation found, per ray: the line's pixel velocity, the residuals, the step
+        Ju_all, Jv_all = np.zeros(n, dt), np.zeros(n, dt)
+        rc_all, rr_all = np.zeros(n, dt), np.zeros(n, dt)
+        moved_all = np.full(n, np.inf, dt)
+        active = np.arange(n)
+        eps4 = f(4 * np.finfo(dt).eps)
         for _ in range(iterations):
             la = lam[active]
             exa, eya = ex[active], ey[active]
-            u, v, ux, uy, vx_, vy_ = _distorted_uv(proj, vx[active] + la * exa, vy[active] + la * eya)
+            qxa, qya = vx[active] + la * exa, vy[active] + la * eya
+            u, v, ux, uy, vx_, vy_ = _distorted_uv(proj, qxa, qya)
             Ju = ux * exa + uy * eya
+            rc = columns[active] - u
             wca = wc[active]
-            num = wca * Ju * (columns[active] - u)
+            num = wca * Ju * rc
             den = wca * Ju * Ju
             if with_rows:
                 Jv = vx_ * exa + vy_ * eya
+                rr = rows[active] - v
                 wra = wr[active]
-                num = num + wra * Jv * (rows[active] - v)
+                num = num + wra * Jv * rr
                 den = den + wra * Jv * Jv
-                moved = np.abs(num / den) * np.sqrt(Ju * Ju + Jv * Jv)
+                speed = np.sqrt(Ju * Ju + Jv * Jv)
+                Jv_all[active], rr_all[active] = Jv, rr
             else:
-                moved = np.abs(num / den * Ju)
-            lam[active] = la + num / den
-            active = active[~(moved < tol_px)]  # NaN stays active, then fails
+                speed = np.abs(Ju)
+            step = num / den
+            lam[active] = la + step
+            moved = np.abs(step) * speed
+            Ju_all[active], rc_all[active], moved_all[active] = Ju, rc, moved
+            # settled: the step moves the point by under tol_px, or by no more than float32 can
+            # resolve there (its last steps dither by an ulp of q without ever passing tol_px)
+            resolution = eps4 * (np.abs(qxa) + np.abs(qya) + 1) * speed
+            active = active[~(moved < np.maximum(f(tol_px), resolution))]  # NaN stays active, then fails
             if active.size == 0:
                 break
         qx, qy = vx + lam * ex, vy + lam * ey
-        u, v, ux, uy, vx_, vy_ = _distorted_uv(proj, qx, qy)
-        Ju = ux * ex + uy * ey
-        Jv = vx_ * ex + vy_ * ey
-        rc = (columns - u).astype(np.float64)
+        Ju, Jv = Ju_all, Jv_all
+        settled = moved_all <= max_resid_px
         if with_rows:
-            rr = (rows - v).astype(np.float64)
+            # the last step runs along the line: the distance off it is the same before and after
             nJ = np.sqrt(Ju.astype(np.float64) ** 2 + Jv.astype(np.float64) ** 2)
-            off_line = (rc * Jv - rr * Ju) / nJ
-            # converged: the last Gauss-Newton step moves the point by less than max_resid_px
-            step = (wc * Ju * rc + wr * Jv * rr) / (wc * Ju * Ju + wr * Jv * Jv)
-            settled = np.abs(step) * nJ <= max_resid_px
+            off_line = (rc_all.astype(np.float64) * Jv - rr_all.astype(np.float64) * Ju) / nJ
         else:
-            off_line = np.full(len(lam), np.nan)
-            settled = np.abs(rc) <= max_resid_px
+            off_line = np.full(n, np.nan)
         # s from both coordinates of q (least squares): well posed whichever way the line runs
         q64x, q64y = qx.astype(np.float64), qy.astype(np.float64)
         d0, d1, d2 = (c.astype(np.float64) for c in dY)
@@ -298,8 +308,8 @@ def _solve_weighted(proj, t, dY, columns, rows, w_col, w_row, *, iterations: int
         bad = ~settled | ~(s > 0) | ~(z_proj > 0) | ~(dY[2] > 0) | ~np.isfinite(lam)
         s = np.where(bad, np.nan, s)
         # d lam / ds along the ray is -|D| / z_proj^2
-        dlam_ds = -nD.astype(np.float64) / (z_proj * z_proj)
-    return s, Ju.astype(np.float64) * dlam_ds, Jv.astype(np.float64) * dlam_ds, off_line
+        dlam_ds = (-nD.astype(np.float64) / (z_proj * z_proj)).astype(dt)
+    return s, Ju * dlam_ds, Jv * dlam_ds, off_line
 
 
 def _axis_weights(maps, idx):
@@ -534,14 +544,16 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
         reason[idx[~ok]] = REJECTION_CODES["no_solution"]
         rejected["no_solution"] = int((~ok).sum())
         # the depth (camera z) each coordinate carries, and the depth's predicted spread
-        ray_z = rays[2].astype(np.float64)
-        info_c = (du_ds / sig_c) ** 2
-        info_r = np.zeros_like(info_c) if sig_r is None else (dv_ds / sig_r) ** 2
-        with np.errstate(divide="ignore", invalid="ignore"):
-            sigma_z = (ray_z / np.sqrt(info_c + info_r)).astype(np.float32)
-            depth = _depth_summary(ray_z[ok] / np.abs(du_ds[ok]),
-                                   None if sig_r is None else ray_z[ok] / np.abs(dv_ds[ok]),
-                                   info_c[ok], info_r[ok], sigma_z[ok])
+        ray_z = rays[2]
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            info_c = np.square(du_ds / sig_c)
+            info_r = np.zeros_like(info_c) if sig_r is None else np.square(dv_ds / sig_r)
+            sigma_z = ray_z / np.sqrt(info_c + info_r)
+            some = np.flatnonzero(ok)
+            some = some[:: max(1, some.size // 50_000)]  # medians and shares: a sample is plenty
+            depth = _depth_summary(ray_z[some] / np.abs(du_ds[some]),
+                                   None if sig_r is None else ray_z[some] / np.abs(dv_ds[some]),
+                                   info_c[some].astype(np.float64), info_r[some].astype(np.float64), sigma_z[some])
         if maps.row is not None:
             rr0, cc0 = np.divmod(idx[ok], w)
             resid = off_line[ok]
@@ -590,9 +602,11 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
             # four times the spread of their difference, from *both* predicted spreads: the verdict
             # on a pair is the same seen from either side.
             nbs = (right, left, down, up)
-            pair_sig = [np.sqrt(sig[:-1] * sig[:-1] + sig[nb] * sig[nb]) for nb in nbs]
-            gaps = [np.abs(z[nb] - zs) for nb in nbs]  # NaN where no neighbour
-            within = [g <= foot + np.float32(4) * ps for g, ps in zip(gaps, pair_sig)]
+            var16 = np.float32(16) * sig * sig  # (4 sigma)^2: the pair's band is 4 sqrt(var_i + var_j)
+            within = []
+            for nb in nbs:
+                beyond = np.abs(z[nb] - zs) - foot  # NaN where no neighbour
+                within.append((beyond <= 0) | (beyond * beyond <= var16[:-1] + var16[nb]))
             support = sum(a.astype(np.int8) for a in within)
             present = sum((nb >= 0).astype(np.int8) for nb in nbs)
             lonely = support < np.minimum(min_neighbours, np.maximum(present, 1))
@@ -753,24 +767,40 @@ def _steps_off_surface(border, X, sig, foot, grid, origin, rows, cols, dropped):
     return flying
 
 
-def _window_normals(points, X, grid, origin, rows, cols):
-    """Normals of ``points`` (indices) from the plane through the surviving points of their 5 x 5
-    window (at least three, not in a line), facing the camera; NaN where too few."""
-    win = _window(points, grid, origin, rows, cols)
-    P = np.stack([np.where(win >= 0, c[win], np.nan) for c in X], axis=2).astype(np.float64)  # (k, 25, 3)
-    have = np.isfinite(P[..., 2])
-    count = have.sum(axis=1)
-    P = np.where(have[..., None], P, 0.0)
-    centre = P.sum(axis=1) / np.maximum(count, 1)[:, None]
-    Q = np.where(have[..., None], P - centre[:, None, :], 0.0)
-    C = np.einsum("nki,nkj->nij", Q, Q)
-    vals, vecs = np.linalg.eigh(C)
-    n = vecs[:, :, 0]
-    flat_enough = (count >= 3) & (vals[:, 1] > 1e-12 * np.maximum(vals[:, 2], 1e-300))
+def _window_normals(points, X, grid, origin, rows, cols, radius=2):
+    """Normals of ``points`` (indices) from the surviving points of their 5 x 5 window, facing the
+    camera; NaN where they do not span a plane (fewer than three, or all in one line of pixels).
+
+    The point map is fitted as an affine function of the pixel offsets, ``X ~ X0 + g_c dc + g_r dr``
+    (least squares over the window, closed form per point), and the normal is ``g_c x g_r``: the
+    window's own tangents, as the neighbour differences give them where both neighbours exist.
+    """
+    win = _window(points, grid, origin, rows, cols, radius)
+    d = np.arange(-radius, radius + 1, dtype=np.float64)
+    dr = np.repeat(d, d.size)[None, :]
+    dc = np.tile(d, d.size)[None, :]
+    coords = [np.where(win >= 0, c[win], np.nan).astype(np.float64) for c in X]  # (k, 25) each
+    have = np.isfinite(coords[2])
+    wgt = have.astype(np.float64)
+    n = wgt.sum(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        mc, mr = (wgt * dc).sum(axis=1) / n, (wgt * dr).sum(axis=1) / n
+        ec, er = (dc - mc[:, None]) * wgt, (dr - mr[:, None]) * wgt
+        Ccc, Crr, Ccr = (ec * ec).sum(axis=1), (er * er).sum(axis=1), (ec * er).sum(axis=1)
+        det = Ccc * Crr - Ccr * Ccr
+        g_c, g_r = [], []
+        for x in coords:
+            x = np.where(have, x, 0.0)
+            Cxc, Cxr = (ec * x).sum(axis=1), (er * x).sum(axis=1)
+            g_c.append((Crr * Cxc - Ccr * Cxr) / det)
+            g_r.append((Ccc * Cxr - Ccr * Cxc) / det)
+        normal = np.stack([g_c[1] * g_r[2] - g_c[2] * g_r[1], g_c[2] * g_r[0] - g_c[0] * g_r[2],
+                           g_c[0] * g_r[1] - g_c[1] * g_r[0]], axis=1)
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     own = np.stack([c[points] for c in X], axis=1).astype(np.float64)
-    n = np.where((np.einsum("ij,ij->i", n, own) > 0)[:, None], -n, n)
-    n[~flat_enough] = np.nan
-    return n
+    normal = np.where((np.einsum("ij,ij->i", normal, own) > 0)[:, None], -normal, normal)
+    normal[~((n >= 3) & (det > 1e-9 * np.maximum(Ccc * Crr, 1e-300)))] = np.nan
+    return normal
 
 
 #: Why a decoded pixel made no point, as ``stats["rejected_map"]`` codes it (0: kept or not decoded).
