@@ -260,7 +260,8 @@ def run_graycode_frame(repeat):
     return {"view": f"Gray code with rows (simulated), {rig.camera.size[0]} x {rig.camera.size[1]}, "
                     f"{len(images)} images, projector above at 3.6 m",
             "time_s_min": min(t_all), "time_s_median": statistics.median(t_all), "decode_s_min": min(t_dec),
-            "triangulate_s_min": min(t_tri), "valid_pixels": int(maps.valid.sum()), "points": int(cloud.stats["points"]),
+            "triangulate_s_min": min(t_tri), "valid_pixels": int(maps.valid.sum()),
+            "points": int(cloud.stats["points"]),
             "depth_axis": cloud.stats.get("depth")}
 
 

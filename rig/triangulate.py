@@ -1,27 +1,31 @@
 """Triangulate decoded projector coordinates into points, in millimetres, in the camera frame.
 
-With columns only, each camera pixel's ray is intersected with the surface of projector points whose
-*distorted* column is the decoded one: a plane when the projector has no distortion, slightly curved
-otherwise. The camera ray's image in the projector is a straight line of its normalised image plane
-(the epipolar line, from the epipole towards the ray's vanishing point), so the intersection is a 1-D
-root of "distorted column along that line = decoded column", found by Newton's method in the
-normalised coordinate ``x``. Unlike a search in depth along the ray, that is equally well posed at
-100 mm and at several metres, for any baseline (the column's slope in ``x`` is about the focal length
-whatever the depth); three iterations reach 1e-4 px. The depth then follows in closed form. When rows
-are decoded too, the point is still found from the column (the row direction is nearly parallel to
-the epipolar lines and carries little depth), and the row is used to reject points whose decoded row
-disagrees with where the point projects (``method="plane"``); ``method="ray"`` takes the midpoint of
-the camera and projector rays instead.
+A camera pixel's ray images in the projector as a straight line of its normalised image plane (the
+epipolar line, from the ray's vanishing point along the epipole's direction). The point is where
+along that line the decoded projector pixel is best matched: Gauss-Newton in the line's parameter
+minimises ``(u - column)^2 / sigma_u^2 + (v - row)^2 / sigma_v^2`` through the projector's
+distortion, each coordinate weighted by its predicted spread (``coord_std``, ``row_std``, or a
+whole-pixel code's quantum). How much depth each coordinate carries is in that solve: the one that
+moves fastest along the line (the column for a projector beside the camera, the row for one above,
+both for one diagonal to it; about ``z^2 / (f_p b)`` mm a pixel, ``b`` the baseline's component
+along that axis) dominates, so any layout works, and with columns only it is the column surface's
+intersection. Along the line both coordinates are nearly linear in its parameter, so the solve is as
+well posed at 100 mm as at several metres; two or three steps reach float32's resolution. The depth
+follows in closed form (float64). ``method="ray"`` takes the midpoint of the camera and projector
+rays instead.
 
-Outliers rejected: solutions behind a device or that do not converge; points whose decoded row
-disagrees with the bulk by more than the data's own spread (a robust fit of the disagreement over
-the image, so that a calibration slightly off moves the bulk, not the verdict); points with too few
-neighbours at a similar depth; and points next to a depth step or on the border of the decoded
-region (flying pixels: a pixel straddling a silhouette, a shadow border or a step mixes both sides).
-"A similar depth" is set by the data: a few pixel footprints plus three times the depth that the
-decoded column's own uncertainty or quantisation stands for at that point, so that whole-pixel Gray
-code, whose depth is a staircase of one column per step (10 mm a step at 3.6 m), keeps its treads.
-Holes of a pixel or two inside the decoded region (a single failed decode) are not borders.
+Outliers rejected, each counted (``stats["rejected"]``, :data:`REJECTION_CODES`): solutions behind a
+device or that do not converge; with rows, decoded pixels off the epipolar line by more than the
+data's own spread (a robust fit of that distance over the image, so that a calibration slightly off
+moves the bulk, not the verdict; for a projector beside the camera it is the row's miss); depth
+steps between neighbours, judged by *both* their predicted depth spreads (a few pixel footprints
+plus four times the spread of their difference), the less certain of the two dropped (both when
+they are alike), and points with too few neighbours at a similar depth; and flying pixels on the
+border of the decoded region, where its depth steps off the surface its inner neighbours continue
+or the surface is steeper than about 60 degrees from the view (a silhouette or a shadow border
+mixes both sides), not where only the light changes (a chessboard's black squares that did not
+decode). Holes of a pixel or two inside the decoded region are not borders. Normals come from the
+neighbours' differences, or, where a point lacks them, from the plane of its 5 x 5 window.
 """
 from __future__ import annotations
 
@@ -481,8 +485,10 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     ----------
     maps : PhaseMaps
         From :func:`rig.phase_decode.decode_phase` (or the Gray-code and SLMaster decoders); its
-        image size must be the camera's. ``maps.stats["column_quantum"]`` (projector pixels, 0 when
-        absent) says how coarsely the columns were decoded (1 for whole-pixel Gray code).
+        image size must be the camera's. ``coord_std`` and ``row_std`` weigh the two coordinates;
+        ``maps.stats["column_quantum"]`` and ``["row_quantum"]`` (projector pixels, 0 when absent)
+        say how coarsely each was decoded (1 for whole-pixel Gray code): a quantum's spread
+        (``quantum / sqrt(12)``) is the least a coordinate is credited with.
     rig : RigGeometry
         Calibration of the camera and projector.
     method : {"plane", "ray"}
@@ -495,14 +501,15 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
         With ``method="ray"``: largest accepted distance (mm) between the two rays.
     jump_pixels : float
         Neighbours count as support when their depth differs by at most this many pixel footprints
-        (``z / f`` mm each) plus three times the depth the column's uncertainty stands for.
+        (``z / f`` mm each) plus four times the predicted spread of their difference (from both
+        points' spreads).
     min_neighbours : int
         Fewest supporting 4-neighbours a point needs (0 keeps everything).
     reject_edges : bool
-        Also reject points next to a depth step or on the border of the decoded region: on a
-        silhouette, a shadow border or a depth step a real pixel integrates both sides and
-        triangulates between them (a "flying pixel"). Costs a one-pixel band along the borders of
-        the decoded region; holes of one or two pixels inside it do not count. Needs
+        Also reject points next to a depth step (the less certain of a pair that steps) and flying
+        pixels on the border of the decoded region (where its depth steps off the surface inside,
+        or the surface is steeper than about 60 degrees): on a silhouette, a shadow border or a
+        depth step a real pixel integrates both sides and triangulates between them. Needs
         ``min_neighbours > 0``.
     return_map : bool
         Also return the organised ``(h, w, 3)`` point map (NaN where rejected).
@@ -511,7 +518,10 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
     -------
     PointCloud, or (PointCloud, (h, w, 3) float64) with ``return_map``.
         ``stats["rejected"]`` counts the points dropped by each reason; ``stats["rejected_map"]``
-        is an ``(h, w)`` int8 map of the reason per pixel (see :data:`REJECTION_CODES`).
+        is an ``(h, w)`` int8 map of the reason per pixel (see :data:`REJECTION_CODES`); with
+        ``method="plane"``, ``stats["depth"]`` says which axis carried the depth (``carried_by``,
+        each axis's share of the depth information ``weights``, the median mm of depth one
+        projector pixel of each stands for ``mm_per_px``, the median ``predicted_std_mm``).
     """
     if rig is None:
         raise InputError("no calibration given: the rig geometry is needed to triangulate",
@@ -731,7 +741,8 @@ def _steps_off_surface(border, X, sig, foot, grid, origin, rows, cols, dropped):
     continuation ``2 z1 - z2`` predicts the border point's depth within one footprint ``foot``
     (what is left of a smooth surface's curvature) plus four times the spread of that difference,
     and the surface there is no steeper than two footprints a pixel (about 60 degrees from the
-    view: steeper, the pixel's footprint spans depths that mix, as on a silhouette). A point with no such pair is judged as before: a border.
+    view: steeper, the pixel's footprint spans depths that mix, as on a silhouette). A point with no
+    such pair is judged as before: a border.
 
     Returns
     -------

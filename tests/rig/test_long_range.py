@@ -208,7 +208,7 @@ def test_depth_comes_from_the_axis_that_carries_it(layout, distance):
     is hundreds of mm of depth, one row about 16), and a solve from the column alone is tens of mm
     off flat. Both coordinates, weighted by their spreads and the depth each carries, are flat to
     what those spreads predict, on every layout; scan.json's figures say which axis it was."""
-    rig, board, _ = _layout_rig(distance, layout)
+    rig, _, _ = _layout_rig(distance, layout)
     V, F, plane = flat_board(rig, distance, 0.6 * distance, 0.5 * distance, tilt_deg=20)
     truth = StructuredLightSim(V, F, rig, SimOptics()).truth(0.0)
     maps = _noisy_maps(truth, np.random.default_rng(3), sigma_col=0.1, rows="whole")
@@ -258,7 +258,7 @@ def test_border_rule_spares_colour_edges():
     """A chessboard whose black squares did not decode: the white squares' borders are colour
     edges, flat across, and keep their points (today a band round every white square went)."""
     distance = 500
-    rig, board, square = _layout_rig(distance, "beside")
+    rig, _, _ = _layout_rig(distance, "beside")
     V, F, plane = flat_board(rig, distance, 0.6 * distance, 0.5 * distance, tilt_deg=20)
     albedo = chessboard_albedo(rig, distance, 20.0, tilt_deg=20)
     truth = StructuredLightSim(V, F, rig, SimOptics(), albedo=albedo).truth(0.0)
