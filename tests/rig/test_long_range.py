@@ -346,3 +346,37 @@ def test_chessboard_of_any_layout_is_kept_and_flat_to_the_predicted_noise(sequen
         sigma_row = sigma_col  # a phase decode that predicts its columns only: rows alike
     predicted = _predicted_flatness(rig, truth, px, plane, sigma_col, sigma_row)
     assert _flatness(cloud.points[on_board], plane) <= 1.2 * predicted
+
+
+@pytest.fixture(scope="module")
+def issue_rig_board():
+    """The issue's recording as the simulator makes it: the projector about 620 mm above the camera
+    and 80 mm beside it, a chessboard 3.6 m away (one column about 78 mm of depth, one row about 9),
+    OpenCV's Gray code with rows, a real rig's noise and defocus."""
+    distance = 3600.0
+    rig = rig_at(distance, 625, camera_size=(640, 512), camera_fov_mm=800, projector_fov_mm=1500,
+                 direction=(80, -620))
+    V, F, plane = flat_board(rig, distance, 700, 520, tilt_deg=20)
+    sim = StructuredLightSim(V, F, rig, real_rig_optics(focus_mm=distance, aperture_px=3),
+                             albedo=chessboard_albedo(rig, distance, 100, tilt_deg=20))
+    images = sim.render_sequence(graycode_patterns(rig.projector.size), 0.0, rng=np.random.default_rng(2))
+    theirs = _opencv_points(graycode_maps(images, rig.projector.size, subpixel=False), rig)
+    ours = triangulate(graycode_maps(images, rig.projector.size), rig)
+    return ours, theirs, plane
+
+
+def test_the_issues_rig_keeps_what_opencv_keeps(issue_rig_board):
+    """At least 90% of the points a plain OpenCV decode and cv2.triangulatePoints make (measured:
+    100%, 102,208 of 102,211; 72% before issue 24), and flatter (1.86 against 2.24 mm; 2.51 before)."""
+    ours, theirs, plane = issue_rig_board
+    assert ours.stats["points"] >= 0.9 * len(theirs)
+    assert _flatness(ours.points, plane) < _flatness(theirs, plane)
+    assert ours.stats["depth"]["carried_by"] in ("row", "both")
+
+
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="whole-pixel rows carry the depth here (0.29 px x 9 mm): half OpenCV's flatness needs "
+                          "sub-pixel rows, the decoding half of issue 24 (rig/graycode.py)")
+def test_the_issues_rig_is_twice_as_flat_as_opencv(issue_rig_board):
+    ours, theirs, plane = issue_rig_board
+    assert _flatness(ours.points, plane) <= 0.5 * _flatness(theirs, plane)
