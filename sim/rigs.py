@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from geometry.errors import InputError
 from rig.camera_model import PinholeModel, RigGeometry, look_at
 
 
@@ -61,7 +62,8 @@ def rig_at(distance_mm: float, baseline_mm: float, *, camera_size=(1280, 1024), 
     target = np.array([0.0, 0.0, d])
     e = np.asarray(direction, float)
     if e.shape != (2,) or not np.linalg.norm(e) > 0:
-        raise ValueError(f"the baseline direction must be a non-zero (x, y) pair, got {direction!r}")
+        raise InputError(f"the baseline direction must be a non-zero (x, y) pair, got {direction!r}",
+                         hint="(1, 0): the projector beside the camera, (0, -1): above it")
     e = e / np.linalg.norm(e)
     b = float(baseline_mm)
     side = np.array([-e[1], e[0]])  # (0, 1) for a projector beside the camera: 2% of b upwards, as before

@@ -218,3 +218,34 @@ def test_real_rig_noise_matches_the_recorded_plaque():
     optics = real_rig_optics(focus_mm=700.0)
     assert 3.0 < float(optics.noise_sigma(110.0)) < 3.8
     assert optics.max_value == 255
+
+
+def test_rigs_of_every_layout_and_a_printed_chessboard():
+    """rig_at puts the projector beside, above or diagonal to the camera (camera frame: x right,
+    y down), aimed at the same point; the chessboard's squares are the asked size on the board."""
+    from geometry.errors import InputError
+    from sim.rigs import LAYOUTS, chessboard_albedo, flat_board, rig_at
+
+    for name, (ex, ey) in LAYOUTS.items():
+        rig = rig_at(500.0, 150.0, camera_size=(320, 256), direction=(ex, ey))
+        c = rig.projector_center_cam
+        along = (c[0] * ex + c[1] * ey) / np.hypot(ex, ey)
+        assert along == pytest.approx(150.0, rel=1e-9), name
+        assert np.hypot(c[0], c[1]) == pytest.approx(150.0 * np.hypot(1, 0.02), rel=1e-9)
+        # both devices see the aim point near their image centres
+        aim = np.array([[0.0, 0.0, 500.0]])
+        assert np.all(np.abs(rig.projector.project(rig.cam_to_proj(aim))[0] - np.array(rig.projector.size) / 2)
+                      < 0.1 * np.array(rig.projector.size))
+    above = rig_at(500.0, 150.0, direction=LAYOUTS["above"]).projector_center_cam
+    assert above[1] < -140 and abs(above[0]) < 5
+    with pytest.raises(InputError, match="direction"):
+        rig_at(500.0, 150.0, direction=(0.0, 0.0))
+    rig = rig_at(500.0, 150.0, camera_size=(320, 256), camera_fov_mm=275.0, distortion=False)
+    V, F, _ = flat_board(rig, 500.0, 300.0, 250.0, tilt_deg=0.0)
+    sim = StructuredLightSim(V, F, rig, SimOptics(), albedo=chessboard_albedo(rig, 500.0, 25.0, tilt_deg=0.0))
+    truth = sim.truth(0.0)
+    row = truth.albedo[128]
+    edges = np.flatnonzero(np.diff(row > 0.5))
+    # 25 mm squares at 500 mm with a 275 mm wide view of 320 pixels: 29.1 pixels a square
+    assert np.allclose(np.diff(edges), 25.0 * 320 / 275.0, atol=1.5)
+    assert set(np.round(np.unique(truth.albedo[truth.hit]), 2)) == {0.08, 0.85}
