@@ -368,3 +368,38 @@ def test_recordings_without_gamma_frames_or_rows_and_their_errors(tmp_path, caps
     assert main(["scan", "--captures", str(tmp_path / "nowhere" / "f_%03d.png"), "--calibration", str(cal),
                  "--views", "1", "--out", str(tmp_path / "g")]) == 3
     assert "no images found" in capsys.readouterr().err
+
+
+def test_scan_with_the_projector_above_says_the_row_carried_the_depth(tmp_path):
+    """A chessboard scanned with the projector above the camera (OpenCV's Gray code with rows): the
+    scan.json written says the row carried the depth, at about z^2 / (f_p b_y) mm a row, and the
+    board's decoded pixels nearly all became points, flat to a fraction of a row's depth."""
+    import cv2
+
+    from sim.rigs import LAYOUTS, chessboard_albedo, flat_board, rig_at
+    from sim.structured_light_sim import SimCamera, SimProjector, StructuredLightSim, real_rig_optics
+
+    rig = rig_at(500.0, 150.0, camera_size=(320, 256), camera_fov_mm=275.0, projector_fov_mm=400.0,
+                 direction=LAYOUTS["above"])
+    V, F, plane = flat_board(rig, 500.0, 300.0, 250.0, tilt_deg=20.0)
+    world = StructuredLightSim(V, F, rig, real_rig_optics(focus_mm=500.0, aperture_px=3.0),
+                               albedo=chessboard_albedo(rig, 500.0, 25.0, tilt_deg=20.0))
+    projector = SimProjector(rig.projector.size)
+    camera = SimCamera(world, projector, None, rng=np.random.default_rng(4))
+    scan_job(tmp_path / "job", views=1, calibration=rig, sim=False, devices=(camera, projector, None),
+             patterns="graycode", save_maps=False)
+    view = json.loads((tmp_path / "job" / "scan.json").read_text())["views"][0]
+    depth = view["depth_axis"]
+    assert depth["carried_by"] in ("row", "both") and depth["weights"]["row"] > 0.5
+    z = view["depth_mm"][1]
+    rule = z * z / (rig.projector.K[1, 1] * abs(rig.projector_center_cam[1]))
+    assert 0.7 * rule < depth["mm_per_px"]["row"] < 1.4 * rule
+    assert depth["mm_per_px"]["column"] > 10 * depth["mm_per_px"]["row"]
+    decoded = view["pixels"]["point"] + sum(view["pixels"][k] for k in
+                                            ("no_solution", "row_disagrees", "outliers", "no_normal", "border_step"))
+    assert view["points"] >= 0.95 * decoded
+    P, _, _ = _read_cloud(tmp_path / "job" / "views" / "00" / "cloud.ply")
+    off = P @ plane[:3] - plane[3]
+    assert np.sqrt(np.mean((off - off.mean()) ** 2)) < 0.5 * depth["mm_per_px"]["row"]
+    quality = cv2.imread(str(tmp_path / "job" / "views" / "00" / "quality.png"))
+    assert quality.shape[:2] == (256, 320)
