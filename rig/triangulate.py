@@ -622,11 +622,18 @@ def triangulate(maps: PhaseMaps, rig: RigGeometry, *, method: str = "plane", max
             lonely = support < np.minimum(min_neighbours, np.maximum(present, 1))
             if reject_edges:
                 # A pixel next to a depth step integrates both sides and triangulates between them.
-                # Of a pair that steps, the less certain one goes (both when they are alike): a good
-                # sub-pixel point is not lost to a whole-pixel neighbour's wider error.
-                blame = sum(((nb >= 0) & ~a & ~(np.float32(STEP_CERTAINTY_RATIO) * sig[:-1] < sig[nb]))
-                            .astype(np.int8) for nb, a in zip(nbs, within))
-                lonely |= blame > 0
+                # Of a pair that steps, the less certain one goes: a good sub-pixel point is not lost
+                # to a whole-pixel neighbour's wider error. When they are alike, the one with less
+                # support among its other neighbours goes (a lone misdecode, not the surface round
+                # it), and both when that is alike too (the two sides of a real step).
+                ratio = np.float32(STEP_CERTAINTY_RATIO)
+                support_nb = np.concatenate([support, np.zeros(1, np.int8)])
+                blame = np.zeros(len(zs), bool)
+                for nb, a in zip(nbs, within):
+                    surer = ratio * sig[:-1] < sig[nb]
+                    alike = ~surer & ~(ratio * sig[nb] < sig[:-1])
+                    blame |= (nb >= 0) & ~a & ~surer & ~(alike & (support > support_nb[nb]))
+                lonely |= blame
         rejected["outliers"] = int(lonely.sum())
         reason[idx[lonely]] = REJECTION_CODES["outliers"]
         flying = np.zeros(len(idx), bool)
