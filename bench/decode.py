@@ -184,13 +184,15 @@ def run_real(repeat):
     t0 = time.perf_counter()
     _cached_rays(rig)
     t_rays = time.perf_counter() - t0
-    t_dec, t_tri, t_all = [], [], []
+    t_dec, t_tri, t_all, cpu = [], [], [], []
     for _ in range(repeat):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         maps = decode_slmaster(images, layout)
         t1 = time.perf_counter()
         cloud = triangulate(maps, rig)
         t2 = time.perf_counter()
+        cpu.append(time.process_time() - c0)
         t_dec.append(t1 - t0)
         t_tri.append(t2 - t1)
         t_all.append(t2 - t0)
@@ -219,7 +221,7 @@ def run_real(repeat):
         best = rms if best is None else min(best, rms)
     return {
         "view": "SLMaster plaque (real), 1280 x 1024, 18 images", "camera_rays_once_s": t_rays,
-        "ours_time_s_min": min(t_all), "ours_time_s_median": statistics.median(t_all),
+        "ours_time_s_min": min(t_all), "ours_time_s_median": statistics.median(t_all), "ours_cpu_s_min": min(cpu),
         "ours_decode_s_min": min(t_dec), "ours_triangulate_s_min": min(t_tri),
         "ours_valid_pixels": int(maps.valid.sum()), "ours_points": int(cloud.stats["points"]),
         "ours_phase_noise_rad": maps.phase_noise,
@@ -247,19 +249,22 @@ def run_graycode_frame(repeat):
                              albedo=chessboard_albedo(rig, distance, 100.0, tilt_deg=20.0))
     images = sim.render_sequence(graycode_patterns(rig.projector.size), 0.0, rng=np.random.default_rng(0))
     _cached_rays(rig)
-    t_dec, t_tri, t_all = [], [], []
+    t_dec, t_tri, t_all, cpu = [], [], [], []
     for _ in range(repeat):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         maps = graycode_maps(images, rig.projector.size)
         t1 = time.perf_counter()
         cloud = triangulate(maps, rig)
         t2 = time.perf_counter()
+        cpu.append(time.process_time() - c0)
         t_dec.append(t1 - t0)
         t_tri.append(t2 - t1)
         t_all.append(t2 - t0)
     return {"view": f"Gray code with rows (simulated), {rig.camera.size[0]} x {rig.camera.size[1]}, "
                     f"{len(images)} images, projector above at 3.6 m",
-            "time_s_min": min(t_all), "time_s_median": statistics.median(t_all), "decode_s_min": min(t_dec),
+            "time_s_min": min(t_all), "time_s_median": statistics.median(t_all), "cpu_s_min": min(cpu),
+            "decode_s_min": min(t_dec),
             "triangulate_s_min": min(t_tri), "valid_pixels": int(maps.valid.sum()),
             "points": int(cloud.stats["points"]),
             "depth_axis": cloud.stats.get("depth")}
@@ -307,14 +312,15 @@ def main(argv=None):
         print(json.dumps(result, indent=2))
         return
     if real is not None:
-        print(f"{real['view']}: ours {real['ours_time_s_min']:.3f} s min, {real['ours_time_s_median']:.3f} s median "
-              f"(decode {real['ours_decode_s_min']:.3f} + triangulate {real['ours_triangulate_s_min']:.3f}; rays once "
+        print(f"{real['view']}: ours {real['ours_time_s_min']:.3f} s min, {real['ours_time_s_median']:.3f} s median, "
+              f"CPU {real['ours_cpu_s_min']:.3f} s (decode {real['ours_decode_s_min']:.3f} + triangulate {real['ours_triangulate_s_min']:.3f}; rays once "
               f"{real['camera_rays_once_s']:.2f} s), {real['ours_points']} points of {real['ours_valid_pixels']} decoded, "
               f"phase noise {real['ours_phase_noise_rad']:.4f} rad")
         print(f"{'':10s}OpenCV SinusoidalPattern PSP (3 of the 12 shifts): {real['opencv_psp3_time_s_min']:.3f} s min, "
               f"{real['opencv_lit_pixels']} lit pixels, wrapped phase vs ours {real['opencv_wrapped_vs_ours_rms_rad']:.4f} "
               f"rad RMS; relative phase only, so no points")
-    print(f"{gray['view']}: {gray['time_s_min']:.3f} s min, {gray['time_s_median']:.3f} s median (decode "
+    print(f"{gray['view']}: {gray['time_s_min']:.3f} s min, {gray['time_s_median']:.3f} s median, CPU "
+          f"{gray['cpu_s_min']:.3f} s (decode "
           f"{gray['decode_s_min']:.3f} + triangulate {gray['triangulate_s_min']:.3f}), {gray['points']} points of "
           f"{gray['valid_pixels']} decoded")
     print(f"one view, camera {rig.camera.size[0]}x{rig.camera.size[1]}, object {args.object}, "
