@@ -55,7 +55,10 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         frame, as the scanner writes them); ``"camera"`` (3,) the camera position in the cloud's
         frame, toward which the normals are turned (default: the cloud's own normals decide);
         ``"frame"``: ``"camera"`` when the cloud is in its own camera's frame with no turntable
-        pose (a single view, a rig without a turntable).
+        pose (a single view, a rig without a turntable); ``"turntable"``: True when the pose is a
+        calibrated turntable's (``rig scan`` on a rig that knows its turntable axis). When every
+        pose is, views that overlap too little to be refined by ICP are merged on their poses
+        as they are, with a warning, instead of being refused.
     target_vertices : int, optional
         Vertex count of the result (default 30,000 when ``edge`` is not given either).
     edge : float, optional
@@ -98,13 +101,15 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         or "none" for one view), ``frame`` (the frame of V), ``reconstruction``, ``remesh``,
         ``topology`` (vertices, faces, components, boundaries, euler, genus), ``quality`` (see
         :func:`geometry.mesh_quality.triangle_quality`), ``self_intersecting_faces``, ``closed``,
-        ``voxel_mm``, ``edge_mm``, ``timings_s``.
+        ``voxel_mm``, ``edge_mm``, ``timings_s``, ``warnings`` (list of str: a merge on the
+        turntable's poses where the views overlap too little to refine them).
 
     Raises
     ------
     InputError
         No clouds, an empty cloud, views that do not overlap enough to register (naming the
-        pair), or a reconstruction that fails.
+        pair; views on calibrated turntable poses are merged on them instead), or a
+        reconstruction that fails.
     """
     say = progress or (lambda fraction, message: None)
     closed_asked = closed
@@ -159,8 +164,10 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         final, registration_report = register_views_free(views, voxel=voxel, min_overlap=min_overlap, seed=seed,
                                                          names=names)
     else:
+        calibrated = all(p.get("turntable") is True for p in poses)
         final, registration_report = register_views(views, priors, voxel=voxel, max_angle_deg=max_angle_deg,
-                                                    min_overlap=min_overlap, colored=colored, names=names)
+                                                    min_overlap=min_overlap, colored=colored, names=names,
+                                                    calibrated=calibrated)
         registration_report = {"method": "turntable", **registration_report}
     if len(views) == 1:
         registration_report["method"] = "none"  # one view: nothing to register it to
@@ -241,6 +248,7 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         "voxel_mm": voxel,
         "edge_mm": float(remesh_report["edge_mm"]),
         "points_merged": int(len(P)),
+        "warnings": list(registration_report.get("warnings", [])),
     }
     timings["check"] = time.perf_counter() - clock
     report["timings_s"] = {k: round(v, 3) for k, v in timings.items()}

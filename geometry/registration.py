@@ -62,7 +62,7 @@ def _colour_varies(view):
 
 def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, min_overlap=0.1,
                    pairs=None, colored=False, prior_sigma_deg=(0.5, 0.5, 2.0), prior_sigma_mm=1.0,
-                   names=None, progress=None):
+                   names=None, progress=None, calibrated=False):
     """Register filtered views to each other, starting from their prior (turntable) poses.
 
     Parameters
@@ -97,6 +97,13 @@ def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, m
         How errors name the views (default ``view 00``, ``view 01``, ...).
     progress : callable, optional
         ``progress(fraction, message)``.
+    calibrated : bool
+        The priors are a calibrated turntable's poses (``rig scan`` on a rig that knows its
+        turntable axis), right to the turntable's accuracy whatever the views' overlap. Views
+        that overlap too little (below ``min_overlap``) to be refined are then merged on their
+        priors as they are, and the report says so (``"unrefined"``, ``"warnings"``), instead of
+        being refused. Without it (priors that only start the search: identities, poses from
+        elsewhere) such views are refused.
 
     Returns
     -------
@@ -107,18 +114,23 @@ def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, m
         (point-to-plane) after pairwise ICP, final_fitness and final_rmse_mm at the optimised
         poses, correction_deg/mm against the prior, status: accepted, gated or no overlap),
         ``"corrections"`` (per view: angle_deg, about_z_deg, shift_mm of the final pose against
-        its prior), ``"rmse_mm"`` (mean final RMSE over the accepted pairs).
+        its prior), ``"rmse_mm"`` (mean final RMSE over the accepted pairs), ``"unrefined"``
+        (None when the pairs join every view; else the groups of views, as lists of indices,
+        that no pair overlapping enough joins: each group is placed by the calibrated priors
+        alone), ``"warnings"`` (what a person should know: a merge on the priors, with the
+        overlaps).
 
     Raises
     ------
     InputError
-        If the views cannot all be connected by pairs that overlap enough (names the pairs).
+        If the views cannot all be connected by pairs that overlap enough (names the pairs),
+        unless ``calibrated``.
     """
     priors = np.asarray(priors, dtype=np.float64)
     k = len(views)
     if len(priors) != k:
         raise ValueError("one prior pose per view is needed")
-    report = {"pairs": [], "corrections": [], "rmse_mm": 0.0}
+    report = {"pairs": [], "corrections": [], "rmse_mm": 0.0, "unrefined": None, "warnings": []}
     if k == 1:
         report["corrections"] = [{"view": 0, "angle_deg": 0.0, "about_z_deg": 0.0, "shift_mm": 0.0}]
         report["rmse_mm"] = None  # nothing to register against
@@ -159,7 +171,14 @@ def register_views(views, priors, *, voxel, max_angle_deg=8.0, max_shift=None, m
                           "uncertain": False})
         del row["information"]
         rows.append(row)
-    _check_connected(k, rows, min_overlap, names)
+    groups = _groups(k, rows)
+    if len(groups) > 1:
+        if not calibrated:
+            _refuse_apart(rows, groups, min_overlap, names)
+        # A calibrated turntable places the views already: what the overlap cannot refine stays
+        # where the turntable put it (the prior edges below hold each group there), and it is said.
+        report["unrefined"] = groups
+        report["warnings"].append(_unrefined_warning(rows, groups, min_overlap, names))
     # The turntable poses enter the graph as well, as edges from every view to an extra, fixed
     # node: the turntable frame itself, with a turntable's uncertainty. They hold the directions
     # pairwise ICP cannot see, barely pull elsewhere, and fix the frame where the turntable's
@@ -351,23 +370,59 @@ def _union_find(k):
     return parent, find
 
 
-def _check_connected(k, rows, min_overlap, names=None):
-    names = names or [f"view {i:02d}" for i in range(k)]
+def _groups(k, rows):
+    """The views joined by pairs that overlap enough (any status but "no overlap"), as sorted
+    lists of indices, the group of view 0 first."""
     parent, find = _union_find(k)
     for row in rows:
         if row["status"] != "no overlap":
             parent[find(row["source"])] = find(row["target"])
-    if len({find(i) for i in range(k)}) == 1:
-        return
-    bad = [r for r in rows if r["status"] == "no overlap" and find(r["source"]) != find(r["target"])]
-    # name the neighbouring pairs first: they are the ones a person can fix by re-scanning
-    bad.sort(key=lambda r: (r["loop_closure"], r["source"]))
+    groups = {}
+    for i in range(k):
+        groups.setdefault(find(i), []).append(i)
+    return sorted(groups.values())
+
+
+def _across(rows, groups):
+    """The pairs between two groups, the neighbouring pairs first (the ones a person can fix by
+    re-scanning)."""
+    group_of = {i: n for n, group in enumerate(groups) for i in group}
+    across = [r for r in rows if group_of[r["source"]] != group_of[r["target"]]]
+    return sorted(across, key=lambda r: (r["loop_closure"], r["source"]))
+
+
+def _refuse_apart(rows, groups, min_overlap, names=None):
+    k = sum(len(g) for g in groups)
+    names = names or [f"view {i:02d}" for i in range(k)]
     pairs = ", ".join(f"{names[r['source']]} and {names[r['target']]} (overlap {100 * r['overlap']:.0f}%)"
-                      for r in bad[:3])
+                      for r in _across(rows, groups)[:3])
     raise InputError(f"the views do not overlap enough to register: {pairs}; "
                      f"at least {100 * min_overlap:.0f}% is needed",
                      hint="scan with more turntable positions (smaller steps), or give poses "
                           "that bring the clouds within a few millimetres of each other")
+
+
+def _unrefined_warning(rows, groups, min_overlap, names=None):
+    """What a merge on the calibrated poses says: which views, the overlaps, what to do."""
+    k = sum(len(g) for g in groups)
+    names = names or [f"view {i:02d}" for i in range(k)]
+    overlaps = [100 * r["overlap"] for r in _across(rows, groups)]
+    if not overlaps:  # pairs were given, and none between the groups
+        figure = "not measured: no pair between them was tried"
+    else:
+        low, high = min(overlaps), max(overlaps)
+        figure = f"{low:.0f}%" if round(low) == round(high) else f"{low:.0f}% to {high:.0f}%"
+    if all(len(g) == 1 for g in groups):
+        who = "the views overlap"
+        what = "every view is merged on its turntable pose"
+    else:
+        who = "; ".join(" + ".join(names[i] for i in g) for g in groups)
+        who = f"the views fall into {len(groups)} groups ({who}) that overlap"
+        what = "each group is merged on the turntable's poses"
+    return (f"{who} too little to refine the calibrated turntable poses by ICP (overlap {figure}; "
+            f"at least {100 * min_overlap:.0f}% is needed): {what} as it is, unrefined, so the merge "
+            f"is only as good as the turntable's calibration; scan with more turntable positions "
+            f"(smaller steps) to refine it")
 
 
 # --- views without a turntable: registration alone -------------------------------------------

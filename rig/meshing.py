@@ -28,11 +28,19 @@ RANSAC candidates with inliers, fitness, rmse_mm) and the fine ones), ``reconstr
 (Poisson depth and what trimming removed), ``remesh``, ``views`` (point counts per filter step),
 ``self_intersecting_faces``, ``closed``, ``mode``, ``boundary_lengths``, ``voxel_mm``, ``edge_mm``,
 ``frame`` (the mesh's: the turntable's, or the first view's camera frame),
-``points_merged`` and ``timings_s`` (read, filter, register, reconstruct, remesh, check, total).
+``points_merged``, ``timings_s`` (read, filter, register, reconstruct, remesh, check, total) and
+``warnings``.
+
+Views whose pose.json says ``"turntable": true`` (``rig scan`` on a rig whose calibration knows the
+turntable axis) are on the calibrated turntable's poses: where they overlap too little for ICP to
+refine them, they are merged on those poses as they are, and a warning says so with the overlaps
+(in the log, ``warnings`` of mesh.json and so of the job's mesh record; ``registration.unrefined``
+names the groups of views left on the poses). Any other views that do not overlap are refused.
 """
 from __future__ import annotations
 
 import json
+import logging
 import time
 from pathlib import Path
 
@@ -43,6 +51,8 @@ from geometry.files import atomic_write_json
 from geometry.mesh_io import write_ply
 
 __all__ = ["mesh_job", "mesh_clouds", "read_view", "read_poses"]
+
+log = logging.getLogger(__name__)
 
 #: Keys of pose.json that may hold the camera centre in the cloud's frame, most specific first.
 CAMERA_KEYS = ("camera_center_obj", "camera_position_mm", "camera")
@@ -68,6 +78,10 @@ def _pose_from(entry, path):
     if entry.get("frame") == "camera" or entry.get("turntable") is False:
         _check_camera_frame(entry, path)
         pose["frame"] = "camera"
+    elif entry.get("turntable") is True:
+        # rig scan on a rig whose calibration knows the turntable axis: the pose is the
+        # calibrated turntable's, good without any overlap (merge_views falls back on it)
+        pose["turntable"] = True
     for key in TRANSFORM_KEYS:
         if key in entry:
             T = np.asarray(entry[key], dtype=np.float64)
@@ -163,6 +177,8 @@ def _write_outputs(mesh_path, json_path, V, F, summary):
 
 
 def _summary(report, inputs, params, read_s):
+    for warning in report.get("warnings", []):
+        log.warning(warning)
     report = dict(report)
     report["timings_s"] = dict(report["timings_s"], read=round(read_s, 3))
     report["timings_s"]["total"] = round(report["timings_s"]["total"] + read_s, 3)

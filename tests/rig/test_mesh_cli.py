@@ -349,3 +349,114 @@ def test_clouds_with_camera_frame_poses_take_the_free_registration(tmp_path, cap
                            str(tmp_path / "poses.json")], capsys)
     assert code == 3 and "without a turntable" in err and "cam_1.ply cannot be joined to" in err
     assert not (tmp_path / "m.ply").exists()
+
+
+# --- views on a calibrated turntable's poses: merged on them where they overlap too little --------
+
+@pytest.fixture(scope="module")
+def calibrations(tmp_path_factory):
+    """The simulated rig calibrated once, as a job's calibrate stage does it (small camera), and
+    the same calibration without its turntable axis: a rig that does not know its turntable."""
+    from rig.config import load_config
+    from rig.device_set import DeviceSet
+
+    folder = tmp_path_factory.mktemp("calibration")
+    bench = DeviceSet(load_config(sim=True), simulated=True).calibration_bench()
+    bench.calibrate(folder / "calibration.json", rng=np.random.default_rng([0, 0]), camera_scale=0.35)
+    calibration = json.loads((folder / "calibration.json").read_text())
+    assert calibration["turntable_axis_dir_cam"] is not None
+    calibration.update(turntable_axis_point_cam=None, turntable_axis_dir_cam=None)
+    (folder / "no_axis.json").write_text(json.dumps(calibration))
+    return folder / "calibration.json", folder / "no_axis.json"
+
+
+def _scan(job, obj, views, calibration, **options):
+    from rig.scanning import scan_job
+
+    scan_job(job, obj, views=views, calibration=calibration, sim=True, rng=np.random.default_rng(1),
+             save_maps=False, **options)
+    return job
+
+
+def _seen_distances(job, V, F):
+    """The merged mesh against the true surface where the views saw it: the distance (mm) of the
+    mesh's samples to the truth, and the share of the truth's seen samples within 0.5 mm of the
+    mesh (what was seen is there)."""
+    from geometry.open3d_cloud import nearest_distances, read_cloud
+
+    Vm, Fm = read_mesh(job / "mesh.ply")
+    P = np.concatenate([read_cloud(p)["points"] for p in sorted(job.glob("views/*/cloud.ply"))])
+    S = vs.surface_samples(Vm, Fm)
+    d = vs.distances_to(V, F, S[nearest_distances(S, P) < 1.0])  # a closed mesh invents the rest
+    T = vs.surface_samples(V, F)
+    back = vs.distances_to(Vm, Fm, T[nearest_distances(T, P) < 1.0])
+    return d, float(np.mean(back < 0.5))
+
+
+@pytest.mark.slow  # a scan and a merge per case: 5 to 25 s each on the shared VM
+@pytest.mark.parametrize("sample", ["ring", "vase"])
+@pytest.mark.parametrize("views", [2, 3, 4, 6])
+def test_turntable_views_merge_on_their_calibrated_poses(calibrations, sample, views, tmp_path, capsys,
+                                                           caplog):
+    """Views a calibrated turntable placed: registered where they overlap (4 and 6 views of these
+    objects overlap by 17% and more), merged on the turntable's poses with a warning giving the
+    overlap where they overlap too little for ICP (2 and 3 views: 0% to 9%); on the true surface
+    either way."""
+    from sim.samples import sample_object
+
+    job = _scan(tmp_path / "job", f"sample:{sample}", views, calibrations[0])
+    code, out, err = _run(["mesh", str(job), "--target-vertices", "3000", "--json"], capsys)
+    assert code == 0, err
+    on_disk = json.loads((job / "mesh.json").read_text())
+    assert on_disk["registration"]["method"] == "turntable"
+    if views <= 3:
+        [warning] = on_disk["warnings"]
+        assert "merged on its turntable pose" in warning and "overlap" in warning, warning
+        # the overlap it gives is the pairs' own, as mesh.json lists them
+        overlaps = sorted(round(100 * p["overlap"]) for p in on_disk["registration"]["pairs"])
+        assert f"overlap {overlaps[0]}%" in warning
+        assert on_disk["registration"]["unrefined"] == [[i] for i in range(views)]
+        assert [r.getMessage() for r in caplog.records if r.levelname == "WARNING"] == [warning]  # the log
+    else:
+        assert on_disk["warnings"] == [] and on_disk["registration"]["unrefined"] is None
+        assert all(p["status"] == "accepted" for p in on_disk["registration"]["pairs"] if not p["loop_closure"])
+    V, F = sample_object(sample)
+    d, covered = _seen_distances(job, V, F)
+    assert d.mean() <= 0.1 and np.percentile(d, 95) <= 0.25, (d.mean(), np.percentile(d, 95))
+    assert covered >= 0.95, covered
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("views", [2, 3])
+def test_views_that_overlap_too_little_are_refused_without_the_turntable(calibrations, views, tmp_path, capsys):
+    """The Kitten (no symmetry a shape could slide along), 2 and 3 views: on the calibrated
+    turntable they are merged on its poses, on the true surface; from a rig that does not know its
+    turntable (registration by shape alone) and from poses that do not say they are a calibrated
+    turntable's, the same views are refused, and nothing is written."""
+    kitten = "/work/shared/data/meshes/kitten.ply"
+    job = _scan(tmp_path / "turntable", kitten, views, calibrations[0], fit_mm=150.0)
+    code, out, err = _run(["mesh", str(job), "--target-vertices", "3000", "--json"], capsys)
+    assert code == 0, err
+    [warning] = json.loads(out)["warnings"]  # every view on its pose, or groups of views on theirs
+    assert "merged on" in warning and "turntable" in warning and "overlap" in warning, warning
+    V, F = read_mesh(kitten)
+    d, covered = _seen_distances(job, V * json.loads((job / "scan.json").read_text())["object_scale"], F)
+    # a wider bound than the samples': the Kitten's ears and tail are finer than a 3000-vertex mesh
+    assert d.mean() <= 0.15 and np.percentile(d, 95) <= 0.4 and covered >= 0.95, \
+        (d.mean(), np.percentile(d, 95), covered)
+    # the same clouds with poses that are not known to be a calibrated turntable's
+    plain = tmp_path / "plain"
+    shutil.copytree(job / "views", plain / "views")
+    for path in plain.glob("views/*/pose.json"):
+        pose = json.loads(path.read_text())
+        del pose["turntable"], pose["frame"]
+        path.write_text(json.dumps(pose))
+    code, out, err = _run(["mesh", str(plain)], capsys)
+    assert code == 3 and "do not overlap enough to register" in err and "Traceback" not in err
+    assert not (plain / "mesh.ply").exists()
+    # a rig without a turntable axis: camera frames, registration alone
+    job = _scan(tmp_path / "free", kitten, views, calibrations[1], fit_mm=150.0)
+    assert json.loads((job / "scan.json").read_text())["frame"] == "camera"
+    code, out, err = _run(["mesh", str(job)], capsys)
+    assert code == 3 and "without a turntable" in err and "cannot be joined to view 00" in err
+    assert "Traceback" not in err and not (job / "mesh.ply").exists()
