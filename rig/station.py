@@ -34,6 +34,7 @@ from .jobstore import Job, JobStore
 from .progress import ProgressReporter
 from .stages import REQUIRED, STAGE_NAMES, STAGES, Stage, StageContext
 from .stages import stage as _stage
+from .stages.stage import job_paths, staging_dir
 from .state_machine import WORKING_STATES, State
 
 log = logging.getLogger(__name__)
@@ -303,7 +304,7 @@ class Station:
                                        rng=self._rng(params, name), staging=lambda: self._staging(job, name),
                                        interrupted=self.interrupted, listeners=self.listeners)
                 summary, artifacts = stage.run(context)
-                summary = _jsonable(summary)
+                summary = _unstaged(_jsonable(summary), job.dir)
         except KeyboardInterrupt as exc:
             how = str(exc) or "operator interrupted"
             job.stage_failed(name, f"{how} {name}")
@@ -311,8 +312,10 @@ class Station:
                 job.move(State.IDLE, f"abort: {how} {name}")
             raise
         except LeafweaveError as exc:
+            _name_job_files(exc, job.dir)
             job.stage_failed(name, str(exc))
-            job.move(State.FAULT, f"{name} failed: {exc.message}")
+            where = f"{exc.path}: " if exc.path else ""
+            job.move(State.FAULT, f"{name} failed: {where}{exc.message}")
             raise
         except Exception as exc:
             if _ABORTED.is_set():
@@ -323,8 +326,9 @@ class Station:
                 if job.state in WORKING_STATES:
                     job.move(State.IDLE, f"abort: rig abort during {name}")
                 raise OperatorAbort("rig abort during") from exc
-            job.stage_failed(name, f"internal error: {exc!r}")
-            job.move(State.FAULT, f"{name} failed with an internal error: {exc!r}")
+            what = job_paths(repr(exc), job.dir)
+            job.stage_failed(name, f"internal error: {what}")
+            job.move(State.FAULT, f"{name} failed with an internal error: {what}")
             raise
         seconds = time.perf_counter() - start
         job.stage_finished(name, artifacts=artifacts, summary=summary, seconds=seconds)
@@ -339,7 +343,7 @@ class Station:
     @contextlib.contextmanager
     def _staging(self, job: Job, stage: str):
         """A fresh staging folder with the stage's inputs linked in; outputs promoted on success."""
-        tmp = job.dir / f".stage-{stage}"
+        tmp = staging_dir(job.dir, stage)
         shutil.rmtree(tmp, ignore_errors=True)
         tmp.mkdir()
         inputs = self.stages[stage].inputs
@@ -375,6 +379,27 @@ def _sigterm_raises():
         raise OperatorAbort("rig abort during")
 
     return signal.signal(signal.SIGTERM, handler)
+
+
+def _name_job_files(exc: LeafweaveError, job_dir: Path) -> None:
+    """Make ``exc`` name the job's files, not the stage's staging folder (where it read its
+    inputs through links and wrote its outputs): its path, message and hint, in place, so that
+    what the console prints, the job record and the fault all say ``JOB/foliate/strips.json``."""
+    exc.message = job_paths(exc.message, job_dir)
+    exc.path = None if exc.path is None else job_paths(exc.path, job_dir)
+    exc.hint = None if exc.hint is None else job_paths(exc.hint, job_dir)
+    exc.args = (exc.message, *exc.args[1:])
+
+
+def _unstaged(value, job_dir: Path):
+    """A stage's summary with the paths into its staging folder made the job's own."""
+    if isinstance(value, str):
+        return job_paths(value, job_dir)
+    if isinstance(value, dict):
+        return {key: _unstaged(v, job_dir) for key, v in value.items()}
+    if isinstance(value, list):
+        return [_unstaged(v, job_dir) for v in value]
+    return value
 
 
 def _previous(plan: list[str], stage: str) -> str:

@@ -11,12 +11,39 @@ their tables from the stages without a circle.
 from __future__ import annotations
 
 import dataclasses
+import os
+import re
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
 #: A parameter the job gives (from the object, the station configuration), with no default.
 REQUIRED = object()
+
+#: A stage runs in ``JOB/.stage-NAME``, its inputs linked in (:func:`staging_dir`): the station's
+#: own business, which no message to a person names (:func:`job_paths`).
+STAGING_PREFIX = ".stage-"
+
+
+def staging_dir(job_dir, stage: str) -> Path:
+    """The staging folder of ``stage`` in the job folder ``job_dir``."""
+    return Path(job_dir) / f"{STAGING_PREFIX}{stage}"
+
+
+def job_paths(text: str, job_dir) -> str:
+    """``text`` with every path into a staging folder of ``job_dir`` made the job's own.
+
+    A stage reads its inputs through links in its staging folder and writes its outputs there
+    before they are moved into the job folder, so ``JOB/.stage-layout/foliate/strips.json`` is
+    ``JOB/foliate/strips.json`` and ``JOB/.stage-mesh`` is ``JOB``. Both the job folder as given
+    and as resolved are recognised.
+    """
+    if not text:
+        return text
+    for folder in dict.fromkeys((str(Path(job_dir)), str(Path(job_dir).resolve()))):
+        staged = re.escape(folder + os.sep + STAGING_PREFIX) + r"[\w-]+"
+        text = re.sub(staged + r"(?![\w-])", lambda m: folder, text)
+    return text
 
 
 @dataclasses.dataclass(frozen=True)

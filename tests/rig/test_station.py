@@ -368,3 +368,76 @@ def test_run_and_resume_hand_even_widths_to_the_job(tmp_path, monkeypatch, capsy
         err = capsys.readouterr().err
         assert exc.value.code == 2 and "--even-widths: must be a ratio of at least 1" in err
         assert "Traceback" not in err
+
+
+# --- errors name the job's files, never the stage's staging folder ---------------------------------
+
+def test_a_stage_error_names_the_jobs_files_not_the_staging_folder(station):
+    """A stage reads its inputs through links in ``JOB/.stage-NAME`` and writes there: whatever
+    its error says of that folder (path, message, hint) reaches the operator and the job record as
+    the job's own files."""
+    st, params = station
+    job = st.new_job(params, "s")
+
+    def broken_mesh(ctx):
+        with ctx.staging() as (tmp, promoted):
+            raise InputError(f"{tmp / 'views' / '03' / 'cloud.ply'} holds no points", path=tmp / "views",
+                             hint=f"re-scan, or remove {tmp / 'views' / '03'}")
+
+    st.replace_run("mesh", broken_mesh)
+    with pytest.raises(InputError) as caught:
+        st.run(job)
+    exc, views = caught.value, job.dir / "views"
+    assert exc.path == str(views)
+    assert exc.message == f"{views / '03' / 'cloud.ply'} holds no points"
+    assert exc.hint == f"re-scan, or remove {views / '03'}"
+    assert ".stage-" not in str(exc) and str(exc).startswith(f"{views}: {views / '03' / 'cloud.ply'}")
+    status = job.status()
+    assert status["fault"] == f"mesh failed: {views}: {views / '03' / 'cloud.ply'} holds no points"
+    [mesh] = [s for s in status["stages"] if s["stage"] == "mesh"]
+    assert mesh["error"] == str(exc)
+
+
+def _job_with_strips(root, strips_text):
+    """A job of a jobs store whose stages up to foliate are recorded done, its strips.json being
+    ``strips_text``: ``rig resume`` runs the real layout on it."""
+    from rig.station import stage_params
+
+    obj = root / "object.ply"
+    obj.write_text("ply\n")
+    store = JobStore(root / "jobs")
+    params = job_params(load_config(sim=True), object_path=obj, sim=True, cut=False)
+    job = store.create("bad", params=params)
+    for rel, text in (("calibration.json", "{}"), ("scan.json", "{}"), ("views/00/cloud.ply", "ply\n"),
+                      ("mesh.ply", "ply\n"), ("foliate/strips.json", strips_text)):
+        (job.dir / rel).parent.mkdir(parents=True, exist_ok=True)
+        (job.dir / rel).write_text(text)
+    for stage, artifacts in (("calibrate", ["calibration.json"]), ("scan", ["views", "scan.json"]),
+                             ("mesh", ["mesh.ply"]), ("foliate", ["foliate"])):
+        job.stage_started(stage, stage_params(params, stage))
+        job.stage_finished(stage, artifacts=artifacts)
+    store.close()
+    return root / "jobs", job.dir
+
+
+@pytest.mark.parametrize("strips_text", ['{"schema": "leafweave.strips/1", "strips": [tru', "[]"])
+def test_a_bad_strips_file_is_named_as_the_jobs_file(tmp_path, capsys, strips_text):
+    """A corrupted (or empty) strips.json fed to the real layout by `rig resume`: the message, the
+    job record and the fault name JOB/foliate/strips.json, not .stage-layout/foliate/strips.json."""
+    import json
+
+    from rig.cli import main
+
+    jobs, folder = _job_with_strips(tmp_path, strips_text)
+    assert main(["resume", "bad", "--jobs", str(jobs)]) == InputError.exit_code
+    err = capsys.readouterr().err
+    strips = folder / "foliate" / "strips.json"
+    assert f"rig resume: error: {strips}: " in err, err
+    assert ".stage-" not in err and "Traceback" not in err
+    assert main(["status", "bad", "--jobs", str(jobs), "--json"]) == 0
+    status = json.loads(capsys.readouterr().out)
+    assert status["state"] == "fault" and status["fault"].startswith(f"layout failed: {strips}: ")
+    [layout] = [s for s in status["stages"] if s["stage"] == "layout"]
+    assert layout["status"] == "failed" and layout["error"].startswith(f"{strips}: ")
+    assert ".stage-" not in json.dumps(status)
+    assert not (folder / "sheets").exists()  # nothing half-made reaches the job
