@@ -109,6 +109,35 @@ def test_views_that_do_not_overlap_are_named():
         register_views([views[0], views[4]], np.stack([np.eye(4)] * 2), voxel=VOXEL, min_overlap=0.3)
 
 
+def test_calibrated_views_that_do_not_overlap_stay_on_their_poses():
+    """Poses of a calibrated turntable (here exact): views too far apart to refine are kept where
+    the turntable put them, on the true surface, and the report says which and the overlap; a
+    group of views that does overlap is still registered within itself."""
+    mesh = vs.on_turntable(vs.blob())
+    views, scans = _filtered(mesh, seed=12, views=8, angle_error_deg=0.0)
+    priors = np.stack([np.eye(4)] * 3)
+    # 0 and 4: opposite sides of the blob; 1 is next to 0
+    chosen = [views[0], views[4], views[1]]
+    with pytest.raises(InputError, match="do not overlap enough"):
+        register_views(chosen[:2], priors[:2], voxel=VOXEL, min_overlap=0.3)
+    poses, report = register_views(chosen[:2], priors[:2], voxel=VOXEL, min_overlap=0.3, calibrated=True)
+    assert np.allclose(poses, priors[:2], atol=1e-9)
+    assert report["unrefined"] == [[0], [1]]
+    [warning] = report["warnings"]
+    [pair] = report["pairs"]
+    assert pair["status"] == "no overlap" and f"overlap {100 * pair['overlap']:.0f}%" in warning
+    assert "every view is merged on its turntable pose" in warning and "at least 30%" in warning
+    truth = vs.in_gauge(mesh, [scans[0], scans[4]])
+    assert max(_surface_error(chosen[:2], poses, truth)) < 0.05
+    # three views: 0 and 1 overlap and register; 4 stays on its pose
+    poses, report = register_views(chosen, priors, voxel=VOXEL, min_overlap=0.3, calibrated=True,
+                                   pairs=[(1, 0, False), (2, 0, False), (2, 1, False)])
+    assert report["unrefined"] == [[0, 2], [1]]
+    assert "2 groups (view 00 + view 02; view 01)" in report["warnings"][0]
+    assert np.allclose(poses[1], np.eye(4), atol=1e-6)
+    assert [p["status"] for p in report["pairs"]][0] == "no overlap"
+
+
 def test_one_view_keeps_its_pose():
     views, _ = _filtered(vs.on_turntable(vs.blob()), seed=13, views=2)
     T = np.eye(4)
