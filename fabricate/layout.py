@@ -14,10 +14,10 @@ import time
 from pathlib import Path
 
 import numpy as np
-from shapely.geometry import Polygon
 
 from geometry.errors import InputError
 from geometry.files import atomic_write_json, atomic_write_text
+from geometry.strips.contract import outline_fault
 
 from .artwork import strip_artwork, transform_art
 from .gcode import sheet_gcode
@@ -86,12 +86,15 @@ def read_strips(path) -> list:
                              path=path, hint="strips.json must come from a Leafweave foliate run "
                              "that writes outlines (see docs/CONTRACTS.md)")
         area = 0.5 * float(np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1]))
-        if abs(area) < 1e-9:
+        # The strips' own contract for an outline (geometry.strips.contract): a file can come
+        # from elsewhere, so what is read is checked as the foliate stage checks what it writes.
+        why = outline_fault(P)
+        if why == "the outline encloses no area":
             raise InputError(f'{where}: "outline2d" encloses no area', path=path)
-        if not Polygon(P).is_valid:
-            raise InputError(f'{where}: "outline2d" crosses itself', path=path,
-                             hint="the strip's flattening overlaps itself: re-run `rig foliate` "
-                                  "with more or narrower strips")
+        if why:
+            raise InputError(f'{where}: "outline2d" crosses itself ({why.removeprefix("the outline ")})', path=path,
+                             hint="the strip's flattening overlaps itself: re-run `rig foliate`, which cuts such "
+                                  "a strip into pieces before it writes strips.json")
         crossings = s.get("crossings", [])
         if not isinstance(crossings, list):
             raise InputError(f'{where}: "crossings" must be a list', path=path)

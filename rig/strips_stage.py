@@ -17,10 +17,11 @@ from geometry.conformal_result import ConformalMap
 from geometry.errors import InputError
 from geometry.files import atomic_path, atomic_write_json, atomic_write_text
 from geometry.strips import assembly_guide, build_strips, strips_json, strips_svg
-from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET, narrowest_beyond_tapers
+from geometry.strips.contract import contract_faults, narrow_rungs, rung_widths, seam_ends, set_figures
+from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET
 
-__all__ = ["write_strips", "scaled_to_size", "strip_options", "narrow_strips", "DEFAULT_STRIPS",
-           "MIN_CUTTABLE_MM"]
+__all__ = ["write_strips", "scaled_to_size", "strip_options", "narrow_strips", "checked_strips", "DEFAULT_STRIPS",
+           "MIN_CUTTABLE_MM", "FALLBACK_COUNTS"]
 log = logging.getLogger(__name__)
 
 # Strips per family when only ``--size`` is given: the number the issue's checks use (24 per
@@ -32,18 +33,81 @@ DEFAULT_STRIPS = 24
 MIN_CUTTABLE_MM = 2.0
 
 
-def narrow_strips(strip_set, min_width: float = MIN_CUTTABLE_MM) -> list[tuple[str, float]]:
-    """The strips narrower than ``min_width`` mm somewhere along them, narrowest first.
+# The counts per family tried, in this order, when the strips asked for break the contract and no
+# repair holds: the one that keeps it is named in the error (each is built and checked first).
+FALLBACK_COUNTS = (12, 16, 8, 24)
 
-    An open strip's tapered tips do not count (:func:`geometry.strips.widths.beyond_tapers`: from
-    its end inward, the rungs it widens through up to ``min_width``): a strip that ends at a
-    boundary it meets at a slant, at a fork or at a junction tapers to a tip there, which cuts and
-    weaves fine; a narrow waist, or a strip too narrow all along, does not.
+
+def _contract_summary(ss, min_width):
+    faults = contract_faults(ss.strips, min_width)
+    return faults, {"strips": len(ss.strips), "broken": len(faults), **set_figures(ss.report),
+                    "note": "every strip as written checked against geometry.strips.contract: a simple outline, "
+                            "no overlap, every crossing on both partners, no rung under the minimum width beyond "
+                            "the last 3 at each end, the sides within 0.1%; repairs: what was done to keep it"}
+
+
+def checked_strips(cmap, strips, strips_v, *, width=None, equalize="sag", min_width=None, quasi_conformal=None,
+                   even_widths=SPREAD_TARGET, progress=None):
+    """:func:`geometry.strips.build_strips`, every strip then checked against the contract
+    (:mod:`geometry.strips.contract`; the build has made its repairs, ``report["repairs"]``).
+
+    Raises
+    ------
+    InputError
+        Where a strip still breaks the contract: names the strips and what is wrong, and the strip
+        count that keeps the contract on this surface (built and checked here), or, if none of
+        :data:`FALLBACK_COUNTS` does, says so.
+    """
+    kw = dict(width=width, equalize=equalize, min_width=min_width or None, quasi_conformal=quasi_conformal,
+              even_widths=even_widths or None)
+    ss = build_strips(cmap, strips, strips_v, progress=progress, **kw)
+    faults, summary = _contract_summary(ss, min_width)
+    ss.report["contract"] = summary
+    if not faults:
+        return ss
+    what = "; ".join(f"{sid}: {', '.join(w for _, w in f)}" for sid, f in list(faults.items())[:4])
+    what += " ..." if len(faults) > 4 else ""
+    tried = []
+    for n in FALLBACK_COUNTS:
+        if (n, n) == (ss.n_h, ss.n_v) or (width is None and (n, n) == (strips, strips_v)):
+            continue
+        alt = build_strips(cmap, n, n, **{**kw, "width": None})
+        tried.append(n)
+        if not contract_faults(alt.strips, min_width):
+            raise InputError(f"{len(faults)} of {len(ss.strips)} strips break the strips' contract and no repair "
+                             f"holds ({what})", hint=f"use --strips {n} --strips-v {n} (job parameters strips and "
+                             f"strips_v: {n}), which keeps it on this surface (built and checked)")
+    if min_width:
+        alt = build_strips(cmap, strips, strips_v, **{**kw, "min_width": None})
+        if not contract_faults(alt.strips, None):
+            raise InputError(f"{len(faults)} of {len(ss.strips)} strips break the strips' contract and no repair "
+                             f"holds ({what})", hint=f"no strip count tried keeps it at --min-width {min_width:g} "
+                             f"({', '.join(map(str, tried))} per family); --min-width 0 (job parameter "
+                             "min_width_mm: 0) does (built and checked)")
+    raise InputError(f"{len(faults)} of {len(ss.strips)} strips break the strips' contract and no repair holds ({what})",
+                     hint=f"no strip count tried keeps it ({', '.join(map(str, tried))} per family)"
+                          + (", nor --min-width 0" if min_width else "") + ": this surface needs another mesh "
+                          "(a finer --target-vertices, or the object scanned again)")
+
+
+def narrow_strips(strip_set, min_width: float = MIN_CUTTABLE_MM) -> list[tuple[str, float]]:
+    """The strips narrower than ``min_width`` mm somewhere beyond their tips, narrowest first.
+
+    The tips are the contract's (:func:`geometry.strips.contract.narrow_rungs`): the last 3 rungs
+    at each end, a closed loop's seam apart. A strip that ends at a boundary it meets at a slant,
+    at a fork, at a junction or at a pinch cut tapers to a tip there, which cuts and weaves fine; a
+    narrow waist, or a strip too narrow all along, does not.
 
     Returns ``[(strip id, narrowest flattened rung beyond the tips in mm), ...]``.
     """
-    narrowest = ((s.id, narrowest_beyond_tapers(s, min_width)) for s in strip_set.strips)
-    return sorted(((sid, w) for sid, w in narrowest if w is not None), key=lambda item: item[1])
+    out = []
+    for s in strip_set.strips:
+        joins = getattr(s, "joins", None)
+        seams = seam_ends(joins) if joins is not None else (bool(s.closed), bool(s.closed))
+        narrow = narrow_rungs(s.quads2d, seams, min_width)
+        if narrow.any():
+            out.append((s.id, float(rung_widths(s.quads2d)[narrow].min())))
+    return sorted(out, key=lambda item: item[1])
 
 
 def _ratio_or_off(value) -> bool:
@@ -171,9 +235,10 @@ def write_strips(cmap: ConformalMap, out_dir, *, strips=None, strips_v=None, wid
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cmap, factor = scaled_to_size(cmap, size)
-    ss = build_strips(cmap, strips, strips_v, width=width, equalize=equalize, min_width=min_width or None,
-                      quasi_conformal=quasi_conformal, even_widths=even_widths or None,
-                      progress=lambda f, m: say(0.7 * f, m))
+    # Every strip keeps the contract before anything is written (repaired where it would not).
+    ss = checked_strips(cmap, strips, strips_v, width=width, equalize=equalize, min_width=min_width,
+                        quasi_conformal=quasi_conformal, even_widths=even_widths,
+                        progress=lambda f, m: say(0.7 * f, m))
     timings = dict(ss.report["timings_s"])
     t1 = time.perf_counter()
     say(0.72, "writing strips.json and strips.svg")

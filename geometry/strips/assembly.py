@@ -17,6 +17,7 @@ from ..raycast import RayScene
 from .crossings import Crossings
 from .flatten import flatten_chain, flatten_error, split_overlapping, strip_outline
 from .flatten_report import flattening_report
+from .repair import width_segments
 from .frame import StripFrame
 from .levels import face_areas
 from .marks import candidate_quads, marks_apart, meeting_marks
@@ -101,7 +102,7 @@ class StripSet:
         return int(self.report["v"])
 
 
-def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=None, strain=None):
+def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=None, strain=None, min_width=None):
     """Unfold, split, weave, mark and measure strip chains.
 
     ``raw``: per chain ``(family, index, quads3d, quad -> cell, cells, centre quad per cell, first
@@ -109,9 +110,13 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
     ``centre_pts``: the mark point of every cell; ``ends``: optional
     callable ``ends(family, index, q3_first_rung, q3_last_rung) -> (start_label, end_label)`` for
     joins at the ends of open chains (branches at zeros); ``strain``: the estimated strain of every
-    cell (:func:`geometry.strips.flatten_report.cell_strain`), for the flattening report.
+    cell (:func:`geometry.strips.flatten_report.cell_strain`), for the flattening report;
+    ``min_width``: the contract's minimum width (:mod:`geometry.strips.contract`): a chain narrower
+    beyond its tips ends earlier there (:func:`geometry.strips.repair.width_segments`). The report's
+    ``repairs`` says, per strip, what was cut or left out.
     """
     pieces = []
+    repairs = []
     side_errors, all_errors = [], []
     surface = MeshDistance(V, F)
     # Fold diagonals of every quad of both families at once (one batch of distance queries).
@@ -129,35 +134,63 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
         side_errors.append(e_side)
         all_errors.append(e_all)
         rung = np.linalg.norm(Q2[:, 3] - Q2[:, 0], axis=1)
-        cuts = split_overlapping(Q2, clearance=0.02 * float(np.median(rung)), allowed=starts[1:])
-        bounds = [0] + cuts + [len(Q3)]
+        clearance = 0.02 * float(np.median(rung))
         base = name or f"{fam}{idx}"
-        n_pieces = len(bounds) - 1
         outer = ends(fam, idx, Q3[0][[0, 3]], Q3[-1][[1, 2]]) if ends and not closed else (None, None)
         if labels is not None and not closed:
             outer = labels
+        # The contract's repairs (geometry.strips.repair): narrow runs left out or cut at, then
+        # each part cut where its flattening would lie on itself.
+        segments, dropped = width_segments(Q2, closed, min_width)
+        parts = []  # (a, b, what its first rung is, what its last is)
+        fold_cuts = []
+        for a, b, k0, k1 in segments:
+            inside = starts[(starts > a) & (starts < b)] - a
+            cuts = [a + c for c in split_overlapping(Q2[a:b], clearance=clearance, allowed=inside)]
+            fold_cuts += cuts
+            bounds = [a] + cuts + [b]
+            for p in range(len(bounds) - 1):
+                parts.append((bounds[p], bounds[p + 1], k0 if p == 0 else "fold", k1 if p + 2 == len(bounds) else "fold"))
+        if dropped or fold_cuts:
+            repairs.append(_repair_note(base, Q2, dropped, fold_cuts, min_width))
+        n_pieces = len(parts)
         names = [base] if n_pieces == 1 else [f"{base}{_letters(p)}" for p in range(n_pieces)]
-        for p in range(n_pieces):
-            a, b = bounds[p], bounds[p + 1]
+        n_join = 0
+        for p, (a, b, k0, k1) in enumerate(parts):
             shift = Q2[a:b].reshape(-1, 2).min(axis=0) if p > 0 else np.zeros(2)
             q2 = Q2[a:b] - shift
             joins = []
-            # A join is a rung where two ends meet: the seam of a closed loop (J0) or a cut made
-            # where the flattening would overlap (J1, J2, ...). Both ends carry the same label.
-            if p > 0 or closed:
-                joins.append(_join(f"{base}.J{p}" if p > 0 else f"{base}.J0", "start", q2[0, 0], q2[0, 3]))
-            elif outer[0]:  # where the strip forks at a zero
+            # A join is a rung where two ends meet: the seam of a closed loop (J0), a cut made
+            # where the flattening would overlap or at a pinch (J1, J2, ...). Both ends carry the
+            # same label. At a gap (a narrow run left out) the part ends on its own.
+            if k0 == "seam":
+                joins.append(_join(f"{base}.J0", "start", q2[0, 0], q2[0, 3]))
+            elif k0 in ("fold", "pinch"):
+                joins.append(_join(f"{base}.J{n_join}", "start", q2[0, 0], q2[0, 3]))
+            elif k0 == "end" and outer[0]:  # where the strip forks at a zero, or a junction
                 joins.append(_join(outer[0], "start", q2[0, 0], q2[0, 3]))
-            if p + 1 < n_pieces or closed:
-                joins.append(_join(f"{base}.J{p + 1}" if p + 1 < n_pieces else f"{base}.J0", "end",
-                                   q2[-1, 1], q2[-1, 2]))
-            elif outer[1]:
+            if k1 == "seam":
+                joins.append(_join(f"{base}.J0", "end", q2[-1, 1], q2[-1, 2]))
+            elif k1 in ("fold", "pinch"):
+                n_join += 1
+                joins.append(_join(f"{base}.J{n_join}", "end", q2[-1, 1], q2[-1, 2]))
+            elif k1 == "end" and outer[1]:
                 joins.append(_join(outer[1], "end", q2[-1, 1], q2[-1, 2]))
-            inside = (starts >= a) & (starts < b)
+            # A crossing goes with the part holding the quad its mark is placed on.
+            inside = (mid >= a) & (mid < b)
             piece = Strip(names[p], fam, idx, cells[inside], Q3[a:b], q2, bool(closed), joins,
                           quad_cell=quad_cell[a:b], diag02=d02[a:b])
             piece._mid = mid[inside] - a
             pieces.append(piece)
+    # A crossing whose cell one family left out (a narrow run) is no crossing: the other strip
+    # passes over bare surface there.
+    held = {f: np.zeros(n_cells, bool) for f in "hv"}
+    for s in pieces:
+        held[s.family][s.cells] = True
+    for s in pieces:
+        both = held["v" if s.family == "h" else "h"][s.cells]
+        if not both.all():
+            s.cells, s._mid = s.cells[both], s._mid[both]
     timings["flatten"] = time.perf_counter() - t1
     say(0.6, "weaving: over and under")
     t1 = time.perf_counter()
@@ -193,6 +226,7 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
     report = _measure(V, F, pieces, side_errors, all_errors, surface)
     apart = marks_apart(scene, pieces)
     report["flattening"] = flattening_report(pieces, strain)
+    report["repairs"] = repairs
     # The rungs' widths per family, tips apart (p5, p95 and their ratio, the spread).
     report["rung_widths_mm"] = width_figures(pieces)
     report["marks_apart_mm"] = {"max": float(apart.max()) if len(apart) else 0.0,
@@ -200,6 +234,30 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
                                 "note": "the two marks of each crossing carried to the mesh (closest points)"}
     timings["measure"] = time.perf_counter() - t1
     return pieces, colour, conflicts, odd, report
+
+
+def _repair_note(base, Q2, dropped, folds, min_width):
+    """What was done to one strip to keep the contract (the report's ``repairs``)."""
+    q = np.asarray(Q2, float)
+    step = np.linalg.norm(0.5 * (q[:, 1] + q[:, 2]) - 0.5 * (q[:, 0] + q[:, 3]), axis=1)
+    area = 0.5 * (np.linalg.norm(q[:, 3] - q[:, 0], axis=1) + np.linalg.norm(q[:, 2] - q[:, 1], axis=1)) * step
+    how = []
+    pinches = [w for a, b, w in dropped if a == b]
+    runs = [(a, b, w) for a, b, w in dropped if b > a]
+    if pinches:
+        how.append(f"cut at {len(pinches)} pinch{'es' if len(pinches) > 1 else ''} under {min_width:g} mm "
+                   f"({min(pinches):.2f} mm at the narrowest): the pieces meet end to end there, each tapering to it")
+    if runs:
+        length = sum(float(step[a:b].sum()) for a, b, _ in runs)
+        how.append(f"ended earlier: {len(runs)} run{'s' if len(runs) > 1 else ''} narrower than {min_width:g} mm "
+                   f"left out ({sum(b - a for a, b, _ in runs)} quads, {length:.1f} mm of strip, "
+                   f"{sum(float(area[a:b].sum()) for a, b, _ in runs):.1f} mm2, {min(w for *_, w in runs):.2f} mm at "
+                   "the narrowest); the strip ends before and begins again after, the surface is bare there")
+    if folds:
+        how.append(f"cut into pieces at {len(folds)} fold{'s' if len(folds) > 1 else ''} (quads {', '.join(map(str, folds))}), "
+                   "where its flattening would lie on itself; the pieces join end to end")
+    return {"strip": base, "how": "; ".join(how), "pinches": len(pinches), "runs_left_out": len(runs),
+            "quads_left_out": int(sum(b - a for a, b, _ in runs)), "folds": len(folds)}
 
 
 def _join(label, end, a, b):

@@ -416,7 +416,7 @@ def _build_strips(cmap, strips, strips_v, *, width, equalize, sag, tolerance, ma
         raw, centre_pts = g.plain_chains(), g.centre_pts
     strain, _ = cell_strain(V, F, st, frame, levels["v"], levels["h"], cr.points[C])
     pieces, colour, conflicts, odd, report = assemble(V, F, raw, centre_pts, nv * nh, say, timings, t1,
-                                                      strain=strain)
+                                                      strain=strain, min_width=min_width)
     report["subdivision"] = {"h": [int(x) for x in m_h], "v": [int(x) for x in m_v],
                              "note": "quads per crossing cell along the h (v) strips, per cell column (row)"}
     report.update({

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .flatten_report import WRITTEN_DECIMALS
 from .quads import fold_diagonal
 
 __all__ = ["flatten_chain", "flatten_quads_local", "flatten_error", "strip_outline", "split_overlapping"]
@@ -158,12 +159,14 @@ def strip_outline(Q2):
 
 
 def _is_simple(Q2, clearance=0.0):
+    """Whether the outline of ``Q2`` as written (rounded as ``strips.json`` rounds it) is a simple
+    polygon, with nothing closer than ``clearance`` to meet under the cut."""
     from shapely.geometry import Polygon
-    out = strip_outline(Q2)
+    out = np.round(strip_outline(Q2), WRITTEN_DECIMALS)
     if len(out) < 3:
         return False
     poly = Polygon(out)
-    if not poly.is_valid:
+    if not (poly.is_valid and poly.exterior.is_simple and poly.area > 0):
         return False
     if clearance > 0:
         # Parts of the outline closer than the clearance would merge under the cut (kerf): a strip
@@ -172,6 +175,22 @@ def _is_simple(Q2, clearance=0.0):
         if getattr(grown, "geom_type", "") != "Polygon" or len(grown.interiors) > 0:
             return False
     return True
+
+
+def _longest_simple(Q2, start, ends, clearance):
+    """The last of ``ends`` (ascending, all after ``start``) whose piece ``Q2[start:end]`` is simple,
+    or None when not even the first is. Binary search (once two quads overlap, every longer piece
+    holding both overlaps too), its answer checked."""
+    if not len(ends) or not _is_simple(Q2[start:ends[0]], clearance):
+        return None
+    lo, hi = 0, len(ends)  # ends[lo] simple; ends[hi:] not known simple
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if _is_simple(Q2[start:ends[mid]], clearance):
+            lo = mid
+        else:
+            hi = mid
+    return int(ends[lo])
 
 
 def split_overlapping(Q2, clearance: float = 0.0, allowed=None):
@@ -184,35 +203,35 @@ def split_overlapping(Q2, clearance: float = 0.0, allowed=None):
         Parts of the outline closer than this count as touching (e.g. a flat ring cut open, whose
         two ends meet again in the plane).
     allowed : (k,) int, optional
-        Quad indices where a piece may start (e.g. the first quads of crossing cells, so no
-        crossing is cut through); default: any.
+        Quad indices where a piece should start (e.g. the first quads of crossing cells, so no
+        crossing is cut through); default: any. Where no allowed cut gives a simple piece (a band
+        with no allowed cut inside it, or a cell whose quads overlap each other), the piece is cut
+        at any quad instead.
 
     Returns
     -------
     cuts : list of int
         Quad indices where a new piece starts (empty: the strip is one simple polygon). Each piece
-        is the longest prefix of the rest whose outline is a simple polygon (binary search: once two
-        quads overlap, every longer piece holding both overlaps too).
+        is the longest prefix of the rest, ending at an allowed cut, whose outline as written is a
+        simple polygon. A piece is left overlapping only where a single quad's outline is not
+        simple (no cut can mend that; :mod:`geometry.strips.contract` refuses it).
     """
     n = len(Q2)
-    ends = np.unique(np.append(np.arange(1, n + 1) if allowed is None else np.asarray(allowed, np.int64), n))
+    every = np.arange(1, n + 1)
+    ends = every if allowed is None else np.unique(np.append(np.asarray(allowed, np.int64), n))
     ends = ends[(ends > 0) & (ends <= n)]
     cuts = []
     start = 0
     while start < n:
         if _is_simple(Q2[start:], clearance):
             break
-        cand = ends[ends > start]
-        # cand[lo] ends a piece taken as simple (the shortest allowed), cand[hi] one that is not.
-        lo, hi = 0, len(cand) - 1
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            if _is_simple(Q2[start:cand[mid]], clearance):
-                lo = mid
-            else:
-                hi = mid
-        if cand[lo] >= n:
-            break
-        cuts.append(int(cand[lo]))
-        start = int(cand[lo])
+        end = _longest_simple(Q2, start, ends[(ends > start) & (ends < n)], clearance)
+        if end is None and allowed is not None:  # no allowed cut holds: cut inside a cell
+            end = _longest_simple(Q2, start, every[(every > start) & (every < n)], clearance)
+        if end is None:  # not even the next quad alone is simple: nothing to cut
+            end = start + 1
+            if end >= n:
+                break
+        cuts.append(int(end))
+        start = int(end)
     return cuts

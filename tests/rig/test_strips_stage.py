@@ -134,8 +134,8 @@ def test_strips_too_narrow_to_cut_are_named(tmp_path, caplog):
 
 def test_a_tip_is_not_a_waist():
     # Flattened strips along x, rungs across y: one tapers to a 0.5 mm tip at its open end (a strip
-    # meeting a boundary at a slant, or a fork), one narrows to 1 mm in the middle; the same
-    # narrowing on a closed loop counts at the seam too.
+    # meeting a boundary at a slant, or a fork; the last 3 rungs at each end are its tip), one
+    # narrows to 1 mm in the middle; the same narrowing on a closed loop counts at the seam too.
     from types import SimpleNamespace
 
     from rig.strips_stage import narrow_strips
@@ -147,7 +147,7 @@ def test_a_tip_is_not_a_waist():
         return SimpleNamespace(id=sid, closed=closed, quads2d=np.asarray(quads))
 
     tip = strip("h0", [10, 8, 6, 0.5])
-    waist = strip("h1", [10, 1, 10, 10])
+    waist = strip("h1", [10, 10, 10, 1, 10, 10, 10])
     loop = strip("v0", [1.5, 10, 10, 10], closed=True)
     found = narrow_strips(SimpleNamespace(strips=[tip, waist, loop]))
     assert [sid for sid, _ in found] == ["h1", "v0"]

@@ -81,10 +81,11 @@ def test_a_strip_that_winds_over_itself_is_split_into_simple_pieces():
     assert cuts
     bounds = [0] + cuts + [len(Q2)]
     for a, b in zip(bounds[:-1], bounds[1:]):
-        assert Polygon(strip_outline(Q2[a:b])).is_valid
-    # Each piece is as long as it can be: adding the next quad would overlap.
+        assert _written_simple(Q2[a:b])
+    # Each piece is as long as it can be: adding the next quad would overlap, as written (rounded as
+    # strips.json rounds it: there the 40th quad's corner lands on the first rung).
     for a, b in zip(bounds[:-2], bounds[1:-1]):
-        assert not Polygon(strip_outline(Q2[a:b + 1])).is_valid
+        assert not _written_simple(Q2[a:b + 1])
     # Only allowed cut points are used.
     allowed = np.arange(0, len(Q2), 5)
     cuts = split_overlapping(Q2, allowed=allowed)
@@ -95,6 +96,40 @@ def test_a_strip_that_winds_over_itself_is_split_into_simple_pieces():
                                        np.stack([3 * np.cos(ang), 3 * np.sin(ang)], 1)], axis=1))
     assert len(split_overlapping(ring, clearance=0.02)) == 1
     assert split_overlapping(ring[:30], clearance=0.02) == []
+
+
+def _written_simple(Q2):
+    """The piece's outline as strips.json writes it (6 decimals) is a simple polygon: shapely's own
+    verdict, not the code's."""
+    poly = Polygon(np.round(strip_outline(Q2), 6))
+    return poly.is_valid and poly.exterior.is_simple and poly.area > 0
+
+
+def _spiral():
+    ang = np.linspace(0, 3.5 * np.pi, 71)  # a flat spiral band turning 1.75 times: it overlaps
+    ra, rb = 5.0 + 0.05 * ang, 5.6 + 0.05 * ang
+    return _chain_from_plane(np.stack([np.stack([rb * np.cos(ang), rb * np.sin(ang)], 1),
+                                       np.stack([ra * np.cos(ang), ra * np.sin(ang)], 1)], axis=1))
+
+
+def test_split_first_piece_does_not_overlap_when_the_first_allowed_cut_is_past_the_fold():
+    """The spiral overlaps from its 40th quad on; the only allowed cut is at 50. Every piece must
+    still be simple (it was not: the first piece, 0 to 50, came back overlapping)."""
+    Q2 = _spiral()
+    cuts = split_overlapping(Q2, allowed=[50])
+    bounds = [0] + cuts + [len(Q2)]
+    assert all(_written_simple(Q2[a:b]) for a, b in zip(bounds[:-1], bounds[1:])), bounds
+
+
+def test_split_a_band_with_no_allowed_cut_is_still_cut():
+    """A band that overlaps itself and holds no allowed cut (a crossing cell longer than a turn)
+    is cut inside it rather than left whole and overlapping."""
+    Q2 = _spiral()
+    for allowed in ([], [0], [len(Q2)]):
+        cuts = split_overlapping(Q2, allowed=allowed)
+        assert cuts, allowed
+        bounds = [0] + cuts + [len(Q2)]
+        assert all(_written_simple(Q2[a:b]) for a, b in zip(bounds[:-1], bounds[1:])), (allowed, bounds)
 
 
 def test_a_strip_starting_in_a_point_flattens_exactly():
