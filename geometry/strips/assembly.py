@@ -17,7 +17,7 @@ from ..raycast import RayScene
 from .crossings import Crossings
 from .flatten import flatten_chain, flatten_error, split_overlapping, strip_outline
 from .flatten_report import flattening_report
-from .repair import width_segments
+from .repair import unfit_quads, width_segments
 from .frame import StripFrame
 from .levels import face_areas
 from .marks import candidate_quads, marks_apart, meeting_marks
@@ -141,12 +141,13 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
             outer = labels
         # The contract's repairs (geometry.strips.repair): narrow runs left out or cut at, then
         # each part cut where its flattening would lie on itself.
-        segments, dropped = width_segments(Q2, closed, min_width)
+        unfit = unfit_quads(Q3, Q2, d02)
+        segments, dropped = width_segments(Q2, closed, min_width, unfit)
         parts = []  # (a, b, what its first rung is, what its last is)
         fold_cuts = []
         for a, b, k0, k1 in segments:
             inside = starts[(starts > a) & (starts < b)] - a
-            cuts = [a + c for c in split_overlapping(Q2[a:b], clearance=clearance, allowed=inside)]
+            cuts = [a + c for c in split_overlapping(Q2[a:b], clearance=clearance, allowed=inside, at_origin=a == 0)]
             fold_cuts += cuts
             bounds = [a] + cuts + [b]
             for p in range(len(bounds) - 1):
@@ -154,10 +155,14 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
         if dropped or fold_cuts:
             repairs.append(_repair_note(base, Q2, dropped, fold_cuts, min_width))
         n_pieces = len(parts)
+        # A loop left out somewhere, or cut at a pinch, is a loop no more: its pieces are an open
+        # strip's (their ends at the cut are tips).
+        loop = bool(closed) and all(k in ("seam", "fold") for _, _, k0, k1 in parts for k in (k0, k1))
         names = [base] if n_pieces == 1 else [f"{base}{_letters(p)}" for p in range(n_pieces)]
         n_join = 0
         for p, (a, b, k0, k1) in enumerate(parts):
-            shift = Q2[a:b].reshape(-1, 2).min(axis=0) if p > 0 else np.zeros(2)
+            # Each piece but the one holding the strip's first rung is moved to its lowest corner.
+            shift = Q2[a:b].reshape(-1, 2).min(axis=0) if a > 0 else np.zeros(2)
             q2 = Q2[a:b] - shift
             joins = []
             # A join is a rung where two ends meet: the seam of a closed loop (J0), a cut made
@@ -178,10 +183,18 @@ def assemble(V, F, raw, centre_pts, n_cells, say, timings, t1, ends=None, init=N
                 joins.append(_join(outer[1], "end", q2[-1, 1], q2[-1, 2]))
             # A crossing goes with the part holding the quad its mark is placed on.
             inside = (mid >= a) & (mid < b)
-            piece = Strip(names[p], fam, idx, cells[inside], Q3[a:b], q2, bool(closed), joins,
+            piece = Strip(names[p], fam, idx, cells[inside], Q3[a:b], q2, loop, joins,
                           quad_cell=quad_cell[a:b], diag02=d02[a:b])
             piece._mid = mid[inside] - a
             pieces.append(piece)
+    # A junction's tip whose partner was left out whole (narrow all along) ends alone: its label
+    # would name a tip that is not there.
+    count = {}
+    for s in pieces:
+        for j in s.joins:
+            count[j["label"]] = count.get(j["label"], 0) + 1
+    for s in pieces:
+        s.joins = [j for j in s.joins if not (".T" in j["label"] and count[j["label"]] == 1)]
     # A crossing whose cell one family left out (a narrow run) is no crossing: the other strip
     # passes over bare surface there.
     held = {f: np.zeros(n_cells, bool) for f in "hv"}
@@ -242,8 +255,9 @@ def _repair_note(base, Q2, dropped, folds, min_width):
     step = np.linalg.norm(0.5 * (q[:, 1] + q[:, 2]) - 0.5 * (q[:, 0] + q[:, 3]), axis=1)
     area = 0.5 * (np.linalg.norm(q[:, 3] - q[:, 0], axis=1) + np.linalg.norm(q[:, 2] - q[:, 1], axis=1)) * step
     how = []
-    pinches = [w for a, b, w in dropped if a == b]
-    runs = [(a, b, w) for a, b, w in dropped if b > a]
+    pinches = [w for a, b, w, why in dropped if why == "pinch"]
+    runs = [(a, b, w) for a, b, w, why in dropped if why == "run"]
+    unfit = [(a, b) for a, b, w, why in dropped if why == "unfit"]
     if pinches:
         how.append(f"cut at {len(pinches)} pinch{'es' if len(pinches) > 1 else ''} under {min_width:g} mm "
                    f"({min(pinches):.2f} mm at the narrowest): the pieces meet end to end there, each tapering to it")
@@ -252,11 +266,16 @@ def _repair_note(base, Q2, dropped, folds, min_width):
         how.append(f"ended earlier: {len(runs)} run{'s' if len(runs) > 1 else ''} narrower than {min_width:g} mm "
                    f"left out ({sum(b - a for a, b, _ in runs)} quads, {length:.1f} mm of strip, "
                    f"{sum(float(area[a:b].sum()) for a, b, _ in runs):.1f} mm2, {min(w for *_, w in runs):.2f} mm at "
-                   "the narrowest); the strip ends before and begins again after, the surface is bare there")
+                   "the narrowest); the strip ends before and begins again after (a tip of 3 rungs kept on each "
+                   "side), the surface is bare there")
+    if unfit:
+        how.append(f"{len(unfit)} quad{'s' if len(unfit) > 1 else ''} left out whose flattening folds over on itself, "
+                   "has no area or cannot keep its sides")
     if folds:
         how.append(f"cut into pieces at {len(folds)} fold{'s' if len(folds) > 1 else ''} (quads {', '.join(map(str, folds))}), "
                    "where its flattening would lie on itself; the pieces join end to end")
     return {"strip": base, "how": "; ".join(how), "pinches": len(pinches), "runs_left_out": len(runs),
+            "unfit_quads": len(unfit),
             "quads_left_out": int(sum(b - a for a, b, _ in runs)), "folds": len(folds)}
 
 

@@ -33,7 +33,7 @@ from shapely.geometry import Polygon
 
 from .flatten_report import SIDE_TOLERANCE, WRITTEN_DECIMALS
 
-__all__ = ["TIP_RUNGS", "DISTANCE_TARGET_REL", "MARKS_TARGET_MM", "outline_fault", "overlap_fault",
+__all__ = ["TIP_RUNGS", "DISTANCE_TARGET_REL", "MARKS_TARGET_MM", "outline_fault", "folded_quads", "overlap_fault",
            "rung_widths", "seam_ends", "narrow_rungs", "strip_faults", "crossing_faults", "contract_faults", "set_figures"]
 
 # Rungs at each end of an open strip that may be narrower than the minimum width: its tip.
@@ -75,17 +75,25 @@ def _signed_areas(T):
     return (b[..., 0] - a[..., 0]) * (c[..., 1] - a[..., 1]) - (b[..., 1] - a[..., 1]) * (c[..., 0] - a[..., 0])
 
 
-def overlap_fault(quads2d, diag02):
-    """Where a flattened strip (whose outline is simple) lies on itself: its first triangle that
-    turns clockwise, or None. ``quads2d : (n, 4, 2)``, ``diag02 : (n,) bool`` the fold diagonal."""
+def folded_quads(quads2d, diag02):
+    """The quads ``(n, 4, 2)`` (as written) one of whose triangles, split along the fold diagonal
+    (``diag02 : (n,) bool``), turns clockwise, ``(n,) bool``."""
     Q = written(quads2d)
     d02 = np.asarray(diag02, bool)
     first = np.where(d02[:, None, None], Q[:, [0, 1, 2]], Q[:, [0, 1, 3]])
     second = np.where(d02[:, None, None], Q[:, [0, 2, 3]], Q[:, [1, 2, 3]])
     A = np.stack([_signed_areas(first), _signed_areas(second)], axis=1)
-    size = np.maximum(np.ptp(Q.reshape(-1, 2), axis=0).max(), 1e-300)
-    # A tip's triangle has no area (two corners coincide): rounding may turn it by 1e-12 mm^2.
-    bad = np.flatnonzero((A < -1e-9 * size).any(axis=1))
+    # A sliver (a tip's triangle, two corners in one point) has no area: rounding each coordinate
+    # to 10^-decimals mm may turn it by up to about that times its longest side (twice the area).
+    side = np.stack([np.linalg.norm(T[:, [1, 2, 0]] - T, axis=-1).max(axis=-1) for T in (first, second)], axis=1)
+    return (A < -4 * 10.0 ** -WRITTEN_DECIMALS * side).any(axis=1)
+
+
+def overlap_fault(quads2d, diag02):
+    """Where a flattened strip (whose outline is simple) lies on itself: its first triangle that
+    turns clockwise, or None. ``quads2d : (n, 4, 2)``, ``diag02 : (n,) bool`` the fold diagonal."""
+    Q = written(quads2d)
+    bad = np.flatnonzero(folded_quads(Q, diag02))
     return None if not len(bad) else f"quad {int(bad[0])} of {len(Q)} lies folded over ({len(bad)} such)"
 
 

@@ -158,10 +158,13 @@ def strip_outline(Q2):
     return pts
 
 
-def _is_simple(Q2, clearance=0.0):
-    """Whether the outline of ``Q2`` as written (rounded as ``strips.json`` rounds it) is a simple
-    polygon, with nothing closer than ``clearance`` to meet under the cut."""
+def _is_simple(Q2, clearance=0.0, shifted=True):
+    """Whether the outline of ``Q2`` as written (rounded as ``strips.json`` rounds it; with
+    ``shifted``, moved to its own lowest corner first, as a piece is written) is a simple polygon,
+    with nothing closer than ``clearance`` to meet under the cut."""
     from shapely.geometry import Polygon
+    if shifted:
+        Q2 = Q2 - Q2.reshape(-1, 2).min(axis=0)
     out = np.round(strip_outline(Q2), WRITTEN_DECIMALS)
     if len(out) < 3:
         return False
@@ -177,23 +180,24 @@ def _is_simple(Q2, clearance=0.0):
     return True
 
 
-def _longest_simple(Q2, start, ends, clearance):
+def _longest_simple(Q2, start, ends, clearance, at_origin):
     """The last of ``ends`` (ascending, all after ``start``) whose piece ``Q2[start:end]`` is simple,
     or None when not even the first is. Binary search (once two quads overlap, every longer piece
     holding both overlaps too), its answer checked."""
-    if not len(ends) or not _is_simple(Q2[start:ends[0]], clearance):
+    shifted = not (at_origin and start == 0)
+    if not len(ends) or not _is_simple(Q2[start:ends[0]], clearance, shifted):
         return None
     lo, hi = 0, len(ends)  # ends[lo] simple; ends[hi:] not known simple
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        if _is_simple(Q2[start:ends[mid]], clearance):
+        if _is_simple(Q2[start:ends[mid]], clearance, shifted):
             lo = mid
         else:
             hi = mid
     return int(ends[lo])
 
 
-def split_overlapping(Q2, clearance: float = 0.0, allowed=None):
+def split_overlapping(Q2, clearance: float = 0.0, allowed=None, at_origin: bool = True):
     """Where a flattened strip would lie on (or within ``clearance`` of) itself, split it into pieces.
 
     Parameters
@@ -207,6 +211,10 @@ def split_overlapping(Q2, clearance: float = 0.0, allowed=None):
         crossing is cut through); default: any. Where no allowed cut gives a simple piece (a band
         with no allowed cut inside it, or a cell whose quads overlap each other), the piece is cut
         at any quad instead.
+    at_origin : bool
+        The first piece is written where it lies (the strip's first rung on the y axis); the
+        others, and with False all, are written moved to their own lowest corner: each piece is
+        checked as it will be written.
 
     Returns
     -------
@@ -223,11 +231,11 @@ def split_overlapping(Q2, clearance: float = 0.0, allowed=None):
     cuts = []
     start = 0
     while start < n:
-        if _is_simple(Q2[start:], clearance):
+        if _is_simple(Q2[start:], clearance, not (at_origin and start == 0)):
             break
-        end = _longest_simple(Q2, start, ends[(ends > start) & (ends < n)], clearance)
+        end = _longest_simple(Q2, start, ends[(ends > start) & (ends < n)], clearance, at_origin)
         if end is None and allowed is not None:  # no allowed cut holds: cut inside a cell
-            end = _longest_simple(Q2, start, every[(every > start) & (every < n)], clearance)
+            end = _longest_simple(Q2, start, every[(every > start) & (every < n)], clearance, at_origin)
         if end is None:  # not even the next quad alone is simple: nothing to cut
             end = start + 1
             if end >= n:

@@ -13,9 +13,10 @@ from pathlib import Path
 
 from .run import add_job_options, job_overrides
 
-#: The demo's choices where the station defaults are for real work (few views, small images).
-DEMO = {"sample": "ring", "views": 6, "strips": 10, "strips_v": 10, "target_vertices": 4000,
-        "size_mm": 150.0, "closed": True, "camera_scale": 0.5}
+#: The demo's choices where the station defaults are for real work (few views, small images, a
+#: coarser mesh), for speed. The strips are the station's own (its configuration's ``[job]``
+#: strips, strips_v and size_mm, and the foliate stage's minimum width): what an operator gets.
+DEMO = {"sample": "ring", "views": 6, "target_vertices": 4000, "closed": True, "camera_scale": 0.5}
 
 
 def register(subparsers) -> None:

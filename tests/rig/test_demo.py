@@ -88,3 +88,21 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys):
     bad.write_text("[station]\nname = 'x'\n")
     assert main(["jobs", "--config", str(bad)]) == 3
     assert "missing key 'station.jobs'" in capsys.readouterr().err
+
+
+def test_the_demo_cuts_on_the_station_strip_defaults(tmp_path):
+    """The demo keeps its smaller camera and mesh, not strip parameters of its own: its job gets the
+    station configuration's strips (12 + 12, 150 mm) and the foliate stage's minimum width."""
+    from rig.commands.demo import DEMO
+    from rig.config import load_config
+    from rig.station import job_params
+
+    assert not {"strips", "strips_v", "width_mm", "size_mm", "min_width_mm", "even_widths"} & set(DEMO)
+    mesh = tmp_path / "ring.ply"
+    mesh.write_text("ply\n")  # job_params only checks that the object is a file
+    config = load_config(None, sim=True)
+    demo = job_params(config, object_path=mesh, sim=True, **{k: v for k, v in DEMO.items() if k != "sample"})
+    plain = job_params(config, object_path=mesh, sim=True)
+    for key in ("strips", "strips_v", "size_mm"):
+        assert demo[key] == plain[key], key
+    assert (demo["strips"], demo["strips_v"], demo["size_mm"]) == (12, 12, 150.0)

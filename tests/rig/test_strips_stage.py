@@ -191,3 +191,35 @@ def test_a_bad_even_widths_ratio_is_refused_by_name(bad):
 def test_even_widths_ratios_that_are_taken(good):
     from rig.strips_stage import strip_options
     assert strip_options(strips=8, even_widths=good)["strips"] == 8
+
+
+@pytest.mark.slow
+def test_the_ring_sample_at_the_station_defaults_ends_in_sheets(tmp_path, capsys):
+    """Issue 23's first press of Start: the ring sample, scanned by the simulated rig, with no strip
+    option (12 + 12 strips, 150 mm, 3 mm minimum width). It faulted at layout: three outlines crossed
+    themselves (h20-2b, v16a, v19b) and 8 strips were under 3 mm. The file as written is judged by
+    the tests' own checks."""
+    from rig.cli import main
+    from rig.commands.demo import sample_mesh
+    from tests.geometry.strips import file_checks
+
+    def report_of(job):
+        return json.loads((job / "foliate" / "report.json").read_text())["strips"]
+
+    obj = sample_mesh("ring", tmp_path)
+    jobs = tmp_path / "jobs"
+    assert main(["run", "--object", str(obj), "--sim", "--jobs", str(jobs), "--name", "ring", "--no-cut",
+                 "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["state"] == "ready_to_cut"
+    job = jobs / "ring"
+    doc = file_checks.read(job / "foliate" / "strips.json")
+    assert file_checks.bad_outlines(doc) == []
+    assert file_checks.unpaired_crossings(doc) == []
+    narrow, total, narrowest, _ = file_checks.width_figures(doc, 3.0)
+    assert narrow == 0, narrowest
+    assert sorted(job.glob("sheets/sheet_*.gcode"))
+    report = report_of(job)
+    assert report["asked"] == {"h": 12, "v": 12}
+    assert report["contract"]["broken"] == 0 and report["repairs"]  # what was repaired is said
+    assert "narrow_strips" not in report

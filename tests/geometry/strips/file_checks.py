@@ -63,12 +63,16 @@ def width_figures(doc, min_width):
     return narrow, total, narrowest, spread
 
 
-def unpaired_crossings(doc, atol=3.0) -> list:
+def unpaired_crossings(doc, atol=None) -> list:
     """Crossings not on both partners: for every pair of strips, each holds as many marks naming
-    the other, each mark's nearest partner mark (in 3D; the two marks stand on the two strips,
-    over one surface point, so they are a strip's distance from the surface apart) is within
-    ``atol`` mm, on the other side, and no partner mark is the nearest of two."""
+    the other, each mark's nearest partner mark (in 3D) is within ``atol`` mm, on the other side,
+    and no partner mark is the nearest of two. The two marks stand on the two strips over one
+    surface point, each up to its quads' distance from the surface apart: ``atol`` defaults to 3%
+    of the quads' bounding-box diagonal (twice the 1.5% the quads' distance is held to)."""
     by_id = {s["id"]: s for s in doc["strips"]}
+    if atol is None:
+        P = np.concatenate([np.asarray(s["quads3d"], float).reshape(-1, 3) for s in doc["strips"]])
+        atol = 0.03 * float(np.linalg.norm(np.ptp(P, axis=0)))
     bad = []
     for s in doc["strips"]:
         partners = {c["with"] for c in s["crossings"]}

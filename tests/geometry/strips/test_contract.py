@@ -65,20 +65,24 @@ def _band(widths, step=10.0):
 
 
 def test_width_repairs_keep_tips_cut_pinches_and_leave_out_tails():
-    # tip (0, 1, 2 at the start: may taper), a pinch (2 at rung 5), a narrow run (rungs 8-9), a
-    # thin tail (rungs 13 to the end: 4 rungs under 3 mm beyond the last three)
+    # a tip (0, 1, 2 at the start: may taper), a pinch (2 at rung 5), a short narrow run (rungs 8-9)
+    # and a thin tail (rungs 13 to the end: beyond the last three, rungs 13 and 14 are under 3 mm)
     Q = _band([0, 1, 2, 5, 5, 2, 5, 5, 1, 1, 5, 5, 5, 1, 1, 1, 1, 0])
     segments, dropped = width_segments(Q, False, 3.0)
-    assert [(a, b) for a, b, *_ in segments] == [(0, 5), (5, 8), (9, 13)]
-    assert [k for *_, k0, k1 in segments for k in (k0, k1)] == ["end", "pinch", "pinch", "gap", "gap", "gap"]
-    assert [(a, b) for a, b, _ in dropped] == [(5, 5), (8, 9), (13, 17)]
+    # the pinch and the short run are cut in their middle (each part ends in a tip of at most 3
+    # narrow rungs); the tail keeps a tip of three rungs, the rest is left out: the strip ends earlier
+    assert [(a, b) for a, b, *_ in segments] == [(0, 5), (5, 8), (8, 15)]
+    assert [k for *_, k0, k1 in segments for k in (k0, k1)] == ["end", "pinch", "pinch", "pinch", "pinch", "end"]
+    assert [(a, b, why) for a, b, _, why in dropped] == [(5, 5, "pinch"), (8, 8, "pinch"), (15, 17, "run")]
     for a, b, *_ in segments:  # each part keeps the contract on its own
         r = np.r_[np.linalg.norm(Q[a:b, 3] - Q[a:b, 0], axis=1), np.linalg.norm(Q[b - 1, 2] - Q[b - 1, 1])]
         assert (r[3:-3] >= 3.0).all()
-    # a closed loop: every rung counts, the seam too
+    # a long waist (7 rungs under 3 mm): each side keeps a tip, the quads between are left out
+    segments, dropped = width_segments(_band([5, 5, 5, 1, 1, 1, 1, 1, 1, 1, 5, 5, 5, 5]), False, 3.0)
+    assert [(a, b) for a, b, *_ in segments] == [(0, 5), (7, 13)] and [(a, b) for a, b, *_ in dropped] == [(5, 7)]
+    # a closed loop: every rung counts, the seam too: a narrow seam is opened (its ends are tips)
     segments, dropped = width_segments(_band([2, 5, 5, 5, 5, 5, 2]), True, 3.0)
-    assert [(a, b) for a, b, *_ in segments] == [(0, 6)] and [k for *_, k0, k1 in segments for k in (k0, k1)] == [
-        "gap", "gap"]
+    assert [(a, b, k0, k1) for a, b, k0, k1 in segments] == [(0, 6, "gap", "gap")]
     assert width_segments(_band([2, 5, 5, 5, 5, 5, 2]), False, 3.0)[1] == []  # open: those are tips
 
 

@@ -39,6 +39,15 @@ def test_only_a_narrowing_after_the_strip_has_widened_counts():
 def test_a_long_dumbbells_narrow_rungs_are_its_meridians_tapering_to_the_poles():
     V, F = dumbbell(length=3.0, neck=0.15)
     cmap, _ = scaled_to_size(conformal_map(V, F), 200.0)
-    mw = build_strips(cmap, 24, 24, min_width=3.0).report["min_width"]
-    assert sum(mw["narrow_rungs"].values()) > 20  # 49: every meridian ends at a pole
+    ss = build_strips(cmap, 24, 24, min_width=3.0)
+    mw = ss.report["min_width"]
+    # 49 before the strips' contract (issue 23): every meridian ends at a pole; the contract lets a
+    # tip taper over its last 3 rungs and cuts a longer taper back to them (17 left, all tips).
+    assert sum(mw["narrow_rungs"].values()) > 10
     assert sum(mw["narrow_rungs_beyond_tapers"].values()) == 0
+    for s in ss.strips:  # every rung under 3 mm is within the last 3 at an end
+        r = np.r_[np.linalg.norm(s.quads2d[:, 3] - s.quads2d[:, 0], axis=1),
+                  np.linalg.norm(s.quads2d[-1, 2] - s.quads2d[-1, 1])]
+        seam = {j["end"] for j in s.joins if j["label"].endswith(".J0")}
+        inner = r[0 if "start" in seam else 3:len(r) if "end" in seam else len(r) - 3]
+        assert (inner >= 3.0 * (1 - 1e-9)).all(), s.id
