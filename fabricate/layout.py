@@ -92,7 +92,7 @@ def read_strips(path) -> list:
         if why == "the outline encloses no area":
             raise InputError(f'{where}: "outline2d" encloses no area', path=path)
         if why:
-            raise InputError(f'{where}: "outline2d" crosses itself ({why.removeprefix("the outline ")})', path=path,
+            raise InputError(f'{where}: "outline2d" {why.removeprefix("the outline ")}', path=path,
                              hint="the strip's flattening overlaps itself: re-run `rig foliate`, which cuts such "
                                   "a strip into pieces before it writes strips.json")
         crossings = s.get("crossings", [])
