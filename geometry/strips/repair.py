@@ -3,11 +3,13 @@
 Two repairs, both local to the strip and made before the marks are placed:
 
 - **narrow runs** (:func:`width_segments`): where the strip is narrower than the minimum width
-  beyond its tips, it ends earlier. A single narrow rung (a pinch) becomes the meeting rung of two
-  pieces joined end to end, each tapering to it; a run of narrow rungs (a thin tail, or a waist
-  narrow over several quads) is left out, the quads between its rungs along with it, and the
-  strip ends before it and begins again after (a tail that reaches the strip's end is cut off).
-  The surface under a dropped run is bare: its crossings are dropped on both partners.
+  beyond its tips, it ends earlier. A run of up to 5 narrow rungs (a pinch) is cut at its middle
+  rung: two pieces joined end to end there, each ending in a tip of at most 3 narrow rungs; a
+  longer run (a long waist) keeps a 3-rung tip on each side and the quads between are left out,
+  the strip ending before and beginning again after; a thin tail at an open strip's end is cut
+  back to a 3-rung tip (the strip ends earlier, at the same junction or fork). The surface under
+  quads left out is bare: their crossings are dropped on both partners. Quads no cut can mend
+  (:func:`unfit_quads`) are left out the same way.
 - **folds** (:func:`geometry.strips.flatten.split_overlapping`): where the flattening would lie on
   itself, the strip is cut into pieces joined end to end.
 """
