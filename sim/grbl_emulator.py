@@ -10,11 +10,16 @@ What it reproduces, because the streamer's correctness depends on it:
 - motion that takes time: trapezoidal velocity profiles from feed, the axes' maximum rates and
   accelerations (``$110..$122``), GRBL's junction-deviation cornering (``$11``) and a look-ahead
   planner (reverse and forward passes, the last block ending at rest). ``time_scale`` runs machine
-  time that many times faster than the wall clock so tests finish quickly;
+  time that many times faster than the wall clock so tests finish quickly. Machine time is the
+  controller's, not this thread's: a line counts from the moment its last byte arrived (or the
+  line before it was done), a sync or a dwell ends when the machine says, so a busy host that wakes
+  the emulator late slows the sender (counted as starvation) but never stretches the motion;
 - planner starvation, counted in :attr:`starvations`: a block that finishes with nothing queued
   behind it while more motion follows later (the head stopped because the sender was too slow), or
   a block whose successor arrived only after it had begun slowing down for the end of the queue
-  (:attr:`late_arrivals`: the head lost speed for the same reason);
+  (:attr:`late_arrivals`: the head lost speed for the same reason), or a line that waits for the
+  buffer to empty (a laser change) arriving after the head had already stopped; the machine time
+  the head stood waiting is :attr:`starved_s`;
 - ``ok`` / ``error:N``, ``ALARM:N``, status reports ``<State|MPos:...|Bf:...|FS:...>`` (``$10``),
   feed hold (``Hold:1`` while decelerating, ``Hold:0`` once stopped), resume only from ``Hold:0``,
   soft reset (``ALARM:3`` when it interrupts motion), check mode (``$C``), laser mode (``$32``),
@@ -76,7 +81,9 @@ _WORD = re.compile(r"([A-Z])([-+]?(?:\d+\.?\d*|\.\d+))?")
 class ExecutedLine:
     """One line the controller executed, in execution order.
 
-    ``t_start``/``t_end`` are ``time.monotonic()`` wall-clock times; for a motion line they are when
+    ``t_start``/``t_end`` are on the ``time.monotonic()`` scale, read off the machine clock
+    (``t0 + machine time / time_scale``: they may lie a little before this thread noticed them); for
+    a motion line they are when
     its first block started moving and its last block finished; for other lines the moment the
     parser applied them. ``laser`` is the spindle/laser state the line ran with: (``"M3"``, ``"M4"``
     or ``"M5"``, S value). ``start``/``end`` are machine positions in mm.
@@ -306,6 +313,15 @@ class GrblEmulator:
     # ------------------------------------------------------------------ controller state
     def _power_on(self):
         self._rx = bytearray()
+        # Machine times (s) for the parser's clock, so that the emulator's own scheduling delays
+        # (this thread waking late on a busy host) never become machine time: a real GRBL parses a
+        # line the moment it has arrived and the line before it is done. ``_eol_arrivals`` holds the
+        # arrival time of each line end in ``_rx``; ``_line_at`` is when the line being parsed could
+        # be parsed; ``_parser_free_at`` when the parser is done with the line before; ``_idle_since``
+        # when the head last came to rest with nothing queued.
+        now_m = self._mnow()
+        self._eol_arrivals: deque = deque()
+        self._line_at = self._parser_free_at = self._idle_since = now_m
         self._planner: list[_Block] = []
         self._pending: dict | None = None
         self._state = "Idle"
@@ -502,6 +518,11 @@ class GrblEmulator:
             self._greet()
         while self._inbound and self._inbound[0][0] <= now:
             self._deliver(self._inbound.popleft()[1], now)
+        # Lines that arrived while this thread was not running reach the planner first, at the
+        # machine time they arrived (see _queue_block); then the machine runs up to now, and what
+        # that made ready (a sync, a dwell's end, room in the planner) is parsed.
+        if self._welcome_due is None:
+            self._parse_available()
         self._advance(self._mnow())
         if self._welcome_due is None:
             self._parse_available()
@@ -529,6 +550,8 @@ class GrblEmulator:
             else:
                 self._rx.append(byte)
                 self.max_rx_used = max(self.max_rx_used, len(self._rx))
+                if byte in (0x0A, 0x0D):
+                    self._eol_arrivals.append((now - self._t0) * self.time_scale)
 
     def _greet(self):
         self._send("")
@@ -576,6 +599,7 @@ class GrblEmulator:
                 self._replan(m)
             else:
                 self._state = "Idle"
+                self._idle_since = m
 
     def _soft_reset(self, *, report_alarm: bool):
         moving = self._state == "Run" or (self._state == "Hold" and self._hold and not self._hold["complete"])
@@ -614,6 +638,8 @@ class GrblEmulator:
         self._hold = None
         self._dwell_until = None
         self._rx.clear()
+        self._eol_arrivals.clear()
+        self._line_at = self._parser_free_at = self._idle_since = self._mnow()
 
     # ------------------------------------------------------------------ motion
     def _head(self):
@@ -738,7 +764,7 @@ class GrblEmulator:
                 self._replan(t_end)
             else:
                 self._state = "Idle"
-                self._stopped_since = t_end
+                self._stopped_since = self._idle_since = t_end
                 return
 
     def _replan(self, m: float):
@@ -803,11 +829,22 @@ class GrblEmulator:
         return _Block(record, last, tuple(start), tuple(end), length, unit, v, a, v_junction)
 
     def _queue_block(self, block: _Block):
-        m = self._mnow()
-        if not self._planner and self._stopped_since is not None and self._state == "Idle":
+        # When the block reached the planner on a controller that never lags: once its line could
+        # be parsed, not before the head came to rest (from Idle) or began its block (while running),
+        # and not after now.
+        m = min(self._line_at, self._mnow())
+        if self._state == "Run":
+            self._advance(m)  # the head as it was when the block arrived
+        if self._state == "Idle":
+            m = max(m, self._idle_since)
+        elif self._planner and self._planner[0].t0 is not None:
+            m = max(m, self._planner[0].t0)
+        m = min(m, self._mnow())
+        if (not self._planner and self._stopped_since is not None and self._state == "Idle"
+                and m > self._stopped_since):
             # The head stopped because nothing was queued, and motion goes on: the planner starved.
             self.starvations += 1
-            self.starved_s += max(m - self._stopped_since, 0.0)
+            self.starved_s += m - self._stopped_since
         self._stopped_since = None
         self._planner.append(block)
         if self._state == "Idle":
@@ -838,6 +875,8 @@ class GrblEmulator:
                 return
             raw = bytes(self._rx[:eol]).decode("ascii", "replace")
             del self._rx[:eol + 1]
+            arrived = self._eol_arrivals.popleft() if self._eol_arrivals else self._mnow()
+            self._line_at = self._parser_free_at = max(arrived, self._parser_free_at)
             # An empty line (also the LF of a CR LF pair) is answered "ok", as GRBL does: why senders
             # end lines with LF alone.
             self.received_lines.append(raw)
@@ -849,17 +888,27 @@ class GrblEmulator:
         if pend.get("sync"):
             if self._planner or self._state == "Run":
                 return False
-            self._stopped_since = None  # a deliberate stop, not starvation
+            # The stop for the sync is the program's; but if the head was already at rest when
+            # the line arrived, it stood waiting for the sender: that much is starvation.
+            if self._stopped_since is not None and self._line_at > self._stopped_since:
+                self.starvations += 1
+                self.starved_s += self._line_at - self._stopped_since
+            # the line goes on the moment the buffer ran empty (or it arrived, if later), and from
+            # then on the head waits for the sender again
+            self._line_at = self._parser_free_at = max(self._line_at, self._idle_since)
+            self._stopped_since = self._line_at if self._state == "Idle" else None
         if pend.get("dwell") is not None:
             if self._dwell_until is None:
-                if self._planner:
+                if self._planner or self._state == "Run":
                     return False
-                self._dwell_until = self._mnow() + pend["dwell"]
-                pend["record"].t_start = time.monotonic()
+                start = max(self._line_at, self._idle_since)
+                self._dwell_until = start + pend["dwell"]
+                pend["record"].t_start = self._wall(start)
             if self._mnow() < self._dwell_until:
                 return False
+            pend["record"].t_end = self._wall(self._dwell_until)
+            self._line_at = self._parser_free_at = self._idle_since = self._dwell_until
             self._dwell_until = None
-            pend["record"].t_end = time.monotonic()
         blocks = pend.get("blocks", [])
         while blocks and len(self._planner) < self.planner_blocks:
             self._queue_block(blocks.pop(0))
@@ -891,6 +940,9 @@ class GrblEmulator:
             self._send("ok")
             return
         if line.startswith("$"):
+            # a '$' command sees the machine as it is now (lines are parsed before the machine is
+            # run up to now: see _step)
+            self._advance(self._mnow())
             self._system_command(line, raw)
             return
         if self._state == "Alarm":

@@ -152,7 +152,13 @@ def test_matches_a_block_by_block_planner_on_random_paths():
 
 def test_estimate_agrees_with_the_grbl_emulator_within_five_percent(tmp_path):
     """A laser sheet streamed through the real streamer to the GRBL emulator (its own planner,
-    run in scaled real time): the machine time it takes is what the header's estimate says."""
+    run in scaled real time): the machine time it takes is what the header's estimate says.
+
+    The emulator's clock is machine time: its own wake-up delays on a busy host never become machine
+    time (a line counts from when it arrived, a sync from when the buffer ran empty), and the time the
+    head stood waiting for a sender that fell behind is measured (``starved_s``) and left out. So the
+    comparison is of the planner model against the emulator's planner, not of the host's load.
+    """
     from fabricate.artwork import strip_artwork, transform_art
     from fabricate.cutting import cut_files
     from fabricate.gcode import sheet_gcode
@@ -178,9 +184,8 @@ def test_estimate_agrees_with_the_grbl_emulator_within_five_percent(tmp_path):
         cut_files([path], port=url)
         moves = [e for e in emu.executed if e.kind == "motion" and e.t_start is not None]
         machine_s = (max(e.t_end for e in moves) - min(e.t_start for e in moves)) * scale
-        starved = emu.starvations
+        starved_s = emu.starved_s
     finally:
         emu.close()
-    if starved:
-        pytest.skip(f"the emulator's planner starved {starved} times (machine too busy to stream)")
-    assert machine_s == pytest.approx(summary["estimated_s"], rel=0.05)
+    assert len(moves) > 100  # the whole sheet ran
+    assert machine_s - starved_s == pytest.approx(summary["estimated_s"], rel=0.05)
