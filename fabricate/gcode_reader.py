@@ -7,11 +7,14 @@ Every part of the station that reads G-code goes through here: the checker
 pictures (:mod:`rig.pictures`). So they agree on what a line says and on where the machine is
 after it.
 
-A line is read as GRBL 1.1 reads it (its ``protocol.c``): comments in ``( )`` and after ``;`` are left
-out (a ``;`` inside ``( )`` belongs to that comment; a ``(`` never closed runs to the end of the line),
-letters are case-insensitive, blanks between a letter and its number are allowed. What is sent of a
-line (:func:`sendable`) and the ``; estimated_s:`` header (:func:`estimated_seconds`) are read here
-too, for :func:`fabricate.cutting.read_gcode`. The modal state follows
+A line is read as GRBL 1.1 reads it: first what ``protocol_main_loop`` (grbl/protocol.c) keeps of it
+(:func:`sendable`: comments in ``( )`` and after ``;`` left out, a ``;`` inside ``( )`` belonging to
+that comment and a ``(`` never closed running to the end of the line; every character up to ``' '``
+and every ``/`` thrown away, so ``Y - 2`` is ``Y-2`` and ``X1 0`` is ``X10``; ``a``-``z`` upper-cased),
+then the words as ``gc_execute_line`` (grbl/gcode.c) and ``read_float`` (grbl/nuts_bolts.c) read
+them: a letter ``A``-``Z``, an optional sign, digits with at most one ``.`` and at least one digit,
+no exponent. The ``; estimated_s:`` header (:func:`estimated_seconds`) is read here too, for
+:func:`fabricate.cutting.read_gcode`. The modal state follows
 GRBL's power-on defaults (G21 millimetres, G90 absolute, laser off) and the words::
 
     G0 G1 G2 G3   motion mode (None until one is given; GRBL would move in G0)
@@ -33,34 +36,46 @@ import numpy as np
 __all__ = ["ModalState", "Block", "GcodeReader", "parse_line", "strip_comment", "sendable", "operation",
            "estimated_seconds", "waits_for_planner", "has_axes", "parse_moves"]
 
-_WORD = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))")
-_LINE = re.compile(r"(?:\s*[A-Za-z]\s*[-+]?(?:\d+\.?\d*|\.\d+))+\s*")
+# read_float (grbl/nuts_bolts.c) on the kept line: sign, digits, one decimal point, a digit at least
+_NUMBER = r"[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)"
+_WORD = re.compile(rf"([A-Z])({_NUMBER})")
+_LINE = re.compile(rf"(?:[A-Z]{_NUMBER})*")
 _OP = re.compile(r";\s*op:\s*(\w+)")
 _ESTIMATE = re.compile(r"^\s*;\s*estimated_s\s*:\s*([0-9.eE+-]+)")
-# GRBL's pre-parse: a "(" starts a comment that ends at the next ")" or, left open, at the end of the
-# line; a ";" inside it does not end the line.
-_PAREN_COMMENT = re.compile(r"\([^)]*\)?")
+# GRBL's pre-parse (protocol_main_loop, grbl/protocol.c), scanned left to right: a "(" starts a comment
+# that ends at the next ")" or, left open, at the end of the line (a ";" inside it ends nothing); a ";"
+# outside one drops the rest of the line.
+_COMMENT = re.compile(r"\([^)]*\)?|;.*", re.DOTALL)
+# ... and of what is left: every character up to " " is thrown away, "/" (block delete, not
+# supported) is ignored, a-z are upper-cased (ASCII only: GRBL compares bytes).
+_KEEP = {c: None for c in range(0x21)} | {ord("/"): None} | {c: c - 32 for c in range(ord("a"), ord("z") + 1)}
 INCH_MM = 25.4
 
 
 def strip_comment(line: str) -> str:
-    """``line`` without its ``( )`` and ``;`` comments, as GRBL 1.1 drops them.
+    """``line`` without its ``( )`` and ``;`` comments, as GRBL 1.1 drops them (blanks kept).
 
-    A ``( )`` comment may sit anywhere, hold a ``;``, and run to the end of the line if it is never
-    closed; a ``;`` outside one ends the line. Removing every ``( )`` comment first, then cutting at the
-    first ``;`` left, is GRBL's left-to-right scan: a ``(`` after the ``;`` is cut away either way.
+    A ``( )`` comment may sit anywhere, hold a ``;`` or a ``(``, and run to the end of the line if it
+    is never closed; a ``;`` outside one ends the line. One left-to-right scan, as protocol.c's.
     """
-    if "(" in line:           # most lines hold no comment: skip the regular expression
-        line = _PAREN_COMMENT.sub("", line)
-    return line.split(";", 1)[0] if ";" in line else line
+    if "(" in line or ";" in line:  # most lines hold no comment: skip the regular expression
+        return _COMMENT.sub("", line)
+    return line
 
 
 def sendable(line: str) -> str:
-    """What of ``line`` is sent to GRBL: no comments, no blanks, upper case ('' if nothing is left).
+    """What of ``line`` is sent to GRBL: exactly what GRBL 1.1 would keep of it ('' if nothing).
 
-    GRBL ignores blanks and comments, but they would take room in its 128-byte RX buffer.
+    The characters ``protocol_main_loop`` (grbl/protocol.c) puts into its line buffer: no comments,
+    nothing up to ``' '`` (blanks, tabs, control characters), no ``/``, ``a``-``z`` upper-cased,
+    everything else as it is (a ``%`` or a stray ``)`` stays, for GRBL to refuse). Sending this rather
+    than the raw line saves room in GRBL's 128-byte RX buffer, and keeps a ``?``, ``!`` or ``~`` inside a
+    comment off the wire (GRBL's serial interrupt would take it as a real-time command). ``line`` is
+    one line, without its end; GRBL's own 79-character limit is not applied here (the callers check
+    ``len``). Characters above 0x7F are kept (a real GRBL never sees them as text) so that callers can
+    refuse them.
     """
-    return "".join(strip_comment(line).split()).upper()
+    return strip_comment(line).translate(_KEEP)
 
 
 def parse_line(line: str) -> tuple[list[tuple[str, float]], str | None]:
@@ -72,12 +87,13 @@ def parse_line(line: str) -> tuple[list[tuple[str, float]], str | None]:
         ``(letter, value)`` in order, letters upper case; every readable word, even on a line
         that also holds something unreadable.
     error : str or None
-        ``"cannot read '...'"`` with the unreadable rest, or None.
+        ``"cannot read '...'"`` with the unreadable rest (as sent: upper case, no blanks), or None
+        (GRBL would answer ``error:1`` or ``error:2`` to such a line).
     """
-    code = strip_comment(line).strip()
+    code = sendable(line)
     if not code:
         return [], None
-    words = [(a.upper(), float(b)) for a, b in _WORD.findall(code)]
+    words = [(a, float(b)) for a, b in _WORD.findall(code)]
     if _LINE.fullmatch(code):
         return words, None
     return words, f"cannot read {_WORD.sub('', code).strip()!r}"

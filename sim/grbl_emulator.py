@@ -929,12 +929,9 @@ class GrblEmulator:
         return rec
 
     def _execute_line(self, raw: str):
-        line = _strip_line(raw)
-        if line is None:
-            self._send("error:11")  # an unclosed comment: GRBL reports it as a bad line
-            return
-        if len(line) >= LINE_BUFFER_SIZE:
-            self._send("error:11")
+        line, overflow = _strip_line(raw)
+        if overflow:
+            self._send("error:11")  # protocol.c: STATUS_OVERFLOW, the line never reaches the parser
             return
         if not line:
             self._send("ok")
@@ -1215,23 +1212,37 @@ class GrblEmulator:
         return "<" + "|".join(fields) + ">"
 
 
-def _strip_line(raw: str) -> str | None:
-    """GRBL's pre-parse: drop spaces, ``(...)`` and ``;`` comments, upper-case. None on a bad comment."""
+def _strip_line(raw: str) -> tuple[str, bool]:
+    """GRBL 1.1's pre-parse of one line: what it keeps, and whether the line overflowed.
+
+    This is ``protocol_main_loop`` in grbl/protocol.c (gnea/grbl 1.1), character by character: once
+    a comment or an overflow has begun (``line_flags``), everything up to the end of the line is
+    thrown away except that a ``)`` ends a ``(`` comment (nested ``(`` are not counted, and a ``(``
+    never closed simply runs to the end of the line: no error); otherwise a character ``<= ' '``
+    (blanks, tabs, control characters) is thrown away, a ``/`` (block delete, "NOT SUPPORTED") is
+    ignored as a character and the block runs, ``(`` starts a comment, ``;`` starts a comment to
+    the end of the line, a character that would be the 80th kept one (``char_counter >=
+    LINE_BUFFER_SIZE-1``) sets the overflow flag (``error:11`` at the end of the line), ``a``-``z``
+    are upper-cased and anything else is kept as it is (``%``, a stray ``)``: ``gc_execute_line``
+    then answers ``error:1``, expected a command letter). The line end itself (``\\n`` or ``\\r``)
+    is not part of ``raw``; real-time bytes were taken out on arrival (serial.c), see ``_deliver``.
+    """
     out = []
-    depth = 0
+    paren = semicolon = overflow = False
     for ch in raw:
-        if depth:
-            if ch == ")":
-                depth = 0
-            continue
-        if ch == "(":
-            depth = 1
+        if paren or semicolon or overflow:
+            if ch == ")" and paren:
+                paren = False
+        elif ch <= " " or ch == "/":
+            pass
+        elif ch == "(":
+            paren = True
         elif ch == ";":
-            break
-        elif ch in " \t\r\n":
-            continue
+            semicolon = True
+        elif len(out) >= LINE_BUFFER_SIZE - 1:
+            overflow = True
+        elif "a" <= ch <= "z":
+            out.append(chr(ord(ch) - 32))
         else:
-            out.append(ch.upper())
-    if depth:
-        return None
-    return "".join(out)
+            out.append(ch)
+    return "".join(out), overflow

@@ -36,6 +36,7 @@ import serial
 
 from geometry.errors import DeviceError, SafetyStop
 
+from ..gcode_reader import sendable
 from .grbl_codes import alarm_message, error_message
 
 log = logging.getLogger(__name__)
@@ -53,24 +54,13 @@ _SETTING = re.compile(r"^\$(\d+)=([-+0-9.]+)")
 
 
 def clean_line(text: str) -> str:
-    """A G-code line as it is sent: comments and blanks removed, upper case ('' if nothing is left).
+    """A G-code line as it is sent: what GRBL 1.1 keeps of it ('' if nothing is left).
 
-    GRBL ignores spaces and comments, but they would take room in its 128-byte RX buffer.
+    :func:`fabricate.gcode_reader.sendable`, so that the driver, the job reader, the checker and the
+    resume logic strip lines one way, GRBL's (protocol.c): comments, blanks and ``/`` left out, upper
+    case. GRBL ignores them anyway, but they would take room in its 128-byte RX buffer.
     """
-    out = []
-    depth = 0
-    for ch in text:
-        if depth:
-            if ch == ")":
-                depth = 0
-            continue
-        if ch == "(":
-            depth = 1
-        elif ch == ";":
-            break
-        elif not ch.isspace():
-            out.append(ch.upper())
-    return "".join(out)
+    return sendable(text)
 
 
 def is_eeprom_write(line: str) -> bool:

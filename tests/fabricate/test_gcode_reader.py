@@ -11,6 +11,8 @@ from fabricate.gcode_reader import (GcodeReader, estimated_seconds, has_axes, pa
                                     waits_for_planner)
 from rig.cutting_job import line_times
 from rig.pictures import gcode_paths
+from sim.grbl_emulator import _strip_line
+from tests.fabricate.grbl_lines import GRBL_LINES
 
 
 def test_a_line_is_read_as_grbl_reads_it():
@@ -66,12 +68,37 @@ def test_read_gcode_and_the_reader_agree_on_every_comment_form(tmp_path):
     assert raw_reader.state.position == [13.0, 14.0, 0.0] and raw_reader.state.spindle == 5
 
 
-def test_what_is_sent_of_a_line_agrees_with_the_drivers_cleaning_on_random_lines():
+def test_the_reader_and_the_driver_keep_of_a_line_what_grbl_keeps():
+    """GRBL 1.1's own answers (tests/fabricate/grbl_lines.py, from protocol.c, gcode.c, nuts_bolts.c):
+    what is sent is what GRBL keeps, a line GRBL cannot read (error:1, error:2) is one the reader
+    cannot read, and a number with blanks inside is read as GRBL reads it."""
+    for raw, kept, answer, feed in GRBL_LINES:
+        sent = sendable(raw)
+        assert clean_line(raw) == sent, raw  # the driver sends what the reader says is sent
+        if kept is None:
+            assert len(sent) >= 80, raw  # GRBL's overflow: the callers refuse such a line by its length
+        else:
+            assert sent == kept, raw
+        words, error = parse_line(raw)
+        assert (error is not None) == (answer in ("error:1", "error:2")), (raw, error)
+        assert words == parse_line(sent)[0], raw
+        if feed is not None and answer == "ok":
+            assert dict(words)["F"] == feed, raw
+
+
+def test_what_is_sent_of_a_line_agrees_with_the_emulators_firmware_loop_on_random_lines():
+    """Two ways of reading a line, one a regular expression, one the emulator's character-by-character
+    copy of protocol.c's loop, on random lines of comment characters, blanks, "/", lower case."""
     rng = np.random.default_rng(25)
-    alphabet = np.array(list("GXYFm0129.-+ \t();;(("))
+    alphabet = np.array(list("GXYFgxm0129.-+ \t\x01();;((//)%"))
     for _ in range(5000):
-        raw = "".join(rng.choice(alphabet, rng.integers(0, 40)))
-        assert sendable(raw) == clean_line(raw), raw
+        raw = "".join(rng.choice(alphabet, rng.integers(0, 90)))
+        kept, overflow = _strip_line(raw)
+        sent = sendable(raw)
+        if overflow:
+            assert len(sent) >= 80 and sent.startswith(kept), raw
+        else:
+            assert sent == kept, raw
 
 
 def test_the_estimate_header_is_read_from_a_comment_line_only():

@@ -16,6 +16,7 @@ import serial
 from serial.urlhandler import protocol_socket
 
 from sim.grbl_emulator import GrblEmulator
+from tests.fabricate.grbl_lines import GRBL_LINES
 from tests.waiting import wait_for, wait_until
 
 
@@ -188,6 +189,21 @@ def test_errors_for_bad_lines(link):
         assert read_until(ser, lambda l: l.startswith(("ok", "error")))[-1] == f"error:{code}", line
     ser.write(b"\n(only a comment)\n")
     assert read_answers(ser, 2) == ["ok", "ok"]
+
+
+def test_lines_are_read_as_grbl_1_1_reads_them(link):
+    """Every comment form, an unclosed "(", "/", blanks inside numbers, lower case, the 79-character
+    line buffer: the answers GRBL's own source gives (tests/fabricate/grbl_lines.py), and for the
+    number rows the feed the parser then holds ($G)."""
+    emu, ser = link
+    for raw, kept, answer, feed in GRBL_LINES:
+        ser.write(raw.encode("ascii") + b"\n")
+        assert read_until(ser, lambda l: l.startswith(("ok", "error")))[-1] == answer, raw
+        if feed is not None:
+            ser.write(b"$G\n")
+            gc = read_until(ser, lambda l: l.startswith("[GC:"))
+            assert gc and float(gc[-1].split(" F")[1].split()[0]) == feed, (raw, gc)
+            assert read_answers(ser, 1)[-1] == "ok"
 
 
 def test_hard_limit_alarm_ignores_the_stream_until_reset(link):
