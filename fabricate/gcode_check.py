@@ -5,7 +5,10 @@ Rules (each violation is reported with its line number):
 - **Words**: only ``G0 G1 G17 G21 G90 G94 M4 M5`` and ``X Y F S``, one motion command per line;
   comments in ``;`` or ``( )``. No inch mode, no relative mode, no ``M3`` (constant power would burn
   corners), no Z.
-- **Lines** at most 80 characters (GRBL's line buffer).
+- **Lines** at most 80 characters as written, and at most 79 as sent (what GRBL keeps of a line,
+  :func:`~fabricate.gcode_reader.sendable`, must fit its 80-byte line buffer with the terminator:
+  protocol.c answers ``error:11`` otherwise). No ``/``: GRBL does not support block delete and runs
+  such a line (protocol.c ignores the character).
 - **Set-up**: ``G21`` and ``G90`` before the first motion, a feed before the first ``G1``.
 - **Power**: ``S`` from 0 to ``max_power``.
 - **Bounds**: every target inside the bed, ``[0, width] x [0, height]``.
@@ -24,7 +27,7 @@ from shapely.geometry import Polygon
 
 from geometry.errors import InputError
 
-from .gcode_reader import GcodeReader, operation
+from .gcode_reader import GcodeReader, operation, sendable, strip_comment
 
 MAX_LINE = 80
 ALLOWED_G = {0, 1, 17, 21, 90, 94}
@@ -73,6 +76,10 @@ def check_gcode(text: str, *, bed=(600.0, 400.0), max_power: int = 1000) -> Chec
         res.lines = n
         if len(raw) > MAX_LINE:
             res.problems.append((n, f"{len(raw)} characters, more than {MAX_LINE}"))
+        elif len(sendable(raw)) >= MAX_LINE:
+            res.problems.append((n, f"{len(sendable(raw))} characters sent, more than GRBL's {MAX_LINE - 1}"))
+        if "/" in strip_comment(raw):
+            res.problems.append((n, "'/' (block delete): GRBL ignores it and runs the line"))
         name = operation(raw)
         if name:
             sections, section = True, name

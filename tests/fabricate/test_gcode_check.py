@@ -25,6 +25,8 @@ def _program(*body):
     (_program("G0 X10 Y10", "M4 S500", "G1 X20 Y10", "M5"), "feed"),
     ("G90\nG0 X10 Y10\nM5\n", "G21"),
     (_program("G0 X10 Y10 ; " + "x" * 80, "M5"), "characters"),
+    (_program("G0X10Y1." + "0" * 72, "M5"), "characters sent"),   # 80 written, 80 kept: error:11
+    (_program("G0 X10 Y10", "/M4 S500", "M5"), "block delete"),
     (_program("G0 X10 Y10", "M4 S800", "G1 X50 Y10 F500", "G1 X50 Y50", "G1 X10 Y50",
               "G1 X10 Y10", "M5", "G0 X20 Y20", "M4 S200", "G1 X30 Y30 F3000", "M5"), "inside the contour"),
     (_program("; op: cut", "G0 X10 Y10", "M4 S800", "G1 X50 Y10 F500", "M5", "; op: score",
