@@ -27,12 +27,14 @@ import dataclasses
 import logging
 import queue
 import re
+import socket
 import threading
 import time
 from collections import deque
 from typing import Callable, Iterable
 
 import serial
+from serial.urlhandler import protocol_socket
 
 from geometry.errors import DeviceError, SafetyStop
 
@@ -160,6 +162,43 @@ class ConnectionLost(DeviceError):
         self.last_acked, self.last_sent = last_acked, last_sent
 
 
+# pyserial's socket:// close sleeps 0.3 s "in case of quick reconnects, give the server some time"
+# (serial/urlhandler/protocol_socket.py). The pause only matters to the next connection to the same
+# server, so it is kept there: the link closes at once, and an open() of the same socket:// URL within
+# RECONNECT_PAUSE_S of this process closing it waits out the rest. A job's end, a test's teardown or a
+# peer that closes right after us no longer pay it.
+RECONNECT_PAUSE_S = 0.3
+_socket_closed_at: dict[str, float] = {}  # socket:// URL -> time.monotonic() of our last close
+
+
+class _SocketLink(protocol_socket.Serial):
+    """pyserial's ``socket://`` link, closed without its 0.3 s pause (see RECONNECT_PAUSE_S)."""
+
+    def close(self):
+        if self.is_open:
+            if self._socket:
+                try:
+                    self._socket.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass  # the peer may be gone already
+                self._socket.close()
+                self._socket = None
+            self.is_open = False
+
+
+def _open_link(url: str, **kwargs) -> serial.SerialBase:
+    """``serial.serial_for_url(url, **kwargs)``, with :class:`_SocketLink` for ``socket://``."""
+    if not url.startswith("socket://"):
+        return serial.serial_for_url(url, **kwargs)
+    wait = _socket_closed_at.get(url, -RECONNECT_PAUSE_S) + RECONNECT_PAUSE_S - time.monotonic()
+    if wait > 0:
+        time.sleep(wait)  # a quick reconnect: give the server the time pyserial would have
+    link = _SocketLink(None, **kwargs)
+    link.port = url
+    link.open()
+    return link
+
+
 class Grbl:
     """A GRBL 1.1 controller behind a pyserial URL.
 
@@ -214,7 +253,7 @@ class Grbl:
         try:
             # pyserial's rfc2217 client does not support a write timeout (NotImplementedError)
             extra = {} if self.url.startswith("rfc2217://") else {"write_timeout": 2.0}
-            self._serial = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.05, **extra)
+            self._serial = _open_link(self.url, baudrate=self.baudrate, timeout=0.05, **extra)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise DeviceError(f"cannot open the controller port {self.url}: {exc}",
                               hint="check the cable and the --port URL (a device path, socket://HOST:PORT "
@@ -250,6 +289,8 @@ class Grbl:
                 self._serial.close()
             except (serial.SerialException, OSError):
                 pass
+            if isinstance(self._serial, _SocketLink):
+                _socket_closed_at[self.url] = time.monotonic()
             self._serial = None
 
     def __enter__(self):

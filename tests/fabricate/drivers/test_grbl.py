@@ -20,7 +20,8 @@ import pytest
 import serial
 import serial.rfc2217
 
-from fabricate.drivers.grbl import ConnectionLost, Grbl, GrblAlarm, GrblJobError, clean_line, parse_status
+from fabricate.drivers.grbl import (RECONNECT_PAUSE_S, ConnectionLost, Grbl, GrblAlarm, GrblJobError, _open_link,
+                                    clean_line, parse_status)
 from geometry.errors import DeviceError
 from sim.grbl_emulator import GrblEmulator
 from tests.waiting import wait_for
@@ -306,6 +307,27 @@ def test_eeprom_writes_go_alone(grbl, backend):
 
 
 # ---------------------------------------------------------------- emulator-only behaviour
+def test_a_socket_link_closes_at_once_and_only_a_quick_reconnect_waits():
+    """pyserial sleeps 0.3 s in every socket:// close for the sake of a quick reconnect; the driver
+    closes at once and makes a reconnect to the same URL wait out the rest of the pause instead."""
+    emu, url = _emulator("socket")
+    try:
+        g = Grbl(url, welcome_timeout=1.0).open()
+        t0 = time.monotonic()
+        g.close()
+        closed = time.monotonic()
+        assert closed - t0 < RECONNECT_PAUSE_S  # pyserial's close alone would take 0.3 s
+        link = _open_link(url, timeout=0.05)    # straight back to the same server: it waits
+        assert time.monotonic() - closed >= RECONNECT_PAUSE_S - 0.01
+        link.close()                            # a bare link close is not the driver's: no pause owed
+        t1 = time.monotonic()
+        link = _open_link(url, timeout=0.05)
+        link.close()
+        assert time.monotonic() - t1 < RECONNECT_PAUSE_S
+    finally:
+        emu.close()
+
+
 @pytest.mark.parametrize("kind", ["socket", "pty"])
 def test_refuses_without_laser_mode(kind):
     emu, url = _emulator(kind, settings={32: 0})
