@@ -4,8 +4,9 @@ The web console's first press of Start (the ring sample, nothing changed: empty 
 ``rig run --object <the ring sample's mesh> --sim`` with no strip options must both end ``done``
 with the cut: every sheet's G-code streamed to the emulated controller and acknowledged to its last
 line. Both run every default, the camera and the mesh too (``rig run`` only lets the emulated laser
-run faster): on today's strips the ring's smaller camera or mesh end in valid sheets, the defaults
-do not (layout: strip 23 (h20-2b) "outline2d" crosses itself). About 3 to 4 minutes each.
+run faster): before the strips' contract the ring's smaller camera or mesh ended in valid sheets and
+the defaults did not (layout: strip 23 (h20-2b) "outline2d" crosses itself). About 3 to 4 minutes
+each.
 
 Checked as a person would: the job record (``rig status --json`` / the API's status document),
 cut.json and the sheets' files on disk, by their own measure.
@@ -22,12 +23,12 @@ from tests.rig.web.test_browser import station  # noqa: F401  (the web tests' se
 
 pytestmark = pytest.mark.slow
 
-NEEDS_STRIPS = pytest.mark.xfail(strict=True, raises=AssertionError,
-                                 reason="issue 23: needs the strips contract (wt-strips)")
+def _check_done_with_the_cut(status: dict, job_dir, *, simulated: bool) -> None:
+    """The job is done, its cut streamed to the end, and its files are there.
 
-
-def _check_done_with_the_cut(status: dict, job_dir) -> None:
-    """The job is done, its cut streamed to the end, and its files are there."""
+    ``simulated``: whether the cut went to the job's own emulator (``rig run --sim``) rather than to
+    the station's configured controller (the web tests' emulated machine stands in for a real one).
+    """
     stages = {s["stage"]: s for s in status["stages"]}
     assert status["state"] == "done", (status["state"], status["fault"],
                                        {name: s["error"] for name, s in stages.items() if s["error"]})
@@ -41,10 +42,9 @@ def _check_done_with_the_cut(status: dict, job_dir) -> None:
     for f in status["cut"]:
         assert f["done"] and f["lines"] > 0 and f["last_acked"] == f["lines"], f
     cut = json.loads((job_dir / "cut.json").read_text())
-    assert cut["simulated"] and cut["sheets"]
+    assert cut["simulated"] is simulated and cut["sheets"]
 
 
-@NEEDS_STRIPS
 def test_the_web_consoles_first_start_of_the_ring_sample_ends_done_with_the_cut(station):  # noqa: F811
     import httpx
 
@@ -66,10 +66,9 @@ def test_the_web_consoles_first_start_of_the_ring_sample_ends_done_with_the_cut(
     defaults = load_config(None, sim=True).job
     assert {k: job.params[k] for k in ("views", "strips", "strips_v", "size_mm", "target_vertices")} == \
         {k: defaults[k] for k in ("views", "strips", "strips_v", "size_mm", "target_vertices")}
-    _check_done_with_the_cut(status, job.dir)
+    _check_done_with_the_cut(status, job.dir, simulated=False)
 
 
-@NEEDS_STRIPS
 def test_rig_run_of_the_ring_sample_with_no_strip_options_ends_done_with_the_cut(tmp_path, capsys):
     from rig.cli import main
     from rig.commands.demo import sample_mesh
@@ -90,4 +89,4 @@ def test_rig_run_of_the_ring_sample_with_no_strip_options_ends_done_with_the_cut
     assert {k: status["params"][k] for k in ("views", "strips", "strips_v", "size_mm")} == \
         {k: defaults[k] for k in ("views", "strips", "strips_v", "size_mm")}
     assert status["params"]["width_mm"] is None
-    _check_done_with_the_cut(status, jobs / "ring")
+    _check_done_with_the_cut(status, jobs / "ring", simulated=True)
