@@ -362,6 +362,52 @@ def sum_noise_model(images, n_pairs: int, pixels) -> tuple:
     return float(alpha), float(beta)
 
 
+#: Fewest crossings per bin of sub-sample position for :func:`unlock_crossings` to trust its histogram.
+MIN_CROSSINGS_PER_BIN = 200
+#: Bins of the sub-sample position's histogram (at most).
+UNLOCK_BINS = 32
+
+
+def unlock_crossings(pos, sigma_pos):
+    """Undo the pull of linearly interpolated crossings towards the middle between two samples.
+
+    A crossing interpolated linearly between two camera samples of a sharp edge (a camera pixel
+    spanning about a projector pixel or more, little defocus) lands near the middle between them
+    whatever its true place: the found sub-sample positions crowd round 0.5 ("pixel locking";
+    measured on the simulated chessboards at 0.5 m, 1.07 projector px per camera px, twice as many
+    found in the middle tenth as on average, and errors of 0.074 camera px RMS against the 0.018
+    the noise predicts). Over a surface the true sub-sample positions are spread evenly, so the
+    found ones' cumulative histogram maps each to its true place (histogram equalisation, measured
+    from the capture itself: no model of the blur or the sampling). The noise is stretched by the
+    same map's slope.
+
+    Parameters
+    ----------
+    pos : (n,) float64
+        Crossings' positions along the lines, camera pixels (sample centres at whole numbers).
+    sigma_pos : (n,) float32
+        Their predicted standard deviations from the intensity noise.
+
+    Returns
+    -------
+    pos, sigma_pos : (n,) float64, (n,) float32
+        New arrays; the inputs unchanged when there are too few crossings to tell.
+    """
+    n_bins = min(UNLOCK_BINS, pos.size // MIN_CROSSINGS_PER_BIN)
+    if n_bins < 8:
+        return pos, sigma_pos
+    whole = np.floor(pos)
+    frac = pos - whole
+    sample = frac if frac.size <= 400_000 else frac[:: frac.size // 400_000 + 1]
+    grid = np.linspace(0.0, 1.0, n_bins + 1)
+    cdf = np.searchsorted(np.sort(sample), grid).astype(np.float64) / sample.size
+    cdf[0], cdf[-1] = 0.0, 1.0
+    slope = np.diff(cdf) * n_bins  # the map's slope per bin
+    k = np.minimum((frac * n_bins).astype(np.int64), n_bins - 1)
+    unlocked = whole + cdf[k] + slope[k] * (frac - grid[k])
+    return unlocked, (sigma_pos * slope[k]).astype(np.float32)
+
+
 def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "columns", *,
                    direction: str | None = None, noise_model=None, max_weak_run: int = MAX_WEAK_RUN) -> SubpixelCodes:
     """Sub-pixel projector columns (or rows) from the crossings of each bit's pattern and inverse.
@@ -565,6 +611,7 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
 
     pos = in_line_order(bp + along)  # line position of each crossing
     sigma_pos = in_line_order(sigma)
+    pos, sigma_pos = unlock_crossings(pos, sigma_pos)
     bound = bound_concat if merge is None else bound_concat[merge]
     cross_bracket = cb_concat if merge is None else cb_concat[merge]
     run_of_cross = run_of_strong[cross_bracket]
