@@ -203,6 +203,11 @@ def fit_noise(mean, var, modulation, valid, steps):
     return (float(a0), float(b0)), noise_sigma, phase_noise, snr
 
 
+#: Standard deviations of the fringe-order prediction's error left to pi for the order to be kept
+#: (3: one wrong order in about 370 pixels of those so judged).
+ORDER_MARGIN = 3.0
+
+
 def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | None = None,
                  shadow_modulation: float | None = None, min_modulation: float | None = None,
                  unwrap_tolerance: float = 0.5, compensate: bool = True,
@@ -288,6 +293,26 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
     mean_c, Bf_c, var_c = core["mean"], core["level_mod"][first_axis][-1], core["var"]
     (a0, b0), noise_sigma, phase_noise, snr = fit_noise(mean_c, var_c, Bf_c, valid_c, N)
     sigma_c = np.sqrt(np.maximum(np.float32(a0) + np.float32(b0) * mean_c, np.float32(1e-12)))
+    # A fringe order is picked from the coarser level's absolute phase scaled by the period ratio:
+    # it is wrong once that prediction errs by pi. Where the predicted spread of the prediction
+    # minus the finer phase (ratio^2 v_coarse + v_fine, v = (2 / N) sigma^2 / B^2) leaves less than
+    # ORDER_MARGIN standard deviations to pi (low modulation: dark albedo, strong defocus), the
+    # order cannot be trusted and the pixel is an unwrap failure rather than a valid coordinate.
+    k2 = np.float32(2.0 / N) * sigma_c * sigma_c
+    limit = np.float32((np.pi / ORDER_MARGIN) ** 2)
+    untrusted = np.zeros(n_kept, bool)
+    for axis in sequence.axes:
+        periods, mods = sequence.periods(axis), core["level_mod"][axis]
+        for level in range(1, len(periods)):
+            ratio = np.float32(periods[level - 1] / periods[level])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                spread2 = k2 * (ratio * ratio / (mods[level - 1] * mods[level - 1]) + 1 / (mods[level] * mods[level]))
+            untrusted |= spread2 > limit  # no noise estimate (NaN): nothing to judge by
+    if np.any(untrusted & valid_c):  # the noise figures are over the valid pixels: those left
+        fail_c |= untrusted & valid_c
+        valid_c &= ~untrusted
+        (a0, b0), noise_sigma, phase_noise, snr = fit_noise(mean_c, var_c, Bf_c, valid_c, N)
+        sigma_c = np.sqrt(np.maximum(np.float32(a0) + np.float32(b0) * mean_c, np.float32(1e-12)))
     std_of = {}  # per axis: sqrt(2 / N) sigma / B of its finest level, in projector pixels
     for axis in sequence.axes:
         with np.errstate(divide="ignore", invalid="ignore"):

@@ -289,11 +289,11 @@ def test_points_without_immediate_neighbours_keep_their_normal():
 
 #: Where the acceptance below fails for the decode's part of issue 24, not the triangulation's.
 _DECODE_SHORTFALLS = {
-    ("graycode", "above", 500): "the sub-pixel column crossings err by 0.078 px RMS where they predict 0.025 "
-                                "(issue 24 cause 2, rig/graycode.py): the column gets ten times its due weight",
-    ("phase-rows", "diagonal", 3600): "6% of the decoded pixels, all on black squares, have wrong fringe orders "
-                                      "(4.3 px RMS against 0.49 predicted) that the decode keeps as valid",
-}
+    ("graycode", layout, 500): "at 0.5 m (1.07 to 1.11 projector px per camera px along the lines) the board is 1.40x "
+                               "the predicted flatness: the unlocked sub-pixel crossings still err by 0.034 px RMS where "
+                               "they predict 0.018 (one histogram for footprints that lock differently), and the "
+                               "whole-pixel codes at the squares' edges by 0.37 px against 1/sqrt(12) = 0.29"
+    for layout in ("above", "diagonal")}
 
 
 def _acceptance_case(sequence, layout, distance):
@@ -367,16 +367,15 @@ def issue_rig_board():
 
 def test_the_issues_rig_keeps_what_opencv_keeps(issue_rig_board):
     """At least 90% of the points a plain OpenCV decode and cv2.triangulatePoints make (measured:
-    100%, 102,208 of 102,211; 72% before issue 24), and flatter (1.86 against 2.24 mm; 2.51 before)."""
+    107%, 109,471 against 102,211; 72% before issue 24), and flatter (0.21 against 2.24 mm; 1.86 with
+    sub-pixel rows locked to the middle between samples, 2.51 before)."""
     ours, theirs, plane = issue_rig_board
     assert ours.stats["points"] >= 0.9 * len(theirs)
     assert _flatness(ours.points, plane) < _flatness(theirs, plane)
     assert ours.stats["depth"]["carried_by"] in ("row", "both")
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError,
-                   reason="whole-pixel rows carry the depth here (0.29 px x 9 mm): half OpenCV's flatness needs "
-                          "sub-pixel rows, the decoding half of issue 24 (rig/graycode.py)")
 def test_the_issues_rig_is_twice_as_flat_as_opencv(issue_rig_board):
+    """Sub-pixel rows (unlocked crossings) carry the depth: at most half OpenCV's flatness RMS."""
     ours, theirs, plane = issue_rig_board
     assert _flatness(ours.points, plane) <= 0.5 * _flatness(theirs, plane)
