@@ -303,8 +303,9 @@ class SubpixelCodes:
         Projector column (or row), pixel centres at whole numbers; NaN where not ``decoded``.
     std : (h, w) float32
         Its predicted standard deviation, projector pixels (inf where not ``decoded``): from the
-        crossings' noise where interpolated, 1 / sqrt(12) (a uniform error within the pixel) where
-        the whole-pixel code is kept.
+        crossings' noise and their spread about their neighbours' line where interpolated,
+        sqrt((1 + f^2) / 12) where the whole-pixel code is kept (uniform within the projector pixel
+        and within the camera pixel's footprint of f projector pixels).
     interpolated : (h, w) bool
         Pixels whose coordinate lies between two crossings of their run (sub-pixel).
     decoded : (h, w) bool
@@ -362,10 +363,91 @@ def sum_noise_model(images, n_pairs: int, pixels) -> tuple:
     return float(alpha), float(beta)
 
 
+#: How far past a run's outer crossings its pixels are extrapolated: pixels, and intervals.
+EXTRAPOLATE_PIXELS = 2
+EXTRAPOLATE_REACH = 1.0
 #: Fewest crossings per bin of sub-sample position for :func:`unlock_crossings` to trust its histogram.
 MIN_CROSSINGS_PER_BIN = 200
 #: Bins of the sub-sample position's histogram (at most).
 UNLOCK_BINS = 32
+
+
+def crossing_excess_variance(pos, sigma_pos, bound, run, *, half_window: int = 24):
+    """The crossings' spread beyond their predicted noise, from how far each lies off the curve
+    through its run's neighbours (camera pixels squared, one figure for the capture's axis).
+
+    Over a few dozen neighbouring boundaries a smooth surface maps projector coordinates to camera
+    positions along a line as a gentle curve; what the crossings scatter about it more than their
+    noise predicts is the interpolation's own error (the sampling and blur of the edge between two
+    camera samples, what :func:`unlock_crossings` leaves). Each crossing's offset from the
+    least-squares quadratic through the crossings within ``half_window`` of it in its run (itself
+    included, its leverage accounted for) is compared with its predicted variance; the excess is
+    the added variance that makes the median of the squared ratios that of a unit normal's
+    (0.455), robust to the few that a depth step or a wrong code throws off. Measured on the
+    simulated chessboards: 0.021 to 0.023 camera px at 0.5 m (the crossings err by 0.034 to 0.038
+    after unlocking, against 0.019 to 0.024 from the noise), 0.003 to 0.004 at 3.6 m (0.019 against
+    0.019). A bias that stays alike over the whole window (a camera pixel spanning exactly a
+    projector pixel) is not seen.
+
+    Parameters
+    ----------
+    pos : (n,) float64
+        Crossings in line order (camera pixels along the lines laid end to end).
+    sigma_pos : (n,) float32
+    bound : (n,) float64
+        The projector boundary of each.
+    run : (n,) int
+        The run each belongs to (neighbours of other runs are not used).
+
+    Returns
+    -------
+    float
+        The excess variance, >= 0.
+    """
+    n = pos.size
+    if n < 50:
+        return 0.0
+    x_all, y_all = bound.astype(np.float64), pos.astype(np.float64)
+    # sums of x^0..x^4 and y x^0..x^2 over each crossing's neighbours, x its boundary's offset
+    Sx = np.zeros((5, n))
+    Sy = np.zeros((3, n))
+    for o in range(-half_window, half_window + 1):
+        idx = np.clip(np.arange(n) + o, 0, n - 1)
+        use = (run[idx] == run) & (np.arange(n) + o >= 0) & (np.arange(n) + o < n)
+        x = np.where(use, x_all[idx] - x_all, 0.0)
+        y = np.where(use, y_all[idx] - y_all, 0.0)  # offsets: no line's start in the sums
+        xp = use.astype(np.float64)
+        for k in range(5):
+            Sx[k] += xp
+            if k < 3:
+                Sy[k] += xp * y
+            xp = xp * x
+    # a quadratic (the mapping's curvature over the window) fitted by least squares: its value
+    # and the crossing's leverage at x = 0
+    A = np.stack([np.stack([Sx[i + j] for j in range(3)], -1) for i in range(3)], -2)  # (n, 3, 3)
+    good = Sx[0] >= half_window + 4
+    det = np.linalg.det(A)
+    good &= np.abs(det) > 1e-9 * np.maximum(Sx[4] * Sx[2] * Sx[0], 1e-30)
+    if good.sum() < 50:
+        return 0.0
+    A_inv = np.linalg.inv(A[good])
+    at_self = np.einsum("ni,ni->n", A_inv[:, 0, :], Sy.T[good])
+    leverage = A_inv[:, 0, 0]
+    sigma_pos = sigma_pos[good]
+    ok = leverage < 0.5
+    at_self, leverage, sigma_pos = at_self[ok], leverage[ok], sigma_pos[ok]
+    if at_self.size < 50:
+        return 0.0
+    resid2 = at_self ** 2 / (1 - leverage)  # the crossing's own offset is 0
+    v = sigma_pos.astype(np.float64) ** 2
+    target = 0.455  # median of a chi-square of one degree of freedom
+    if np.median(resid2 / v) <= target:
+        return 0.0
+    lo, hi = 0.0, float(np.median(resid2))
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if np.median(resid2 / (v + mid)) > target else (lo, mid)
+    return 0.5 * (lo + hi)
 
 
 def unlock_crossings(pos, sigma_pos):
@@ -615,6 +697,9 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
     bound = bound_concat if merge is None else bound_concat[merge]
     cross_bracket = cb_concat if merge is None else cb_concat[merge]
     run_of_cross = run_of_strong[cross_bracket]
+    excess = crossing_excess_variance(pos, sigma_pos, bound, run_of_cross)
+    if excess > 0:
+        sigma_pos = np.sqrt(sigma_pos * sigma_pos + f32(excess))
     cols = np.arange(n_cross, dtype=np.int32)
     # the two crossings of one bracket found the wrong way round (noise): both at their middle
     pair = np.flatnonzero(cross_bracket[1:] == cross_bracket[:-1])
@@ -677,6 +762,41 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
         out_value[q] = inter[fits]
         out_std[q] = std[fits]
         out_interp[q] = True
+        # A run's end pixels, before its first crossing or past its last (the edge of a printed square,
+        # a shadow), from the line through the two crossings nearest them, continued by up to
+        # EXTRAPOLATE_REACH of their interval: a whole-pixel code there errs by more than 1 / sqrt(12)
+        # where a camera pixel spans about a projector pixel (0.37 px measured on the simulated
+        # chessboard at 0.5 m).
+        k_all = np.flatnonzero(usable)
+        before = np.concatenate([[False], usable[:-1]])[k_all]  # the interval before is of the run too
+        after = np.concatenate([usable[1:], [False]])[k_all]
+        ends = [(k_all[~before], np.ceil(pos[k_all[~before]]).astype(np.int64) - 1, -1),
+                (k_all[~after], np.ceil(pos[k_all[~after] + 1]).astype(np.int64), 1)]
+        for k_end, q0, way in ends:
+            for j in range(EXTRAPOLATE_PIXELS):
+                q = q0 + way * j
+                at = pos[k_end] if way < 0 else pos[k_end + 1]
+                near = (np.abs(q - at) <= EXTRAPOLATE_REACH * span[k_end]) & (q >= 0) & (q < code.size)
+                near &= (q // n_line) == (np.floor(at).astype(np.int64) // n_line)
+                kk, q = k_end[near], q[near]
+                near = has[q] & ~out_interp[q]
+                kk, q = kk[near], q[near]
+                lam = ((q - pos[kk]) / span[kk]).astype(f32)
+                value = bound[kk].astype(f32) + lam * dbound[kk]
+                fits = (value >= lo[q] - f32(0.5 + 1e-3)) & (value <= hi[q] + f32(0.5 + 1e-3))
+                std = scale[kk] * np.sqrt((1 - lam) ** 2 * var0[kk] + lam * lam * var1[kk])
+                q = q[fits]
+                out_value[q] = value[fits]
+                out_std[q] = std[fits]
+                out_interp[q] = True
+        # A whole-pixel code is that of some point of the camera pixel's footprint on the projector,
+        # not of its centre: at a run's end (a colour edge, a shadow) the light it read may come
+        # from anywhere in it. Uniform within the code's pixel and within the footprint (f
+        # projector pixels along the line, the median spacing of the crossings): (1 + f^2) / 12.
+        f_px = np.abs(dbound[usable]) * inv_span[usable]
+        if f_px.size:
+            f_px = float(np.median(f_px))
+            out_std[has & ~out_interp] = f32(np.sqrt((1 + f_px * f_px) / 12))
     shape = (h, w) if direction == "x" else (w, h)
 
     def image(a):

@@ -206,6 +206,8 @@ def fit_noise(mean, var, modulation, valid, steps):
 #: Standard deviations of the fringe-order prediction's error left to pi for the order to be kept
 #: (3: one wrong order in about 370 pixels of those so judged).
 ORDER_MARGIN = 3.0
+#: How much larger than the capture's median a pixel's order spread must be to be judged by it.
+ORDER_NOISIER = 4.0
 
 
 def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | None = None,
@@ -294,10 +296,13 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
     (a0, b0), noise_sigma, phase_noise, snr = fit_noise(mean_c, var_c, Bf_c, valid_c, N)
     sigma_c = np.sqrt(np.maximum(np.float32(a0) + np.float32(b0) * mean_c, np.float32(1e-12)))
     # A fringe order is picked from the coarser level's absolute phase scaled by the period ratio:
-    # it is wrong once that prediction errs by pi. Where the predicted spread of the prediction
-    # minus the finer phase (ratio^2 v_coarse + v_fine, v = (2 / N) sigma^2 / B^2) leaves less than
-    # ORDER_MARGIN standard deviations to pi (low modulation: dark albedo, strong defocus), the
-    # order cannot be trusted and the pixel is an unwrap failure rather than a valid coordinate.
+    # it is wrong once that prediction errs by pi. Its spread per pixel goes as
+    # ratio^2 / B_coarse^2 + 1 / B_fine^2 times the noise (v = (2 / N) sigma^2 / B^2), scaled to
+    # what the levels' disagreement shows over the valid pixels (its median against a normal's:
+    # the noise model also holds systematic residuals, clipping or gamma, that do not move the
+    # orders). Where that spread leaves less than ORDER_MARGIN standard deviations to pi (low
+    # modulation: dark albedo, strong defocus), the order cannot be trusted and the pixel is an
+    # unwrap failure rather than a valid coordinate.
     k2 = np.float32(2.0 / N) * sigma_c * sigma_c
     limit = np.float32((np.pi / ORDER_MARGIN) ** 2)
     untrusted = np.zeros(n_kept, bool)
@@ -307,7 +312,16 @@ def decode_phase(images, sequence: PhaseShiftSequence, *, full_scale: float | No
             ratio = np.float32(periods[level - 1] / periods[level])
             with np.errstate(divide="ignore", invalid="ignore"):
                 spread2 = k2 * (ratio * ratio / (mods[level - 1] * mods[level - 1]) + 1 / (mods[level] * mods[level]))
-            untrusted |= spread2 > limit  # no noise estimate (NaN): nothing to judge by
+                seen = core["resid"][axis][level - 1]
+                use = valid_c & np.isfinite(spread2) & (spread2 > 0)
+                if np.count_nonzero(use) < 100:
+                    continue
+                sample = np.flatnonzero(use)[:: max(1, int(np.count_nonzero(use)) // 50_000)]
+                scale = np.median(seen[sample] ** 2 / spread2[sample]) / 0.455  # chi-square(1)'s median
+                typical = np.median(spread2[sample])
+            # ... and only where the pixel is noisier than most (ORDER_NOISIER): a systematic error
+            # (an uncompensated gamma) moves every pixel's levels alike and is bounded, not a tail
+            untrusted |= (np.float32(scale) * spread2 > limit) & (spread2 > np.float32(ORDER_NOISIER * typical))
     if np.any(untrusted & valid_c):  # the noise figures are over the valid pixels: those left
         fail_c |= untrusted & valid_c
         valid_c &= ~untrusted
@@ -399,6 +413,7 @@ def _decode_compact(sub, sequence, full_scale, shadow_modulation, min_modulation
     unwrap_fail = np.zeros(m, bool)
     out_of_range = np.zeros(m, bool)
     consistency = []
+    resids = {}  # per axis, per level after the first: the coarser level's prediction minus the finer
     compensation = {}
     n_levels_total = 0
     for axis in sequence.axes:
@@ -448,6 +463,7 @@ def _decode_compact(sub, sequence, full_scale, shadow_modulation, min_modulation
             if axis == sequence.axes[0] and level == len(periods) - 1:
                 consistency.append((resid, mods[level - 1], B, ratio))
             axis_fail |= np.abs(resid) > tol
+            resids.setdefault(axis, []).append(resid)
             Phi = Phi_new
             phis.append(phi)
         lowmod |= np.min(np.stack(mods), axis=0) < min_modulation
@@ -467,4 +483,5 @@ def _decode_compact(sub, sequence, full_scale, shadow_modulation, min_modulation
             var = resid * resid / (np.float32(2.0 / N) * (np.float32(ratio * ratio) / (B_c * B_c) + 1 / (B_f * B_f)))
     return {"sat": sat, "mean": mean_acc / np.float32(n_levels_total), "var": var, "coords": coords,
             "wrapped": wrapped, "level_mod": level_mod, "shadow": shadow, "lowmod": lowmod,
-            "unwrap_fail": unwrap_fail, "out_of_range": out_of_range, "compensation": compensation}
+            "unwrap_fail": unwrap_fail, "out_of_range": out_of_range, "compensation": compensation,
+            "resid": resids}

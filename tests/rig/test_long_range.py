@@ -289,11 +289,12 @@ def test_points_without_immediate_neighbours_keep_their_normal():
 
 #: Where the acceptance below fails for the decode's part of issue 24, not the triangulation's.
 _DECODE_SHORTFALLS = {
-    ("graycode", layout, 500): "at 0.5 m (1.07 to 1.11 projector px per camera px along the lines) the board is 1.40x "
-                               "the predicted flatness: the unlocked sub-pixel crossings still err by 0.034 px RMS where "
-                               "they predict 0.018 (one histogram for footprints that lock differently), and the "
-                               "whole-pixel codes at the squares' edges by 0.37 px against 1/sqrt(12) = 0.29"
-    for layout in ("above", "diagonal")}
+    ("graycode", "diagonal", 500): "1.24x the predicted flatness (0.045 against 0.036 mm): the camera rows' "
+                                   "crossings span 0.8 to 1.2 projector px per camera px, which lock to the middle "
+                                   "between samples differently, and one histogram unlocks them; where a camera pixel "
+                                   "spans 0.8 to 1 projector px they err by 0.039 camera px RMS against 0.027 "
+                                   "predicted (0.034 against 0.027 over all rows' crossings)",
+}
 
 
 def _acceptance_case(sequence, layout, distance):
