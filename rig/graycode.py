@@ -363,6 +363,8 @@ def sum_noise_model(images, n_pairs: int, pixels) -> tuple:
     return float(alpha), float(beta)
 
 
+#: Crossings sampled to measure their spread beyond the noise (:func:`crossing_excess_variance`).
+EXCESS_SAMPLE = 40_000
 #: How far past a run's outer crossings its pixels are extrapolated: pixels, and intervals.
 EXTRAPOLATE_PIXELS = 2
 EXTRAPOLATE_REACH = 1.0
@@ -407,15 +409,19 @@ def crossing_excess_variance(pos, sigma_pos, bound, run, *, half_window: int = 2
     n = pos.size
     if n < 50:
         return 0.0
-    x_all, y_all = bound.astype(np.float64), pos.astype(np.float64)
+    # one figure for the axis: a sample of the crossings is enough to tell (as their centres)
+    centre = np.arange(0, n, max(1, n // EXCESS_SAMPLE))
+    m_c = centre.size
+    x_c, y_c, run_c = bound[centre].astype(np.float64), pos[centre].astype(np.float64), run[centre]
+    sigma_pos = sigma_pos[centre]
     # sums of x^0..x^4 and y x^0..x^2 over each crossing's neighbours, x its boundary's offset
-    Sx = np.zeros((5, n))
-    Sy = np.zeros((3, n))
+    Sx = np.zeros((5, m_c))
+    Sy = np.zeros((3, m_c))
     for o in range(-half_window, half_window + 1):
-        idx = np.clip(np.arange(n) + o, 0, n - 1)
-        use = (run[idx] == run) & (np.arange(n) + o >= 0) & (np.arange(n) + o < n)
-        x = np.where(use, x_all[idx] - x_all, 0.0)
-        y = np.where(use, y_all[idx] - y_all, 0.0)  # offsets: no line's start in the sums
+        idx = np.clip(centre + o, 0, n - 1)
+        use = (run[idx] == run_c) & (centre + o >= 0) & (centre + o < n)
+        x = np.where(use, bound[idx] - x_c, 0.0)
+        y = np.where(use, pos[idx] - y_c, 0.0)  # offsets: no line's start in the sums
         xp = use.astype(np.float64)
         for k in range(5):
             Sx[k] += xp
@@ -440,11 +446,15 @@ def crossing_excess_variance(pos, sigma_pos, bound, run, *, half_window: int = 2
         return 0.0
     resid2 = at_self ** 2 / (1 - leverage)  # the crossing's own offset is 0
     v = sigma_pos.astype(np.float64) ** 2
+    finite = np.isfinite(resid2) & (v > 0) & np.isfinite(v)
+    if finite.sum() < 50:
+        return 0.0
+    resid2, v = resid2[finite], v[finite]
     target = 0.455  # median of a chi-square of one degree of freedom
     if np.median(resid2 / v) <= target:
         return 0.0
     lo, hi = 0.0, float(np.median(resid2))
-    for _ in range(40):
+    for _ in range(30):  # to a billionth of the residuals' median
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if np.median(resid2 / (v + mid)) > target else (lo, mid)
     return 0.5 * (lo + hi)
