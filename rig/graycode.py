@@ -364,7 +364,7 @@ def sum_noise_model(images, n_pairs: int, pixels) -> tuple:
 
 
 #: Crossings sampled to measure their spread beyond the noise (:func:`crossing_excess_variance`).
-EXCESS_SAMPLE = 40_000
+EXCESS_SAMPLE = 10_000
 #: How far past a run's outer crossings its pixels are extrapolated: pixels, and intervals.
 EXTRAPOLATE_PIXELS = 2
 EXTRAPOLATE_REACH = 1.0
@@ -411,34 +411,32 @@ def crossing_excess_variance(pos, sigma_pos, bound, run, *, half_window: int = 2
         return 0.0
     # one figure for the axis: a sample of the crossings is enough to tell (as their centres)
     centre = np.arange(0, n, max(1, n // EXCESS_SAMPLE))
-    m_c = centre.size
     x_c, y_c, run_c = bound[centre].astype(np.float64), pos[centre].astype(np.float64), run[centre]
     sigma_pos = sigma_pos[centre]
     # sums of x^0..x^4 and y x^0..x^2 over each crossing's neighbours, x its boundary's offset
-    Sx = np.zeros((5, m_c))
-    Sy = np.zeros((3, m_c))
-    for o in range(-half_window, half_window + 1):
-        idx = np.clip(centre + o, 0, n - 1)
-        use = (run[idx] == run_c) & (centre + o >= 0) & (centre + o < n)
-        x = np.where(use, bound[idx] - x_c, 0.0)
-        y = np.where(use, pos[idx] - y_c, 0.0)  # offsets: no line's start in the sums
-        xp = use.astype(np.float64)
-        for k in range(5):
-            Sx[k] += xp
-            if k < 3:
-                Sy[k] += xp * y
-            xp = xp * x
-    # a quadratic (the mapping's curvature over the window) fitted by least squares: its value
-    # and the crossing's leverage at x = 0
-    A = np.stack([np.stack([Sx[i + j] for j in range(3)], -1) for i in range(3)], -2)  # (n, 3, 3)
-    good = Sx[0] >= half_window + 4
-    det = np.linalg.det(A)
-    good &= np.abs(det) > 1e-9 * np.maximum(Sx[4] * Sx[2] * Sx[0], 1e-30)
+    # (all the neighbours at once: (m, 2 half_window + 1) gathers)
+    idx = centre[:, None] + np.arange(-half_window, half_window + 1)[None, :]
+    use = (idx >= 0) & (idx < n)
+    idx = np.clip(idx, 0, n - 1)
+    use &= run[idx] == run_c[:, None]
+    x = np.where(use, bound[idx] - x_c[:, None], 0.0)
+    y = np.where(use, pos[idx] - y_c[:, None], 0.0)  # offsets: no line's start in the sums
+    x2 = x * x
+    Sx = np.stack([use.sum(axis=1, dtype=np.float64), x.sum(axis=1), x2.sum(axis=1), (x2 * x).sum(axis=1),
+                   (x2 * x2).sum(axis=1)])
+    Sy = np.stack([y.sum(axis=1), (x * y).sum(axis=1), (x2 * y).sum(axis=1)])
+    # a quadratic (the mapping's curvature over the window) fitted by least squares: its value and
+    # the crossing's leverage at x = 0, from the first row of the 3 x 3 normal matrix's inverse
+    # (cofactors of the Hankel matrix of the sums)
+    s0, s1, s2, s3, s4 = Sx
+    c0, c1, c2 = s2 * s4 - s3 * s3, s2 * s3 - s1 * s4, s1 * s3 - s2 * s2
+    det = s0 * c0 + s1 * c1 + s2 * c2
+    good = (s0 >= half_window + 4) & (np.abs(det) > 1e-9 * np.maximum(s4 * s2 * s0, 1e-30))
     if good.sum() < 50:
         return 0.0
-    A_inv = np.linalg.inv(A[good])
-    at_self = np.einsum("ni,ni->n", A_inv[:, 0, :], Sy.T[good])
-    leverage = A_inv[:, 0, 0]
+    det = det[good]
+    at_self = (c0[good] * Sy[0, good] + c1[good] * Sy[1, good] + c2[good] * Sy[2, good]) / det
+    leverage = c0[good] / det
     sigma_pos = sigma_pos[good]
     ok = leverage < 0.5
     at_self, leverage, sigma_pos = at_self[ok], leverage[ok], sigma_pos[ok]
