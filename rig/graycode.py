@@ -498,6 +498,18 @@ def unlock_crossings(pos, sigma_pos):
     return unlocked, (sigma_pos * slope[k]).astype(np.float32)
 
 
+def _transposed(a):
+    """A C-contiguous transpose of a 2-D map: OpenCV's blocked transpose where it takes the type
+    (two to three times numpy's strided copy of a whole frame), numpy's otherwise."""
+    import cv2
+
+    if a.dtype == bool:
+        return cv2.transpose(a.view(np.uint8)).view(bool)
+    if a.dtype in (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32, np.float64):
+        return cv2.transpose(a)
+    return np.ascontiguousarray(a.T)
+
+
 def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "columns", *,
                    direction: str | None = None, noise_model=None, max_weak_run: int = MAX_WEAK_RUN) -> SubpixelCodes:
     """Sub-pixel projector columns (or rows) from the crossings of each bit's pattern and inverse.
@@ -574,7 +586,7 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
         n_line = h
 
         def lines(a):
-            return np.ascontiguousarray(a.T).ravel()
+            return _transposed(np.ascontiguousarray(a)).ravel()
 
         def to_image(q):
             return (q % h) * w + q // h
@@ -803,13 +815,13 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
         # projector pixels along the line, the median spacing of the crossings): (1 + f^2) / 12.
         f_px = np.abs(dbound[usable]) * inv_span[usable]
         if f_px.size:
-            f_px = float(np.median(f_px))
+            f_px = float(np.median(f_px[:: f_px.size // 20_000 + 1]))
             out_std[has & ~out_interp] = f32(np.sqrt((1 + f_px * f_px) / 12))
     shape = (h, w) if direction == "x" else (w, h)
 
     def image(a):
         a = a.reshape(shape)
-        return a if direction == "x" else np.ascontiguousarray(a.T)
+        return a if direction == "x" else _transposed(a)
 
     return SubpixelCodes(value=image(out_value), std=image(out_std), interpolated=image(out_interp),
                          decoded=image(has), direction=direction)
