@@ -289,7 +289,7 @@ def test_points_without_immediate_neighbours_keep_their_normal():
 
 #: Where the acceptance below fails for the decode's part of issue 24, not the triangulation's.
 _DECODE_SHORTFALLS = {
-    ("graycode", "diagonal", 500): "1.24x the predicted flatness (0.045 against 0.036 mm): the camera rows' "
+    ("graycode", "diagonal", 500): "1.23x the predicted flatness (0.045 against 0.036 mm): the camera rows' "
                                    "crossings span 0.8 to 1.2 projector px per camera px, which lock to the middle "
                                    "between samples differently, and one histogram unlocks them; where a camera pixel "
                                    "spans 0.8 to 1 projector px they err by 0.039 camera px RMS against 0.027 "
