@@ -303,8 +303,9 @@ class SubpixelCodes:
         Projector column (or row), pixel centres at whole numbers; NaN where not ``decoded``.
     std : (h, w) float32
         Its predicted standard deviation, projector pixels (inf where not ``decoded``): from the
-        crossings' noise where interpolated, 1 / sqrt(12) (a uniform error within the pixel) where
-        the whole-pixel code is kept.
+        crossings' noise and their spread about their neighbours' line where interpolated,
+        sqrt((1 + f^2) / 12) where the whole-pixel code is kept (uniform within the projector pixel
+        and within the camera pixel's footprint of f projector pixels).
     interpolated : (h, w) bool
         Pixels whose coordinate lies between two crossings of their run (sub-pixel).
     decoded : (h, w) bool
@@ -360,6 +361,153 @@ def sum_noise_model(images, n_pairs: int, pixels) -> tuple:
         else:
             alpha, beta = 0.0, float(np.sum(var * mean) / np.sum(mean * mean))
     return float(alpha), float(beta)
+
+
+#: Crossings sampled to measure their spread beyond the noise (:func:`crossing_excess_variance`).
+EXCESS_SAMPLE = 10_000
+#: How far past a run's outer crossings its pixels are extrapolated: pixels, and intervals.
+EXTRAPOLATE_PIXELS = 2
+EXTRAPOLATE_REACH = 1.0
+#: Fewest crossings per bin of sub-sample position for :func:`unlock_crossings` to trust its histogram.
+MIN_CROSSINGS_PER_BIN = 200
+#: Bins of the sub-sample position's histogram (at most).
+UNLOCK_BINS = 32
+
+
+def crossing_excess_variance(pos, sigma_pos, bound, run, *, half_window: int = 24):
+    """The crossings' spread beyond their predicted noise, from how far each lies off the curve
+    through its run's neighbours (camera pixels squared, one figure for the capture's axis).
+
+    Over a few dozen neighbouring boundaries a smooth surface maps projector coordinates to camera
+    positions along a line as a gentle curve; what the crossings scatter about it more than their
+    noise predicts is the interpolation's own error (the sampling and blur of the edge between two
+    camera samples, what :func:`unlock_crossings` leaves). Each crossing's offset from the
+    least-squares quadratic through the crossings within ``half_window`` of it in its run (itself
+    included, its leverage accounted for) is compared with its predicted variance; the excess is
+    the added variance that makes the median of the squared ratios that of a unit normal's
+    (0.455), robust to the few that a depth step or a wrong code throws off. Measured on the
+    simulated chessboards: 0.021 to 0.023 camera px at 0.5 m (the crossings err by 0.034 to 0.038
+    after unlocking, against 0.019 to 0.024 from the noise), 0.003 to 0.004 at 3.6 m (0.019 against
+    0.019). A bias that stays alike over the whole window (a camera pixel spanning exactly a
+    projector pixel) is not seen.
+
+    Parameters
+    ----------
+    pos : (n,) float64
+        Crossings in line order (camera pixels along the lines laid end to end).
+    sigma_pos : (n,) float32
+    bound : (n,) float64
+        The projector boundary of each.
+    run : (n,) int
+        The run each belongs to (neighbours of other runs are not used).
+
+    Returns
+    -------
+    float
+        The excess variance, >= 0.
+    """
+    n = pos.size
+    if n < 50:
+        return 0.0
+    # one figure for the axis: a sample of the crossings is enough to tell (as their centres)
+    centre = np.arange(0, n, max(1, n // EXCESS_SAMPLE))
+    x_c, y_c, run_c = bound[centre].astype(np.float64), pos[centre].astype(np.float64), run[centre]
+    sigma_pos = sigma_pos[centre]
+    # sums of x^0..x^4 and y x^0..x^2 over each crossing's neighbours, x its boundary's offset
+    # (all the neighbours at once: (m, 2 half_window + 1) gathers)
+    idx = centre[:, None] + np.arange(-half_window, half_window + 1)[None, :]
+    use = (idx >= 0) & (idx < n)
+    idx = np.clip(idx, 0, n - 1)
+    use &= run[idx] == run_c[:, None]
+    x = np.where(use, bound[idx] - x_c[:, None], 0.0)
+    y = np.where(use, pos[idx] - y_c[:, None], 0.0)  # offsets: no line's start in the sums
+    x2 = x * x
+    Sx = np.stack([use.sum(axis=1, dtype=np.float64), x.sum(axis=1), x2.sum(axis=1), (x2 * x).sum(axis=1),
+                   (x2 * x2).sum(axis=1)])
+    Sy = np.stack([y.sum(axis=1), (x * y).sum(axis=1), (x2 * y).sum(axis=1)])
+    # a quadratic (the mapping's curvature over the window) fitted by least squares: its value and
+    # the crossing's leverage at x = 0, from the first row of the 3 x 3 normal matrix's inverse
+    # (cofactors of the Hankel matrix of the sums)
+    s0, s1, s2, s3, s4 = Sx
+    c0, c1, c2 = s2 * s4 - s3 * s3, s2 * s3 - s1 * s4, s1 * s3 - s2 * s2
+    det = s0 * c0 + s1 * c1 + s2 * c2
+    good = (s0 >= half_window + 4) & (np.abs(det) > 1e-9 * np.maximum(s4 * s2 * s0, 1e-30))
+    if good.sum() < 50:
+        return 0.0
+    det = det[good]
+    at_self = (c0[good] * Sy[0, good] + c1[good] * Sy[1, good] + c2[good] * Sy[2, good]) / det
+    leverage = c0[good] / det
+    sigma_pos = sigma_pos[good]
+    ok = leverage < 0.5
+    at_self, leverage, sigma_pos = at_self[ok], leverage[ok], sigma_pos[ok]
+    if at_self.size < 50:
+        return 0.0
+    resid2 = at_self ** 2 / (1 - leverage)  # the crossing's own offset is 0
+    v = sigma_pos.astype(np.float64) ** 2
+    finite = np.isfinite(resid2) & (v > 0) & np.isfinite(v)
+    if finite.sum() < 50:
+        return 0.0
+    resid2, v = resid2[finite], v[finite]
+    target = 0.455  # median of a chi-square of one degree of freedom
+    if np.median(resid2 / v) <= target:
+        return 0.0
+    lo, hi = 0.0, float(np.median(resid2))
+    for _ in range(30):  # to a billionth of the residuals' median
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if np.median(resid2 / (v + mid)) > target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def unlock_crossings(pos, sigma_pos):
+    """Undo the pull of linearly interpolated crossings towards the middle between two samples.
+
+    A crossing interpolated linearly between two camera samples of a sharp edge (a camera pixel
+    spanning about a projector pixel or more, little defocus) lands near the middle between them
+    whatever its true place: the found sub-sample positions crowd round 0.5 ("pixel locking";
+    measured on the simulated chessboards at 0.5 m, 1.07 projector px per camera px, twice as many
+    found in the middle tenth as on average, and errors of 0.074 camera px RMS against the 0.018
+    the noise predicts). Over a surface the true sub-sample positions are spread evenly, so the
+    found ones' cumulative histogram maps each to its true place (histogram equalisation, measured
+    from the capture itself: no model of the blur or the sampling). The noise is stretched by the
+    same map's slope.
+
+    Parameters
+    ----------
+    pos : (n,) float64
+        Crossings' positions along the lines, camera pixels (sample centres at whole numbers).
+    sigma_pos : (n,) float32
+        Their predicted standard deviations from the intensity noise.
+
+    Returns
+    -------
+    pos, sigma_pos : (n,) float64, (n,) float32
+        New arrays; the inputs unchanged when there are too few crossings to tell.
+    """
+    n_bins = min(UNLOCK_BINS, pos.size // MIN_CROSSINGS_PER_BIN)
+    if n_bins < 8:
+        return pos, sigma_pos
+    whole = np.floor(pos)
+    frac = pos - whole
+    sample = frac if frac.size <= 400_000 else frac[:: frac.size // 400_000 + 1]
+    grid = np.linspace(0.0, 1.0, n_bins + 1)
+    cdf = np.searchsorted(np.sort(sample), grid).astype(np.float64) / sample.size
+    cdf[0], cdf[-1] = 0.0, 1.0
+    slope = np.diff(cdf) * n_bins  # the map's slope per bin
+    k = np.minimum((frac * n_bins).astype(np.int64), n_bins - 1)
+    unlocked = whole + cdf[k] + slope[k] * (frac - grid[k])
+    return unlocked, (sigma_pos * slope[k]).astype(np.float32)
+
+
+def _transposed(a):
+    """A C-contiguous transpose of a 2-D map: OpenCV's blocked transpose where it takes the type
+    (two to three times numpy's strided copy of a whole frame), numpy's otherwise."""
+    import cv2
+
+    if a.dtype == bool:
+        return cv2.transpose(a.view(np.uint8)).view(bool)
+    if a.dtype in (np.uint8, np.int8, np.uint16, np.int16, np.int32, np.float32, np.float64):
+        return cv2.transpose(a)
+    return np.ascontiguousarray(a.T)
 
 
 def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "columns", *,
@@ -438,7 +586,7 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
         n_line = h
 
         def lines(a):
-            return np.ascontiguousarray(a.T).ravel()
+            return _transposed(np.ascontiguousarray(a)).ravel()
 
         def to_image(q):
             return (q % h) * w + q // h
@@ -565,9 +713,13 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
 
     pos = in_line_order(bp + along)  # line position of each crossing
     sigma_pos = in_line_order(sigma)
+    pos, sigma_pos = unlock_crossings(pos, sigma_pos)
     bound = bound_concat if merge is None else bound_concat[merge]
     cross_bracket = cb_concat if merge is None else cb_concat[merge]
     run_of_cross = run_of_strong[cross_bracket]
+    excess = crossing_excess_variance(pos, sigma_pos, bound, run_of_cross)
+    if excess > 0:
+        sigma_pos = np.sqrt(sigma_pos * sigma_pos + f32(excess))
     cols = np.arange(n_cross, dtype=np.int32)
     # the two crossings of one bracket found the wrong way round (noise): both at their middle
     pair = np.flatnonzero(cross_bracket[1:] == cross_bracket[:-1])
@@ -630,11 +782,46 @@ def subpixel_codes(images, maps: GrayCodeMaps, projector_size, axis: str = "colu
         out_value[q] = inter[fits]
         out_std[q] = std[fits]
         out_interp[q] = True
+        # A run's end pixels, before its first crossing or past its last (the edge of a printed square,
+        # a shadow), from the line through the two crossings nearest them, continued by up to
+        # EXTRAPOLATE_REACH of their interval: a whole-pixel code there errs by more than 1 / sqrt(12)
+        # where a camera pixel spans about a projector pixel (0.37 px measured on the simulated
+        # chessboard at 0.5 m).
+        k_all = np.flatnonzero(usable)
+        before = np.concatenate([[False], usable[:-1]])[k_all]  # the interval before is of the run too
+        after = np.concatenate([usable[1:], [False]])[k_all]
+        ends = [(k_all[~before], np.ceil(pos[k_all[~before]]).astype(np.int64) - 1, -1),
+                (k_all[~after], np.ceil(pos[k_all[~after] + 1]).astype(np.int64), 1)]
+        for k_end, q0, way in ends:
+            for j in range(EXTRAPOLATE_PIXELS):
+                q = q0 + way * j
+                at = pos[k_end] if way < 0 else pos[k_end + 1]
+                near = (np.abs(q - at) <= EXTRAPOLATE_REACH * span[k_end]) & (q >= 0) & (q < code.size)
+                near &= (q // n_line) == (np.floor(at).astype(np.int64) // n_line)
+                kk, q = k_end[near], q[near]
+                near = has[q] & ~out_interp[q]
+                kk, q = kk[near], q[near]
+                lam = ((q - pos[kk]) / span[kk]).astype(f32)
+                value = bound[kk].astype(f32) + lam * dbound[kk]
+                fits = (value >= lo[q] - f32(0.5 + 1e-3)) & (value <= hi[q] + f32(0.5 + 1e-3))
+                std = scale[kk] * np.sqrt((1 - lam) ** 2 * var0[kk] + lam * lam * var1[kk])
+                q = q[fits]
+                out_value[q] = value[fits]
+                out_std[q] = std[fits]
+                out_interp[q] = True
+        # A whole-pixel code is that of some point of the camera pixel's footprint on the projector,
+        # not of its centre: at a run's end (a colour edge, a shadow) the light it read may come
+        # from anywhere in it. Uniform within the code's pixel and within the footprint (f
+        # projector pixels along the line, the median spacing of the crossings): (1 + f^2) / 12.
+        f_px = np.abs(dbound[usable]) * inv_span[usable]
+        if f_px.size:
+            f_px = float(np.median(f_px[:: f_px.size // 20_000 + 1]))
+            out_std[has & ~out_interp] = f32(np.sqrt((1 + f_px * f_px) / 12))
     shape = (h, w) if direction == "x" else (w, h)
 
     def image(a):
         a = a.reshape(shape)
-        return a if direction == "x" else np.ascontiguousarray(a.T)
+        return a if direction == "x" else _transposed(a)
 
     return SubpixelCodes(value=image(out_value), std=image(out_std), interpolated=image(out_interp),
                          decoded=image(has), direction=direction)
