@@ -32,55 +32,91 @@ from .config import StationConfig
 from .device_set import DeviceSet
 from .jobstore import Job, JobStore
 from .progress import ProgressReporter
-from .stages import REQUIRED, STAGE_NAMES, STAGES, Stage, StageContext
+from .stages import PARAMS, REQUIRED, STAGE_NAMES, STAGES, ParamError, Stage, StageContext, param
+from .stages.job import MATERIAL_PRESET, SHEET_PRESET
+from .stages.scan import SCAN_OPTIONS
 from .stages import stage as _stage
 from .stages.stage import job_paths, staging_dir
 from .state_machine import WORKING_STATES, State
 
 log = logging.getLogger(__name__)
 
-#: Job parameters no stage depends on: whether to cut at all, and how fast an emulated laser runs
-#: (with --sim and no --port, machine time runs this much faster).
-JOB_DEFAULTS = {"cut": True, "sim_time_scale": 50.0}
-
-
 def _defaults() -> dict:
-    defaults = dict(JOB_DEFAULTS)
-    for stage in STAGES:
-        for key, value in stage.params.items():
-            if value is REQUIRED:
-                continue
-            if key in defaults and defaults[key] != value:
-                raise RuntimeError(f"stages disagree on the default of {key!r}")  # a registry bug
-            defaults[key] = value
+    defaults = {}
+    for p in PARAMS:
+        if p.stored and p.within is None and p.default is not REQUIRED:
+            defaults[p.name] = p.default
     return defaults
 
 
-#: Every job parameter with its default: the stages' declared parameters and :data:`JOB_DEFAULTS`.
+#: Every job parameter kept in a job, with its default (the declarations of :data:`rig.stages.PARAMS`).
 DEFAULTS = _defaults()
 
 
-def job_params(config: StationConfig, *, object_path, sim: bool = True, **overrides) -> dict:
-    """The parameters of a new job: station defaults from ``config``, then ``overrides``.
+def check_params(given: dict) -> dict:
+    """The job parameters ``given`` (names or aliases; None: the default), each checked by its
+    declaration, under their names. A parameter kept inside another (``sequence`` inside
+    ``scan_options``) is given as ``{"scan_options": {"patterns": ...}}``, without its default;
+    ``scan_options`` itself is read as the parameters it holds.
 
-    ``None`` in ``overrides`` means "use the default". The object mesh is checked here, so a
-    wrong path is an InputError before any job folder exists.
+    Raises ParamError (exit 2, 400 on the web) naming the parameter, the value and what is allowed.
     """
+    flat: dict = {}
+    inner: dict = {}
+    for key, value in given.items():
+        if value is None:
+            continue
+        p = param(key)
+        if not p.settable:
+            raise ParamError(f"job parameter {key!r} is set by the station, not by the job")
+        if p is SCAN_OPTIONS:
+            if not isinstance(value, dict):
+                raise ParamError(f"job parameter scan_options = {value!r} is not allowed: it must be an object "
+                                 "of " + ", ".join(q.name for q in _WITHIN))
+            for k, v in value.items():
+                q = _WITHIN_BY_NAME.get(k)
+                if q is None:
+                    raise ParamError(f"scan_options has no option {k!r}",
+                                     hint="its options: " + ", ".join(q.name for q in _WITHIN))
+                if v is not None:
+                    inner.setdefault(q, q.validate(v))
+            continue
+        value = p.validate(value)
+        if p.within is not None:
+            inner[p] = value
+        elif flat.setdefault(p.name, value) != value:
+            raise ParamError(f"job parameter {p.name} is given twice, as {value!r} and {flat[p.name]!r}")
+    for q, value in inner.items():
+        if value != q.default:
+            flat.setdefault(q.within, {})[q.arg or q.name] = value
+    return flat
+
+
+_WITHIN = tuple(p for p in PARAMS if p.within is not None)
+_WITHIN_BY_NAME = {name: p for p in _WITHIN for name in (*p.names, p.arg) if name}
+
+
+def job_params(config: StationConfig, *, object_path, sim: bool = True, **overrides) -> dict:
+    """The parameters of a new job: the declarations' defaults, the station's from ``config``,
+    then ``overrides`` (names or aliases of :data:`rig.stages.PARAMS`).
+
+    ``None`` in ``overrides`` means "use the default". Every value is checked here, and the object
+    mesh too, so a bad value or a wrong path is an InputError before any job folder exists.
+    """
+    given = check_params(overrides)
     object_path = Path(object_path).resolve()
     if not object_path.is_file():
         raise InputError("object mesh not found", path=object_path,
                          hint="give --object a PLY, OBJ, OFF or STL file")
     job = config.job
-    sheet = config.sheet(overrides.pop("sheet_preset", None))
+    sheet = config.sheet(_preset(config.sheets, SHEET_PRESET, given.pop("sheet_preset", None)))
     params = dict(DEFAULTS)
-    params.update(views=job["views"], strips=job["strips"], strips_v=job["strips_v"],
-                  size_mm=job["size_mm"], target_vertices=job["target_vertices"],
-                  sheet=sheet.size, margin=sheet.margin, spacing=sheet.spacing,
-                  material=config.material(overrides.pop("material_preset", None)))
-    params.update({k: v for k, v in overrides.items() if v is not None})
-    unknown = set(params) - set(DEFAULTS)
-    if unknown:
-        raise InputError("unknown job parameter(s): " + ", ".join(sorted(unknown)))
+    params.update({p.name: job[p.config] for p in PARAMS if p.config and p.stored})
+    params.update(sheet=sheet.size, margin=sheet.margin, spacing=sheet.spacing,
+                  material=config.material(_preset(config.materials, MATERIAL_PRESET,
+                                                   given.pop("material_preset", None))))
+    for key, value in given.items():
+        params[key] = {**params[key], **value} if isinstance(value, dict) else value
     params.update(object=str(object_path), object_sha256=_sha256(object_path), sim=bool(sim))
     if not sim and params["calibration"] is None:
         params["calibration"] = str(config.calibration_file)
@@ -88,9 +124,14 @@ def job_params(config: StationConfig, *, object_path, sim: bool = True, **overri
         raise InputError("calibration file not found", path=params["calibration"],
                          hint=f"run `rig calibrate ... --out FILE` and name it in [calibration] file of "
                               f"{config.path}, or use --sim")
-    if params["sim_calibration"] not in ("calibrate", "truth"):
-        raise InputError(f"sim_calibration must be 'calibrate' or 'truth', not {params['sim_calibration']!r}")
     return params
+
+
+def _preset(presets: dict, declared, name):
+    if name is not None and name not in presets:
+        raise ParamError(f"job parameter {declared.name} = {name!r} is not allowed: it must be one of "
+                         + ", ".join(sorted(presets)), hint="the presets of the station configuration")
+    return name
 
 
 def plan_stages(params: dict) -> list[str]:
@@ -101,7 +142,7 @@ def plan_stages(params: dict) -> list[str]:
 def stage_params(params: dict, stage: str) -> dict:
     """The parameters ``stage`` depends on, as recorded with its run and compared on the next."""
     declared = _stage(stage)
-    values = {key: params.get(key, DEFAULTS.get(key)) for key in declared.params}
+    values = {key: params.get(key, DEFAULTS.get(key)) for key in declared.defaults}
     return declared.recorded(values) if declared.recorded is not None else values
 
 
@@ -173,7 +214,8 @@ class Station:
         try:
             if changes:
                 params = dict(job.params)
-                params.update({k: v for k, v in changes.items() if v is not None})
+                for key, value in check_params(changes).items():
+                    params[key] = {**params.get(key, {}), **value} if isinstance(value, dict) else value
                 job.set_params(params)
             if from_stage is not None:
                 names = list(self.stages)

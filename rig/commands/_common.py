@@ -49,31 +49,14 @@ def degrees_or_off(text):
     return value
 
 
-def ratio_or_off(text):
-    """An argparse type for ``--even-widths``: a ratio of at least 1, or 0 for off.
-
-    Checked here as well as by :func:`rig.strips_stage.strip_options` so that ``rig run`` and
-    ``rig resume`` refuse a bad ratio before a job is made or changed, not at its foliate stage.
-    """
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r} (give a ratio such as 3, or 0 for off)") from None
-    if not (math.isfinite(value) and (value == 0 or value >= 1)):
-        raise argparse.ArgumentTypeError(f"must be a ratio of at least 1 (the widest strips at most that many "
-                                         f"times the narrowest) or 0 for off, got {text}; 3 is the default")
-    return value
-
-
 def add_nest_options(parser, *, defaults: bool = False) -> None:
-    """``--nest fast|thorough`` and ``--nest-seconds S`` (with ``defaults=False``, None stands for
-    the job's or the station's value)."""
-    parser.add_argument("--nest", choices=("fast", "thorough"), default="fast" if defaults else None,
-                        help="fast: the station's own nesting, seconds (default); thorough: then "
-                             "sparrow's search for fewer sheets or less of the last one (up to two "
-                             "runs of --nest-seconds), keeping the better")
-    parser.add_argument("--nest-seconds", type=positive(float), default=60.0 if defaults else None,
-                        metavar="S", help="time for each run of the thorough nesting (default 60)")
+    """``--nest fast|thorough`` and ``--nest-seconds S``, the layout stage's declarations (with
+    ``defaults=False``, None stands for the job's or the station's value)."""
+    from rig.stages.layout import NEST, NEST_SECONDS
+    from rig.stages.param import add_flag
+
+    for param in (NEST, NEST_SECONDS):
+        add_flag(parser, param, default=param.default if defaults else None)
 
 
 def station_config(args) -> StationConfig:

@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import argparse
 
-from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET
+from rig.stages.foliate import EVEN_WIDTHS, MIN_WIDTH_MM, SIZE_MM, STRIPS, STRIPS_V, WIDTH_MM
+from rig.stages.param import add_flag
 
-from ._common import degrees_or_off, positive, print_json, ratio_or_off, reporter
+from ._common import degrees_or_off, print_json, reporter
 
 
 def _int_list(count):
@@ -39,25 +40,13 @@ def register(subparsers) -> None:
                    help="closed genus 0: the two vertices to puncture (default: two far apart)")
     p.add_argument("--keep-largest", action="store_true",
                    help="keep only the largest connected component")
-    p.add_argument("--strips", type=positive(int), metavar="N", help="also cut into N strips")
-    p.add_argument("--strips-v", type=positive(int), metavar="M", help="strips in the other direction")
-    p.add_argument("--width", type=positive(float), metavar="MM", help="strip width in millimetres")
-    p.add_argument("--size", type=positive(float), metavar="MM", help="size of the woven object in millimetres")
-    p.add_argument("--min-width", type=float, default=DEFAULT_MIN_WIDTH_MM, metavar="MM",
-                   help="no strip narrower, tips apart: where strips crowd, two end side by side and the strips "
-                        f"beside them widen (default {DEFAULT_MIN_WIDTH_MM:g} mm, for paper; 0: no minimum)")
-    # The figures in the help, at 24 strips per family, 200 mm and 3 mm: the Kitten's spread xfail in
-    # tests/geometry/strips/test_build_weavable.py (the Bimba and the Sophie face pass at 3 there); the
-    # dumbbell as bench/strips.py --levers builds it, measured: 2.7, 3.7 without. Update them with the
-    # regrouping.
-    p.add_argument("--even-widths", type=ratio_or_off, default=SPREAD_TARGET, metavar="RATIO",
-                   help="with a minimum width, regroup the strips for even widths too: a family's widest "
-                        "strips (95th percentile) at most RATIO times its narrowest (5th); a family the asked "
-                        "count cannot even gets twice the cut lines, its strips split where wide and regrouped "
-                        "in fours elsewhere (the report's notes say so). "
-                        f"Default {SPREAD_TARGET:g}: within 3 times on the Kitten (2.5), the Bimba, the Sophie face "
-                        "and a dumbbell (7.5 on the Kitten without), at the cost of more junctions and, where the "
-                        "count cannot be evened, twice the cut lines; 0: off")
+    # the strips' options are the foliate stage's declarations (rig.stages.foliate), as `rig run`'s
+    add_flag(p, STRIPS, help="also cut into N strips")
+    add_flag(p, STRIPS_V, help="strips in the other direction")
+    add_flag(p, WIDTH_MM, help="strip width in millimetres")
+    add_flag(p, SIZE_MM, help="size of the woven object in millimetres")
+    add_flag(p, MIN_WIDTH_MM, default=MIN_WIDTH_MM.default)
+    add_flag(p, EVEN_WIDTHS, default=EVEN_WIDTHS.default)
     p.add_argument("--quasi-conformal", type=degrees_or_off, metavar="DEG",
                    help="even the widths along the strips by a quasi-conformal map whose strips cross at 90 "
                         "plus or minus DEG degrees; 0: conformal. Default: 15 with the minimum width and even "
@@ -81,7 +70,7 @@ def run(args) -> int:
     rep = reporter(args)
     with rep.stage("foliate") as progress:
         report = foliate(args.mesh, args.out, corners=args.corners, strips=args.strips,
-                         strips_v=args.strips_v, width=args.width, size=args.size, min_width=args.min_width,
+                         strips_v=args.strips_v, width=args.width_mm, size=args.size_mm, min_width=args.min_width_mm,
                          quasi_conformal=args.quasi_conformal, even_widths=args.even_widths,
                          keep_largest=args.keep_largest, punctures=args.punctures, form=args.form,
                          keep_holes=args.keep_holes, progress=progress)

@@ -12,7 +12,14 @@ from __future__ import annotations
 
 from rig.stages import STAGE_NAMES
 
-from ._common import add_nest_options, add_station_options, open_job_arg, print_json, ratio_or_off, reporter
+from rig.stages.param import add_flag
+
+from ._common import add_station_options, open_job_arg, print_json, reporter
+from .run import job_flags
+
+#: The job parameters `rig resume` may change (the port: if the controller moved; 'sim': the emulator).
+CHANGEABLE = ("views", "strips", "strips_v", "width_mm", "size_mm", "min_width_mm", "even_widths",
+              "target_vertices", "sheet_preset", "material_preset", "nest", "nest_seconds", "port", "cut")
 
 
 def register(subparsers) -> None:
@@ -21,22 +28,8 @@ def register(subparsers) -> None:
     p.add_argument("job", metavar="JOB", help="job id or job folder")
     p.add_argument("--from", dest="from_stage", choices=STAGE_NAMES, help="re-run from this stage")
     g = p.add_argument_group("changed job options (with --from, or they re-run the stages they affect)")
-    g.add_argument("--views", type=int, metavar="K")
-    g.add_argument("--strips", type=int, metavar="N")
-    g.add_argument("--strips-v", type=int, metavar="M")
-    g.add_argument("--width", type=float, metavar="MM")
-    g.add_argument("--size", type=float, metavar="MM")
-    g.add_argument("--min-width", type=float, metavar="MM")
-    g.add_argument("--even-widths", type=ratio_or_off, metavar="RATIO")
-    g.add_argument("--target-vertices", type=int, metavar="N")
-    g.add_argument("--sheet", metavar="PRESET")
-    g.add_argument("--material", metavar="NAME")
-    add_nest_options(g)
-    g.add_argument("--port", metavar="URL", help="GRBL controller to cut on (if it moved; 'sim': the emulator)")
-    cut = g.add_mutually_exclusive_group()
-    cut.add_argument("--cut", dest="cut", action="store_const", const=True,
-                     help="cut a job that was run with --no-cut")
-    cut.add_argument("--no-cut", dest="cut", action="store_const", const=False, help="stop at ready_to_cut")
+    for param in job_flags(CHANGEABLE):
+        add_flag(g, param)
     add_station_options(p, sim=False)
     p.set_defaults(func=run)
 
@@ -47,17 +40,13 @@ def run(args) -> int:
     from rig.station import Station
 
     config, store, job = open_job_arg(args, args.job)
-    changes = {"views": args.views, "strips": args.strips, "strips_v": args.strips_v,
-               "width_mm": args.width, "size_mm": args.size, "min_width_mm": args.min_width,
-               "even_widths": args.even_widths,
-               "target_vertices": args.target_vertices,
-               "port": args.port, "cut": args.cut, "nest": args.nest,
-               "nest_seconds": args.nest_seconds}
-    if args.sheet:
-        sheet = config.sheet(args.sheet)
+    changes = {p.name: getattr(args, p.name) for p in job_flags(CHANGEABLE)}
+    sheet_name, material_name = changes.pop("sheet_preset"), changes.pop("material_preset")
+    if sheet_name:
+        sheet = config.sheet(sheet_name)
         changes.update(sheet=sheet.size, margin=sheet.margin, spacing=sheet.spacing)
-    if args.material:
-        changes["material"] = config.material(args.material)
+    if material_name:
+        changes["material"] = config.material(material_name)
     rep = reporter(args)
     station = Station(config, store, rep)
     rep.message(f"job {job.id}: {job.state.value}, resuming")

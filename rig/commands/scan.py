@@ -16,7 +16,8 @@ import numpy as np
 
 from geometry.errors import InputError
 
-from rig.scanning import SEQUENCES
+from rig.stages.param import add_flag
+from rig.stages.scan import CYCLES, GAMMA, SEQUENCE, STEPS
 
 from ._common import print_json, reporter
 
@@ -44,22 +45,14 @@ def register(subparsers) -> None:
     p.add_argument("--save-captures", metavar="DIR", help="also write every captured frame into DIR, in order")
     p.add_argument("--settle", type=float, default=0.15, metavar="S",
                    help="real projector: seconds to wait after each pattern before capturing (default 0.15)")
-    p.add_argument("--sequence", "--patterns", dest="patterns", choices=SEQUENCES, default="phase",
-                   help="the pattern sequence projected, or held by the recording: phase (ours, multi-frequency "
-                        "phase shifting, vertical fringes; with --rows horizontal ones too; the default), phase-rows "
-                        "(the same with horizontal fringes only, for a projector above or below the camera), graycode "
-                        "(OpenCV's layout with rows, then white and black), graycode-columns (the same without rows), "
-                        "slmaster (SLMaster's SinusCompleGrayCode)")
-    p.add_argument("--steps", type=int, default=None, metavar="N",
-                   help="phase steps per frequency (>= 3; default 4, or 12 for slmaster)")
-    p.add_argument("--cycles", type=int, default=32, metavar="C",
-                   help="slmaster: fringe periods over the projector's width (a power of two, default 32)")
+    # the sequence's options are the scan stage's declarations (rig.stages.scan), as `rig run`'s
+    for param in (SEQUENCE, STEPS, CYCLES):
+        add_flag(p, param, default=param.default)
     p.add_argument("--rows", action="store_true",
                    help="phase: also capture rows (horizontal fringes), so that the fringes run both ways")
     p.add_argument("--triangulation", choices=("plane", "ray"), default="plane",
                    help="camera ray against the projector column (default) or midpoint of both rays (--rows)")
-    p.add_argument("--gamma", default="auto",
-                   help="projector gamma to pre-correct the patterns for, or 'auto' to measure it first (default)")
+    add_flag(p, GAMMA, default=GAMMA.default)
     p.add_argument("--exposures", metavar="MS[,MS...]",
                    help="capture each view at these exposures (ms) and fuse them per pixel")
     p.add_argument("--camera-scale", type=float, metavar="S",
@@ -105,12 +98,6 @@ def run(args) -> int:
         raise InputError(f"--camera-scale must be between 0.05 and 1, got {args.camera_scale}")
     if args.calibration and not Path(args.calibration).is_file():
         raise InputError("calibration file not found", path=args.calibration, hint="run `rig calibrate` first")
-    gamma = args.gamma
-    if gamma != "auto":
-        try:
-            gamma = float(gamma)
-        except ValueError:
-            raise InputError(f"--gamma must be a number or 'auto', got {gamma!r}") from None
     calibration = args.calibration
     if not args.sim and calibration is None:
         from rig.config import load_config
@@ -127,10 +114,10 @@ def run(args) -> int:
         with reporter(args).stage("scan") as progress:
             summary = scan_job(tmp, args.object, views=args.views, calibration=calibration, sim=args.sim,
                                rng=np.random.default_rng(args.seed), progress=progress, steps=args.steps,
-                               rows=args.rows, gamma=gamma, exposures=_exposures(args.exposures),
+                               rows=args.rows, gamma=args.gamma, exposures=_exposures(args.exposures),
                                camera_scale=args.camera_scale, fit_mm=args.fit,
                                turntable_error_deg=args.turntable_error, save_maps=not args.no_maps,
-                               config_path=args.config, settle_s=args.settle, patterns=args.patterns,
+                               config_path=args.config, settle_s=args.settle, patterns=args.sequence,
                                save_captures=args.save_captures, triangulation=args.triangulation,
                                recording=args.captures, cycles=args.cycles)
         out.mkdir(parents=True, exist_ok=True)

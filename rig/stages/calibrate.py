@@ -6,7 +6,24 @@ and the file named in the station configuration.
 """
 from __future__ import annotations
 
+from .param import Param
 from .stage import Stage, StageContext
+
+#: Set by the station from ``--sim`` (simulated devices), not by the job's creator.
+SIM = Param("sim", bool, True, "the station's devices are simulated (rig run --sim)", settable=False)
+SEED = Param("seed", int, 0, "random seed of the simulators", flag="--seed", metavar="N", low=0)
+CALIBRATION = Param("calibration", str, None, "the rig's calibration file (default: [calibration] file of "
+                    "the configuration; with --sim none: the job calibrates)", optional=True)
+# "calibrate" runs the simulated calibration as the job's first stage; "truth" scans with the
+# simulator's true geometry (a perfect calibration; quick tests).
+SIM_CALIBRATION = Param("sim_calibration", str, "calibrate",
+                        "with --sim: calibrate the simulated rig first, or scan with its true geometry",
+                        choices=("calibrate", "truth"),
+                        switches=(("--no-calibrate", "truth", "with --sim: scan with the simulator's true "
+                                                              "geometry instead of calibrating first"),))
+# 1 is the default rig's 1280 x 1024; at most 1 (a larger image than the rig's is no rig).
+CAMERA_SCALE = Param("camera_scale", float, 1.0, "with --sim: shrink the simulated camera image by F "
+                     "(e.g. 0.5)", flag="--camera-scale", metavar="F", low=0.0, low_open=True, high=1.0)
 
 
 def run(ctx: StageContext):
@@ -26,10 +43,6 @@ def _planned(params: dict) -> bool:
 STAGE = Stage(
     name="calibrate", state="calibrating", run=run, done="calibrated",
     outputs=(("calibration.json", "camera, projector and turntable calibration"),),
-    # sim_calibration: with --sim, "calibrate" runs the simulated calibration as the job's first
-    # stage; "truth" scans with the simulator's true geometry (a perfect calibration; quick tests).
-    # camera_scale shrinks the simulated camera image (1 = the default rig's 1280 x 1024).
-    params={"sim": True, "seed": 0, "calibration": None, "sim_calibration": "calibrate",
-            "camera_scale": 1.0},
+    params=(SIM, SEED, CALIBRATION, SIM_CALIBRATION, CAMERA_SCALE),
     planned=_planned,
 )

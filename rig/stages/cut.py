@@ -1,7 +1,16 @@
 """The cut stage: stream the sheets to the laser, resuming inside the G-code (:func:`rig.cutting_job.cut_job`)."""
 from __future__ import annotations
 
+from .param import Param
 from .stage import Stage, StageContext
+
+# The station's machine: the web console sets them from its own (web=False).
+PORT = Param("port", str, None, "GRBL controller (pyserial URL); with --sim and no --port (or --port sim) an "
+             "emulator is started", flag="--port", metavar="URL", optional=True, web=False)
+IO = Param("io", str, None, "station I/O (Modbus HOST:PORT; default: [devices] modbus_host)", optional=True,
+           web=False)
+CHECK = Param("check", bool, False, "run the G-code in GRBL's check mode ($C) first",
+              switches=(("--check", True, "run the G-code in GRBL's check mode ($C) first"),))
 
 
 def run(ctx: StageContext):
@@ -19,7 +28,7 @@ def _planned(params: dict) -> bool:
 STAGE = Stage(
     name="cut", state="cutting", run=run, done="all sheets cut",
     outputs=(("cut.json", "stream record"),),
-    params={"port": None, "io": None, "check": False},
+    params=(PORT, IO, CHECK),
     planned=_planned, after_ready=True, pausable=True, resumable=True,
     start_reason="cutting the sheets",
 )

@@ -1,7 +1,15 @@
 """The mesh stage: merge the scanned views into one surface (:func:`rig.meshing.mesh_job`)."""
 from __future__ import annotations
 
+from .param import Param
 from .stage import Stage, StageContext
+
+TARGET_VERTICES = Param("target_vertices", int, 8000, "vertices of the merged mesh (handed to the conformal map)",
+                        flag="--target-vertices", metavar="N", low=100, high=1_000_000, config="target_vertices")
+CLOSED = Param("closed", bool, None, "close the merged surface (true), leave unseen regions open (false), or "
+               "decide by hole size (null)", optional=True,
+               switches=(("--closed", True, "close the merged surface (the unseen underside is filled in)"),
+                         ("--open", False, "leave unseen regions open (default: decided by hole size)")))
 
 
 def run(ctx: StageContext):
@@ -17,5 +25,5 @@ STAGE = Stage(
     name="mesh", state="meshing", run=run, done="meshed",
     inputs=("views", "scan.json"),
     outputs=(("mesh.ply", "merged, remeshed surface"), ("mesh.json", "topology, quality, registration")),
-    params={"target_vertices": 8000, "closed": None},
+    params=(TARGET_VERTICES, CLOSED),
 )

@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 import os
 import re
-from collections.abc import Callable, Mapping
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -64,9 +64,10 @@ class Stage:
         What it reads from the job folder (linked into its staging folder).
     outputs : tuple of (str, str)
         What it writes: (path in the job folder, what it is), for the job summary.
-    params : mapping of str to default
-        The job parameters it depends on (a change re-runs it), with their defaults
-        (:data:`REQUIRED`: the job sets it).
+    params : tuple of rig.stages.param.Param
+        The job parameters it depends on (a change re-runs it), declared: name, type, default
+        (:data:`REQUIRED`: the job sets it), range, flag. A parameter two stages depend on is
+        declared once and named by both.
     planned : callable(params) -> bool
         Whether a job with these parameters runs the stage.
     recorded : callable(dict) -> dict, optional
@@ -89,13 +90,19 @@ class Stage:
     done: str
     inputs: tuple[str, ...] = ()
     outputs: tuple[tuple[str, str], ...] = ()
-    params: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    params: tuple = ()
     planned: Callable[[dict], bool] = lambda params: True
     recorded: Callable[[dict], dict] | None = None
     after_ready: bool = False
     pausable: bool = False
     resumable: bool = False
     start_reason: str | None = None
+
+    @property
+    def defaults(self) -> dict:
+        """The parameters' names and defaults, in their order (those kept inside another, such
+        as ``scan_options``, are that one's)."""
+        return {p.name: p.default for p in self.params if p.within is None}
 
 
 @dataclasses.dataclass

@@ -88,12 +88,17 @@ class Console:
     # --- jobs -----------------------------------------------------------------------------------
     def start(self, obj: str, params: dict | None = None) -> Job:
         """Create a job for ``obj`` (a mesh path, or ``sample:NAME`` with the simulator) and run it."""
-        from ..station import job_params
+        from ..stages import ParamError, param
+        from ..station import check_params, job_params
 
         params = dict(params or {})
         if not isinstance(obj, str) or not obj:
             raise InputError('"object" must be a mesh path or "sample:NAME"')
         name = params.pop("name", None)
+        for key in params:  # the declarations say which the web may set (not the station's machine)
+            if not param(key).web:
+                raise ParamError(f"job parameter {key!r} is the station's: it cannot be set from the web")
+        check_params(params)  # every value, before anything is written (the sample's mesh, the job)
         if obj.startswith("sample:"):
             if not self.sim:
                 raise InputError("samples are for the simulator", hint="serve with --sim, or give a mesh path")
@@ -102,9 +107,6 @@ class Console:
             obj_path = sample_mesh(obj.split(":", 1)[1], self.store.root / "samples")
         else:
             obj_path = Path(obj)
-        for key in ("port", "io"):  # the station's machine, not the browser's choice
-            if key in params:
-                raise InputError(f"job parameter {key!r} is the station's: it cannot be set from the web")
         values = job_params(self.config, object_path=obj_path, sim=self.sim, port=self.port, io=self.io,
                             **params)
         if values["cut"] and not values.get("paper"):
