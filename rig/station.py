@@ -78,14 +78,14 @@ def check_params(given: dict) -> dict:
                 if q is None:
                     raise ParamError(f"scan_options has no option {k!r}",
                                      hint="its options: " + ", ".join(q.name for q in _WITHIN))
-                if v is not None:
-                    inner.setdefault(q, q.validate(v))
+                if v is not None and inner.setdefault(q, q.validate(v)) != q.validate(v):
+                    raise ParamError(f"job parameter {q.name} is given twice, as {inner[q]!r} and {v!r}")
             continue
         value = p.validate(value)
-        if p.within is not None:
-            inner[p] = value
-        elif flat.setdefault(p.name, value) != value:
-            raise ParamError(f"job parameter {p.name} is given twice, as {value!r} and {flat[p.name]!r}")
+        given_as = inner if p.within is not None else flat
+        if given_as.setdefault(p if p.within else p.name, value) != value:
+            raise ParamError(f"job parameter {p.name} is given twice, as {given_as[p if p.within else p.name]!r} "
+                             f"and {value!r}")
     for q, value in inner.items():
         if value != q.default:
             flat.setdefault(q.within, {})[q.arg or q.name] = value

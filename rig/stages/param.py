@@ -165,10 +165,11 @@ class Param:
 
     def validate(self, value):
         """``value`` checked (a float parameter's int made a float); ParamError when out of range."""
+        given = value
         if value is None and self.optional:
             return None
         if self.off is not _NONE and value == self.off and type(value) is not bool:
-            return float(value) if self.type is float else value
+            return float(value) if self.type is float and not isinstance(value, str) else value
         ok, value = self._typed(value)
         if ok and self.type in (int, float):
             if self.low is not None and (value < self.low or (self.low_open and value == self.low)):
@@ -180,7 +181,7 @@ class Param:
         if ok and self.check is not None and self.check(value) is not None:
             ok = False
         if not ok:
-            raise ParamError(f"job parameter {self.name} = {value!r} is not allowed: it must be "
+            raise ParamError(f"job parameter {self.name} = {given!r} is not allowed: it must be "
                              f"{self.allowed_text()}" + (f" ({self.help})" if len(self.help) < 80 else ""),
                              hint=f"the default is {self.default!r}" if self.default is not None else None)
         return value
