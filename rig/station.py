@@ -56,13 +56,13 @@ DEFAULTS = _defaults()
 def check_params(given: dict) -> dict:
     """The job parameters ``given`` (names or aliases; None: the default), each checked by its
     declaration, under their names. A parameter kept inside another (``sequence`` inside
-    ``scan_options``) is given as ``{"scan_options": {"patterns": ...}}``, without its default;
-    ``scan_options`` itself is read as the parameters it holds.
+    ``scan_options``) is given as ``{"scan_options": {"patterns": ...}}``, and only when it is not
+    its default; ``scan_options`` itself is read as the parameters it holds.
 
     Raises ParamError (exit 2, 400 on the web) naming the parameter, the value and what is allowed.
     """
     flat: dict = {}
-    inner: dict = {}
+    inner: dict = {}  # declaration kept inside another -> value
     for key, value in given.items():
         if value is None:
             continue
@@ -70,22 +70,12 @@ def check_params(given: dict) -> dict:
         if not p.settable:
             raise ParamError(f"job parameter {key!r} is set by the station, not by the job")
         if p is SCAN_OPTIONS:
-            if not isinstance(value, dict):
-                raise ParamError(f"job parameter scan_options = {value!r} is not allowed: it must be an object "
-                                 "of " + ", ".join(q.name for q in _WITHIN))
-            for k, v in value.items():
-                q = _WITHIN_BY_NAME.get(k)
-                if q is None:
-                    raise ParamError(f"scan_options has no option {k!r}",
-                                     hint="its options: " + ", ".join(q.name for q in _WITHIN))
-                if v is not None and inner.setdefault(q, q.validate(v)) != q.validate(v):
-                    raise ParamError(f"job parameter {q.name} is given twice, as {inner[q]!r} and {v!r}")
-            continue
-        value = p.validate(value)
-        given_as = inner if p.within is not None else flat
-        if given_as.setdefault(p if p.within else p.name, value) != value:
-            raise ParamError(f"job parameter {p.name} is given twice, as {given_as[p if p.within else p.name]!r} "
-                             f"and {value!r}")
+            for q, v in _scan_options(value):
+                _put(inner, q, q.name, v)
+        elif p.within is not None:
+            _put(inner, p, p.name, p.validate(value))
+        else:
+            _put(flat, p.name, p.name, p.validate(value))
     for q, value in inner.items():
         if value != q.default:
             flat.setdefault(q.within, {})[q.arg or q.name] = value
@@ -94,6 +84,25 @@ def check_params(given: dict) -> dict:
 
 _WITHIN = tuple(p for p in PARAMS if p.within is not None)
 _WITHIN_BY_NAME = {name: p for p in _WITHIN for name in (*p.names, p.arg) if name}
+
+
+def _scan_options(value):
+    """The declared parameters a ``scan_options`` object holds (by their names or ``arg``), checked."""
+    if not isinstance(value, dict):
+        raise ParamError(f"job parameter scan_options = {value!r} is not allowed: it must be an object of "
+                         + ", ".join(q.name for q in _WITHIN))
+    for key, v in value.items():
+        q = _WITHIN_BY_NAME.get(key)
+        if q is None:
+            raise ParamError(f"scan_options has no option {key!r}",
+                             hint="its options: " + ", ".join(q.name for q in _WITHIN))
+        if v is not None:
+            yield q, q.validate(v)
+
+
+def _put(values: dict, key, name: str, value) -> None:
+    if values.setdefault(key, value) != value:
+        raise ParamError(f"job parameter {name} is given twice, as {values[key]!r} and {value!r}")
 
 
 def job_params(config: StationConfig, *, object_path, sim: bool = True, **overrides) -> dict:
