@@ -22,7 +22,7 @@ def add_job_options(parser) -> None:
     g = parser.add_argument_group("job")
     g.add_argument("--name", metavar="JOB", help="job id (a folder name; default: a time stamp)")
     for p in job_flags():
-        add_flag(g, p, config="the configuration")
+        add_flag(g, p, from_config=True)
 
 
 def job_overrides(args) -> dict:

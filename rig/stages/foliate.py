@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from geometry.strips.widths import DEFAULT_MIN_WIDTH_MM, SPREAD_TARGET
 
-from .param import Param
+from .param import Param, work_args
 from .stage import Stage, StageContext
 
 STRIPS = Param("strips", int, 12, "horizontal strips", flag="--strips", metavar="N", low=0, low_open=True, high=1000,
@@ -39,12 +39,8 @@ def run(ctx: StageContext):
 
     params = ctx.params
     with ctx.staging() as (tmp, promoted):
-        summary = foliating.foliate(tmp / "mesh.ply", tmp / "foliate", corners=None, strips=params["strips"],
-                                    strips_v=params.get("strips_v"), width=params.get("width_mm"),
-                                    size=params.get("size_mm"), progress=ctx.progress,
-                                    min_width=params.get("min_width_mm", MIN_WIDTH_MM.default),
-                                    # a job made before this option has none: it gets the default
-                                    even_widths=params.get("even_widths", EVEN_WIDTHS.default),
+        summary = foliating.foliate(tmp / "mesh.ply", tmp / "foliate", corners=None, progress=ctx.progress,
+                                    **work_args(params, STAGE.params),  # strips=, min_width=, ...
                                     keep_largest=True)  # a stray scrap of the scan must not stop the job
     return summary, promoted
 

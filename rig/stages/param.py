@@ -223,11 +223,18 @@ class Param:
         return f"{self.help} (default {shown}{' ' + self.unit if self.unit else ''})"
 
 
-def add_flag(parser, param: Param, *, default=None, help: str | None = None, config: str | None = None):
+def work_args(params: dict, declared) -> dict:
+    """The keyword arguments of a stage's work function: the job's ``params`` of the declarations
+    ``declared``, under each one's ``arg`` (or name); a job made before one was declared gets its
+    default."""
+    return {p.arg or p.name: params.get(p.name, p.default) for p in declared}
+
+
+def add_flag(parser, param: Param, *, default=None, help: str | None = None, from_config: bool = False):
     """Add ``param``'s option(s) to an argparse ``parser`` or group, checked by the declaration.
 
     ``default``: the option's default (None: the job's, from the station configuration or the
-    declaration). ``config``: how the help names a default the station configuration gives.
+    declaration). ``from_config``: the help says the station configuration gives the default.
     """
     if param.switches:
         group = parser.add_mutually_exclusive_group() if len(param.switches) > 1 else parser
@@ -236,7 +243,7 @@ def add_flag(parser, param: Param, *, default=None, help: str | None = None, con
         return
     if help is None:
         help = param.flag_help(default if default is not None else _NONE)
-        if config and param.config:
+        if from_config and param.config:
             help = help.replace("(default ", f"(default: [job] {param.config} of the configuration, ", 1)
     kwargs = {"choices": param.choices} if param.choices is not None else {"type": param.parse}
     parser.add_argument(param.flag, *param.flag_aliases, dest=param.name, default=default,
