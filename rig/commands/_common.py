@@ -23,21 +23,6 @@ def add_station_options(parser, *, sim: bool = True) -> None:
         parser.add_argument("--sim", action="store_true", help="use the simulators for every device")
 
 
-def positive(kind):
-    """An argparse type: a number of ``kind`` (int or float) that is finite and more than 0."""
-    def parse(text):
-        try:
-            value = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"must be a finite number, got {text}")
-        if value <= 0:
-            raise argparse.ArgumentTypeError(f"must be positive, got {text}")
-        return value
-    return parse
-
-
 def degrees_or_off(text):
     """An argparse type for ``--quasi-conformal``: degrees from 0 (conformal) to 45."""
     try:
