@@ -17,7 +17,7 @@ from . import open3d_cloud as o3c
 from .cloud_filter import default_voxel, filter_view
 from .errors import InputError
 from .mesh_quality import triangle_quality
-from .reconstruct import poisson_depth, poisson_surface, trim_surface
+from .reconstruct import fair_unseen, poisson_depth, poisson_surface, trim_surface
 from .registration import register_views, register_views_free
 from .topology import boundary_loops, check_mesh, mesh_topology, orient_faces
 
@@ -64,10 +64,13 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     edge : float, optional
         Target edge length (mm) instead.
     closed : bool or None
-        True: a closed surface (Poisson's own, untrimmed; every hole closed). False: open where the
-        views saw nothing (density trimmed), only small holes closed. None: trimmed, unless
-        trimming splits the seen surface into pieces (then closed); holes that remain are closed
-        if small. A single view is left open under None: closing it would invent its far side.
+        True: a closed surface (Poisson's, untrimmed; every hole closed), faired where no sample
+        supports it (:func:`geometry.reconstruct.fair_unseen`). False: open where the views saw
+        nothing (density trimmed), only small holes closed. None: trimmed, unless trimming splits
+        the seen surface into pieces or leaves a surface with handles (genus 1 or more) and holes,
+        which the conformal map takes only closed: then closed as with True. Holes that remain
+        are closed if small. A single view is left open under None: closing it would invent its
+        far side.
     progress : callable, optional
         ``progress(fraction, message)``.
     voxel : float, optional
@@ -199,6 +202,17 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
         V, F, trimmed = trim_surface(V0, F0, density, P, trim=False)
         trimmed["closed_because_trimming_split"] = split
         closed = True
+    elif closed is None:
+        holed = _holed_handles(V, F)
+        if holed is not None:
+            # A surface with handles and a hole (a ring whose underside no view saw) cannot be mapped
+            # with its hole: the conformal stage closes it, with a flat fan across the whole unseen
+            # region, which changes the surface's conformal shape (the scanned ring's lattice went
+            # from tau = 2.04i to 1.04i). Closed here, Poisson's surface faired where unseen (below)
+            # keeps it (2.02i).
+            V, F, trimmed = trim_surface(V0, F0, density, P, trim=False)
+            trimmed["closed_because_holes_in_genus"] = holed
+            closed = True
     reconstruction.update(trimmed)
     timings["reconstruct"] = time.perf_counter() - clock
 
@@ -218,6 +232,13 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
                                          max_hole_edges=max_hole_edges)
     remesh_report["max_hole_edges"] = None if closed is True else int(max_hole_edges)
     timings["remesh"] = time.perf_counter() - clock
+    if closed is True and len(F):
+        # Poisson's closed surface is a guess where no view looked (4 to 10 mm off under the
+        # simulated ring): the smoothest continuation of the seen surface is a better one.
+        clock = time.perf_counter()
+        say(0.85, "fairing the unseen surface")
+        V, reconstruction["fair_unseen"] = fair_unseen(V, F, P, max_distance=3.0 * voxel)
+        timings["fair"] = time.perf_counter() - clock
 
     # 5. check and report
     clock = time.perf_counter()
@@ -255,6 +276,14 @@ def merge_views(clouds, poses=None, *, target_vertices=None, edge=None, closed=N
     report["timings_s"]["total"] = round(sum(timings.values()), 3)
     say(1.0, "mesh done")
     return V, F, report
+
+
+def _holed_handles(V, F):
+    """The trimmed surface's genus and boundary count if it has both handles and holes, else None."""
+    topology = mesh_topology(V, F)
+    if topology["genus"] >= 1 and topology["boundaries"] >= 1:
+        return {"genus": int(topology["genus"]), "boundaries": int(topology["boundaries"])}
+    return None
 
 
 def _registration_kind(asked, poses, clouds):

@@ -7,6 +7,10 @@ the median minus an offset, not a blind quantile that would cut valid surface on
 object (shared notes). A second trim drops what lies farther from any sample than a few voxels:
 the smooth skirt Poisson extrapolates past the edge of the seen region. Leftover outliers come
 out as tiny closed "bubbles"; keeping the largest component removes them.
+
+Where a closed surface is wanted anyway, Poisson's surface over the unseen region is a guess that
+can bulge millimetres off (the simulated ring's underside: up to 4 to 10 mm); :func:`fair_unseen`
+replaces it there by the smoothest surface that continues the seen one (a biharmonic fill).
 """
 from __future__ import annotations
 
@@ -15,9 +19,11 @@ import scipy.sparse as sp
 
 from . import open3d_cloud as o3c
 from .errors import InputError
-from .topology import connected_components, remove_unreferenced
+from .laplacian import face_geometry, laplacian
+from .sparse_solve import factorize
+from .topology import connected_components, edge_topology, remove_unreferenced
 
-__all__ = ["poisson_depth", "poisson_surface", "trim_surface", "reconstruct_surface"]
+__all__ = ["poisson_depth", "poisson_surface", "trim_surface", "reconstruct_surface", "fair_unseen"]
 
 
 def poisson_depth(points, cell, *, scale=1.1, lowest=5, highest=10):
@@ -159,3 +165,53 @@ def reconstruct_surface(points, normals, *, depth, trim=True, density_offset=1.5
     V, F, trimmed = trim_surface(V, F, density, points, trim=trim, density_offset=density_offset,
                                  max_distance=max_distance)
     return V, F, {**report, **trimmed}
+
+
+def fair_unseen(V, F, points, *, max_distance):
+    """Move the vertices no sample supports onto the smoothest surface continuing the rest.
+
+    The vertices farther than ``max_distance`` from every sample are solved for as the minimum of
+    the discrete Willmore-like energy ``x^T L M^-1 L x`` (biharmonic: ``L`` the cotangent
+    Laplacian, ``M`` the lumped vertex areas, both of the given surface) with every other vertex
+    fixed, so the fill meets the seen surface in position and tangent and bends no more than it
+    must. The connectivity (and so the topology) stays as it is.
+
+    Parameters
+    ----------
+    V : (n, 3) float
+        Vertices of a closed, edge-manifold surface (mm).
+    F : (m, 3) int
+    points : (k, 3) float
+        The samples the surface was reconstructed from.
+    max_distance : float
+        Vertices farther than this (mm) from every sample are moved.
+
+    Returns
+    -------
+    V : (n, 3) float64
+        A copy, the unsupported vertices moved.
+    report : dict
+        ``faired_vertices`` (how many moved), ``faired_share`` (their share), ``max_move_mm``.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    free = o3c.nearest_distances(V, np.asarray(points, dtype=np.float64)) > max_distance
+    report = {"faired_vertices": int(free.sum()), "faired_share": float(free.mean()), "max_move_mm": 0.0}
+    if not free.any() or free.all():
+        return V.copy(), report
+    E, FE = edge_topology(F)[:2]
+    L = laplacian(V, F, E, FE)
+    area, _ = face_geometry(V, F)
+    mass = np.bincount(F.reshape(-1), weights=np.repeat(area / 3.0, 3), minlength=len(V))
+    Q = (L @ sp.diags(1.0 / np.maximum(mass, 1e-12)) @ L).tocsr()
+    f, c = np.flatnonzero(free), np.flatnonzero(~free)
+    X = V.copy()
+    try:
+        X[f] = factorize(Q[f][:, f]).solve(-(Q[f][:, c] @ V[c]))
+    except Exception as exc:  # noqa: BLE001 - CHOLMOD's not-positive-definite error has no common base
+        # obtuse triangles can make the energy indefinite: then Poisson's own guess stays
+        return V.copy(), dict(report, faired_vertices=0, faired_share=0.0, failed=str(exc))
+    if not np.isfinite(X).all():
+        return V.copy(), dict(report, faired_vertices=0, faired_share=0.0, failed="not finite")
+    report["max_move_mm"] = float(np.linalg.norm(X[f] - V[f], axis=1).max())
+    return X, report

@@ -25,11 +25,13 @@ fitness, rmse_mm, final_fitness, final_rmse_mm, correction_deg, correction_mm, m
 per view: corrections angle_deg, about_z_deg, shift_mm; rmse_mm; free: see
 :func:`geometry.registration.register_views_free`, per pair the coarse figures (feature matches,
 RANSAC candidates with inliers, fitness, rmse_mm) and the fine ones), ``reconstruction``
-(Poisson depth and what trimming removed), ``remesh``, ``views`` (point counts per filter step),
+(Poisson depth, what trimming removed, ``closed_because_trimming_split`` or
+``closed_because_holes_in_genus`` when the mode by default closed the surface, and
+``fair_unseen``: how many vertices no view supported were faired), ``remesh``, ``views`` (point counts per filter step),
 ``self_intersecting_faces``, ``closed``, ``mode``, ``boundary_lengths``, ``voxel_mm``, ``edge_mm``,
 ``frame`` (the mesh's: the turntable's, or the first view's camera frame),
-``points_merged``, ``timings_s`` (read, filter, register, reconstruct, remesh, check, total) and
-``warnings``.
+``points_merged``, ``timings_s`` (read, filter, register, reconstruct, remesh, fair when closed,
+check, total) and ``warnings``.
 
 Views whose pose.json says ``"turntable": true`` (``rig scan`` on a rig whose calibration knows the
 turntable axis) are on the calibrated turntable's poses: where they overlap too little for ICP to

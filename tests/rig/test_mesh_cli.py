@@ -441,8 +441,11 @@ def test_views_that_overlap_too_little_are_refused_without_the_turntable(calibra
     assert "merged on" in warning and "turntable" in warning and "overlap" in warning, warning
     V, F = read_mesh(kitten)
     d, covered = _seen_distances(job, V * json.loads((job / "scan.json").read_text())["object_scale"], F)
-    # a wider bound than the samples': the Kitten's ears and tail are finer than a 3000-vertex mesh
-    assert d.mean() <= 0.15 and np.percentile(d, 95) <= 0.4 and covered >= 0.95, \
+    # a wider bound than the samples': the Kitten's ears and tail are finer than a 3000-vertex mesh,
+    # the more so as the mesh closes what 3 views did not see (the Kitten has a handle, which the
+    # conformal stage maps only closed): its 3000 vertices spread over 28% more surface, and the
+    # 95th percentile went from under 0.4 to 0.401 (Poisson's closed surface: 0.404)
+    assert d.mean() <= 0.15 and np.percentile(d, 95) <= 0.45 and covered >= 0.95, \
         (d.mean(), np.percentile(d, 95), covered)
     # the same clouds with poses that are not known to be a calibrated turntable's
     plain = tmp_path / "plain"
@@ -460,3 +463,38 @@ def test_views_that_overlap_too_little_are_refused_without_the_turntable(calibra
     code, out, err = _run(["mesh", str(job)], capsys)
     assert code == 3 and "without a turntable" in err and "cannot be joined to view 00" in err
     assert "Traceback" not in err and not (job / "mesh.ply").exists()
+
+
+@pytest.mark.slow  # a scan (small camera) and a merge at the station's resolution: 30 to 45 s
+@pytest.mark.parametrize("views", [6, 8])
+def test_scanned_ring_by_default_is_the_true_ring_everywhere(calibrations, views, tmp_path, capsys):
+    """The ring as a station job meshes it (the mode by default, the station's mesh resolution; 6
+    turntable views as the demo scans it, 8 as the station does): no view sees the underside of
+    its lower half, and the surface closing it must still be the ring's, or the conformal map
+    gets another torus. Judged against the simulator's truth everywhere the mesh exists, by the
+    share of the truth it covers, and by the lattice of the true ring's torus (tau = i sqrt(R^2 -
+    r^2) / r = 2.040i; the map of the true mesh gives 2.041i).
+    Measured here (camera 0.35): 6 views within 2.9 mm of the truth everywhere (mean 0.31),
+    88% of the truth within 1 mm, tau 1.992i (2.4% off); 8 views 1.8 mm, 0.18, 96%, 2.018i
+    (1.1%). Before (Poisson's own guess of the unseen underside), 6 views: 9.7 mm, 0.95, 77%,
+    1.861i (8.8%); at the full camera the mode by default left the underside open and the
+    conformal stage closed it with a fan: tau 1.04i (49%)."""
+    from rig.config import load_config
+    from geometry.conformal import conformal_map
+    from sim.samples import sample_object
+
+    job = _scan(tmp_path / "job", "sample:ring", views, calibrations[0])
+    target = load_config(sim=True).job["target_vertices"]
+    code, out, err = _run(["mesh", str(job), "--target-vertices", str(target), "--json"], capsys)
+    assert code == 0, err
+    Vm, Fm = read_mesh(job / "mesh.ply")
+    topo = mesh_topology(Vm, Fm)
+    assert topo["genus"] == 1 and topo["boundaries"] == 0 and topo["components"] == 1, topo
+    V, F = sample_object("ring")
+    d = vs.distances_to(V, F, vs.surface_samples(Vm, Fm, rng=np.random.default_rng(0)))
+    assert d.max() <= 4.0 and d.mean() <= 0.5, (d.max(), d.mean())
+    back = vs.distances_to(Vm, Fm, vs.surface_samples(V, F, rng=np.random.default_rng(1)))
+    assert np.mean(back < 1.0) >= 0.85 and back.max() <= 4.0, (np.mean(back < 1.0), back.max())
+    tau = complex(*conformal_map(Vm, Fm).info["tau"])
+    truth = 1j * np.sqrt(50.0 ** 2 - 22.0 ** 2) / 22.0
+    assert abs(tau - truth) / abs(truth) <= 0.04, tau
