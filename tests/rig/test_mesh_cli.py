@@ -411,11 +411,18 @@ def test_turntable_views_merge_on_their_calibrated_poses(calibrations, sample, v
     assert on_disk["registration"]["method"] == "turntable"
     if views <= 3:
         [warning] = on_disk["warnings"]
-        assert "merged on its turntable pose" in warning and "overlap" in warning, warning
+        assert "turntable" in warning and "unrefined" in warning and "overlap" in warning, warning
         # the overlap it gives is the pairs' own, as mesh.json lists them
         overlaps = sorted(round(100 * p["overlap"]) for p in on_disk["registration"]["pairs"])
         assert f"overlap {overlaps[0]}%" in warning
-        assert on_disk["registration"]["unrefined"] == [[i] for i in range(views)]
+        # the views left on their poses fall into groups (a pair that overlaps enough is refined
+        # within its group): together the groups hold every view once, and there are two or more
+        groups = on_disk["registration"]["unrefined"]
+        assert sorted(i for g in groups for i in g) == list(range(views)) and len(groups) >= 2, groups
+        if all(len(g) == 1 for g in groups):
+            assert "every view is merged on its turntable pose" in warning, warning
+        else:
+            assert f"fall into {len(groups)} groups" in warning, warning
         assert [r.getMessage() for r in caplog.records if r.levelname == "WARNING"] == [warning]  # the log
     else:
         assert on_disk["warnings"] == [] and on_disk["registration"]["unrefined"] is None
