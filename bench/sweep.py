@@ -55,6 +55,10 @@ PLAQUE = SHARED / "captures" / "slmaster_plaque"
 COUNTS = (8, 12, 16, 24, 32, 48)
 SIZES = (100.0, 150.0, 200.0, 300.0)
 MIN_WIDTHS = (0.0, 3.0)
+# Issue 23: "the spread must be at most 3 at 24 strips and up" (with a minimum width: the evening
+# of widths works through it)
+SPREAD_MAX = 3.0
+SPREAD_FROM = 24
 QUICK = {"shapes": ("sample:ring", "sample:vase", "sample:dome", "analytic:torus", "analytic:flat_rectangle",
                     "analytic:flat_annulus"),
          "counts": (12, 24), "sizes": (150.0,), "min_widths": (3.0,)}
@@ -236,6 +240,11 @@ def run_one(cmap, mesh_path, out: Path, count: int, size: float, min_width: floa
     row["spread"] = {f: round(v["spread"], 3) for f, v in figures.get("spread", {}).items()}
     row["bad_outlines"] = figures.get("bad_outlines", [])
     row["marks_apart_max_mm"] = figures.get("marks_apart_max_mm")
+    if count >= SPREAD_FROM and min_width:  # the issue's bound on even widths (the evening needs a minimum)
+        for fam, sp in sorted(row["spread"].items()):
+            if sp > SPREAD_MAX:
+                problems.append(f"family {fam}: spread {sp:.2f} > {SPREAD_MAX:g} (p95/p5 of the rungs beyond the "
+                                f"ends) at {count} strips")
     t1 = time.perf_counter()
     if not layout:
         row["seconds"] = time.perf_counter() - t0
@@ -332,7 +341,7 @@ def _kind(problem: str) -> str:
     for key, kind in (("outline2d is not", "outline not simple"), ("overlaps itself", "overlaps itself"),
                       ("fold over", "folded quad"), ("rung(s) under", "rung under min"),
                       ("mark lies", "mark off strip"), ("crossing", "crossing"), ("layout", "layout"),
-                      ("sheets:", "sheets"), ("outline2d differs", "outline vs quads")):
+                      ("sheets:", "sheets"), ("outline2d differs", "outline vs quads"), ("spread", "spread")):
         if key in problem:
             return kind
     return "other"
@@ -345,8 +354,8 @@ def problem_summary(problems) -> str:
         groups.setdefault(_kind(p), []).append(p)
     parts = []
     for kind, items in groups.items():
-        if kind == "layout":
-            parts.append(items[0])
+        if kind in ("layout", "spread"):  # each says it all
+            parts += items if kind == "spread" else items[:1]
             continue
         ids = [p.split(":")[0] for p in items]
         if kind == "rung under min":

@@ -42,6 +42,10 @@ TIP_RUNGS = 3
 #: few millimetres on a curved part, mostly along the surface's normal; a mark a whole strip's
 #: width away points at another crossing.
 MARKS_APART_SHARE = 1.0
+#: ... and never less than this, mm: a strip a fraction of a millimetre wide (no minimum width) has
+#: its marks that close by the file's rounding and the quads' offsets alone, and a millimetre is
+#: within what a weaver matches by eye.
+MARKS_APART_FLOOR_MM = 1.0
 #: A mark (``at2d``) may stand this far outside its strip's outline, mm (the file's rounding and
 #: the outline's straight edges between rung ends).
 MARK_OFF_STRIP_MM = 0.05
@@ -181,7 +185,8 @@ def marks_off_strip_mm(strip):
 def crossing_problems(strips, marks_apart_share: float = MARKS_APART_SHARE):
     """Every crossing a strip names must stand on its partner: the partner exists, names this
     strip back as often as it is named, each pair of marks in 3D (``at3d``) within
-    ``marks_apart_share`` of the narrower partner's median rung length, one over and one under.
+    ``marks_apart_share`` of the narrower partner's median rung length (and at least
+    :data:`MARKS_APART_FLOOR_MM`), one over and one under.
 
     Returns
     -------
@@ -220,7 +225,7 @@ def crossing_problems(strips, marks_apart_share: float = MARKS_APART_SHARE):
                 seen += 1
                 apart_max = max(apart_max, float(D[i, j]))
                 share_max = max(share_max, float(D[i, j]) / width)
-                if D[i, j] > marks_apart_share * width:
+                if D[i, j] > max(marks_apart_share * width, MARKS_APART_FLOOR_MM):
                     problems.append(f"{sid}: crossing with {pid} at {np.round(A[i], 2).tolist()} is "
                                     f"{D[i, j]:.2f} mm from {pid}'s nearest mark ({D[i, j] / width:.2f} of "
                                     f"the narrower strip's median rung)")

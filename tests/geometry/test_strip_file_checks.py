@@ -137,6 +137,12 @@ def test_crossings_stand_on_both_partners():
                                                      "v0's nearest mark (1.20 of the narrower strip's median rung)")
     near = dict(v, crossings=[_crossing("h0", (5, 3 + 7.0, 0), False)])
     assert chk.crossing_problems([h, near])[0] == []
+    # two strips 0.5 mm wide: marks 0.9 mm apart are nearer than a millimetre, 1.1 mm are not
+    thin_h = _rectangle("h0", width=0.5, crossings=[_crossing("v0", (5, 0.25, 0), True, at2d=(5.0, 0.25))])
+    for apart, faults in ((0.9, 0), (1.1, 1)):
+        thin_v = _rectangle("v0", family="v", width=0.5,
+                            crossings=[_crossing("h0", (5 + apart, 0.25, 0), False, at2d=(5.0, 0.25))])
+        assert len(chk.crossing_problems([thin_h, thin_v])[0]) == 2 * faults
     # a partner that is not in the file
     assert chk.crossing_problems([h])[0] == ["h0: crossing with v0, which is not in the file"]
 
