@@ -79,6 +79,39 @@ def test_a_rectangle(tmp_path):
     assert widths == pytest.approx([75.0 / 12, 150.0 / 12], rel=0.02)
 
 
+@pytest.fixture(scope="module")
+def scanned_ring(tmp_path_factory):
+    """The ring sample as a job scans and meshes it (the simulated rig, 8 views, the station's 8000
+    vertices; a camera at half size for speed): an open scan whose unseen underside foliate closes."""
+    from rig.cli import main
+
+    job = tmp_path_factory.mktemp("scanned_ring") / "job"
+    assert main(["scan", "--sim", "--object", "sample:ring", "--camera-scale", "0.5", "--out", str(job)]) == 0
+    assert main(["mesh", str(job), "--target-vertices", "8000"]) == 0
+    return job / "mesh.ply"
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason=CONTRACT)
+def test_the_scanned_ring_at_the_station_defaults(scanned_ring, tmp_path, capsys):
+    """What the web console's first Start does: foliate as the station's stage calls it, at its
+    defaults (12 + 12, 150 mm, 3 mm), then layout. Today a strip pinches to nothing beyond its tips
+    (at full camera size: three outlines cross themselves, and layout refuses the file)."""
+    from fabricate.layout import layout_job
+    from rig.foliating import foliate
+    from rig.stages.foliate import STAGE
+    from rig.stages.layout import PARAMS
+
+    p = STAGE.params
+    foliate(scanned_ring, tmp_path / "foliate", strips=p["strips"], strips_v=p["strips_v"], size=p["size_mm"],
+            min_width=p["min_width_mm"], keep_largest=True)
+    strips = check_strips_file(tmp_path / "foliate" / "strips.json", p["min_width_mm"])
+    assert not strips["problems"], strips["problems"][:8]
+    layout_job(tmp_path / "foliate" / "strips.json", tmp_path / "sheets", sheet=PARAMS["sheet"],
+               margin=PARAMS["margin"], spacing=PARAMS["spacing"], material=PARAMS["material"])
+    assert not check_sheets(tmp_path / "sheets")["problems"]
+
+
 def test_a_bad_count_is_refused_before_any_file(tmp_path):
     from rig.foliating import foliate
     from tests.geometry.meshes import torus
