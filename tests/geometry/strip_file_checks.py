@@ -30,7 +30,7 @@ from shapely.ops import unary_union
 from shapely.validation import explain_validity
 
 __all__ = ["read_doc", "rung_points", "rung_lengths", "across_widths", "outline_problem", "folded_quads", "quads_overlap_mm2",
-           "outline_area_mismatch", "marks_off_strip_mm", "crossing_problems", "narrowest_beyond_ends",
+           "outline_area_mismatch", "marks_off_strip_mm", "along_surface", "crossing_problems", "narrowest_beyond_ends",
            "family_spread", "check_strips_doc", "check_strips_file", "check_sheets", "TIP_RUNGS"]
 
 #: Rungs at each end of an open strip that may taper (the issue's contract: "beyond the last
@@ -39,8 +39,9 @@ TIP_RUNGS = 3
 #: A crossing's two marks (``at3d`` on each partner) may stand this far apart, as a share of the
 #: narrower partner's median rung: each family's quads are their own piecewise-flat surface, up to
 #: about a millimetre off the mesh on either side, so the two marks of one crossing differ by a
-#: few millimetres on a curved part, mostly along the surface's normal; a mark a whole strip's
-#: width away points at another crossing.
+#: few millimetres on a curved part, mostly along the surface's normal, which is left out
+#: (:func:`along_surface`); a mark a whole strip's width away along the surface points at another
+#: crossing.
 MARKS_APART_SHARE = 1.0
 #: ... and never less than this, mm: a strip a fraction of a millimetre wide (no minimum width) has
 #: its marks that close by the file's rounding and the quads' offsets alone, and a millimetre is
@@ -182,25 +183,46 @@ def marks_off_strip_mm(strip):
     return float(max(outline.distance(Point(c["at2d"])) for c in marks))
 
 
+def _quad_frames(strip):
+    """Centres and unit normals of a strip's 3D quads, ``(q, 3)`` each (a tip's triangle too)."""
+    q = np.asarray(strip["quads3d"], float).reshape(-1, 4, 3)
+    n = np.cross(q[:, 2] - q[:, 0], q[:, 3] - q[:, 1])
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return q.mean(axis=1), np.where(length > 0, n / np.maximum(length, 1e-300), 0.0)
+
+
+def along_surface(strip, at3d, offset):
+    """The part of each ``offset (n, 3)`` that lies along the strip (in the plane of its 3D quad
+    nearest to ``at3d (n, 3)``), mm: what moves a mark across or along the strip, its part along
+    the surface's normal left out."""
+    centres, normals = _quad_frames(strip)
+    k = np.linalg.norm(np.asarray(at3d, float)[:, None] - centres[None], axis=-1).argmin(1)
+    n = normals[k]
+    off = np.asarray(offset, float)
+    return np.linalg.norm(off - (off * n).sum(1, keepdims=True) * n, axis=1)
+
+
 def crossing_problems(strips, marks_apart_share: float = MARKS_APART_SHARE):
     """Every crossing a strip names must stand on its partner: the partner exists, names this
-    strip back as often as it is named, each pair of marks in 3D (``at3d``) within
-    ``marks_apart_share`` of the narrower partner's median rung length (and at least
-    :data:`MARKS_APART_FLOOR_MM`), one over and one under.
+    strip back as often as it is named, one over and one under, and the two marks (``at3d``)
+    apart along the surface (:func:`along_surface`: the two families' quads are two
+    piecewise-flat surfaces, each up to the sag off the mesh, so their marks differ along the
+    normal by that much and mean nothing by it) by at most ``marks_apart_share`` of the
+    narrower partner's median rung length, and at least :data:`MARKS_APART_FLOOR_MM`.
 
     Returns
     -------
     problems : list of str
         One line per fault: ``"<id>: crossing with <partner> ..."``.
     figures : dict
-        ``crossings`` (marks counted on both strips), ``marks_apart_max_mm``,
-        ``marks_apart_max_share`` (of the narrower partner's median rung).
+        ``crossings`` (marks counted on both strips), ``marks_apart_max_mm`` (in 3D),
+        ``marks_apart_along_max_mm`` (along the surface) and ``marks_apart_max_share`` (that,
+        of the narrower partner's median rung).
     """
     by_id = {s["id"]: s for s in strips}
     median = {s["id"]: float(np.median(rung_lengths(s))) for s in strips}
-    share_max = 0.0
+    share_max = along_max = apart_max = 0.0
     problems = []
-    apart_max = 0.0
     seen = 0
     for s in strips:
         sid = s["id"]
@@ -220,19 +242,22 @@ def crossing_problems(strips, marks_apart_share: float = MARKS_APART_SHARE):
             B = np.asarray([d["at3d"] for d in theirs], float).reshape(-1, 3)
             D = np.linalg.norm(A[:, None] - B[None], axis=-1)
             nearest = D.argmin(1)
+            along = along_surface(s, A, B[nearest] - A)
             width = max(min(median[sid], median[pid]), 1e-9)
             for i, j in enumerate(nearest):
                 seen += 1
                 apart_max = max(apart_max, float(D[i, j]))
-                share_max = max(share_max, float(D[i, j]) / width)
-                if D[i, j] > max(marks_apart_share * width, MARKS_APART_FLOOR_MM):
+                along_max = max(along_max, float(along[i]))
+                share_max = max(share_max, float(along[i]) / width)
+                if along[i] > max(marks_apart_share * width, MARKS_APART_FLOOR_MM):
                     problems.append(f"{sid}: crossing with {pid} at {np.round(A[i], 2).tolist()} is "
-                                    f"{D[i, j]:.2f} mm from {pid}'s nearest mark ({D[i, j] / width:.2f} of "
-                                    f"the narrower strip's median rung)")
+                                    f"{along[i]:.2f} mm along the surface from {pid}'s nearest mark "
+                                    f"({along[i] / width:.2f} of the narrower strip's median rung)")
                 elif bool(mine[i]["over"]) == bool(theirs[j]["over"]):
                     problems.append(f"{sid}: crossing with {pid} is {'over' if mine[i]['over'] else 'under'} "
                                     f"on both strips")
-    return problems, {"crossings": seen, "marks_apart_max_mm": apart_max, "marks_apart_max_share": share_max}
+    return problems, {"crossings": seen, "marks_apart_max_mm": apart_max, "marks_apart_along_max_mm": along_max,
+                      "marks_apart_max_share": share_max}
 
 
 def _beyond_ends(strip, widths, skip: int):

@@ -133,8 +133,13 @@ def test_crossings_stand_on_both_partners():
     assert "over on both strips" in chk.crossing_problems([h, both])[0][0]
     # the partner's mark at another place (a whole strip width away)
     far = dict(v, crossings=[_crossing("h0", (5, 3 + 9.0, 0), False)])
-    assert chk.crossing_problems([h, far])[0][0] == ("h0: crossing with v0 at [5.0, 3.0, 0.0] is 9.00 mm from "
-                                                     "v0's nearest mark (1.20 of the narrower strip's median rung)")
+    assert chk.crossing_problems([h, far])[0][0] == ("h0: crossing with v0 at [5.0, 3.0, 0.0] is 9.00 mm along the "
+                                                     "surface from v0's nearest mark (1.20 of the narrower strip's "
+                                                     "median rung)")
+    # the same 9 mm along the normal (the two families' quads a little apart): no fault
+    lifted = dict(v, crossings=[_crossing("h0", (5, 3, 9.0), False)])
+    assert chk.crossing_problems([h, lifted])[0] == []
+    assert chk.crossing_problems([h, lifted])[1]["marks_apart_max_mm"] == pytest.approx(9.0)
     near = dict(v, crossings=[_crossing("h0", (5, 3 + 7.0, 0), False)])
     assert chk.crossing_problems([h, near])[0] == []
     # two strips 0.5 mm wide: marks 0.9 mm apart are nearer than a millimetre, 1.1 mm are not
