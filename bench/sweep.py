@@ -20,6 +20,11 @@ Run by hand (outputs go to a temp folder, never the repository)::
     nice .venv/bin/python bench/sweep.py --shapes sample --out rows.json
     nice .venv/bin/python bench/sweep.py --jobs 2 --out rows.json --failures fails.md   # the full grid
 
+Time (measured on this 2-core machine, shared, with ``--jobs 2``): strips alone about 10 s a
+combination (1 to 45 s: the scanned ring and 48 strips the slowest), layout as much again; 240
+combinations of 20 shapes in 19.4 min with ``--no-layout``. The whole grid (27 shapes x 48) is
+some 2 hours strips alone, 4 with layout: run it by shape (``--shapes``) or overnight.
+
 ``--station`` runs :func:`rig.foliating.foliate` whole for each combination (the conformal map
 again every time, as a job does) instead of reusing the map.
 
