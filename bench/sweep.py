@@ -298,14 +298,15 @@ def sweep_shape(name, counts, sizes, min_widths, work: Path, cache: Path, statio
             mesh_path.parent.mkdir(parents=True, exist_ok=True)
             write_ply(mesh_path, V, F)
         cmap = None if station else station_map(V, F)
-    except InputError as exc:
-        return [{**base, "count": c, "size_mm": s, "min_width_mm": m, "verdict": "refused",
-                 "message": f"map: {exc.message}", "hint": exc.hint, "seconds": 0.0}
+    except Exception as exc:  # noqa: BLE001 - an InputError is a refusal, anything else a bug
+        refused = isinstance(exc, InputError)
+        why = {"verdict": "refused", "message": f"map: {exc.message}", "hint": exc.hint} if refused else \
+            {"verdict": "ERROR", "message": f"map: {type(exc).__name__}: {exc}"}
+        rows = [{**base, "count": c, "size_mm": s, "min_width_mm": m, **why, "seconds": 0.0}
                 for c in counts for s in sizes for m in min_widths]
-    except Exception as exc:  # noqa: BLE001
-        return [{**base, "count": c, "size_mm": s, "min_width_mm": m, "verdict": "ERROR",
-                 "message": f"map: {type(exc).__name__}: {exc}", "seconds": 0.0}
-                for c in counts for s in sizes for m in min_widths]
+        for row in rows:
+            print(format_row(row), flush=True)
+        return rows
     base["map_s"] = round(time.perf_counter() - t, 3)
     base["case"] = None if cmap is None else cmap.case
     for c in counts:
