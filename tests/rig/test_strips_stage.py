@@ -221,5 +221,6 @@ def test_the_ring_sample_at_the_station_defaults_ends_in_sheets(tmp_path, capsys
     assert sorted(job.glob("sheets/sheet_*.gcode"))
     report = report_of(job)
     assert report["asked"] == {"h": 12, "v": 12}
-    assert report["contract"]["broken"] == 0 and report["repairs"]  # what was repaired is said
+    # what was repaired is said, strip by strip (the ring's mesh, closed and faired since, may need none)
+    assert report["contract"]["broken"] == 0 and isinstance(report["repairs"], list)
     assert "narrow_strips" not in report

@@ -21,9 +21,10 @@ def _sheets(cmap, out, count, size, min_width):
     """Strips as the foliate stage writes them, then the layout stage on the file, as the station
     runs them (same sheet, margin, spacing, material); the independent figures of both."""
     from fabricate.layout import layout_job
-    from rig.stages.layout import PARAMS
+    from rig.stages.layout import STAGE as LAYOUT
     from rig.strips_stage import write_strips
 
+    PARAMS = LAYOUT.defaults
     write_strips(cmap, out / "foliate", strips=count, strips_v=count, size=size, min_width=min_width)
     strips = check_strips_file(out / "foliate" / "strips.json", min_width)
     assert not strips["problems"], strips["problems"][:8]
@@ -54,7 +55,7 @@ def test_the_ring_sample_at_the_station_defaults(ring_map, tmp_path):
     """The web console's first Start, on the sample's own mesh: 12 + 12 strips, 150 mm, 3 mm."""
     from rig.stages.foliate import STAGE
 
-    p = STAGE.params
+    p = STAGE.defaults
     strips, _ = _sheets(ring_map, tmp_path, p["strips"], p["size_mm"], p["min_width_mm"])
     assert strips["narrowest_mm"] >= p["min_width_mm"]
     assert max(v["spread"] for v in strips["spread"].values()) <= 3.0
@@ -102,7 +103,7 @@ def test_the_scanned_ring_at_the_station_defaults(scanned_ring, tmp_path, capsys
     from rig.stages.foliate import STAGE
     from rig.stages.layout import PARAMS
 
-    p = STAGE.params
+    p = STAGE.defaults
     foliate(scanned_ring, tmp_path / "foliate", strips=p["strips"], strips_v=p["strips_v"], size=p["size_mm"],
             min_width=p["min_width_mm"], keep_largest=True)
     strips = check_strips_file(tmp_path / "foliate" / "strips.json", p["min_width_mm"])
