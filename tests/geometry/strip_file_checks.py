@@ -8,7 +8,8 @@ What the file holds per strip (``geometry/strips/export.py``, ``docs/CONTRACTS.m
 ``(q, 4, 2)``, the flattened quads in order along the strip, corners ``0 -> 1`` along one side,
 ``3 -> 2`` along the other, so ``0-3`` is a quad's first rung and ``1-2`` its last (the next quad's
 first); ``outline2d`` ``(p, 2)``, the cut outline; ``crossings`` (``with``, ``at3d``, ``at2d``,
-``over``); ``closed`` (a loop: no ends, so no tips).
+``over``); ``closed`` (a loop: no ends, so no tips); ``joins`` (``label``, ``end``: a ``.J0`` label
+is a loop's seam, where a piece of a loop cut elsewhere goes on, so no tip either).
 
 Each function returns plain figures (floats, ints, strings, lists, dicts), so that a test can
 assert on them and the sweep (``bench/sweep.py``) can tabulate them::
@@ -30,7 +31,7 @@ from shapely.ops import unary_union
 from shapely.validation import explain_validity
 
 __all__ = ["read_doc", "rung_points", "rung_lengths", "across_widths", "outline_problem", "folded_quads", "quads_overlap_mm2",
-           "outline_area_mismatch", "marks_off_strip_mm", "along_surface", "crossing_problems", "narrowest_beyond_ends",
+           "outline_area_mismatch", "marks_off_strip_mm", "along_surface", "seam_ends", "crossing_problems", "narrowest_beyond_ends",
            "family_spread", "check_strips_doc", "check_strips_file", "check_sheets", "TIP_RUNGS"]
 
 #: Rungs at each end of an open strip that may taper (the issue's contract: "beyond the last
@@ -204,7 +205,8 @@ def along_surface(strip, at3d, offset):
 
 def crossing_problems(strips, marks_apart_share: float = MARKS_APART_SHARE):
     """Every crossing a strip names must stand on its partner: the partner exists, names this
-    strip back as often as it is named, one over and one under, and the two marks (``at3d``)
+    strip back as often as it is named, one over and one under, no partner mark the nearest of
+    two of this strip's (a crossing on one strip only), and the two marks (``at3d``)
     apart along the surface (:func:`along_surface`: the two families' quads are two
     piecewise-flat surfaces, each up to the sag off the mesh, so their marks differ along the
     normal by that much and mean nothing by it) by at most ``marks_apart_share`` of the
@@ -244,6 +246,10 @@ def crossing_problems(strips, marks_apart_share: float = MARKS_APART_SHARE):
             nearest = D.argmin(1)
             along = along_surface(s, A, B[nearest] - A)
             width = max(min(median[sid], median[pid]), 1e-9)
+            twice = sorted({int(j) for j in nearest if (nearest == j).sum() > 1})
+            if twice:  # two of this strip's marks point at one of the partner's: one crossing is on one strip only
+                problems.append(f"{sid}: {len(twice)} of {pid}'s marks are the nearest of two of {sid}'s "
+                                f"(first at {np.round(B[twice[0]], 2).tolist()})")
             for i, j in enumerate(nearest):
                 seen += 1
                 apart_max = max(apart_max, float(D[i, j]))
@@ -260,19 +266,31 @@ def crossing_problems(strips, marks_apart_share: float = MARKS_APART_SHARE):
                       "marks_apart_max_share": share_max}
 
 
+def seam_ends(strip):
+    """Which ends of a strip are no ends, ``(start, end)`` bool: both for a closed loop; for a piece
+    of a loop cut elsewhere (at a fold or a pinch), the end carrying the loop's seam (a join whose
+    label ends in ``.J0``: there the strip goes on into its other piece, so it may not taper)."""
+    if strip.get("closed"):
+        return True, True
+    ends = {j.get("end") for j in strip.get("joins", []) if str(j.get("label", "")).endswith(".J0")}
+    return "start" in ends, "end" in ends
+
+
 def _beyond_ends(strip, widths, skip: int):
-    return widths if strip.get("closed") else widths[skip:len(widths) - skip]
+    start, end = seam_ends(strip)
+    return widths[(0 if start else skip):len(widths) - (0 if end else skip)]
 
 
 def narrowest_beyond_ends(strip, skip: int = TIP_RUNGS, measure=rung_lengths):
-    """The narrowest rung beyond the last ``skip`` rungs at each end (all rungs of a closed strip),
-    mm, with its index along the strip; ``(None, None)`` for a strip too short to have any."""
+    """The narrowest rung beyond the last ``skip`` rungs at each end that is not a seam
+    (:func:`seam_ends`; all rungs of a closed strip), mm, with its index along the strip;
+    ``(None, None)`` for a strip too short to have any."""
     w = measure(strip)
     inner = _beyond_ends(strip, w, skip)
     if not len(inner):
         return None, None
     k = int(np.argmin(inner))
-    return float(inner[k]), k + (0 if strip.get("closed") else skip)
+    return float(inner[k]), k + (0 if seam_ends(strip)[0] else skip)
 
 
 def family_spread(strips, skip: int = TIP_RUNGS, measure=rung_lengths):
@@ -359,7 +377,7 @@ def check_strips_doc(doc, min_width: float | None = None, skip: int = TIP_RUNGS,
                 n_under = int((inner < floor).sum())
                 if n_under:
                     rungs_under += n_under
-                    at = k + (0 if s.get("closed") else skip)
+                    at = k + (0 if seam_ends(s)[0] else skip)
                     under.append((sid, float(inner[k])))
                     problems.append(f"{sid}: {n_under} rung(s) under {min_width:g} mm beyond the "
                                     f"{skip} at each end, narrowest {inner[k]:.2f} mm (rung {at} of {len(w)})")

@@ -201,7 +201,7 @@ def test_the_ring_sample_at_the_station_defaults_ends_in_sheets(tmp_path, capsys
     the tests' own checks."""
     from rig.cli import main
     from rig.commands.demo import sample_mesh
-    from tests.geometry.strips import file_checks
+    from tests.geometry.strip_file_checks import check_sheets, check_strips_file
 
     def report_of(job):
         return json.loads((job / "foliate" / "report.json").read_text())["strips"]
@@ -213,13 +213,15 @@ def test_the_ring_sample_at_the_station_defaults_ends_in_sheets(tmp_path, capsys
     summary = json.loads(capsys.readouterr().out)
     assert summary["state"] == "ready_to_cut"
     job = jobs / "ring"
-    doc = file_checks.read(job / "foliate" / "strips.json")
-    assert file_checks.bad_outlines(doc) == []
-    assert file_checks.unpaired_crossings(doc) == []
-    narrow, total, narrowest, _ = file_checks.width_figures(doc, 3.0)
-    assert narrow == 0, narrowest
+    figures = check_strips_file(job / "foliate" / "strips.json", min_width=3.0)
+    assert figures["bad_outlines"] == [] and figures["rungs_under_min"] == 0, figures["under_min"][:3]
+    assert figures["problems"] == [], figures["problems"][:5]
+    assert check_sheets(job / "sheets")["problems"] == []
     assert sorted(job.glob("sheets/sheet_*.gcode"))
     report = report_of(job)
     assert report["asked"] == {"h": 12, "v": 12}
-    assert report["contract"]["broken"] == 0 and report["repairs"]  # what was repaired is said
+    assert report["contract"]["broken"] == 0
+    # What was repaired is said (since the mesh stage closes and fairs the ring's unseen parts, the
+    # scanned ring needs no repair at these defaults, so the list may be empty).
+    assert all(r["strip"] and r["how"] for r in report["repairs"])
     assert "narrow_strips" not in report

@@ -1,5 +1,5 @@
 """The strips' contract (issue 23), judged on ``strips.json`` as written, by the tests' own measure
-(:mod:`tests.geometry.strips.file_checks`: shapely on the outlines, numpy rung widths on the quads).
+(:mod:`tests.geometry.strip_file_checks`: shapely on the outlines, numpy rung widths on the quads).
 
 The shapes are genus-1 parts no strip parameter was tuned on (:mod:`tests.geometry.strips.untuned_shapes`),
 at the issue's 24 + 24 strips, 200 mm and a 3 mm minimum width.
@@ -15,7 +15,8 @@ from geometry.strips.contract import contract_faults, outline_fault, overlap_fau
 from geometry.strips.repair import width_segments
 from rig.strips_stage import write_strips
 
-from . import file_checks
+from tests.geometry.strip_file_checks import check_strips_doc, read_doc
+
 from .untuned_shapes import SHAPES, shape
 
 
@@ -27,22 +28,23 @@ def untuned(tmp_path_factory):
         V, F = shape(name)
         out = tmp_path_factory.mktemp(name)
         summary = write_strips(conformal_map(V, F), out, strips=24, strips_v=24, size=200.0, min_width=3.0)
-        docs[name] = (file_checks.read(out / "strips.json"), summary)
+        docs[name] = (read_doc(out / "strips.json"), summary)
     return docs
 
 
 @pytest.mark.parametrize("name", sorted(SHAPES))
 def test_untuned_genus_one_shapes_keep_the_contract_as_written(untuned, name):
     doc, summary = untuned[name]
-    assert file_checks.bad_outlines(doc) == []
-    assert file_checks.unpaired_crossings(doc) == []
-    narrow, total, narrowest, spread = file_checks.width_figures(doc, 3.0)
+    figures = check_strips_doc(doc, min_width=3.0)
+    assert figures["bad_outlines"] == [] and figures["overlapping"] == []
     # No rung under the minimum beyond the last three at each end (the issue allows 0.1% to miss;
     # the repairs leave none).
-    assert narrow <= 0.001 * total, (narrow, total, narrowest)
-    assert narrow == 0, narrowest
+    narrow, total = figures["rungs_under_min"], figures["rungs_beyond_ends"]
+    assert narrow <= 0.001 * total, (narrow, total, figures["under_min"][:3])
+    assert narrow == 0, figures["under_min"][:3]
+    assert figures["problems"] == [], figures["problems"][:5]
     for f in "hv":
-        assert spread[f] <= 3.0, spread
+        assert figures["spread"][f]["spread"] <= 3.0, figures["spread"]
     assert summary["contract"]["broken"] == 0
 
 
