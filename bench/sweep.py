@@ -202,7 +202,9 @@ def run_one(cmap, mesh_path, out: Path, count: int, size: float, min_width: floa
     ``layout``), the check of the sheets. Returns the row."""
     from fabricate.layout import layout_job
     from geometry.files import atomic_write_json
-    from rig.stages.layout import PARAMS as LAYOUT
+    from rig.stages.layout import PARAMS
+
+    LAYOUT = {p.name: p.default for p in PARAMS}  # the layout stage's declared defaults
     from tests.geometry.strip_file_checks import check_sheets, check_strips_file
 
     row = {"count": count, "size_mm": size, "min_width_mm": min_width}

@@ -14,21 +14,29 @@ from geometry.conformal import conformal_map
 from geometry.errors import InputError
 from tests.geometry.strip_file_checks import check_sheets, check_strips_file, read_doc
 
-CONTRACT = "issue 23: fixed by the strips contract"
+def _station_defaults(params) -> dict:
+    """A stage's declared parameters at their defaults (what a job that sets none of them gets)."""
+    return {p.name: p.default for p in params}
+
+
+def _station_layout() -> dict:
+    """The layout stage's sheet, margin, spacing and material at the station's defaults."""
+    from rig.stages.layout import PARAMS
+
+    d = _station_defaults(PARAMS)
+    return {"sheet": d["sheet"], "margin": d["margin"], "spacing": d["spacing"], "material": d["material"]}
 
 
 def _sheets(cmap, out, count, size, min_width):
     """Strips as the foliate stage writes them, then the layout stage on the file, as the station
     runs them (same sheet, margin, spacing, material); the independent figures of both."""
     from fabricate.layout import layout_job
-    from rig.stages.layout import PARAMS
     from rig.strips_stage import write_strips
 
     write_strips(cmap, out / "foliate", strips=count, strips_v=count, size=size, min_width=min_width)
     strips = check_strips_file(out / "foliate" / "strips.json", min_width)
     assert not strips["problems"], strips["problems"][:8]
-    layout_job(out / "foliate" / "strips.json", out / "sheets", sheet=PARAMS["sheet"], margin=PARAMS["margin"],
-               spacing=PARAMS["spacing"], material=PARAMS["material"])
+    layout_job(out / "foliate" / "strips.json", out / "sheets", **_station_layout())
     ids = [s["id"] for s in read_doc(out / "foliate" / "strips.json")["strips"]]
     sheets = check_sheets(out / "sheets", strip_ids=ids)
     assert not sheets["problems"], sheets["problems"]
@@ -54,7 +62,7 @@ def test_the_ring_sample_at_the_station_defaults(ring_map, tmp_path):
     """The web console's first Start, on the sample's own mesh: 12 + 12 strips, 150 mm, 3 mm."""
     from rig.stages.foliate import STAGE
 
-    p = STAGE.params
+    p = _station_defaults(STAGE.params)
     strips, _ = _sheets(ring_map, tmp_path, p["strips"], p["size_mm"], p["min_width_mm"])
     assert strips["narrowest_mm"] >= p["min_width_mm"]
     assert max(v["spread"] for v in strips["spread"].values()) <= 3.0
@@ -92,23 +100,21 @@ def scanned_ring(tmp_path_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason=CONTRACT)
 def test_the_scanned_ring_at_the_station_defaults(scanned_ring, tmp_path, capsys):
     """What the web console's first Start does: foliate as the station's stage calls it, at its
-    defaults (12 + 12, 150 mm, 3 mm), then layout. Today a strip pinches to nothing beyond its tips
-    (at full camera size: three outlines cross themselves, and layout refuses the file)."""
+    defaults (12 + 12, 150 mm, 3 mm), then layout. Before the strips' contract a strip pinched to
+    nothing beyond its tips (at full camera size: three outlines crossed themselves, and layout
+    refused the file)."""
     from fabricate.layout import layout_job
     from rig.foliating import foliate
     from rig.stages.foliate import STAGE
-    from rig.stages.layout import PARAMS
 
-    p = STAGE.params
+    p = _station_defaults(STAGE.params)
     foliate(scanned_ring, tmp_path / "foliate", strips=p["strips"], strips_v=p["strips_v"], size=p["size_mm"],
             min_width=p["min_width_mm"], keep_largest=True)
     strips = check_strips_file(tmp_path / "foliate" / "strips.json", p["min_width_mm"])
     assert not strips["problems"], strips["problems"][:8]
-    layout_job(tmp_path / "foliate" / "strips.json", tmp_path / "sheets", sheet=PARAMS["sheet"],
-               margin=PARAMS["margin"], spacing=PARAMS["spacing"], material=PARAMS["material"])
+    layout_job(tmp_path / "foliate" / "strips.json", tmp_path / "sheets", **_station_layout())
     assert not check_sheets(tmp_path / "sheets")["problems"]
 
 
