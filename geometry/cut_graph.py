@@ -160,6 +160,34 @@ class TreeCotree:
     generators: np.ndarray
 
 
+def _loops_as_vertices(F, me: MeshEdges, vparent, dist):
+    """Re-hang each boundary loop of a shortest-path tree from its one nearest vertex, along the loop.
+
+    The boundary edges' near-zero cost makes a loop act like one vertex only up to ties: on a
+    symmetric mesh two vertices of one loop can be reached by interior paths of equal length, and
+    the tree path between them then runs through the interior, so the cut graph would cut a piece
+    off the disk. Here every loop vertex but the nearest hangs from its neighbour along the loop
+    (half the loop each way), so the tree enters each loop once. The nearest vertex's own path to
+    the root holds no vertex of its loop (each is farther), so the result is still a tree.
+
+    Returns the new ``vparent (n,)`` and ``dist (n,)`` (the loop's vertices at the entry's distance).
+    """
+    from .topology import boundary_loops
+
+    vparent, dist = vparent.copy(), dist.copy()
+    counts = np.where(me.boundary, 1, 2)
+    for loop in boundary_loops(F, edge_topo=(me.E, me.FE, counts)):
+        loop = np.asarray(loop, dtype=np.int64)
+        if vparent[loop].min() < 0 and (vparent[loop] < 0).sum() == len(loop):
+            continue  # a loop unreached from the root (another component)
+        L = np.roll(loop, -int(np.argmin(dist[loop])))
+        half = len(L) // 2
+        vparent[L[1:half + 1]] = L[:half]            # forward from the entry
+        vparent[L[half + 1:]] = np.roll(L, -1)[half + 1:]   # backward from the entry
+        dist[L[1:]] = dist[L[0]]
+    return vparent, dist
+
+
 def tree_cotree(V, F, me: MeshEdges, root=None) -> TreeCotree:
     """Greedy tree-cotree: shortest-path tree, then the maximum dual spanning tree by loop length.
 
@@ -189,6 +217,8 @@ def tree_cotree(V, F, me: MeshEdges, root=None) -> TreeCotree:
     dist, pred = dijkstra(A, directed=False, indices=root, return_predecessors=True)
     vparent = pred.astype(np.int64)
     vparent[vparent < 0] = -1
+    if me.boundary.any():
+        vparent, dist = _loops_as_vertices(F, me, vparent, dist)
     has = vparent >= 0
     vparent_edge = np.full(n, -1, dtype=np.int64)
     vparent_edge[has] = _edge_ids(E, n, np.flatnonzero(has), vparent[has])

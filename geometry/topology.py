@@ -388,7 +388,8 @@ def _check(V, F, path, allow_components):
     if counts.max() > 2:
         bad = E[counts > 2]
         raise InputError(f"{len(bad)} non-manifold edges (shared by more than two faces), "
-                         f"e.g. between vertices {bad[0, 0]} and {bad[0, 1]}", path=path,
+                         f"e.g. between vertices {bad[0, 0]} and {bad[0, 1]} at "
+                         f"{np.round(np.asarray(V[bad[0, 0]], float), 3).tolist()}", path=path,
                          hint="repair non-manifold edges (pymeshlab meshing_repair_non_manifold_edges)")
     # Fans around each vertex: corners (f, v) and (g, v) are linked when faces f and g share an
     # edge containing v. A manifold vertex has exactly one fan.
@@ -412,7 +413,8 @@ def _check(V, F, path, allow_components):
     if fans_per_vertex.max() > 1:
         bad = np.flatnonzero(fans_per_vertex > 1)
         raise InputError(f"{len(bad)} non-manifold vertices (several sheets of faces meet at one "
-                         f"point), vertices {_few(bad)}", path=path,
+                         f"point), vertices {_few(bad)}, the first at "
+                         f"{np.round(np.asarray(V[bad[0]], float), 3).tolist()}", path=path,
                          hint="split or remove them (pymeshlab meshing_repair_non_manifold_vertices)")
     F1, orientable, flip = _orient(F, None, (E, FE, counts), None, pairs=(ha, hb))
     if not orientable:

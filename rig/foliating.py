@@ -26,8 +26,8 @@ from geometry.files import atomic_write_json
 from geometry.mesh_io import read_mesh, write_obj
 from geometry.quality import conformality
 from geometry.strips.widths import SPREAD_TARGET
-from geometry.topology import (boundary_loops, connected_components, edge_topology, keep_largest_component,
-                               loop_length, mesh_topology)
+from geometry.topology import (boundary_loops, check_mesh, connected_components, edge_topology,
+                               keep_largest_component, loop_length, mesh_topology, _used_vertices)
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +87,26 @@ def write_conformal_obj(path, cmap):
     vt = np.stack([uv.real[first], uv.imag[first]], 1)
     write_obj(path, cmap.V, F, uv=vt, uv_faces=inverse.reshape(-1, 3))
     return len(vt)
+
+
+def _check_input(V, F, mesh_path):
+    """Refuse a malformed mesh before any stage of the map meets it (an InputError naming the file,
+    what is wrong and what to do): :func:`geometry.topology.check_mesh` (degenerate triangles,
+    non-manifold edges and vertices, orientability; several components are handled later), and
+    duplicate vertices, two vertices of the faces at one position (an unwelded seam: the surface
+    is torn there and its topology is not the object's)."""
+    check_mesh(V, F, path=mesh_path, allow_components=True)
+    used = _used_vertices(np.asarray(F, dtype=np.int64))
+    P = np.asarray(V, dtype=np.float64)[used]
+    order = np.lexsort(P.T[::-1])
+    same = np.flatnonzero((P[order[1:]] == P[order[:-1]]).all(axis=1))
+    if len(same):
+        a, b = used[order[same[0]]], used[order[same[0] + 1]]
+        raise InputError(f"{len(same)} duplicate vertices (two vertices of the faces at one position), e.g. "
+                         f"vertices {a} and {b} at {np.round(P[order[same[0]]], 3).tolist()}: the surface is "
+                         "torn there", path=mesh_path,
+                         hint="weld them (pymeshlab meshing_merge_close_vertices, or Open3D "
+                              "merge_close_vertices) and save the mesh again")
 
 
 def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, width=None, size=None, min_width=None,
@@ -156,6 +176,7 @@ def foliate(mesh_path, out_dir, *, corners=None, strips=None, strips_v=None, wid
     progress(0.0, "reading the mesh")
     t = time.perf_counter()
     V, F = read_mesh(mesh_path)
+    _check_input(V, F, mesh_path)
     timings["read"] = time.perf_counter() - t
     input_index = np.arange(len(V))
     dropped = None

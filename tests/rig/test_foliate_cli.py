@@ -314,3 +314,37 @@ def test_a_sphere_with_holes_is_closed_for_its_strips_unless_kept(tmp_path, caps
     # The summary says what was done.
     code, out, err = _run(args[:-1] + ["--out", str(tmp_path / "c")], capsys)
     assert code == 0 and "the surface's 3 holes were closed" in out
+
+
+def test_a_non_manifold_vertex_is_refused_with_its_place(tmp_path, capsys):
+    """Two spheres touching at one vertex: a clear error (the file, what, where, what to do), exit 3,
+    no traceback and no output; never the map's RuntimeError."""
+    V1, F1 = meshes.icosphere(2, jitter=0.0)
+    V2 = 2 * V1[0] - V1  # point reflection through V1[0]: its vertex 0 lands on V1[0]
+    F2 = F1[:, ::-1] + len(V1)
+    F2 = np.where(F2 == len(V1), 0, F2)  # share that vertex
+    V = np.concatenate([V1, V2])
+    F = np.concatenate([F1, F2])
+    write_ply(tmp_path / "touching.ply", V, F)
+    code, out, err = _run(["foliate", str(tmp_path / "touching.ply"), "--out", str(tmp_path / "o")], capsys)
+    assert code == 3, err
+    assert "non-manifold vert" in err and "touching.ply" in err and "pymeshlab" in err
+    assert str(np.round(V1[0], 3).tolist()) in err  # where
+    assert "Traceback" not in err and not (tmp_path / "o" / "report.json").exists()
+
+
+def test_duplicate_vertices_are_refused(tmp_path, capsys):
+    """A sphere torn at one vertex (half its fan on a copy at the same place): a slit the map would
+    take for a hole. Refused with the two vertices and how to weld them."""
+    V, F = meshes.icosphere(2, jitter=0.0)
+    fan = np.flatnonzero((F == 0).any(1))
+    half = fan[: len(fan) // 2]
+    F = F.copy()
+    F[half] = np.where(F[half] == 0, len(V), F[half])
+    V = np.concatenate([V, V[:1]])
+    write_ply(tmp_path / "torn.ply", V, F)
+    code, out, err = _run(["foliate", str(tmp_path / "torn.ply"), "--out", str(tmp_path / "o"), "--strips", "8"],
+                          capsys)
+    assert code == 3, err
+    assert "duplicate vertices" in err and "torn.ply" in err and "weld" in err
+    assert "Traceback" not in err and not (tmp_path / "o" / "report.json").exists()

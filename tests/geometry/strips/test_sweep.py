@@ -128,3 +128,27 @@ def test_a_bad_count_is_refused_before_any_file(tmp_path):
         foliate(tmp_path / "torus.ply", tmp_path / "out", strips=0, strips_v=0, size=150.0, min_width=3.0)
     assert err.value.hint and "--strips" in err.value.hint
     assert not (tmp_path / "out").exists()
+
+
+def test_the_dome_sample_at_the_station_defaults(tmp_path):
+    """The dome sample's own mesh through the foliate stage and layout at 12 + 12, 150 mm, 3 mm. Its
+    map raised "the cut graph does not leave a connected disk" at every strip count: punctured at
+    two rim vertices, the surface of revolution tied two paths into each hole."""
+    from fabricate.layout import layout_job
+    from geometry.mesh_io import write_ply
+    from rig.foliating import foliate
+    from rig.stages.foliate import STAGE
+    from sim.samples import sample_object
+
+    write_ply(tmp_path / "dome.ply", *sample_object("dome"))
+    p = _station_defaults(STAGE.params)
+    foliate(tmp_path / "dome.ply", tmp_path / "foliate", strips=p["strips"], strips_v=p["strips_v"],
+            size=p["size_mm"], min_width=p["min_width_mm"])
+    strips = check_strips_file(tmp_path / "foliate" / "strips.json", p["min_width_mm"])
+    assert not strips["problems"], strips["problems"][:8]
+    assert strips["narrowest_mm"] >= p["min_width_mm"]
+    layout_job(tmp_path / "foliate" / "strips.json", tmp_path / "sheets", **_station_layout())
+    ids = [s["id"] for s in read_doc(tmp_path / "foliate" / "strips.json")["strips"]]
+    sheets = check_sheets(tmp_path / "sheets", strip_ids=ids)
+    assert not sheets["problems"], sheets["problems"]
+    assert sheets["sheets"] >= 1
