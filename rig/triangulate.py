@@ -77,35 +77,10 @@ class PointCloud:
 
 def _distorted_column(proj, x, y):
     """Distorted projector column of normalised points ``(x, y)`` ((n,) arrays), with its partial
-    derivatives ``du/dx`` and ``du/dy``, and the distorted row. Analytic for the 5-term model (k1,
-    k2, p1, p2, k3); others by finite differences. Constants are Python floats so that float32
-    input stays float32 (NumPy 2 promotion rules)."""
-    K = [[float(v) for v in row] for row in proj.K]
-    k = [0.0] * 12
-    k[:proj.dist.size] = [float(v) for v in proj.dist]
-    if any(k[5:]):
-        h = 1e-6
-
-        def uv(xx, yy):
-            d = proj.distort_normalized(np.stack([xx, yy], 1).astype(np.float64))
-            return K[0][0] * d[:, 0] + K[0][1] * d[:, 1] + K[0][2], K[1][1] * d[:, 1] + K[1][2]
-
-        u, v = uv(x, y)
-        ux = (uv(x + h, y)[0] - u) / h
-        uy = (uv(x, y + h)[0] - u) / h
-        return u.astype(x.dtype), ux.astype(x.dtype), uy.astype(x.dtype), v.astype(x.dtype)
-    k1, k2, p1, p2, k3 = k[:5]
-    xx, yy, xy = x * x, y * y, x * y
-    r2 = xx + yy
-    rad = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
-    rad_r = k1 + r2 * (2 * k2 + 3 * k3 * r2)  # d rad / d r^2
-    xd = x * rad + 2 * p1 * xy + p2 * (r2 + 2 * xx)
-    yd = y * rad + p1 * (r2 + 2 * yy) + 2 * p2 * xy
-    cross = 2 * xy * rad_r + 2 * p1 * x + 2 * p2 * y  # d xd / dy = d yd / dx
-    xd_x = rad + 2 * xx * rad_r + 2 * p1 * y + 6 * p2 * x
-    yd_y = rad + 2 * yy * rad_r + 6 * p1 * y + 2 * p2 * x
-    u = K[0][0] * xd + K[0][1] * yd + K[0][2]
-    return u, K[0][0] * xd_x + K[0][1] * cross, K[0][0] * cross + K[0][1] * yd_y, K[1][1] * yd + K[1][2]
+    derivatives ``du/dx`` and ``du/dy``, and the distorted row: the column's part of
+    :func:`_distorted_uv`."""
+    u, v, ux, uy, _, _ = _distorted_uv(proj, x, y)
+    return u, ux, uy, v
 
 
 def _solve_columns(proj, t, dY, columns, *, iterations: int = 12, tol_px: float = 1e-4, max_resid_px: float = 2e-3):
